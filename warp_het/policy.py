@@ -1,0 +1,132 @@
+"""Shared actor-critic policy used by every robot (paper Table II network).
+
+One network is shared by all heterogeneous agents: the agent's type is part of
+its observation, never a separate set of weights.
+
+    obs [B, obs_dim] -> Linear(256) -> ReLU -> (policy head Linear(3) -> logits [B, 3],
+                                               value head  Linear(1) -> value  [B])
+
+This module depends on torch only (the learner never imports warp).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import torch
+from torch import nn
+
+_ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh}
+
+
+@dataclass(frozen=True)
+class PolicyConfig:
+    """Architecture of the shared policy network."""
+
+    hidden_sizes: tuple[int, ...] = (256,)
+    """Widths of the shared trunk's hidden layers (Table II: one layer of 256)."""
+    activation: str = "relu"
+    """Trunk nonlinearity, one of "relu" or "tanh"."""
+    action_count: int = 3
+    """Number of discrete actions (logits produced by the policy head)."""
+
+    def __post_init__(self) -> None:
+        if not isinstance(self.hidden_sizes, tuple):
+            raise ValueError(
+                f"hidden_sizes must be a tuple of positive ints, got {self.hidden_sizes!r}"
+            )
+        for size in self.hidden_sizes:
+            if isinstance(size, bool) or not isinstance(size, int) or size < 1:
+                raise ValueError(
+                    f"hidden_sizes must contain positive ints, got {self.hidden_sizes!r}"
+                )
+        if self.activation not in _ACTIVATIONS:
+            raise ValueError(
+                f"activation must be one of {sorted(_ACTIVATIONS)}, got {self.activation!r}"
+            )
+        if isinstance(self.action_count, bool) or not isinstance(self.action_count, int) or self.action_count < 2:
+            raise ValueError(f"action_count must be an int >= 2, got {self.action_count!r}")
+
+
+def _orthogonal(layer: nn.Linear, gain: float) -> nn.Linear:
+    """Orthogonal weight init with `gain`, zero bias (CleanRL `layer_init`)."""
+    nn.init.orthogonal_(layer.weight, gain)
+    nn.init.zeros_(layer.bias)
+    return layer
+
+
+class SharedPolicy(nn.Module):
+    """Actor-critic with a shared trunk, a categorical policy head and a value head.
+
+    Attributes:
+        obs_dim: length of one observation vector.
+        config: the `PolicyConfig` the network was built from.
+        trunk: `nn.Sequential` of Linear/activation pairs (parameter names
+            `trunk.0.weight`, `trunk.2.weight`, ...).
+        policy_head: Linear(last hidden -> action_count), init gain 0.01.
+        value_head: Linear(last hidden -> 1), init gain 1.0.
+    """
+
+    def __init__(self, obs_dim: int, config: PolicyConfig = PolicyConfig()) -> None:
+        super().__init__()
+        if isinstance(obs_dim, bool) or not isinstance(obs_dim, int) or obs_dim < 1:
+            raise ValueError(f"obs_dim must be a positive int, got {obs_dim!r}")
+        self.obs_dim = obs_dim
+        self.config = config
+        layers: list[nn.Module] = []
+        width = obs_dim
+        for size in config.hidden_sizes:
+            layers.append(_orthogonal(nn.Linear(width, size), math.sqrt(2.0)))
+            layers.append(_ACTIVATIONS[config.activation]())
+            width = size
+        self.trunk = nn.Sequential(*layers)
+        self.policy_head = _orthogonal(nn.Linear(width, config.action_count), 0.01)
+        self.value_head = _orthogonal(nn.Linear(width, 1), 1.0)
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        """obs [B, obs_dim] -> (logits [B, action_count], value [B])."""
+        if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
+            raise ValueError(
+                f"obs must have shape [B, {self.obs_dim}], got {list(obs.shape)}"
+            )
+        hidden = self.trunk(obs)
+        return self.policy_head(hidden), self.value_head(hidden).squeeze(-1)
+
+    @torch.no_grad()
+    def act(
+        self, obs: torch.Tensor, generator: torch.Generator | None = None
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Sample actions for a batch of observations.
+
+        Args:
+            obs: [B, obs_dim] float observations.
+            generator: optional torch.Generator (on obs' device) making the
+                sampling reproducible; the global RNG is used when None.
+
+        Returns:
+            actions int64 [B], logprob [B] of those actions, value [B].
+        """
+        logits, value = self(obs)
+        log_probs = torch.log_softmax(logits, dim=-1)
+        actions = torch.multinomial(log_probs.exp(), 1, generator=generator).squeeze(-1)
+        logprob = log_probs.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+        return actions, logprob, value
+
+    def evaluate(
+        self, obs: torch.Tensor, actions: torch.Tensor
+    ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """Score given actions (with gradients) for the PPO loss.
+
+        Args:
+            obs: [B, obs_dim] float observations.
+            actions: [B] integer actions in [0, action_count).
+
+        Returns:
+            logprob [B] of `actions`, entropy [B] of the policy, value [B].
+        """
+        logits, value = self(obs)
+        log_probs = torch.log_softmax(logits, dim=-1)
+        logprob = log_probs.gather(-1, actions.long().unsqueeze(-1)).squeeze(-1)
+        entropy = -(log_probs.exp() * log_probs).sum(-1)
+        return logprob, entropy, value
