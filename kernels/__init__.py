@@ -1,0 +1,1 @@
+"""Pure Warp kernels of the arena simulator; this package imports only warp."""

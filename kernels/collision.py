@@ -1,0 +1,105 @@
+"""Collision: walls, disc obstacles, tasks (solid discs) and other robots.
+
+Robots of one arena move one after another in slot order (one thread per arena): robot r's
+requested move is pushed out of every disc and wall it would overlap, a few passes so it can
+slide along contacts; if it still overlaps something it stays where it was. Every other robot
+is at a valid spot when robot r moves, so no state after a step has any penetration.
+"""
+
+import warp as wp
+
+PUSH_PASSES = 3
+# Overlap [m] still counted as touching, not penetrating, to absorb float rounding.
+OVERLAP_TOLERANCE = wp.constant(1.0e-4)
+
+
+@wp.func
+def push_out(p: wp.vec2, radius: float, center: wp.vec2, other_radius: float) -> wp.vec2:
+    """p moved along the centre line until the two discs just touch (p unchanged if apart)."""
+    d = p - center
+    gap = radius + other_radius
+    dist_sq = wp.length_sq(d)
+    if dist_sq >= gap * gap:
+        return p
+    dist = wp.sqrt(dist_sq)
+    if dist > 1.0e-9:
+        return center + d * (gap / dist)
+    return center + wp.vec2(gap, 0.0)
+
+
+@wp.func
+def clamp_to_walls(p: wp.vec2, radius: float, bounds: wp.vec4) -> wp.vec2:
+    return wp.vec2(
+        wp.clamp(p[0], bounds[0] + radius, bounds[2] - radius),
+        wp.clamp(p[1], bounds[1] + radius, bounds[3] - radius),
+    )
+
+
+@wp.func
+def disc_overlaps(p: wp.vec2, radius: float, center: wp.vec2, other_radius: float) -> int:
+    gap = radius + other_radius - OVERLAP_TOLERANCE
+    if wp.length_sq(p - center) < gap * gap:
+        return 1
+    return 0
+
+
+@wp.kernel
+def resolve_collisions(
+    bounds: wp.vec4,
+    robot_move: wp.array2d(dtype=wp.vec2),
+    robot_radius: wp.array2d(dtype=float),
+    obstacle_pos: wp.array2d(dtype=wp.vec2),
+    obstacle_radius: wp.array2d(dtype=float),
+    task_pos: wp.array2d(dtype=wp.vec2),
+    task_radius: wp.array2d(dtype=float),
+    robot_pos: wp.array2d(dtype=wp.vec2),
+    robot_forward: wp.array2d(dtype=float),
+):
+    """Moves every robot of arena a by its requested move [m], as far as it is free.
+
+    robot_pos [A, R] is updated in place; robot_forward [A, R] is the achieved forward
+    displacement as a fraction of the requested one (0 when turning, held or blocked).
+    """
+    a = wp.tid()
+    robot_n = robot_pos.shape[1]
+    obstacle_n = obstacle_pos.shape[1]
+    task_n = task_pos.shape[1]
+    for r in range(robot_n):
+        move = robot_move[a, r]
+        move_sq = wp.length_sq(move)
+        if move_sq == 0.0:
+            robot_forward[a, r] = 0.0
+            continue
+        radius = robot_radius[a, r]
+        start = robot_pos[a, r]
+        p = start + move
+        # Only discs within reach of the move can matter.
+        reach = wp.sqrt(move_sq) + radius
+        for _pass in range(PUSH_PASSES):
+            p = clamp_to_walls(p, radius, bounds)
+            for i in range(obstacle_n):
+                p = push_out(p, radius, obstacle_pos[a, i], obstacle_radius[a, i])
+            for i in range(task_n):
+                c = task_pos[a, i]
+                lim = reach + task_radius[a, i]
+                if wp.length_sq(c - start) < lim * lim:
+                    p = push_out(p, radius, c, task_radius[a, i])
+            for j in range(robot_n):
+                if j != r:
+                    p = push_out(p, radius, robot_pos[a, j], robot_radius[a, j])
+        blocked = int(0)
+        if p[0] < bounds[0] + radius - OVERLAP_TOLERANCE or p[0] > bounds[2] - radius + OVERLAP_TOLERANCE:
+            blocked = 1
+        if p[1] < bounds[1] + radius - OVERLAP_TOLERANCE or p[1] > bounds[3] - radius + OVERLAP_TOLERANCE:
+            blocked = 1
+        for i in range(obstacle_n):
+            blocked = blocked | disc_overlaps(p, radius, obstacle_pos[a, i], obstacle_radius[a, i])
+        for i in range(task_n):
+            blocked = blocked | disc_overlaps(p, radius, task_pos[a, i], task_radius[a, i])
+        for j in range(robot_n):
+            if j != r:
+                blocked = blocked | disc_overlaps(p, radius, robot_pos[a, j], robot_radius[a, j])
+        if blocked == 1:
+            p = start
+        robot_pos[a, r] = p
+        robot_forward[a, r] = wp.dot(p - start, move) / move_sq

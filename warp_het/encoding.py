@@ -1,0 +1,37 @@
+"""Type encodings (Eq. 2-4): e = [0, t, 0, 0, 0] with t the N-wide type component.
+
+`ste`: t = +1 at the robot's type, -1 elsewhere; `ohe`: one-hot; `none`: zeros. All three
+have the same width 1 + N + 3, so runs with different encodings compare fairly.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from .config import ENCODINGS
+
+
+def type_component(kind: str, type_index: int, type_count: int) -> np.ndarray:
+    """The N-wide component t of one robot type."""
+    if kind not in ENCODINGS:
+        raise ValueError(f"encoding must be one of {ENCODINGS}, got {kind!r}")
+    if not 0 <= type_index < type_count:
+        raise ValueError(f"type_index must be in [0, {type_count}), got {type_index}")
+    if kind == "none":
+        return np.zeros(type_count, np.float32)
+    if kind == "ohe":
+        t = np.zeros(type_count, np.float32)
+    else:
+        t = -np.ones(type_count, np.float32)
+    t[type_index] = 1.0
+    return t
+
+
+def encode(kind: str, type_index: int, type_count: int) -> np.ndarray:
+    """The full 1 + N + 3 vector of Eq. 2."""
+    return np.concatenate([[0.0], type_component(kind, type_index, type_count), [0.0, 0.0, 0.0]]).astype(np.float32)
+
+
+def encoding_table(kind: str, type_count: int) -> np.ndarray:
+    """float32 [N, 1 + N + 3]: row i is the encoding of type i."""
+    return np.stack([encode(kind, i, type_count) for i in range(type_count)])
