@@ -58,7 +58,8 @@ def test_orthogonal_init_gains_and_zero_bias():
 
 def test_initial_policy_is_near_uniform():
     policy = make_policy()
-    logits, _ = policy(torch.randn(64, OBS_DIM))
+    with torch.no_grad():
+        logits, _ = policy(torch.randn(64, OBS_DIM))
     probs = logits.softmax(-1)
     assert float((probs - 1 / 3).abs().max()) < 0.02
 
@@ -83,7 +84,7 @@ def test_evaluate_matches_torch_categorical():
     torch.testing.assert_close(logprob, dist.log_prob(actions))
     torch.testing.assert_close(entropy, dist.entropy())
     torch.testing.assert_close(value, expected_value)
-    assert float(entropy.min()) < 0.9 * math.log(3)  # really non-uniform
+    assert entropy.min().item() < 0.9 * math.log(3)  # really non-uniform
     assert logprob.requires_grad
 
 
