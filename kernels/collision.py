@@ -8,6 +8,8 @@ is at a valid spot when robot r moves, so no state after a step has any penetrat
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False, "optimization_level": 3})
+
 PUSH_PASSES = 3
 # Overlap [m] still counted as touching, not penetrating, to absorb float rounding.
 OVERLAP_TOLERANCE = wp.constant(1.0e-4)

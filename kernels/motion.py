@@ -7,6 +7,8 @@ here is only a request: the collision kernel decides where the robot ends up.
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False, "optimization_level": 3})
+
 ACTION_FORWARD = wp.constant(0)
 ACTION_LEFT = wp.constant(1)
 ACTION_RIGHT = wp.constant(2)

@@ -12,6 +12,8 @@ A ray that starts inside an inflated disc reports a hit at distance 0.
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False, "optimization_level": 3})
+
 from .motion import wrap_angle
 
 TAG_WALL = wp.constant(0)

@@ -7,6 +7,8 @@ runs in that arena's thread, so the stream is consumed in a fixed order.
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False, "optimization_level": 3})
+
 # Attempts per item before giving up; the config caps the fill fraction so that a failure is
 # astronomically unlikely, and a failure is counted (never silently overlapping).
 SPAWN_ATTEMPTS = 2000

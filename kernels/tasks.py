@@ -7,6 +7,8 @@ Section III.C; every metric counter is accumulated here, in the arena's own thre
 
 import warp as wp
 
+wp.set_module_options({"enable_backward": False, "optimization_level": 3})
+
 from .spawn import find_free_spot
 
 MODE_HET = wp.constant(0)
