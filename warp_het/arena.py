@@ -107,7 +107,7 @@ class ArenaBatch:
         else:
             fov = math.radians(c.ray_fov_deg)
             self.ray_first, self.ray_spacing = -fov / 2.0, fov / (K - 1)
-        self.full_circle = int(full)
+        self._cast_rays = rays.cast_rays_kernel(K)
         self.ray_angles = (self.ray_first + self.ray_spacing * np.arange(K)).astype(np.float64)
         self.ray_cos = const(np.cos(self.ray_angles).astype(np.float32), float)
         self.ray_sin = const(np.sin(self.ray_angles).astype(np.float32), float)
@@ -183,9 +183,8 @@ class ArenaBatch:
         c, dim2 = self.config, (self.arena_count, self.robot_count)
         wp.launch(motion.write_self_obs, dim=dim2, device=self.device, inputs=[
             self.robot_type, self.robot_heading, self.robot_forward, self.robot_turn, self.encoding, self.obs])
-        wp.launch(rays.cast_rays, dim=dim2, device=self.device, inputs=[
-            self._bounds, self.ray_cos, self.ray_sin, self.ray_first, self.ray_spacing, self.full_circle,
-            c.ray_length, c.ray_cast_radius, self.robot_pos, self.robot_heading, self.robot_radius,
+        wp.launch(self._cast_rays, dim=dim2, device=self.device, inputs=[
+            self._bounds, self.ray_cos, self.ray_sin, c.ray_length, c.ray_cast_radius, self.robot_pos, self.robot_heading, self.robot_radius,
             self.robot_engaged, self.obstacle_pos, self.obstacle_radius, self.task_pos, self.task_radius,
             self.task_label, c.encoding_width + c.motion_width, c.tag_count, self.ray_dist, self.ray_tag,
             self.obs])
