@@ -10,10 +10,12 @@ spot). The kernel is brute force over the rays of every disc in range — no ang
 because that is what compiles to straight-line code: the ray count K is a compile-time
 constant (one kernel per K, built by `cast_rays_kernel(K)` and cached), the ray directions,
 best distances and tags live in fixed-length local vectors (registers/stack, not global
-memory), and each ray test is a few multiply-adds and a select. Measured on the 3-type
-default (16 rays, 12 robots, 60 tasks, 8 obstacles): about 3x faster than the previous
-version, which culled rays by the disc's angular span with atan2/asin and updated the hits in
-global arrays. Discs further than ray_length + q + c are still skipped with one distance test.
+memory), and each ray test is a few multiply-adds and a rarely taken branch. Measured on
+the 3-type default (16 rays, 12 robots, 60 tasks, 8 obstacles, 1024 arenas, other core busy):
+28.6 ms per launch against 39.1 ms for the previous version, which culled rays by the disc's
+angular span with atan2/asin and updated the hits in global arrays (identical outputs). A
+fully branchless select (sqrt for every ray) was slower: 51.6 ms. Discs further than
+ray_length + q + c are still skipped with one distance test.
 """
 
 import warp as wp
