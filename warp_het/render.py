@@ -245,6 +245,7 @@ def render_arena(
 
     edge = max(1, size // 400)
     ring = max(2, size // 120)
+    tick = max(2, size // 240)
     for r in range(R):
         cx, cy = px(*robot_pos[r])
         rad = max(robot_radius[r] * scale, 3.0)
@@ -254,8 +255,9 @@ def render_arena(
         t = int(robot_type[r])
         disc(cx, cy, rad, colors[t], ROBOT_EDGE, edge)
         c, s = math.cos(robot_heading[r]), -math.sin(robot_heading[r])
-        draw.line([cx + c * rad * 0.4, cy + s * rad * 0.4, cx + c * rad * 1.45, cy + s * rad * 1.45],
-                  fill=HEADING, width=max(2, size // 240))
+        start = max(0.4 * rad, tick + 1.0)  # keep the centre pixel in the type colour
+        end = max(1.45 * rad, start + 2.0)
+        draw.line([cx + c * start, cy + s * start, cx + c * end, cy + s * end], fill=HEADING, width=tick)
 
     font = _font(max(8, band - 4))
     if title:
@@ -279,9 +281,14 @@ def _tag_color(tag: int, colors) -> tuple[int, int, int]:
 def _draw_legend(draw, font, labels, colors, size, band) -> None:
     y = size - band + 1
     box = band - 5
+
+    def width(items):
+        return sum(box + 3 + int(draw.textlength(text, font=font)) + 8 for text, _ in items)
+
+    items = [(f"robot/task {name}", color) for name, color in zip(labels, colors)] + [("engaged", ENGAGED_RING)]
+    if width(items) > size - 4:  # many types: names only
+        items = [(name, color) for name, color in zip(labels, colors)] + [("engaged", ENGAGED_RING)]
     x = 4
-    items = [(f"robot/task {name}", color) for name, color in zip(labels, colors)]
-    items.append(("engaged", ENGAGED_RING))
     for text, color in items:
         if x + box + 4 >= size:
             break
