@@ -24,7 +24,9 @@ its bound is wider, and the envs clip it to the bound as a guard so observations
 in the space (values inside the bound are never changed).
 
 Both envs copy observations, rewards and flags out of the batch (the batch reuses its buffers),
-unless `HetArenaVectorEnv(copy=False)`.
+unless `HetArenaVectorEnv(copy=False)`. `render()` draws the batch's current state: right after
+the last step of an episode that is already the auto-reset start of the next one (ArenaBatch
+keeps only the final observation, not the final state).
 """
 
 from __future__ import annotations
