@@ -7,6 +7,7 @@ for such a field is broadcast to all types). Nothing here assumes N <= 3 types.
 from __future__ import annotations
 
 import math
+import numbers
 from dataclasses import dataclass, fields, replace
 
 MODES = ("het", "seq", "col")
@@ -98,40 +99,52 @@ class ArenaConfig:
         for name in ("robot_radius", "robot_speed", "robot_turn_rate"):
             _set(self, name, _per_type(name, getattr(self, name), n))
         col = self.col_reward if self.col_reward is not None else tuple(2.0 * (i + 1) for i in range(n))
-        if not _is_seq(col) or len(col) != n:
-            raise ValueError(f"col_reward must have one entry per robot type ({n}), got {self.col_reward!r}")
+        if not _is_seq(col) or len(col) != n or not all(_is_number(v) and math.isfinite(v) for v in col):
+            raise ValueError(
+                f"col_reward must be None or one finite number per robot type ({n}), got {self.col_reward!r}"
+            )
         _set(self, "col_reward", tuple(float(v) for v in col))
         for name in ("arena_size", "task_radius", "dt", "ray_length"):
             _positive(name, getattr(self, name))
+            _set(self, name, float(getattr(self, name)))
         for name in ("ray_cast_radius", "contact_tolerance", "spawn_margin"):
             _non_negative(name, getattr(self, name))
+            _set(self, name, float(getattr(self, name)))
         for name in ("episode_length", "ray_count"):
             value = getattr(self, name)
-            if not isinstance(value, int) or isinstance(value, bool) or value < 1:
+            if not _is_int(value) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
-        if not isinstance(self.obstacle_count, int) or self.obstacle_count < 0:
+            _set(self, name, int(value))
+        if not _is_int(self.obstacle_count) or self.obstacle_count < 0:
             raise ValueError(f"obstacle_count must be a non-negative int, got {self.obstacle_count!r}")
+        _set(self, "obstacle_count", int(self.obstacle_count))
         lo, hi = _pair("obstacle_radius_range", self.obstacle_radius_range)
-        if not 0.0 < lo <= hi:
-            raise ValueError(f"obstacle_radius_range must satisfy 0 < low <= high, got {(lo, hi)!r}")
+        if not 0.0 < lo <= hi < math.inf:
+            raise ValueError(f"obstacle_radius_range must satisfy 0 < low <= high (finite), got {(lo, hi)!r}")
         _set(self, "obstacle_radius_range", (lo, hi))
-        if not 0.0 < self.ray_fov_deg <= 360.0:
-            raise ValueError(f"ray_fov_deg must be in (0, 360], got {self.ray_fov_deg!r}")
+        if not _is_number(self.ray_fov_deg) or not 0.0 < self.ray_fov_deg <= 360.0:
+            raise ValueError(f"ray_fov_deg must be a number in (0, 360], got {self.ray_fov_deg!r}")
+        _set(self, "ray_fov_deg", float(self.ray_fov_deg))
         if self.ray_cast_radius >= min(self.robot_radius):
             raise ValueError(
                 f"ray_cast_radius must be smaller than every robot_radius {self.robot_radius}, "
                 f"got {self.ray_cast_radius!r}"
             )
         for name in ("reward_right", "reward_wrong", "col_reward_wrong"):
-            if not math.isfinite(getattr(self, name)):
-                raise ValueError(f"{name} must be finite, got {getattr(self, name)!r}")
+            value = getattr(self, name)
+            if not _is_number(value) or not math.isfinite(value):
+                raise ValueError(f"{name} must be a finite number, got {value!r}")
+            _set(self, name, float(value))
         self._check_fit()
 
     def _check_fit(self) -> None:
         m = self.spawn_margin
         biggest = max(self.obstacle_radius_range[1], self.task_radius, max(self.robot_radius))
         if 2.0 * (biggest + m) >= self.arena_size:
-            raise ValueError(f"arena_size {self.arena_size} is too small for things of radius {biggest}")
+            raise ValueError(
+                f"arena_size {self.arena_size} is too small for things of radius {biggest}: it must exceed "
+                f"2 * (radius + spawn_margin) = {2.0 * (biggest + m):g}"
+            )
         area = self.obstacle_count * math.pi * (self.obstacle_radius_range[1] + m) ** 2
         area += self.task_count * math.pi * (self.task_radius + m) ** 2
         area += sum(c * math.pi * (r + m) ** 2 for c, r in zip(self.robots_per_type, self.robot_radius))
@@ -223,10 +236,19 @@ def _is_seq(value) -> bool:
     return isinstance(value, (tuple, list))
 
 
+def _is_number(value) -> bool:
+    """A real number (numpy scalars included), but not a bool and not a string."""
+    return isinstance(value, numbers.Real) and not isinstance(value, bool)
+
+
+def _is_int(value) -> bool:
+    return isinstance(value, numbers.Integral) and not isinstance(value, bool)
+
+
 def _int_tuple(name, values, minimum):
     out = []
     for v in values:
-        if isinstance(v, bool) or not isinstance(v, int) or v < minimum:
+        if not _is_int(v) or v < minimum:
             kind = "positive" if minimum > 0 else "non-negative"
             raise ValueError(f"{name} must hold {kind} ints, got {tuple(values)!r}")
         out.append(int(v))
@@ -237,26 +259,25 @@ def _per_type(name, value, n):
     values = tuple(value) if _is_seq(value) else (value,) * n
     if len(values) != n:
         raise ValueError(f"{name} must be a number or one entry per robot type ({n}), got {value!r}")
-    try:
-        values = tuple(float(v) for v in values)
-    except (TypeError, ValueError):
-        raise ValueError(f"{name} must hold numbers, got {value!r}") from None
+    if not all(_is_number(v) for v in values):
+        raise ValueError(f"{name} must hold numbers, got {value!r}")
+    values = tuple(float(v) for v in values)
     if not all(math.isfinite(v) and v > 0 for v in values):
         raise ValueError(f"{name} must be positive, got {value!r}")
     return values
 
 
 def _pair(name, value):
-    if not _is_seq(value) or len(value) != 2:
-        raise ValueError(f"{name} must be a (low, high) pair, got {value!r}")
+    if not _is_seq(value) or len(value) != 2 or not all(_is_number(v) for v in value):
+        raise ValueError(f"{name} must be a (low, high) pair of numbers, got {value!r}")
     return float(value[0]), float(value[1])
 
 
 def _positive(name, value):
-    if not isinstance(value, (int, float)) or not math.isfinite(value) or value <= 0:
+    if not _is_number(value) or not math.isfinite(value) or value <= 0:
         raise ValueError(f"{name} must be a positive number, got {value!r}")
 
 
 def _non_negative(name, value):
-    if not isinstance(value, (int, float)) or not math.isfinite(value) or value < 0:
+    if not _is_number(value) or not math.isfinite(value) or value < 0:
         raise ValueError(f"{name} must be a non-negative number, got {value!r}")
