@@ -60,7 +60,8 @@ def resolve_collisions(
     """Moves every robot of arena a by its requested move [m], as far as it is free.
 
     robot_pos [A, R] is updated in place; robot_forward [A, R] is the achieved forward
-    displacement as a fraction of the requested one (0 when turning, held or blocked).
+    displacement as a fraction of the requested one, clamped to [0, 1] (0 when turning, held
+    or blocked).
     """
     a = wp.tid()
     robot_n = robot_pos.shape[1]
@@ -104,4 +105,6 @@ def resolve_collisions(
         if blocked == 1:
             p = start
         robot_pos[a, r] = p
-        robot_forward[a, r] = wp.dot(p - start, move) / move_sq
+        # Push-outs can add a little forward travel (sliding past a disc) or take a hair back
+        # (starting in contact): the feature is the achieved fraction, kept in [0, 1].
+        robot_forward[a, r] = wp.clamp(wp.dot(p - start, move) / move_sq, 0.0, 1.0)

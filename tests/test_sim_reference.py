@@ -252,7 +252,7 @@ def collision_ref(bounds, pos, radius, move, obstacle_pos, obstacle_radius, task
         if blocked:
             px, py = sx, sy
         pos[r] = (px, py)
-        fwd[r] = ((px - sx) * mx + (py - sy) * my) / msq
+        fwd[r] = min(max(((px - sx) * mx + (py - sy) * my) / msq, 0.0), 1.0)
     return pos, fwd
 
 
