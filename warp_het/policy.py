@@ -56,6 +56,51 @@ def _orthogonal(layer: nn.Linear, gain: float) -> nn.Linear:
     return layer
 
 
+class _FusedMLP(torch.autograd.Function):
+    """trunk (Linear + activation per hidden layer) then both heads as one matmul.
+
+    The same function as `nn.Sequential` + two `nn.Linear`, with a hand-written backward: on
+    CPU this is much faster than autograd's per-op graph (fewer passes over the [B, hidden]
+    activations, no gradient for the observations).
+    """
+
+    @staticmethod
+    def forward(ctx, obs, activation, head_weight, head_bias, *params):
+        inputs, x = [], obs
+        for i in range(0, len(params), 2):
+            inputs.append(x)
+            x = torch.addmm(params[i + 1], x, params[i].t())
+            x = x.relu_() if activation == "relu" else x.tanh_()
+        ctx.activation = activation
+        ctx.save_for_backward(head_weight, x, *inputs, *params[0::2])
+        return torch.addmm(head_bias, x, head_weight.t())
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        head_weight, hidden, *rest = ctx.saved_tensors
+        layers = len(rest) // 2
+        inputs, weights = rest[:layers], rest[layers:]
+        grad_out = grad_out.contiguous()
+        grad_head_weight = grad_out.t().mm(hidden)
+        grad_head_bias = grad_out.sum(0)
+        grad_x = grad_out.mm(head_weight)
+        grads = [None] * (2 * layers)
+        grad_obs = None
+        for i in reversed(range(layers)):
+            out = hidden if i == layers - 1 else inputs[i + 1]
+            if ctx.activation == "relu":
+                grad_z = torch.ops.aten.threshold_backward(grad_x, out, 0.0)
+            else:
+                grad_z = grad_x * (1.0 - out * out)
+            grads[2 * i] = grad_z.t().mm(inputs[i])
+            grads[2 * i + 1] = grad_z.sum(0)
+            if i > 0 or ctx.needs_input_grad[0]:
+                grad_x = grad_z.mm(weights[i])
+                if i == 0:
+                    grad_obs = grad_x
+        return (grad_obs, None, grad_head_weight, grad_head_bias, *grads)
+
+
 class SharedPolicy(nn.Module):
     """Actor-critic with a shared trunk, a categorical policy head and a value head.
 
@@ -90,8 +135,12 @@ class SharedPolicy(nn.Module):
             raise ValueError(
                 f"obs must have shape [B, {self.obs_dim}], got {list(obs.shape)}"
             )
-        hidden = self.trunk(obs)
-        return self.policy_head(hidden), self.value_head(hidden).squeeze(-1)
+        params = [p for layer in self.trunk if isinstance(layer, nn.Linear) for p in (layer.weight, layer.bias)]
+        head_weight = torch.cat([self.policy_head.weight, self.value_head.weight])
+        head_bias = torch.cat([self.policy_head.bias, self.value_head.bias])
+        out = _FusedMLP.apply(obs, self.config.activation, head_weight, head_bias, *params)
+        count = self.config.action_count
+        return out[:, :count], out[:, count]
 
     @torch.no_grad()
     def act(

@@ -190,6 +190,10 @@ def explained_variance(predicted: torch.Tensor, target: torch.Tensor) -> float:
     return float(1.0 - (target - predicted).var(unbiased=False) / target_var)
 
 
+# Rows per forward/backward pass inside a minibatch: [rows, hidden] activations then fit in a
+# core's L2 cache, which makes large minibatches several times faster on CPU.
+_CHUNK_ROWS = 4096
+
 _BATCH_FLOAT_KEYS = ("obs", "logprobs", "values", "advantages", "returns")
 _BATCH_KEYS = ("obs", "actions", "logprobs", "values", "advantages", "returns")
 
@@ -295,23 +299,40 @@ class Learner:
             for index in range(s.minibatch_count):
                 where = f"at epoch {epoch + 1}, minibatch {index + 1}; parameters left unchanged"
                 idx = order[index * minibatch_size:(index + 1) * minibatch_size]
-                old_logprob = batch["logprobs"][idx]
-                advantages = batch["advantages"][idx]
+                advantages = batch["advantages"].index_select(0, idx)
                 if s.normalize_advantages:
                     advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
 
-                logprob, entropy, value = self.policy.evaluate(batch["obs"][idx], batch["actions"][idx])
-                pg_loss = clipped_policy_loss(logprob, old_logprob, advantages, s.clip)
-                v_loss = value_loss(value, batch["values"][idx], batch["returns"][idx], s.clip, s.clip_value_loss)
-                entropy_mean = entropy.mean()
-                loss = pg_loss - s.entropy_coef * entropy_mean + s.value_coef * v_loss
-                for name, term in (("loss", loss), ("policy_loss", pg_loss),
-                                   ("value_loss", v_loss), ("entropy", entropy_mean)):
-                    if not bool(torch.isfinite(term)):
-                        raise FloatingPointError(f"non-finite {name} ({term.item()}) {where}")
-
+                # The minibatch loss (a mean) is accumulated over chunks of rows, so activations
+                # stay in cache: same gradient, up to float summation order, much faster on CPU.
                 self.optimizer.zero_grad(set_to_none=True)
-                loss.backward()
+                parts = dict.fromkeys(("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction"), 0.0)
+                for lo in range(0, minibatch_size, _CHUNK_ROWS):
+                    hi = min(lo + _CHUNK_ROWS, minibatch_size)
+                    weight = (hi - lo) / minibatch_size
+                    rows = idx[lo:hi]
+                    old_logprob = batch["logprobs"].index_select(0, rows)  # much faster than [rows]
+                    logprob, entropy, value = self.policy.evaluate(batch["obs"].index_select(0, rows),
+                                                                   batch["actions"].index_select(0, rows))
+                    pg_loss = clipped_policy_loss(logprob, old_logprob, advantages[lo:hi], s.clip)
+                    v_loss = value_loss(value, batch["values"].index_select(0, rows),
+                                        batch["returns"].index_select(0, rows), s.clip, s.clip_value_loss)
+                    entropy_mean = entropy.mean()
+                    loss = pg_loss - s.entropy_coef * entropy_mean + s.value_coef * v_loss
+                    for name, term in (("loss", loss), ("policy_loss", pg_loss),
+                                       ("value_loss", v_loss), ("entropy", entropy_mean)):
+                        if not bool(torch.isfinite(term)):
+                            raise FloatingPointError(f"non-finite {name} ({term.item()}) {where}")
+                    (loss * weight).backward()
+                    with torch.no_grad():
+                        log_ratio = logprob - old_logprob
+                        ratio = log_ratio.exp()
+                        parts["approx_kl"] += weight * float(((ratio - 1.0) - log_ratio).mean())
+                        parts["clip_fraction"] += weight * float(((ratio - 1.0).abs() > s.clip).float().mean())
+                    parts["policy_loss"] += weight * pg_loss.item()
+                    parts["value_loss"] += weight * v_loss.item()
+                    parts["entropy"] += weight * entropy_mean.item()
+
                 for name, param in self.policy.named_parameters():
                     if param.grad is not None and not bool(torch.isfinite(param.grad).all()):
                         raise FloatingPointError(f"non-finite gradient in {name} {where}")
@@ -321,14 +342,8 @@ class Learner:
                     if not bool(torch.isfinite(param).all()):
                         raise FloatingPointError(f"non-finite parameter {name} after the optimizer step {where}")
 
-                with torch.no_grad():
-                    log_ratio = logprob - old_logprob
-                    ratio = log_ratio.exp()
-                    totals["approx_kl"] += float(((ratio - 1.0) - log_ratio).mean())
-                    totals["clip_fraction"] += float(((ratio - 1.0).abs() > s.clip).float().mean())
-                totals["policy_loss"] += pg_loss.item()
-                totals["value_loss"] += v_loss.item()
-                totals["entropy"] += entropy_mean.item()
+                for key, value in parts.items():
+                    totals[key] += value
                 totals["grad_norm"] += grad_norm.item()
                 steps += 1
         self.optimizer.zero_grad(set_to_none=True)
