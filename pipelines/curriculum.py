@@ -1,0 +1,116 @@
+"""`python -m pipelines.curriculum`: the paper's curriculum (het -> seq / col), tracked in MLflow.
+
+Thin command line over `warp_het.pipeline`; run with --help for every option and its default.
+"""
+
+from __future__ import annotations
+
+import argparse
+import re
+import sys
+
+from warp_het import stages as stage_lib
+from warp_het.pipeline import BACKENDS, CurriculumPipeline, NothingToResume, PipelineSettings
+from warp_het.tracking import DEFAULT_EXPERIMENT, DEFAULT_TRACKING_URI
+
+_SUFFIX = {"": 1, "k": 1_000, "K": 1_000, "m": 1_000_000, "M": 1_000_000}
+
+
+def parse_count(text: str) -> int:
+    """'20M' -> 20_000_000, '300k' -> 300_000, '1500' -> 1500."""
+    match = re.fullmatch(r"\s*(\d+(?:\.\d+)?)\s*([kKmM]?)\s*", text)
+    if not match:
+        raise ValueError(f"expected a step count like 20M, 300k or 150000, got {text!r}")
+    return int(round(float(match.group(1)) * _SUFFIX[match.group(2)]))
+
+
+def parse_steps(items: list[str]) -> tuple[tuple[str, int], ...]:
+    out = {}
+    for item in items:
+        if "=" not in item:
+            raise ValueError(f"--steps expects STAGE=N (STAGE in {','.join(stage_lib.STAGES)}), got {item!r}")
+        stage, count = item.split("=", 1)
+        if stage not in stage_lib.STAGES:
+            raise ValueError(f"--steps: unknown stage {stage!r}; allowed: {', '.join(stage_lib.STAGES)}")
+        out[stage] = parse_count(count)
+    return tuple(out.items())
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(
+        prog="python -m pipelines.curriculum",
+        description="Train one shared policy through the paper's curriculum: het from scratch, then seq and col "
+                    "fine-tuned from it (Algorithm 2). Each stage ends with a 1000-step evaluation on fresh arenas "
+                    "(Table VI rows). Everything is tracked in MLflow: view it with "
+                    f"`mlflow ui --backend-store-uri {DEFAULT_TRACKING_URI}`.",
+        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    p.add_argument("--stages", default="het,seq,col",
+                   help="comma-separated stages, any of het,seq,col in that order")
+    p.add_argument("--types", type=int, default=3, help="robot types N (Table I presets for 1-3; 4 robots and 20 tasks per type beyond)")
+    p.add_argument("--encoding", default="ste", choices=("ste", "ohe", "none"), help="type encoding in the observation (Eq. 2-4)")
+    p.add_argument("--seed", type=int, default=0, help="random seed (arena streams, policy init, sampling)")
+    p.add_argument("--steps", action="append", default=[], metavar="STAGE=N",
+                   help="agent-step budget of a stage, e.g. --steps het=20M --steps col=5M (repeatable); "
+                        "default: the paper's, 2-type het 10M, 3-type het 20M, then 10M each for seq and col")
+    p.add_argument("--init-from", default="het", choices=stage_lib.INIT_MODES,
+                   help="het: seq and col both start from the trained het policy (the paper); chain: het->seq->col; "
+                        "scratch: every stage from scratch")
+    p.add_argument("--runners", type=int, default=2, help="EnvRunners sampling in parallel")
+    p.add_argument("--backend", default="process", choices=BACKENDS, help="where EnvRunners run")
+    p.add_argument("--arenas", type=int, default=None, help="training arenas over all runners (default: the algorithm's)")
+    p.add_argument("--eval-arenas", type=int, default=64, help="fresh arenas for each stage's 1000-step evaluation")
+    p.add_argument("--preset", default="paper", choices=("paper", "smoke"),
+                   help="smoke: a run of a minute or two (small budgets and arenas) to check the set-up")
+    p.add_argument("--resume", action="store_true",
+                   help="continue the latest unfinished pipeline with the same settings: finished stages are reused, "
+                        "an interrupted stage continues from its last checkpoint")
+    p.add_argument("--tracking-uri", default=None,
+                   help=f"MLflow tracking URI (default: $MLFLOW_TRACKING_URI or {DEFAULT_TRACKING_URI})")
+    p.add_argument("--experiment", default=DEFAULT_EXPERIMENT, help="MLflow experiment name")
+    p.add_argument("--checkpoint-dir", default="mlruns/checkpoints", help="where stage checkpoints are kept")
+    p.add_argument("--checkpoint-every", type=float, default=120.0, metavar="SECONDS",
+                   help="save a checkpoint during a stage at most this often")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    return p
+
+
+def settings_from_args(args: argparse.Namespace) -> PipelineSettings:
+    stages = stage_lib.parse_stages(args.stages)
+    kwargs = dict(stages=stages, types=args.types, encoding=args.encoding, seed=args.seed, init_from=args.init_from,
+                  runners=args.runners, backend=args.backend, eval_arenas=args.eval_arenas,
+                  experiment=args.experiment, checkpoint_dir=args.checkpoint_dir,
+                  checkpoint_every_s=args.checkpoint_every)
+    steps = parse_steps(args.steps)
+    if args.preset == "smoke":
+        settings = PipelineSettings.smoke(**kwargs)
+        if steps:
+            settings = PipelineSettings(**{**settings.__dict__, "steps": tuple({**dict(settings.steps), **dict(steps)}.items())})
+        if args.arenas is not None:
+            settings = PipelineSettings(**{**settings.__dict__, "arenas": args.arenas})
+        return settings
+    return PipelineSettings(steps=steps, arenas=args.arenas, **kwargs)
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    try:
+        settings = settings_from_args(args)
+    except ValueError as error:
+        parser.error(str(error))  # exit code 2
+    try:
+        pipeline = CurriculumPipeline(settings, tracking_uri=args.tracking_uri, resume=args.resume,
+                                      progress=not args.no_progress, argv=argv)
+        pipeline.run()
+    except NothingToResume as error:
+        parser.error(str(error))
+    except KeyboardInterrupt:
+        return 130
+    print(f"\ndone. MLflow: mlflow ui --backend-store-uri {pipeline.uri}  (experiment {settings.experiment!r}, "
+          f"run {pipeline.parent_id})")
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

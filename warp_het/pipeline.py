@@ -1,0 +1,391 @@
+"""The curriculum pipeline (paper Algorithm 2): train het, fine-tune seq and col, track in MLflow.
+
+One MLflow parent run per pipeline and a nested run per stage. A stage run holds the full
+config as params, the tags `stage`, `encoding`, `types`, `seed`, `init_from` (the source
+stage's run id), metrics per iteration (sent by a background thread), and artifacts: the final
+checkpoint, the evaluation table (JSON and markdown), the training curves (PNG) and a GIF of
+the evaluated policy in one arena.
+
+Faults: Ctrl-C saves a checkpoint, marks the runs KILLED and prints the resume command; an
+exception marks them FAILED; runs left RUNNING by a killed process are closed at the next
+start; `resume=True` reopens the latest unfinished pipeline with the same settings, reuses its
+finished stages and continues an interrupted stage from its last checkpoint.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import os
+import shlex
+import sys
+import tempfile
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from . import stages as stage_lib
+from . import tracking
+
+PRESETS = ("paper", "smoke")
+BACKENDS = ("inline", "process", "ray")
+
+
+@dataclass(frozen=True)
+class PipelineSettings:
+    """Everything a curriculum run depends on (its params in MLflow)."""
+
+    stages: tuple[str, ...] = stage_lib.STAGES
+    types: int = 3
+    encoding: str = "ste"
+    seed: int = 0
+    steps: tuple[tuple[str, int], ...] = ()
+    """Per-stage budgets in agent-steps; stages not named get the paper's."""
+    init_from: str = "het"
+    runners: int = 2
+    backend: str = "process"
+    arenas: int | None = None
+    """Training arenas over all runners; None: the algorithm's default."""
+    eval_arenas: int = 64
+    eval_steps: int = stage_lib.EVAL_STEPS
+    gif_frames: int = 150
+    preset: str = "paper"
+    experiment: str = tracking.DEFAULT_EXPERIMENT
+    checkpoint_dir: str = "mlruns/checkpoints"
+    checkpoint_every_s: float = 120.0
+    training: tuple[tuple[str, object], ...] = ()
+    """Extra PPO settings (name, value) passed to `PPOConfig.training`."""
+
+    def __post_init__(self) -> None:
+        if self.preset not in PRESETS:
+            raise ValueError(f"--preset must be one of {PRESETS}, got {self.preset!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"--backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.encoding not in ("none", "ohe", "ste"):
+            raise ValueError(f"--encoding must be one of ('ste', 'ohe', 'none'), got {self.encoding!r}")
+        if isinstance(self.types, bool) or not isinstance(self.types, int) or self.types < 1:
+            raise ValueError(f"--types must be an integer >= 1, got {self.types!r}")
+        if self.runners < 1:
+            raise ValueError(f"--runners must be >= 1, got {self.runners}")
+        if self.arenas is not None and self.arenas < self.runners:
+            raise ValueError(f"--arenas must be >= --runners ({self.runners}), got {self.arenas}")
+        if self.eval_arenas < 1 or self.eval_steps < 1:
+            raise ValueError("--eval-arenas and eval steps must be >= 1")
+        stage_lib.plan(self.stages, self.types, self.init_from, dict(self.steps))  # validates
+
+    @classmethod
+    def smoke(cls, **changes) -> "PipelineSettings":
+        """A run of a minute or two: small budgets and arenas, same code path."""
+        stages = changes.get("stages", stage_lib.STAGES)
+        base = dict(steps=tuple((s, 300_000 if s == "het" else 150_000) for s in stages), arenas=32,
+                    eval_arenas=8, gif_frames=60, preset="smoke", checkpoint_every_s=30.0)
+        base.update(changes)
+        return cls(**base)
+
+    def plan(self) -> list[stage_lib.StageSpec]:
+        return stage_lib.plan(self.stages, self.types, self.init_from, dict(self.steps))
+
+    def to_dict(self) -> dict:
+        out = dataclasses.asdict(self)
+        out["stages"] = ",".join(self.stages)
+        out["steps"] = {s.name: s.steps for s in self.plan()}
+        out["training"] = dict(self.training)
+        return out
+
+    def key(self) -> str:
+        """Identifies 'the same pipeline' for --resume (everything that changes the result)."""
+        d = self.to_dict()
+        for name in ("checkpoint_every_s", "experiment", "checkpoint_dir"):
+            d.pop(name, None)
+        return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+class NothingToResume(ValueError):
+    pass
+
+
+def _training_kwargs(settings: PipelineSettings) -> dict:
+    return dict(settings.training)
+
+
+def build_algorithm(settings: PipelineSettings, stage: str, seed_offset: int = 0):
+    """The PPO algorithm of one stage (arena config of that stage's mode)."""
+    from .algorithm import PPOConfig
+
+    arena = stage_lib.stage_config(settings.types, stage, settings.encoding)
+    env_kwargs = {"config": arena, "seed": settings.seed + seed_offset}
+    if settings.arenas is not None:
+        env_kwargs["arena_count"] = settings.arenas
+    config = (PPOConfig()
+              .environment(**env_kwargs)
+              .env_runners(num_env_runners=settings.runners, backend=settings.backend)
+              .training(**_training_kwargs(settings)))
+    return config, config.build()
+
+
+def _atomic_write(path: Path, text: str) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(text)
+    os.replace(tmp, path)
+
+
+def plot_curves(history: list[dict], path: Path, title: str) -> None:
+    """Training curves: cumulative reward, task completion and right/wrong per 1000 steps."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    steps = np.array([h.get("agent_steps", i) for i, h in enumerate(history)], float) / 1e6
+    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
+    for ax, key, label in ((axes[0], "cum_reward_per_1000", "cumulative reward / 1000 steps"),
+                           (axes[1], "task_completion_per_1000", "task completion / 1000 steps")):
+        ax.plot(steps, [h.get(key, np.nan) for h in history])
+        ax.set_xlabel("agent-steps [M]")
+        ax.set_title(label)
+        ax.grid(alpha=0.3)
+    keys = sorted({k for h in history for k in h if k.startswith(("right_per_1000_", "wrong_per_1000_"))})
+    for key in keys:
+        axes[2].plot(steps, [h.get(key, np.nan) for h in history], label=key.replace("_per_1000_", " "),
+                     linestyle="-" if key.startswith("right") else "--")
+    axes[2].set_title("interactions / 1000 steps")
+    axes[2].set_xlabel("agent-steps [M]")
+    axes[2].grid(alpha=0.3)
+    if keys:
+        axes[2].legend(fontsize=7)
+    fig.suptitle(title)
+    fig.tight_layout()
+    tmp = path.with_name(path.stem + ".tmp.png")
+    fig.savefig(tmp, dpi=90)
+    plt.close(fig)
+    os.replace(tmp, path)
+
+
+def make_gif(frames: list[dict], config, path: Path, title: str) -> None:
+    from .render import render_arena, write_gif
+
+    pictures = [render_arena(f["state"], 0, size=400, labels=config.type_names,
+                             title=f"{title}  step {f['step']}  reward {f['reward']:.1f}") for f in frames]
+    if pictures:
+        write_gif(pictures, path, fps=12)
+
+
+class CurriculumPipeline:
+    """Runs the stages of `settings`, logging to the MLflow store at `tracking_uri`."""
+
+    def __init__(self, settings: PipelineSettings, tracking_uri: str | None = None, resume: bool = False,
+                 progress: bool = True, argv: list[str] | None = None, out=sys.stdout):
+        self.settings = settings
+        self.uri = tracking.resolve_tracking_uri(tracking_uri)
+        self.resume = resume
+        self.progress = progress
+        self.argv = argv
+        self.out = out
+        self.client = tracking.client_for(self.uri)
+        self.exp_id = tracking.experiment_id(self.client, settings.experiment, self.uri)
+        self.closed = tracking.close_stale_runs(self.client, self.exp_id)
+        self.parent_id: str | None = None
+        self.results: dict[str, dict] = {}
+
+    # Runs ------------------------------------------------------------------------------------
+    def _say(self, text: str) -> None:
+        print(text, file=self.out, flush=True)
+
+    def _find_resumable(self) -> str:
+        runs = self.client.search_runs(
+            [self.exp_id], filter_string=f"tags.`warp_het.pipeline_key` = '{self.settings.key()}'",
+            order_by=["attributes.start_time DESC"], max_results=20)
+        for run in runs:
+            if run.info.status != "FINISHED" and "mlflow.parentRunId" not in run.data.tags:
+                return run.info.run_id
+        raise NothingToResume(
+            f"--resume: no unfinished pipeline with these settings in experiment {self.settings.experiment!r} "
+            f"at {self.uri}; run without --resume to start one")
+
+    def _children(self) -> dict[str, object]:
+        runs = self.client.search_runs([self.exp_id], filter_string=f"tags.`mlflow.parentRunId` = '{self.parent_id}'",
+                                       order_by=["attributes.start_time DESC"], max_results=100)
+        out = {}
+        for run in runs:
+            out.setdefault(run.data.tags.get("stage"), run)
+        return out
+
+    def _start_parent(self) -> None:
+        s = self.settings
+        if self.resume:
+            self.parent_id = self._find_resumable()
+            self.client.update_run(self.parent_id, status="RUNNING")
+            self.client.set_tag(self.parent_id, "warp_het.pid", str(os.getpid()))
+            self._say(f"resuming pipeline run {self.parent_id}")
+            return
+        tags = {"pipeline": "curriculum", "stages": ",".join(s.stages), "encoding": s.encoding, "types": str(s.types),
+                "seed": str(s.seed), "preset": s.preset, "warp_het.pipeline_key": s.key(), **tracking.owner_tags()}
+        if self.argv is not None:
+            tags["command"] = "python -m pipelines.curriculum " + shlex.join(self.argv)
+        run = self.client.create_run(self.exp_id, tags=tags,
+                                     run_name=f"curriculum-{s.types}type-{s.encoding}-seed{s.seed}")
+        self.parent_id = run.info.run_id
+        tracking.log_params(self.client, self.parent_id, tracking.flatten("", s.to_dict()))
+
+    def _checkpoint_dir(self, stage: str) -> Path:
+        return Path(self.settings.checkpoint_dir) / self.parent_id / stage
+
+    # The pipeline -----------------------------------------------------------------------------
+    def run(self) -> dict[str, dict]:
+        """Runs every stage; returns {stage: {"run_id", "table", "checkpoint"}}."""
+        self._start_parent()
+        children = self._children() if self.resume else {}
+        logger = tracking.MetricLogger(self.client)
+        try:
+            for spec in self.settings.plan():
+                child = children.get(spec.name)
+                if child is not None and child.info.status == "FINISHED":
+                    self.results[spec.name] = json.loads(child.data.tags["warp_het.result"])
+                    self._say(f"[{spec.name}] finished earlier in run {child.info.run_id}; reused")
+                    continue
+                self._run_stage(spec, child.info.run_id if child is not None else None, logger)
+            logger.close()
+            self.client.set_terminated(self.parent_id, status="FINISHED")
+        except KeyboardInterrupt:
+            logger.close()
+            for run_id in filter(None, (self._current_child, self.parent_id)):
+                self.client.set_terminated(run_id, status="KILLED")
+            command = shlex.join(self.argv) if self.argv is not None else "..."
+            resume = "" if "--resume" in (self.argv or []) else " --resume"
+            self._say(f"\ninterrupted: checkpoint saved; runs marked KILLED. Resume with:\n"
+                      f"  python -m pipelines.curriculum {command}{resume}")
+            raise
+        except BaseException:
+            try:
+                logger.close()
+            except Exception:
+                pass
+            for run_id in filter(None, (self._current_child, self.parent_id)):
+                self.client.set_terminated(run_id, status="FAILED")
+            raise
+        return self.results
+
+    _current_child: str | None = None
+
+    def _run_stage(self, spec: stage_lib.StageSpec, run_id: str | None, logger: tracking.MetricLogger) -> str:
+        s = self.settings
+        config, algo = build_algorithm(s, spec.name, seed_offset=stage_lib.STAGES.index(spec.name))
+        arena = stage_lib.stage_config(s.types, spec.name, s.encoding)
+        ckpt_dir = self._checkpoint_dir(spec.name)
+        ckpt_dir.mkdir(parents=True, exist_ok=True)
+        ckpt = ckpt_dir / "checkpoint.pt"
+        source = self.results.get(spec.init_from) if spec.init_from else None
+        if spec.init_from and source is None:
+            raise RuntimeError(f"stage {spec.name} starts from {spec.init_from}, which has no result")
+        try:
+            resumed = False
+            if run_id is not None:
+                self._current_child = run_id
+                self.client.update_run(run_id, status="RUNNING")
+                self.client.set_tag(run_id, "warp_het.pid", str(os.getpid()))
+                if ckpt.exists():
+                    algo.restore(str(ckpt))
+                    resumed = True
+            else:
+                tags = {"stage": spec.name, "encoding": s.encoding, "types": str(s.types), "seed": str(s.seed),
+                        "init_from": source["run_id"] if source else "scratch", "init_from_stage": spec.init_from or "",
+                        "mlflow.parentRunId": self.parent_id, **tracking.owner_tags()}
+                run = self.client.create_run(self.exp_id, tags=tags, run_name=f"{spec.name}")
+                run_id = run.info.run_id
+                self._current_child = run_id
+                params = tracking.flatten("", {"pipeline": s.to_dict(), "stage": spec.to_dict(),
+                                               "algorithm": config.to_dict()})
+                tracking.log_params(self.client, run_id, params)
+            self._current_child = run_id
+            if not resumed and source is not None:
+                algo.set_weights(load_policy_weights(source["checkpoint"]))
+            history = self._train(algo, spec, run_id, logger, ckpt)
+            algo.save(str(ckpt))
+            result = self._finish_stage(algo, spec, arena, run_id, ckpt, history)
+            self.results[spec.name] = result
+            self.client.set_tag(run_id, "warp_het.result", json.dumps(result))
+            self.client.set_terminated(run_id, status="FINISHED")
+            self._current_child = None
+            return run_id
+        except KeyboardInterrupt:
+            try:
+                algo.save(str(ckpt))
+            finally:
+                algo.stop()
+            raise
+        finally:
+            algo.stop()
+
+    def _train(self, algo, spec, run_id, logger, ckpt: Path) -> list[dict]:
+        from tqdm import tqdm
+
+        history_file = ckpt.with_name("history.json")
+        history = json.loads(history_file.read_text()) if history_file.exists() and ckpt.exists() else []
+        done = int(getattr(algo, "agent_steps", 0))
+        bar = tqdm(total=spec.steps, initial=min(done, spec.steps), desc=f"{spec.name}", unit="step", unit_scale=True,
+                   disable=not self.progress, dynamic_ncols=True, file=sys.stderr)
+        last_save = time.monotonic()
+        try:
+            while done < spec.steps:
+                metrics = algo.train()
+                bar.update(min(metrics["agent_steps"], spec.steps) - min(done, spec.steps))
+                done = int(metrics["agent_steps"])
+                bar.set_postfix({"sps": f"{metrics.get('agent_steps_per_s', 0):,.0f}",
+                                 "reward": f"{metrics.get('cum_reward_per_1000', float('nan')):.1f}",
+                                 "compl": f"{metrics.get('task_completion_per_1000', float('nan')):.1f}"}, refresh=False)
+                scalar = {k: float(v) for k, v in metrics.items() if isinstance(v, (int, float, np.floating, np.integer))}
+                history.append(scalar)
+                logger.log(run_id, done, scalar)
+                if time.monotonic() - last_save >= self.settings.checkpoint_every_s:
+                    algo.save(str(ckpt))
+                    _atomic_write(history_file, json.dumps(history))
+                    last_save = time.monotonic()
+        finally:
+            bar.close()
+            if history:
+                _atomic_write(history_file, json.dumps(history))
+        return history
+
+    def _finish_stage(self, algo, spec, arena, run_id, ckpt: Path, history: list[dict]) -> dict:
+        s = self.settings
+        metrics, frames = stage_lib.evaluate_policy(algo.policy, arena, arena_count=s.eval_arenas, steps=s.eval_steps,
+                                                    seed=s.seed, record_frames=s.gif_frames)
+        table = stage_lib.evaluation_table(metrics, arena)
+        title = f"{s.types}-type {spec.name} ({s.encoding}, seed {s.seed})"
+        with tempfile.TemporaryDirectory() as tmp:
+            tmp = Path(tmp)
+            (tmp / "evaluation.json").write_text(stage_lib.table_json(table))
+            (tmp / "evaluation.md").write_text(stage_lib.table_markdown(table, f"Evaluation: {title}") + "\n")
+            if history:
+                plot_curves(history, tmp / "training_curves.png", title)
+            if frames:
+                make_gif(frames, arena, tmp / f"{spec.name}_policy.gif", title)
+            self.client.log_artifacts(run_id, str(tmp))
+        self.client.log_artifact(run_id, str(ckpt), artifact_path="checkpoint")
+        final = {f"eval_{k}": v for k, v in table["summary"].items() if isinstance(v, (int, float)) and np.isfinite(v)}
+        for row in table["rows"]:
+            if np.isfinite(row["mean"]):
+                final["eval." + row["metric"].replace(" ", "_").replace("(", "").replace(")", "")] = row["mean"]
+        from mlflow.entities import Metric
+
+        stamp = int(time.time() * 1000)
+        self.client.log_batch(run_id, metrics=[Metric(k, float(v), stamp, 0) for k, v in final.items()], synchronous=True)
+        self._say(stage_lib.table_markdown(table, f"Evaluation: {title} (MLflow run {run_id})"))
+        return {"run_id": run_id, "checkpoint": str(ckpt.resolve()), "summary": table["summary"]}
+
+
+def load_policy_weights(path: str) -> dict:
+    """The policy state dict of an `Algorithm.save` checkpoint."""
+    import torch
+
+    if not os.path.isfile(path):
+        raise FileNotFoundError(f"checkpoint not found: {path}")
+    state = torch.load(path, map_location="cpu", weights_only=True)
+    try:
+        return state["learner"]["policy"]
+    except (KeyError, TypeError):
+        raise ValueError(f"{path} is not a warp-het checkpoint (no learner.policy weights)") from None
