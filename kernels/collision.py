@@ -76,17 +76,15 @@ def resolve_collisions(
         radius = robot_radius[a, r]
         start = robot_pos[a, r]
         p = start + move
-        # Only discs within reach of the move can matter.
-        reach = wp.sqrt(move_sq) + radius
+        # Every disc is pushed against (push_out's own distance test is the cheap early exit): a
+        # cull by distance from `start` would miss a task that an obstacle's push-out slides p
+        # into, and then block the whole move instead of sliding.
         for _pass in range(PUSH_PASSES):
             p = clamp_to_walls(p, radius, bounds)
             for i in range(obstacle_n):
                 p = push_out(p, radius, obstacle_pos[a, i], obstacle_radius[a, i])
             for i in range(task_n):
-                c = task_pos[a, i]
-                lim = reach + task_radius[a, i]
-                if wp.length_sq(c - start) < lim * lim:
-                    p = push_out(p, radius, c, task_radius[a, i])
+                p = push_out(p, radius, task_pos[a, i], task_radius[a, i])
             for j in range(robot_n):
                 if j != r:
                     p = push_out(p, radius, robot_pos[a, j], robot_radius[a, j])

@@ -313,6 +313,28 @@ def test_collision_corner_and_slot_order():
     assert max(penetrations(batch.state(), 0).values()) <= 1e-4
 
 
+def test_collision_slides_into_a_task_pushed_there_by_an_obstacle():
+    """Regression: the kernel used to skip tasks further than |move| + radii from the start.
+    An obstacle's push-out can carry the robot a few mm beyond |move|, into such a task; the
+    final overlap check then blocked the whole move. Now it slides, touching both."""
+    cfg = open_floor(types=(1, 1), tasks_per_label=(0, 1), obstacle_count=1, robot_speed=4.5, dt=0.1,
+                     obstacle_radius_range=(0.5, 0.6))
+    batch = ArenaBatch(cfg, 1, seed=0)
+    batch.reset()
+    st = batch.state()
+    obstacle, q, task = (0.4320677493577273, -0.7939612167174357), 0.5516015028371762, (1.1409014308465881, 0.1451686436259836)
+    st["obstacle_pos"][0, 0], st["obstacle_radius"][0, 0], st["task_pos"][0, 0] = obstacle, q, task
+    st["robot_pos"][0] = [(0.0, 0.0), (-4.0, -4.0)]
+    st["robot_heading"][0] = [0.0, 0.0]
+    batch.step(np.array([0, TURN], np.int32))
+    p = batch.state()["robot_pos"][0, 0].astype(np.float64)
+    np.testing.assert_allclose(p, [0.44641056, 0.05751921], atol=1e-4)
+    assert np.linalg.norm(p - obstacle) == pytest.approx(0.3 + q, abs=1e-4)
+    assert np.linalg.norm(p - task) >= 0.7 - 1e-4
+    assert batch.obs_np[0, cfg.encoding_width] > 0.9
+    assert max(penetrations(batch.state(), 0).values()) <= 1e-4
+
+
 # ---------------------------------------------------------------------------------------------
 # full steps against the reference: motion + collision + tasks (+ respawn) + own-motion obs
 # ---------------------------------------------------------------------------------------------

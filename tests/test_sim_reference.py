@@ -229,16 +229,13 @@ def collision_ref(bounds, pos, radius, move, obstacle_pos, obstacle_radius, task
         rad = float(radius[r])
         sx, sy = pos[r]
         px, py = sx + mx, sy + my
-        reach = math.sqrt(msq) + rad
         for _ in range(PASSES):
             px = min(max(px, lo_x + rad), hi_x - rad)
             py = min(max(py, lo_y + rad), hi_y - rad)
             for (cx, cy), q in zip(obstacle_pos, obstacle_radius):
                 px, py = _push_out(px, py, rad, float(cx), float(cy), float(q))
             for (cx, cy), q in zip(task_pos, task_radius):
-                lim = reach + float(q)
-                if (cx - sx) ** 2 + (cy - sy) ** 2 < lim * lim:
-                    px, py = _push_out(px, py, rad, float(cx), float(cy), float(q))
+                px, py = _push_out(px, py, rad, float(cx), float(cy), float(q))
             for j in range(R):
                 if j != r:
                     px, py = _push_out(px, py, rad, pos[j, 0], pos[j, 1], float(radius[j]))
