@@ -138,6 +138,21 @@ def test_replace_revalidates_and_rejects_unknown_fields():
         c.replace(mode="solo")
 
 
+def test_replace_to_another_type_count():
+    three = ArenaConfig(robot_speed=2.0)
+    two = three.replace(robots_per_type=(6, 6), tasks_per_label=(25, 25))
+    assert two == presets.two_type(robot_speed=2.0)  # broadcast scalars and default col rewards follow N
+    assert two.col_reward == (2.0, 4.0) and two.robot_radius == (0.3, 0.3)
+    assert two.replace(robots_per_type=(4, 4, 4), tasks_per_label=(20, 20, 20)) == three
+    custom = ArenaConfig(robot_speed=(1.0, 2.0, 3.0), col_reward=(1.0, 1.0, 1.0))
+    with pytest.raises(ValueError, match=r"robot_speed must be a number or one entry per robot type \(2\)"):
+        custom.replace(robots_per_type=(6, 6), tasks_per_label=(25, 25))
+    with pytest.raises(ValueError, match=r"col_reward must be None or one finite number per robot type \(2\)"):
+        custom.replace(robots_per_type=(6, 6), tasks_per_label=(25, 25), robot_speed=1.0)
+    assert custom.replace(robots_per_type=(6, 6), tasks_per_label=(25, 25), robot_speed=1.0,
+                          col_reward=None).col_reward == (2.0, 4.0)
+
+
 def test_numbers_are_normalised():
     c = ArenaConfig(robots_per_type=[np.int64(2), 2], tasks_per_label=[3, np.int32(3)], arena_size=np.float32(12),
                     episode_length=np.int64(50), robot_radius=(0.25, 0.35), obstacle_radius_range=[0.5, 1])

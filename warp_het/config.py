@@ -98,7 +98,7 @@ class ArenaConfig:
             raise ValueError(f"encoding must be one of {ENCODINGS}, got {self.encoding!r}")
         for name in ("robot_radius", "robot_speed", "robot_turn_rate"):
             _set(self, name, _per_type(name, getattr(self, name), n))
-        col = self.col_reward if self.col_reward is not None else tuple(2.0 * (i + 1) for i in range(n))
+        col = self.col_reward if self.col_reward is not None else _default_col_reward(n)
         if not _is_seq(col) or len(col) != n or not all(_is_number(v) and math.isfinite(v) for v in col):
             raise ValueError(
                 f"col_reward must be None or one finite number per robot type ({n}), got {self.col_reward!r}"
@@ -222,10 +222,25 @@ class ArenaConfig:
         unknown = sorted(set(changes) - known)
         if unknown:
             raise ValueError(f"unknown ArenaConfig field(s) {unknown}; allowed: {sorted(known)}")
+        types = changes.get("robots_per_type", self.robots_per_type)
+        if _is_seq(types) and len(types) != self.type_count:
+            # A new type count: per-type values that were one scalar broadcast (and the default
+            # col rewards) follow it; genuinely per-type values must be given again.
+            for name in ("robot_radius", "robot_speed", "robot_turn_rate"):
+                values = getattr(self, name)
+                if name not in changes and len(set(values)) == 1:
+                    changes[name] = values[0]
+            if "col_reward" not in changes and self.col_reward == _default_col_reward(self.type_count):
+                changes["col_reward"] = None
         return replace(self, **changes)
 
     def to_dict(self) -> dict:
         return {f.name: getattr(self, f.name) for f in fields(self)}
+
+
+def _default_col_reward(n: int) -> tuple[float, ...]:
+    """+2 (A), +4 (B), +6 (C), ... (Sec. III.C)."""
+    return tuple(2.0 * (i + 1) for i in range(n))
 
 
 def _set(obj, name, value):
