@@ -365,6 +365,25 @@ def test_steps_match_reference(mode):
         assert m["right"][:, 1:].sum() >= 3  # later stages of the chains were done too
 
 
+@pytest.mark.parametrize("types,mode", [(1, "het"), (2, "col"), (3, "seq"), (5, "col")])
+def test_table_i_presets_match_reference(types, mode):
+    """The full-size presets (20 m, 8 obstacles, 50-60 tasks, 16 rays; N = 5 beyond the paper),
+    across an auto-reset."""
+    from warp_het import presets
+
+    cfg = presets.by_types(types, mode=mode, episode_length=40)
+    batch = ArenaBatch(cfg, 2, seed=types)
+    shadow = Shadow(cfg, 2, seed=types)
+    batch.reset()
+    shadow.reset()
+    compare_layout(batch.state(), shadow)
+    rng = np.random.default_rng(types)
+    for step in range(50):
+        check_step(batch, shadow, greedy_actions(batch, rng), check_ray=step in (0, 45))
+    compare_metrics(batch, shadow)
+    assert batch.metrics()["right"].sum() >= 3
+
+
 # ---------------------------------------------------------------------------------------------
 # rays
 # ---------------------------------------------------------------------------------------------

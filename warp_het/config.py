@@ -125,6 +125,11 @@ class ArenaConfig:
         if not _is_number(self.ray_fov_deg) or not 0.0 < self.ray_fov_deg <= 360.0:
             raise ValueError(f"ray_fov_deg must be a number in (0, 360], got {self.ray_fov_deg!r}")
         _set(self, "ray_fov_deg", float(self.ray_fov_deg))
+        if self.spawn_margin <= self.contact_tolerance:
+            raise ValueError(
+                f"spawn_margin must be larger than contact_tolerance {self.contact_tolerance} (a task respawned "
+                f"within the tolerance of a robot would count as touched without any move), got {self.spawn_margin!r}"
+            )
         if self.ray_cast_radius >= min(self.robot_radius):
             raise ValueError(
                 f"ray_cast_radius must be smaller than every robot_radius {self.robot_radius}, "
