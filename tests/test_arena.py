@@ -138,6 +138,30 @@ def test_truncation_auto_reset_and_metrics_across_episodes():
     assert batch.metrics()["steps"].tolist() == [1, 1, 1]
 
 
+def test_state_views_shapes_and_dtypes():
+    cfg = cfg_for("col")
+    batch = ArenaBatch(cfg, 3, seed=0)
+    batch.reset()
+    st = batch.state()
+    A, R, T, O, K = 3, cfg.robot_count, cfg.task_count, cfg.obstacle_count, cfg.ray_count
+    shapes = {"robot_pos": (A, R, 2), "robot_heading": (A, R), "robot_type": (A, R), "robot_engaged": (A, R),
+              "robot_radius": (A, R), "task_pos": (A, T, 2), "task_label": (A, T), "task_radius": (A, T),
+              "obstacle_pos": (A, O, 2), "obstacle_radius": (A, O), "ray_dist": (A, R, K), "ray_tag": (A, R, K),
+              "arena_bounds": (4,)}
+    assert {k: v.shape for k, v in st.items()} == shapes
+    for name in ("robot_pos", "robot_heading", "robot_radius", "task_pos", "task_radius", "ray_dist", "arena_bounds"):
+        assert st[name].dtype == np.float32, name
+    for name in ("robot_type", "robot_engaged", "task_label", "ray_tag"):
+        assert st[name].dtype == np.int32, name
+    np.testing.assert_array_equal(st["arena_bounds"], [-4, -4, 4, 4])
+    np.testing.assert_allclose(st["robot_radius"], 0.3)
+    np.testing.assert_allclose(st["task_radius"], 0.5)
+    # Views: a write shows up in the next read-out, and the kernels use it.
+    st["robot_pos"][0, 0] = (1.5, -2.5)
+    assert batch.state()["robot_pos"][0, 0].tolist() == [1.5, -2.5]
+    assert batch.obs_np.shape == (A * R, cfg.obs_dim) and batch.obs_np.dtype == np.float32
+
+
 def test_reset_restarts_the_episode_clock():
     batch = ArenaBatch(cfg_for(episode_length=4), 1, seed=0)
     batch.reset()

@@ -18,7 +18,6 @@ from test_sim_reference import (
     cast_rays_ref,
     paper_encoding,
     penetrations,
-    ray_angles,
     ray_obs_block,
 )
 from warp_het.arena import ArenaBatch
