@@ -234,7 +234,9 @@ class Learner:
         for key in _BATCH_FLOAT_KEYS:
             if not batch[key].is_floating_point():
                 raise ValueError(f"batch[{key!r}] must be a float tensor, got {batch[key].dtype}")
-            if not bool(torch.isfinite(batch[key]).all()):
+            # A finite sum (one cheap pass) proves every entry finite; only then is it skipped.
+            if not math.isfinite(float(batch[key].sum(dtype=torch.float64))) and not bool(
+                    torch.isfinite(batch[key]).all()):
                 bad = int((~torch.isfinite(batch[key])).sum())
                 raise FloatingPointError(
                     f"batch[{key!r}] contains {bad} non-finite (NaN/Inf) values; no update was made"
@@ -319,19 +321,20 @@ class Learner:
                                         batch["returns"].index_select(0, rows), s.clip, s.clip_value_loss)
                     entropy_mean = entropy.mean()
                     loss = pg_loss - s.entropy_coef * entropy_mean + s.value_coef * v_loss
-                    for name, term in (("loss", loss), ("policy_loss", pg_loss),
-                                       ("value_loss", v_loss), ("entropy", entropy_mean)):
-                        if not bool(torch.isfinite(term)):
-                            raise FloatingPointError(f"non-finite {name} ({term.item()}) {where}")
+                    terms = {"loss": loss.item(), "policy_loss": pg_loss.item(), "value_loss": v_loss.item(),
+                             "entropy": entropy_mean.item()}
+                    for name, term in terms.items():
+                        if not math.isfinite(term):
+                            raise FloatingPointError(f"non-finite {name} ({term}) {where}")
                     (loss * weight).backward()
                     with torch.no_grad():
                         log_ratio = logprob - old_logprob
                         ratio = log_ratio.exp()
                         parts["approx_kl"] += weight * float(((ratio - 1.0) - log_ratio).mean())
                         parts["clip_fraction"] += weight * float(((ratio - 1.0).abs() > s.clip).float().mean())
-                    parts["policy_loss"] += weight * pg_loss.item()
-                    parts["value_loss"] += weight * v_loss.item()
-                    parts["entropy"] += weight * entropy_mean.item()
+                    parts["policy_loss"] += weight * terms["policy_loss"]
+                    parts["value_loss"] += weight * terms["value_loss"]
+                    parts["entropy"] += weight * terms["entropy"]
 
                 for name, param in self.policy.named_parameters():
                     if param.grad is not None and not bool(torch.isfinite(param.grad).all()):
