@@ -178,8 +178,12 @@ class CurriculumPipeline:
     """Runs the stages of `settings`, logging to the MLflow store at `tracking_uri`."""
 
     def __init__(self, settings: PipelineSettings, tracking_uri: str | None = None, resume: bool = False,
-                 progress: bool = True, argv: list[str] | None = None, out=sys.stdout):
+                 progress: bool = True, argv: list[str] | None = None, out=sys.stdout,
+                 parent_run_id: str | None = None, run_name: str | None = None):
+        """parent_run_id: nest this pipeline's run under another (e.g. a study's parent run)."""
         self.settings = settings
+        self.outer_parent_id = parent_run_id
+        self.run_name = run_name
         self.uri = tracking.resolve_tracking_uri(tracking_uri)
         self.resume = resume
         self.progress = progress
@@ -200,11 +204,27 @@ class CurriculumPipeline:
             [self.exp_id], filter_string=f"tags.`warp_het.pipeline_key` = '{self.settings.key()}'",
             order_by=["attributes.start_time DESC"], max_results=20)
         for run in runs:
-            if run.info.status != "FINISHED" and "mlflow.parentRunId" not in run.data.tags:
+            if run.info.status != "FINISHED" and run.data.tags.get("mlflow.parentRunId") == self.outer_parent_id:
                 return run.info.run_id
         raise NothingToResume(
             f"--resume: no unfinished pipeline with these settings in experiment {self.settings.experiment!r} "
             f"at {self.uri}; run without --resume to start one")
+
+    def finished_results(self) -> dict[str, dict] | None:
+        """Results of the latest FINISHED pipeline with these settings in the store, or None
+        (a study uses this to reuse runs instead of retraining them)."""
+        runs = self.client.search_runs(
+            [self.exp_id], filter_string=f"tags.`warp_het.pipeline_key` = '{self.settings.key()}' "
+                                         f"and attributes.status = 'FINISHED'",
+            order_by=["attributes.start_time DESC"], max_results=1)
+        if not runs:
+            return None
+        self.parent_id = runs[0].info.run_id
+        results = {}
+        for stage, child in self._children().items():
+            if child.info.status == "FINISHED" and "warp_het.result" in child.data.tags:
+                results[stage] = json.loads(child.data.tags["warp_het.result"])
+        return results if set(results) == set(self.settings.stages) else None
 
     def _children(self) -> dict[str, object]:
         runs = self.client.search_runs([self.exp_id], filter_string=f"tags.`mlflow.parentRunId` = '{self.parent_id}'",
@@ -224,10 +244,12 @@ class CurriculumPipeline:
             return
         tags = {"pipeline": "curriculum", "stages": ",".join(s.stages), "encoding": s.encoding, "types": str(s.types),
                 "seed": str(s.seed), "preset": s.preset, "warp_het.pipeline_key": s.key(), **tracking.owner_tags()}
+        if self.outer_parent_id:
+            tags["mlflow.parentRunId"] = self.outer_parent_id
         if self.argv is not None:
             tags["command"] = "python -m pipelines.curriculum " + shlex.join(self.argv)
         run = self.client.create_run(self.exp_id, tags=tags,
-                                     run_name=f"curriculum-{s.types}type-{s.encoding}-seed{s.seed}")
+                                     run_name=self.run_name or f"curriculum-{s.types}type-{s.encoding}-seed{s.seed}")
         self.parent_id = run.info.run_id
         tracking.log_params(self.client, self.parent_id, tracking.flatten("", s.to_dict()))
 
@@ -356,6 +378,7 @@ class CurriculumPipeline:
                                                     seed=s.seed, record_frames=s.gif_frames)
         table = stage_lib.evaluation_table(metrics, arena)
         title = f"{s.types}-type {spec.name} ({s.encoding}, seed {s.seed})"
+        _atomic_write(ckpt.with_name("evaluation.json"), stage_lib.table_json(table))
         with tempfile.TemporaryDirectory() as tmp:
             tmp = Path(tmp)
             (tmp / "evaluation.json").write_text(stage_lib.table_json(table))
@@ -375,7 +398,12 @@ class CurriculumPipeline:
         stamp = int(time.time() * 1000)
         self.client.log_batch(run_id, metrics=[Metric(k, float(v), stamp, 0) for k, v in final.items()], synchronous=True)
         self._say(stage_lib.table_markdown(table, f"Evaluation: {title} (MLflow run {run_id})"))
-        return {"run_id": run_id, "checkpoint": str(ckpt.resolve()), "summary": table["summary"]}
+        tail = history[-5:]
+        final_train = {key: float(np.nanmean([h.get(key, np.nan) for h in tail])) if tail else float("nan")
+                       for key in ("cum_reward_per_1000", "task_completion_per_1000")}
+        return {"run_id": run_id, "checkpoint": str(ckpt.resolve()), "summary": table["summary"],
+                "final_train": final_train, "history": str(ckpt.with_name("history.json").resolve()),
+                "table": str(ckpt.with_name("evaluation.json").resolve())}
 
 
 def load_policy_weights(path: str) -> dict:

@@ -1,0 +1,180 @@
+"""End-to-end tests of `python -m pipelines.curriculum` in temporary directories.
+
+Each test runs the real CLI in a subprocess (cwd = a temp dir, so `mlruns/` lands there) and
+reads the MLflow store back with MlflowClient.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+TINY = ["--preset", "smoke", "--steps", "het=40k", "--steps", "seq=20k", "--steps", "col=20k",
+        "--eval-arenas", "4", "--no-progress"]
+
+
+def run_cli(args, cwd, timeout=600, env=None, check=True):
+    full_env = {**os.environ, "PYTHONPATH": str(ROOT), **(env or {})}
+    full_env.pop("MLFLOW_TRACKING_URI", None) if env is None or "MLFLOW_TRACKING_URI" not in env else None
+    proc = subprocess.run([sys.executable, "-m", "pipelines.curriculum", *args], cwd=cwd, env=full_env,
+                          capture_output=True, text=True, timeout=timeout)
+    if check and proc.returncode != 0:
+        raise AssertionError(f"exit {proc.returncode}\nstdout:\n{proc.stdout[-4000:]}\nstderr:\n{proc.stderr[-4000:]}")
+    return proc
+
+
+def client(uri):
+    from mlflow.tracking import MlflowClient
+
+    return MlflowClient(tracking_uri=uri)
+
+
+def runs_of(c, experiment="warp-het-curriculum"):
+    exp = c.get_experiment_by_name(experiment)
+    assert exp is not None
+    runs = c.search_runs([exp.experiment_id], max_results=100)
+    parents = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]
+    children = [r for r in runs if "mlflow.parentRunId" in r.data.tags]
+    return parents, children
+
+
+def check_pipeline(c, stages=("het", "seq", "col")):
+    parents, children = runs_of(c)
+    assert len(parents) == 1 and parents[0].info.status == "FINISHED"
+    parent = parents[0]
+    by_stage = {r.data.tags["stage"]: r for r in children}
+    assert sorted(by_stage) == sorted(stages)
+    het = by_stage["het"]
+    for stage, run in by_stage.items():
+        tags, data = run.data.tags, run.data
+        assert run.info.status == "FINISHED"
+        assert tags["mlflow.parentRunId"] == parent.info.run_id
+        assert tags["encoding"] == "ste" and tags["types"] == "3" and tags["seed"] == "0"
+        assert tags["init_from"] == ("scratch" if stage == "het" else het.info.run_id)
+        assert data.params["stage.name"] == stage
+        assert "algorithm.training.lr" in data.params or any(k.startswith("algorithm.") for k in data.params)
+        for key in ("cum_reward_per_1000", "task_completion_per_1000", "agent_steps_per_s", "entropy",
+                    "eval_task_completion"):
+            assert key in data.metrics, (stage, key, sorted(data.metrics))
+        history = c.get_metric_history(run.info.run_id, "cum_reward_per_1000")
+        assert len(history) >= 2
+        names = {a.path for a in c.list_artifacts(run.info.run_id)}
+        assert {"evaluation.json", "evaluation.md", "training_curves.png", f"{stage}_policy.gif", "checkpoint"} <= names
+        table = json.loads(Path(c.download_artifacts(run.info.run_id, "evaluation.json")).read_text())
+        metrics = [row["metric"] for row in table["rows"]]
+        assert "right A" in metrics and "wrong C" in metrics and "cumulative reward" in metrics
+        if stage == "col":
+            assert "waiting A" in metrics
+    return parent, by_stage
+
+
+def test_smoke_pipeline_end_to_end(tmp_path):
+    proc = run_cli(TINY, tmp_path)
+    assert "Evaluation: 3-type col" in proc.stdout
+    uri = f"sqlite:///{tmp_path}/mlruns/mlflow.db"
+    check_pipeline(client(uri))
+
+
+def test_bad_cli_input_exits_2(tmp_path):
+    for args, needle in ((["--stages", "col,het"], "het,seq,col"), (["--stages", "het,foo"], "het,seq,col"),
+                         (["--encoding", "bad"], "ste"), (["--steps", "het=lots"], "step count"),
+                         (["--steps", "xyz=1M"], "het"), (["--runners", "0"], "--runners"),
+                         (["--resume"], "--resume")):
+        proc = run_cli(args + ["--no-progress"], tmp_path, check=False, timeout=120)
+        assert proc.returncode == 2, (args, proc.returncode, proc.stderr[-2000:])
+        assert needle in proc.stderr, (args, proc.stderr[-2000:])
+
+
+def test_interrupt_then_resume(tmp_path):
+    """Ctrl-C mid-stage saves a checkpoint and marks runs KILLED; --resume finishes without redoing het."""
+    args = ["--preset", "smoke", "--stages", "het,seq", "--steps", "het=40k", "--steps", "seq=150k",
+            "--eval-arenas", "4", "--no-progress", "--backend", "inline", "--runners", "1", "--checkpoint-every", "0.5"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    env.pop("MLFLOW_TRACKING_URI", None)
+    proc = subprocess.Popen([sys.executable, "-m", "pipelines.curriculum", *args], cwd=tmp_path, env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    uri = f"sqlite:///{tmp_path}/mlruns/mlflow.db"
+    deadline = time.time() + 300
+    # Interrupt as soon as the seq stage has saved its first mid-stage checkpoint.
+    while time.time() < deadline and proc.poll() is None:
+        if list(tmp_path.glob("mlruns/checkpoints/*/seq/checkpoint.pt")):
+            break
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, (out[-2000:], err[-3000:])
+    assert "--resume" in out
+    c = client(uri)
+    parents, children = runs_of(c)
+    assert parents[0].info.status == "KILLED"
+    by_stage = {r.data.tags["stage"]: r for r in children}
+    assert by_stage["het"].info.status == "FINISHED" and by_stage["seq"].info.status == "KILLED"
+    assert list(tmp_path.glob("mlruns/checkpoints/*/seq/checkpoint.pt"))
+    proc2 = run_cli(args + ["--resume"], tmp_path)
+    assert "finished earlier" in proc2.stdout
+    parents, children = runs_of(c)
+    assert len(parents) == 1 and parents[0].info.status == "FINISHED"
+    assert len(children) == 2 and all(r.info.status == "FINISHED" for r in children)
+
+
+def test_stale_running_runs_are_closed(tmp_path):
+    """A run left RUNNING by a process that no longer exists is marked KILLED at the next start."""
+    from warp_het import tracking
+
+    uri = tracking.resolve_tracking_uri(f"sqlite:///{tmp_path}/mlruns/mlflow.db")
+    c = tracking.client_for(uri)
+    exp = tracking.experiment_id(c, "stale", uri)
+    dead = subprocess.Popen([sys.executable, "-c", "pass"])
+    dead.wait()
+    run = c.create_run(exp, tags={"warp_het.host": socket.gethostname(), "warp_het.pid": str(dead.pid)})
+    alive = c.create_run(exp, tags=tracking.owner_tags())
+    assert tracking.close_stale_runs(c, exp) == [run.info.run_id]
+    assert c.get_run(run.info.run_id).info.status == "KILLED"
+    assert c.get_run(alive.info.run_id).info.status == "RUNNING"
+
+
+def _free_port():
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_pipeline_against_mlflow_server(tmp_path):
+    port = _free_port()
+    server = subprocess.Popen(
+        [sys.executable, "-m", "mlflow", "server", "--host", "127.0.0.1", "--port", str(port),
+         "--backend-store-uri", f"sqlite:///{tmp_path}/server.db", "--default-artifact-root",
+         str(tmp_path / "server-artifacts"), "--workers", "1"],
+        cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    try:
+        uri = f"http://127.0.0.1:{port}"
+        import urllib.request
+
+        deadline = time.time() + 120
+        while True:
+            try:
+                urllib.request.urlopen(uri + "/health", timeout=2)
+                break
+            except OSError:
+                if time.time() > deadline or server.poll() is not None:
+                    pytest.fail("mlflow server did not start")
+                time.sleep(0.5)
+        run_cli(TINY + ["--tracking-uri", uri, "--backend", "inline", "--runners", "1"], tmp_path)
+        check_pipeline(client(uri))
+        assert not (tmp_path / "mlruns" / "mlflow.db").exists()
+    finally:
+        server.terminate()
+        try:
+            server.wait(timeout=30)
+        except subprocess.TimeoutExpired:
+            server.kill()
