@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import os
 import signal
+import sys
 import time
 import traceback
 import weakref
@@ -52,6 +53,8 @@ _FIELDS = (
 )
 FIELD_NAMES = tuple(f[0] for f in _FIELDS)
 _ALIGN = 64
+# Seconds a new runner process may take to import torch + warp and build its arenas.
+START_TIMEOUT_S = 300.0
 
 
 class RunnerError(RuntimeError):
@@ -258,7 +261,10 @@ class EnvRunner:
             if isinstance(weights, dict):
                 self.policy.load_state_dict(weights)
             else:
-                flat = torch.as_tensor(np.asarray(weights, np.float32)).reshape(-1)
+                if isinstance(weights, torch.Tensor):
+                    flat = weights.detach().float().reshape(-1)
+                else:
+                    flat = torch.as_tensor(np.asarray(weights, np.float32)).reshape(-1)
                 expected = sum(p.numel() for p in self._params)
                 if flat.numel() != expected:
                     raise ValueError(f"flat weights must have {expected} entries, got {flat.numel()}")
@@ -548,12 +554,17 @@ class InlineRunnerGroup(RunnerGroup):
         if self.closed:
             raise RuntimeError("the runner group is closed")
         out = []
-        for i in ids:
-            try:
-                out.append(getattr(self.runners[i], method)(*args[i]))
-            except Exception as error:
-                raise RunnerError(i, f"{method} raised {type(error).__name__}: {error}",
-                                  traceback.format_exc()) from error
+        threads = torch.get_num_threads()
+        torch.set_num_threads(1)  # like a runner process: inline and process samples agree bit for bit
+        try:
+            for i in ids:
+                try:
+                    out.append(getattr(self.runners[i], method)(*args[i]))
+                except Exception as error:
+                    raise RunnerError(i, f"{method} raised {type(error).__name__}: {error}",
+                                      traceback.format_exc()) from error
+        finally:
+            torch.set_num_threads(threads)
         return out
 
     def close(self):
@@ -597,6 +608,10 @@ def _runner_main(conn, runner_class, kwargs, weights_name, param_count):
         runner.close()
         weights.close()
         conn.close()
+    # Skip interpreter teardown (torch + warp take seconds); nothing is left to flush but stdio.
+    sys.stdout.flush()
+    sys.stderr.flush()
+    os._exit(0)
 
 
 def _cleanup_processes(processes, conns, segments):
@@ -607,7 +622,7 @@ def _cleanup_processes(processes, conns, segments):
                 conn.send(("close", ()))
             except Exception:
                 pass
-    deadline = time.monotonic() + 2.0
+    deadline = time.monotonic() + 5.0
     for proc in processes:
         if proc is not None:
             proc.join(max(0.0, deadline - time.monotonic()))
@@ -650,7 +665,7 @@ class ProcessRunnerGroup(RunnerGroup):
                 self._conns.append(None)
                 self._start(i)
             for i in range(self.num_env_runners):
-                self._receive(i, "start", time.monotonic() + self.timeout_s)
+                self._receive(i, "start", time.monotonic() + max(self.timeout_s, START_TIMEOUT_S))
         except BaseException:
             self.close()
             raise
@@ -760,7 +775,7 @@ class ProcessRunnerGroup(RunnerGroup):
         proc.join(2.0)
         self._conns[i].close()
         self._start(i)
-        self._receive(i, "start", time.monotonic() + self.timeout_s)
+        self._receive(i, "start", time.monotonic() + max(self.timeout_s, START_TIMEOUT_S))
         if self._last_weights is not None:
             self._conns[i].send(("set_weights", (self.weights_version,)))
             self._receive(i, "set_weights", time.monotonic() + self.timeout_s)
