@@ -179,8 +179,19 @@ class CurriculumPipeline:
 
     def __init__(self, settings: PipelineSettings, tracking_uri: str | None = None, resume: bool = False,
                  progress: bool = True, argv: list[str] | None = None, out=sys.stdout,
-                 parent_run_id: str | None = None, run_name: str | None = None):
-        """parent_run_id: nest this pipeline's run under another (e.g. a study's parent run)."""
+                 parent_run_id: str | None = None, run_name: str | None = None,
+                 given: dict[str, dict] | None = None):
+        """parent_run_id: nest this pipeline's run under another (e.g. a study's parent run).
+
+        given: {stage: result} of stages already trained elsewhere with these same settings (a
+        study passes the het result of its encoding runs): each is recorded as a FINISHED child
+        run tagged `warp_het.adopted_from` and is not retrained; later stages start from its
+        checkpoint.
+        """
+        unknown = sorted(set(given or {}) - set(settings.stages))
+        if unknown:
+            raise ValueError(f"given: stage(s) {unknown} are not in the pipeline's stages {','.join(settings.stages)}")
+        self.given = dict(given or {})
         self.settings = settings
         self.outer_parent_id = parent_run_id
         self.run_name = run_name
@@ -269,6 +280,9 @@ class CurriculumPipeline:
                     self.results[spec.name] = json.loads(child.data.tags["warp_het.result"])
                     self._say(f"[{spec.name}] finished earlier in run {child.info.run_id}; reused")
                     continue
+                if spec.name in self.given:
+                    self._adopt(spec, self.given[spec.name])
+                    continue
                 self._run_stage(spec, child.info.run_id if child is not None else None, logger)
             logger.close()
             self.client.set_terminated(self.parent_id, status="FINISHED")
@@ -292,6 +306,18 @@ class CurriculumPipeline:
         return self.results
 
     _current_child: str | None = None
+
+    def _adopt(self, spec: stage_lib.StageSpec, result: dict) -> None:
+        """Records a stage trained elsewhere (see `given`) as a finished child run."""
+        s = self.settings
+        tags = {"stage": spec.name, "encoding": s.encoding, "types": str(s.types), "seed": str(s.seed),
+                "init_from": "adopted", "init_from_stage": spec.init_from or "",
+                "warp_het.adopted_from": str(result.get("run_id", "")), "warp_het.result": json.dumps(result),
+                "mlflow.parentRunId": self.parent_id, **tracking.owner_tags()}
+        run = self.client.create_run(self.exp_id, tags=tags, run_name=f"{spec.name} (adopted)")
+        self.client.set_terminated(run.info.run_id, status="FINISHED")
+        self.results[spec.name] = result
+        self._say(f"[{spec.name}] adopted from run {result.get('run_id')} (trained elsewhere with these settings)")
 
     def _run_stage(self, spec: stage_lib.StageSpec, run_id: str | None, logger: tracking.MetricLogger) -> str:
         s = self.settings
