@@ -64,8 +64,9 @@ class RunnerSettings:
     """EnvRunners (processes / Ray actors); one core each while sampling."""
     backend: str = "process"
     """`inline` (this process), `process` (spawned, shared memory) or `ray` (Ray actors)."""
-    rollout_length: int = 32
-    """Steps per arena per iteration (T); a batch holds T * arena_count * robot_count samples."""
+    rollout_length: int = 16
+    """Steps per arena per iteration (T); a batch holds T * arena_count * robot_count samples
+    (16 * 512 * 12 = 98,304 by default)."""
     timeout_s: float = 300.0
     """A runner that does not answer within this many seconds is an error (or is restarted)."""
     restart_failed: bool = False
@@ -89,8 +90,10 @@ class RunnerSettings:
 class TrainingSettings:
     """How the policy learns."""
 
-    ppo: PPOSettings = field(default_factory=lambda: PPOSettings(minibatch_count=4))
-    """PPO hyper-parameters (`.training(lr=..., epochs=...)` sets these fields by name)."""
+    ppo: PPOSettings = field(default_factory=lambda: PPOSettings(minibatch_count=32))
+    """PPO hyper-parameters (`.training(lr=..., epochs=...)` sets these fields by name). Default:
+    PPOSettings' defaults but 32 minibatches (3072 samples each with the default layout): many
+    small Adam steps learn faster per sample, and chunked backward keeps them cheap on CPU."""
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     """Network architecture (`.training(hidden_sizes=...)`)."""
     lr_annealing: bool = False

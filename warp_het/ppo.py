@@ -212,7 +212,8 @@ class Learner:
     def __init__(self, policy: SharedPolicy, settings: PPOSettings, seed: int = 0) -> None:
         self.policy = policy
         self.settings = settings
-        self.optimizer = torch.optim.Adam(policy.parameters(), lr=settings.lr, eps=settings.adam_eps)
+        # fused: one kernel for all parameters, ~3x faster per step on CPU; same state dict format.
+        self.optimizer = torch.optim.Adam(policy.parameters(), lr=settings.lr, eps=settings.adam_eps, fused=True)
         self.generator = torch.Generator(device="cpu")
         self.generator.manual_seed(seed)
 
@@ -309,8 +310,10 @@ class Learner:
                 # stay in cache: same gradient, up to float summation order, much faster on CPU.
                 self.optimizer.zero_grad(set_to_none=True)
                 parts = dict.fromkeys(("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction"), 0.0)
-                for lo in range(0, minibatch_size, _CHUNK_ROWS):
-                    hi = min(lo + _CHUNK_ROWS, minibatch_size)
+                chunks = -(-minibatch_size // _CHUNK_ROWS)
+                chunk_rows = -(-minibatch_size // chunks)  # even chunks: 6144 -> 2 x 3072, not 4096 + 2048
+                for lo in range(0, minibatch_size, chunk_rows):
+                    hi = min(lo + chunk_rows, minibatch_size)
                     weight = (hi - lo) / minibatch_size
                     rows = idx[lo:hi]
                     old_logprob = batch["logprobs"].index_select(0, rows)  # much faster than [rows]
@@ -336,14 +339,21 @@ class Learner:
                     parts["value_loss"] += weight * terms["value_loss"]
                     parts["entropy"] += weight * terms["entropy"]
 
-                for name, param in self.policy.named_parameters():
-                    if param.grad is not None and not bool(torch.isfinite(param.grad).all()):
-                        raise FloatingPointError(f"non-finite gradient in {name} {where}")
-                grad_norm = nn.utils.clip_grad_norm_(self.policy.parameters(), s.max_grad_norm)
+                params = [param for param in self.policy.parameters() if param.grad is not None]
+                grad_norm = nn.utils.get_total_norm([param.grad for param in params])
+                if not math.isfinite(float(grad_norm)):
+                    for name, param in self.policy.named_parameters():
+                        if param.grad is not None and not bool(torch.isfinite(param.grad).all()):
+                            raise FloatingPointError(f"non-finite gradient in {name} {where}")
+                    raise FloatingPointError(f"gradient norm overflows float32 {where}")
+                nn.utils.clip_grads_with_norm_(params, s.max_grad_norm, grad_norm)
                 self.optimizer.step()
-                for name, param in self.policy.named_parameters():
-                    if not bool(torch.isfinite(param).all()):
-                        raise FloatingPointError(f"non-finite parameter {name} after the optimizer step {where}")
+                # One reduction over all parameters; look for the culprit only if it is not finite.
+                total = torch.stack([param.detach().sum(dtype=torch.float64) for param in params]).sum()
+                if not math.isfinite(float(total)):
+                    for name, param in self.policy.named_parameters():
+                        if not bool(torch.isfinite(param).all()):
+                            raise FloatingPointError(f"non-finite parameter {name} after the optimizer step {where}")
 
                 for key, value in parts.items():
                     totals[key] += value

@@ -1,0 +1,152 @@
+"""End-to-end training throughput: `python -m warp_het.bench --train` (or `-m warp_het.bench_train`).
+
+Default PPO settings and default algorithm layout (3-type het, Table I), measured for the
+inline backend, 1 process runner and 2 process runners. A figure is all agent-steps of
+`--iterations` training iterations (sample + update + weight push) over their wall time, after
+one untimed warm-up iteration; each is the median of `--repeats` such windows. The time split
+says where an iteration goes: sampling (of which the runners' policy inference and simulator
+stepping), the learner's update (GAE + PPO epochs) and the weight push. The table is printed
+and appended to BENCHMARKS.md under "Training throughput".
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import sys
+from pathlib import Path
+
+DEFAULT_LAYOUTS = (("inline", 1), ("process", 1), ("process", 2))
+
+
+def _layouts(text: str) -> tuple[tuple[str, int], ...]:
+    out = []
+    for item in text.split(","):
+        backend, _, count = item.strip().partition(":")
+        try:
+            out.append((backend, int(count or 1)))
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected backend[:runners],... e.g. inline,process:2, got {text!r}")
+    return tuple(out)
+
+
+def make_config(backend: str = "process", runners: int = 2, arenas: int | None = None, types: int = 3, **training):
+    """The default PPOConfig with the benchmark's layout (3-type het Table I preset by default)."""
+    from . import presets
+    from .algorithm import PPOConfig
+
+    config = PPOConfig().environment(config=presets.by_types(types)).env_runners(num_env_runners=runners,
+                                                                              backend=backend)
+    if arenas is not None:
+        config = config.environment(arena_count=arenas)
+    if training:
+        config = config.training(**training)
+    return config
+
+
+def measure(backend: str, runners: int, iterations: int = 5, repeats: int = 3, arenas: int | None = None,
+            types: int = 3, progress: bool = False, **training) -> dict:
+    """Median end-to-end agent-steps/s of one layout and the mean time split per iteration."""
+    config = make_config(backend, runners, arenas, types, **training)
+    settings = config.validate()
+    rates, results = [], []
+    with config.build() as algo:
+        algo.train()  # warm-up: first-touch of buffers, allocator, caches
+        for _ in range(repeats):
+            window = [algo.train() for _ in range(iterations)]
+            results += window
+            rates.append(sum(settings.batch_size for _ in window) / sum(r["time_iteration_s"] for r in window))
+            if progress:
+                print(f"  {backend} x{runners}: {rates[-1]:,.0f} agent-steps/s", file=sys.stderr)
+
+    def mean(key):
+        return statistics.fmean(r[key] for r in results)
+
+    return {
+        "backend": backend, "runners": runners, "arenas": settings.environment.arena_count,
+        "batch_size": settings.batch_size, "agent_steps_per_s": statistics.median(rates),
+        "rates": rates, "iteration_s": mean("time_iteration_s"), "sample_s": mean("time_sample_s"),
+        "inference_s": mean("time_inference_s"), "sim_s": mean("time_sim_s"), "update_s": mean("time_update_s"),
+        "push_s": mean("time_push_s"),
+    }
+
+
+def run(layouts=DEFAULT_LAYOUTS, iterations: int = 5, repeats: int = 3, arenas: int | None = None,
+        types: int = 3, progress: bool = False, **training) -> list[dict]:
+    """`measure` for each (backend, runners) layout."""
+    return [measure(backend, runners, iterations, repeats, arenas, types, progress, **training)
+            for backend, runners in layouts]
+
+
+def format_table(rows: list[dict]) -> str:
+    lines = ["| backend | runners | arenas | batch | agent-steps/s | iteration | sampling | (inference) | (simulator) "
+             "| update | push |",
+             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for r in rows:
+        it = r["iteration_s"]
+
+        def part(key):
+            return f"{r[key]:.3f} s ({100 * r[key] / it:.0f}%)"
+
+        lines.append(f"| {r['backend']} | {r['runners']} | {r['arenas']} | {r['batch_size']:,} | "
+                     f"{r['agent_steps_per_s']:,.0f} | {it:.3f} s | {part('sample_s')} | {part('inference_s')} | "
+                     f"{part('sim_s')} | {part('update_s')} | {part('push_s')} |")
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m warp_het.bench --train",
+        description="End-to-end PPO training throughput (sampling + update, default settings, 3-type het) for "
+                    "the inline backend and 1 and 2 process runners, with the time split; appends the table "
+                    "to BENCHMARKS.md.")
+    parser.add_argument("--iterations", type=int, default=5, help="training iterations per timed window (default: 5)")
+    parser.add_argument("--repeats", type=int, default=3, help="timed windows per layout; the median is reported "
+                                                               "(default: 3)")
+    parser.add_argument("--arenas", type=int, default=None, help="arenas in total (default: the algorithm's default)")
+    parser.add_argument("--types", type=int, default=3, help="robot types of the Table I preset (default: 3)")
+    parser.add_argument("--layouts", type=_layouts, default=DEFAULT_LAYOUTS,
+                        help="comma-separated backend[:runners] (default: inline,process:1,process:2)")
+    parser.add_argument("--no-write", action="store_true", help="print only; do not append to BENCHMARKS.md")
+    parser.add_argument("--output", type=Path, default=None, help="file to append to (default: BENCHMARKS.md)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    for name in ("iterations", "repeats", "types"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name} must be >= 1, got {getattr(args, name)}")
+    if args.arenas is not None and args.arenas < 1:
+        parser.error(f"--arenas must be >= 1, got {args.arenas}")
+    try:
+        for backend, runners in args.layouts:
+            make_config(backend, runners, args.arenas, args.types).validate()
+    except ValueError as error:
+        parser.error(str(error))
+    rows = run(args.layouts, args.iterations, args.repeats, args.arenas, args.types, progress=True)
+    defaults = make_config(arenas=args.arenas, types=args.types).validate()
+    ppo = defaults.training.ppo
+    body = format_table(rows)
+    body += (f"\n\n{args.types}-type het, {ppo.epochs} epochs x {ppo.minibatch_count} minibatches, rollout_length "
+             f"{defaults.env_runners.rollout_length}, policy {defaults.training.policy.hidden_sizes}. "
+             f"agent-steps/s: median of {args.repeats} windows of {args.iterations} iterations (after one warm-up); "
+             f"times are means per iteration; inference and simulator are the runners' shares of sampling "
+             f"(mean over runners).")
+    print(body)
+    if not args.no_write:
+        from .bench import BENCHMARKS_FILE, append_benchmarks
+
+        command = ("python -m warp_het.bench --train " + " ".join(argv)).strip()
+        output = args.output or BENCHMARKS_FILE
+        append_benchmarks("Training throughput", command, body, output)
+        print(f"\nappended to {output}")
+    return 0
+
+
+main_train = main
+
+if __name__ == "__main__":
+    sys.exit(main())
