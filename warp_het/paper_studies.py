@@ -169,8 +169,12 @@ def _our_row(summary: dict, stage: str) -> dict:
     return out
 
 
-def _row_cells(row: dict, keys: tuple[str, ...]) -> str:
-    return " | ".join(fmt(row.get(k)) for k in keys)
+def _row_cells(row: dict, keys: tuple[str, ...], paper: bool = False) -> str:
+    def one(v):
+        if paper and v is not None and abs(v * 10 - round(v * 10)) > 1e-6:
+            return fmt(v, ".2f")  # keep the paper's two decimals (e.g. 2.18, 50.57)
+        return fmt(v)
+    return " | ".join(one(row.get(k)) for k in keys)
 
 
 def _stats_cell(g: dict, spec: str = ".1f") -> str:
@@ -295,7 +299,7 @@ def encoding_report(encodings: tuple[str, ...]):
                     best[f"{t}/{e}"] = {"cell": cell.name, "row": ours}
                     lines.append(f"| {t}-Type | {ENC_NAMES[e]} | ours (seed {cell.labels['seed']}) | {_row_cells(ours, keys)} |")
                 if (t, e) in PAPER_TABLE_V:
-                    lines.append(f"| {t}-Type | {ENC_NAMES[e]} | paper | {_row_cells(PAPER_TABLE_V[(t, e)], keys)} |")
+                    lines.append(f"| {t}-Type | {ENC_NAMES[e]} | paper | {_row_cells(PAPER_TABLE_V[(t, e)], keys, paper=True)} |")
         lines.append("")
 
         lines += ["## Fig. 3: training curves", "",
@@ -422,7 +426,7 @@ def curriculum_report(fine_tune: tuple[str, ...]):
                     best[f"{t}/{st}"] = {"cell": cell.name, "row": ours}
                     lines.append(f"| {_SETTING[st]} | {t}-Type | ours (seed {cell.labels['seed']}) | {_row_cells(ours, keys)} |")
                 if (st, t) in PAPER_TABLE_VI:
-                    lines.append(f"| {_SETTING[st]} | {t}-Type | paper | {_row_cells(PAPER_TABLE_VI[(st, t)], keys)} |")
+                    lines.append(f"| {_SETTING[st]} | {t}-Type | paper | {_row_cells(PAPER_TABLE_VI[(st, t)], keys, paper=True)} |")
         lines += ["", "## Fig. 4: training curves", "",
                   "het from scratch, then each fine-tuning stage continuing from het's last step (every seed); last "
                   "panel: evaluation cumulative reward per stage, mean with 95% CI, and the paper's means.", ""]
@@ -684,15 +688,18 @@ def reproduction_markdown(results_dir: str | Path = "results") -> tuple[str, dic
         rep = reports[study]
         budget = "–" if rep is None else (f"paper × {rep['options']['steps_scale']:g}, seeds "
                                           f"{','.join(map(str, rep['options']['seeds']))}")
-        lines.append(f"| {title} | **{verdict}** | [{study}](results/{study}/report.md) | {budget} |")
+        reduced = rep is not None and rep["options"]["steps_scale"] != 1 and verdict != NOT_RUN
+        shown = f"**{verdict}**" + (" (reduced budget)" if reduced else "")
+        lines.append(f"| {title} | {shown} | [{study}](results/{study}/report.md) | {budget} |")
         details += [f"### {title}: {verdict}", "", f"Test: {rule}.", ""] + [f"- {e}" for e in evidence if e] + [""]
         if rep is not None and rep["options"]["steps_scale"] != 1:
             details += [f"*Reduced budget (× {rep['options']['steps_scale']:g} of the paper's): not the paper's "
                         "experiment yet.*", ""]
     lines += ["", "## Evidence", ""] + details
     lines += ["## Wall time on this machine", "",
-              "| study | runs available | compute wall time of its runs | invocations | their wall time | failed or missing |",
+              "| study | runs available | compute wall time of the runs it trained | invocations | their wall time | failed or missing |",
               "| --- | ---: | ---: | ---: | ---: | --- |"]
+    total = 0.0
     for study in STUDIES:
         rep = reports[study]
         if rep is None:
@@ -702,9 +709,11 @@ def reproduction_markdown(results_dir: str | Path = "results") -> tuple[str, dic
         cells = rep["cells"]
         available = sum(1 for c in cells.values() if c["available"])
         missing = [n for n, c in cells.items() if not c["available"]]
+        total += w.get("cells_wall_s") or 0.0
         lines.append(f"| {study} | {available}/{len(cells)} | {_hms(w.get('cells_wall_s'))} | {w.get('invocations')} | "
                      f"{_hms(w.get('invocations_wall_s'))} | {', '.join(missing) if missing else 'none'} |")
-    lines += ["", "Compute wall time counts each run once in the study that lists it (het runs adopted by the "
-              "curriculum study are counted in the encoding study as well as in the curriculum study's own het "
-              "cells, which are the same runs)."]
+    lines += [f"| **all studies** | | **{_hms(total)}** | | | |", "",
+              "A run shared by studies (the STE het runs, the curriculum col runs) is counted once, in the study "
+              "that trained it; wall time is measured from the start of a run's pipeline to its end (evaluation, "
+              "plots and MLflow logging included)."]
     return "\n".join(lines) + "\n", {"verdicts": verdicts}

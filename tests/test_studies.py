@@ -1,0 +1,375 @@
+"""The paper's studies end to end at a tiny budget in a temp dir (2 seeds, 2-type, smoke preset).
+
+Studies run in-process (one import of torch/warp/mlflow for all of them) with the inline runner
+and one torch thread; together they train 12 runs of ~10k agent-steps. The chain: the encoding
+study trains; the curriculum study adopts its STE het runs; scratch-vs-curriculum reuses the
+curriculum's col runs. Statistics themselves are tested in test_stats.py.
+"""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+import os
+import re
+import shutil
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipelines import compare_encodings, curriculum_study, evaluate, reproduction, scratch_vs_curriculum
+from warp_het import studies
+
+ROOT = Path(__file__).resolve().parent.parent
+RUN_FLAGS = ["--types", "2", "--seeds", "2", "--preset", "smoke", "--steps-scale", "0.001", "--arenas", "8",
+             "--eval-arenas", "2", "--gif-frames", "0", "--backend", "inline", "--runners", "1", "--no-progress"]
+
+
+@pytest.fixture(scope="module")
+def env(tmp_path_factory):
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)  # tiny matmuls: more threads only contend on a busy 2-core machine
+    tmp = tmp_path_factory.mktemp("studies")
+    flags = RUN_FLAGS + ["--results-dir", str(tmp / "results"), "--tracking-uri", f"sqlite:///{tmp}/mlruns/mlflow.db",
+                         "--checkpoint-dir", str(tmp / "mlruns" / "checkpoints")]
+    yield {"tmp": tmp, "flags": flags, "results": tmp / "results", "uri": f"sqlite:///{tmp}/mlruns/mlflow.db"}
+    torch.set_num_threads(threads)
+
+
+def run(module, argv):
+    out = io.StringIO()
+    code = module.main(list(argv), out=out)
+    return code, out.getvalue()
+
+
+def client(uri):
+    from mlflow.tracking import MlflowClient
+
+    return MlflowClient(tracking_uri=uri)
+
+
+def all_runs(uri):
+    c = client(uri)
+    exp = c.get_experiment_by_name("warp-het-curriculum")
+    return c.search_runs([exp.experiment_id], max_results=1000)
+
+
+def summaries(results: Path, study: str) -> dict[str, dict]:
+    return {json.loads(p.read_text())["cell"]: json.loads(p.read_text()) for p in (results / study / "runs").glob("*.json")}
+
+
+def table_rows(markdown: str, heading: str) -> list[list[str]]:
+    """The body rows (cells) of the first markdown table after `heading` (header and rule dropped)."""
+    lines = markdown.split(heading, 1)[1].splitlines()[1:]
+    start = next(i for i, line in enumerate(lines) if line.startswith("|"))
+    table = []
+    for line in lines[start:]:
+        if not line.startswith("|"):
+            break
+        table.append(line)
+    return [[c.strip() for c in line.strip().strip("|").split("|")] for line in table[2:]]
+
+
+def finite(text: str) -> bool:
+    try:
+        return math.isfinite(float(text.split()[0].replace(",", "")))
+    except ValueError:
+        return False
+
+
+@pytest.fixture(scope="module")
+def encoding_done(env):
+    code, out = run(compare_encodings, env["flags"])
+    assert code == 0, out[-3000:]
+    return out
+
+
+@pytest.fixture(scope="module")
+def curriculum_done(env, encoding_done):
+    code, out = run(curriculum_study, env["flags"])
+    assert code == 0, out[-3000:]
+    return out
+
+
+@pytest.fixture(scope="module")
+def scratch_done(env, curriculum_done):
+    code, out = run(scratch_vs_curriculum, env["flags"])
+    assert code == 0, out[-3000:]
+    return out
+
+
+# ------------------------------------------------------------------------------- encoding study
+def test_encoding_study_report_has_every_table(env, encoding_done):
+    study_dir = env["results"] / "compare_encodings"
+    report = (study_dir / "report.md").read_text()
+    for heading in ("## Table III", "## Table IV", "## Table V", "## Fig. 3", "## Runs"):
+        assert heading in report, heading
+    rows = {r[0]: r[1:] for r in table_rows(report, "## Table III")}
+    for label in ("Cum. Reward — ours", "Std. Dev. — ours", "Cum. Reward — paper"):
+        assert len(rows[label]) == 3 and all(finite(v) for v in rows[label]), (label, rows[label])
+    assert rows["Cum. Reward — paper"] == ["41.8", "77.2", "182.9"]
+    assert all(v.startswith("(") for v in rows["95% CI — ours"])
+    tests = {r[0]: r[1:] for r in table_rows(report, "## Table IV")}
+    assert list(tests["p-value — paper"]) == ["0.0007", "0.003"]
+    for label in ("T-Statistic (Student) — ours", "Welch p", "p-value (Student) — ours"):
+        assert all(finite(v) for v in tests[label]), (label, tests[label])
+    table_v = table_rows(report, "## Table V")
+    ours = [r for r in table_v if r[2].startswith("ours")]
+    assert len(ours) == 3 and all(finite(v) for r in ours for v in (r[3], r[4], r[-2], r[-1]))
+    assert (study_dir / "fig3_2type.png").stat().st_size > 1000
+    assert "](fig3_2type.png)" in report
+
+    runs = summaries(env["results"], "compare_encodings")
+    assert sorted(runs) == [f"het-2type-{e}-seed{s}" for e in ("none", "ohe", "ste") for s in (0, 1)]
+    for s in runs.values():
+        het = s["stages"]["het"]
+        assert s["source"] == "trained" and s["wall_s"] > 0
+        assert 2 <= len(het["curve"]) <= studies.CURVE_POINTS
+        assert all(math.isfinite(p["cum_reward_per_1000"]) for p in het["curve"])
+        assert math.isfinite(het["summary"]["cum_reward"]) and het["rows"]
+        assert s["settings"]["steps"] == {"het": 10_000}
+
+    data = json.loads((study_dir / "report.json").read_text())
+    assert set(data["tests"]) == {"2/none", "2/ohe"} and data["groups"]["2/ste"]["n"] == 2
+
+
+def test_encoding_study_mlflow_layout(env, encoding_done):
+    runs = all_runs(env["uri"])
+    study = [r for r in runs if r.data.tags.get("study") == "compare_encodings"]
+    assert len(study) == 1 and study[0].info.status == "FINISHED"
+    pipelines = [r for r in runs if r.data.tags.get("mlflow.parentRunId") == study[0].info.run_id]
+    assert sorted(r.info.run_name for r in pipelines) == sorted(summaries(env["results"], "compare_encodings"))
+    assert all(r.info.status == "FINISHED" for r in pipelines)
+    names = {a.path for a in client(env["uri"]).list_artifacts(study[0].info.run_id, "report")}
+    assert "report/report.md" in names and "report/fig3_2type.png" in names
+
+
+def test_second_invocation_reuses_everything(env, encoding_done):
+    before = {r.info.run_id for r in all_runs(env["uri"])}
+    old = {k: v["stages"]["het"]["run_id"] for k, v in summaries(env["results"], "compare_encodings").items()}
+    code, out = run(compare_encodings, env["flags"])
+    assert code == 0
+    assert "(0 trained now, 6 reused)" in out
+    assert {k: v["stages"]["het"]["run_id"] for k, v in summaries(env["results"], "compare_encodings").items()} == old
+    assert {r.info.run_id for r in all_runs(env["uri"])} == before  # nothing new in the store
+    invocations = json.loads((env["results"] / "compare_encodings" / "invocations.json").read_text())
+    assert len(invocations) >= 2 and invocations[-1]["trained"] == [] and len(invocations[-1]["reused"]) == 6
+
+
+def test_reuse_from_the_store_when_summaries_are_gone(env, encoding_done, tmp_path):
+    """A finished run in the MLflow store is reused (and its summary written) without the JSON."""
+    flags = [f if f != str(env["results"]) else str(tmp_path / "results") for f in env["flags"]]
+    code, out = run(compare_encodings, flags + ["--encodings", "ste"])
+    assert code == 0, out[-2000:]
+    assert "(0 trained now, 2 reused)" in out and "] store" in out
+    fresh = summaries(tmp_path / "results", "compare_encodings")
+    old = summaries(env["results"], "compare_encodings")
+    for name, s in fresh.items():
+        assert s["source"] == "store" and s["stages"]["het"]["run_id"] == old[name]["stages"]["het"]["run_id"]
+        assert s["stages"]["het"]["curve"] == old[name]["stages"]["het"]["curve"]
+
+
+def test_failing_cell_is_isolated(env, encoding_done, tmp_path, monkeypatch):
+    results = tmp_path / "results"
+    shutil.copytree(env["results"], results)
+    monkeypatch.setenv(studies.FAIL_ENV, "het-2type-ohe-seed1")
+    flags = [f if f != str(env["results"]) else str(results) for f in env["flags"]]
+    code, out = run(compare_encodings, flags)
+    assert code == 1
+    assert "het-2type-ohe-seed1: failed: RuntimeError: injected failure" in out
+    report = (results / "compare_encodings" / "report.md").read_text()
+    assert "## Failed or missing runs" in report
+    failed = {r[0]: r[1] for r in table_rows(report, "## Failed or missing runs")}
+    assert list(failed) == ["het-2type-ohe-seed1"] and "injected failure" in failed["het-2type-ohe-seed1"]
+    rows = {r[0]: r[1:] for r in table_rows(report, "## Table III")}
+    assert rows["seeds (n) — ours"] == ["2", "1", "2"]  # the others finished; ohe has one seed left
+    tests = {r[0]: r[1:] for r in table_rows(report, "## Table IV")}
+    assert tests["Stat. significance — ours"][1].startswith("n/a")
+    study = [r for r in all_runs(env["uri"]) if r.data.tags.get("study") == "compare_encodings"][0]
+    assert client(env["uri"]).get_run(study.info.run_id).info.status == "FAILED"
+    monkeypatch.delenv(studies.FAIL_ENV)
+
+
+@pytest.mark.parametrize("module, argv, flag", [
+    (compare_encodings, ["--encodings", "foo"], "--encodings"),
+    (compare_encodings, ["--seeds", "1"], "--seeds"),
+    (compare_encodings, ["--seed-list", "3"], "--seed-list"),
+    (compare_encodings, ["--seed-list", "1,1"], "--seed-list"),
+    (compare_encodings, ["--types", "1"], "--types"),
+    (compare_encodings, ["--steps-scale", "0"], "--steps-scale"),
+    (compare_encodings, ["--runners", "0"], "--runners"),
+    (curriculum_study, ["--fine-tune", "het"], "--fine-tune"),
+    (curriculum_study, ["--seeds", "1"], "--seeds"),
+    (scratch_vs_curriculum, ["--arenas", "1", "--runners", "2"], "--arenas"),
+    (evaluate, ["no-such-checkpoint"], "source"),
+])
+def test_bad_input_exits_2_naming_the_flag(module, argv, flag, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        module.main(argv)
+    assert exit_info.value.code == 2
+    assert flag in capsys.readouterr().err
+
+
+# ------------------------------------------------------------------------------- curriculum and scratch
+def test_curriculum_study_adopts_het_runs(env, curriculum_done):
+    report = (env["results"] / "curriculum_study" / "report.md").read_text()
+    for heading in ("## Before and after fine-tuning", "### Task completion before and after seq",
+                    "### Collaboration: waiting", "## Table VI", "## Fig. 4"):
+        assert heading in report, heading
+    assert "(4 trained now, 2 reused)" in curriculum_done and "adopted from run" in curriculum_done
+    het = summaries(env["results"], "compare_encodings")
+    runs = summaries(env["results"], "curriculum_study")
+    assert sorted(runs) == ["col-2type-ste-seed0", "col-2type-ste-seed1", "seq-2type-ste-seed0", "seq-2type-ste-seed1"]
+    for name, s in runs.items():
+        stage, seed = name.split("-")[0], name[-1]
+        source = het[f"het-2type-ste-seed{seed}"]["stages"]["het"]
+        assert s["stages"]["het"]["adopted"] and s["stages"]["het"]["run_id"] == source["run_id"]
+        assert s["stages"][stage]["init_from"] == "het" and s["stages"][stage]["curve"]
+    c = client(env["uri"])
+    col = c.get_run(runs["col-2type-ste-seed0"]["stages"]["col"]["run_id"])
+    assert col.data.tags["init_from"] == het["het-2type-ste-seed0"]["stages"]["het"]["run_id"]
+    before_after = table_rows(report, "## Before and after fine-tuning")
+    assert [r[1] for r in before_after[:3]] == ["het (before)", "seq (after)", "col (after)"]
+    assert all(finite(r[3]) for r in before_after[:3]) and before_after[1][-1] == "206.1 (14.7)"
+    table_vi = table_rows(report, "## Table VI")
+    assert {r[0] for r in table_vi} == {"Heterogeneous", "Sequential", "Collaborative"}
+    col_ours = next(r for r in table_vi if r[0] == "Collaborative" and r[2].startswith("ours"))
+    assert finite(col_ours[12])  # waiting A [s]
+    assert (env["results"] / "curriculum_study" / "fig4_2type.png").exists()
+
+
+def test_scratch_vs_curriculum(env, scratch_done):
+    assert "(2 trained now, 4 reused)" in scratch_done
+    report = (env["results"] / "scratch_vs_curriculum" / "report.md").read_text()
+    assert "## Fig. 7" in report and (env["results"] / "scratch_vs_curriculum" / "fig7_2type.png").exists()
+    arms = table_rows(report, "# Scratch vs curriculum")
+    assert [r[1] for r in arms[:2]] == ["scratch", "curriculum"] and all(finite(r[3]) for r in arms[:2])
+    test = table_rows(report, "Test of curriculum vs scratch")
+    assert len(test) == 1 and finite(test[0][1])
+    scratch = summaries(env["results"], "scratch_vs_curriculum")
+    assert sorted(scratch) == ["colscratch-2type-ste-seed0", "colscratch-2type-ste-seed1"]
+    s = scratch["colscratch-2type-ste-seed0"]
+    assert list(s["stages"]) == ["col"] and s["stages"]["col"]["init_from"] is None
+    assert s["settings"]["steps"] == {"col": 20_000}  # het's + col's budget
+
+
+def test_report_only_rebuilds_from_json(env, scratch_done):
+    for study, module in (("compare_encodings", compare_encodings), ("curriculum_study", curriculum_study),
+                          ("scratch_vs_curriculum", scratch_vs_curriculum)):
+        study_dir = env["results"] / study
+        before = (study_dir / "report.md").read_text().split("## Runs")[0]
+        for png in study_dir.glob("*.png"):
+            png.unlink()
+        (study_dir / "report.md").unlink()
+        flags = [f for f in env["flags"]]
+        flags[flags.index("--tracking-uri") + 1] = f"sqlite:///{env['tmp']}/never/mlflow.db"
+        code, out = run(module, flags + ["--report-only"])
+        assert code == 0
+        assert (study_dir / "report.md").read_text().split("## Runs")[0] == before
+        assert list(study_dir.glob("*.png"))
+    assert not (env["tmp"] / "never").exists()  # no MLflow store was opened
+
+
+def test_reproduction_markdown(env, scratch_done, tmp_path):
+    out_file = tmp_path / "REPRODUCTION.md"
+    code, out = run(reproduction, ["--results-dir", str(env["results"]), "--out", str(out_file)])
+    assert code == 0
+    text = out_file.read_text()
+    rows = table_rows(text, "# Reproduction")
+    assert len(rows) == 5
+    for title in ("STE beats no type encoding", "STE beats one-hot", "seq fine-tuning raises", "col is learned",
+                  "col from scratch fails"):
+        row = next(r for r in rows if r[0].startswith(title))
+        assert re.match(r"\*\*(reproduced|partly reproduced|not reproduced)\*\* \(reduced budget\)", row[1]), row
+    assert "p = " in text and "## Wall time on this machine" in text and "**all studies**" in text
+    empty = tmp_path / "empty"
+    code, _ = run(reproduction, ["--results-dir", str(empty), "--out", str(out_file)])
+    assert code == 0 and out_file.read_text().count("**not yet run**") == 5
+
+
+def test_evaluate_checkpoint_and_run_id(env, curriculum_done, tmp_path):
+    s = summaries(env["results"], "curriculum_study")["col-2type-ste-seed0"]
+    code, out = run(evaluate, [s["stages"]["col"]["result"]["checkpoint"], "--arenas", "2", "--steps", "200",
+                               "--json", str(tmp_path / "t.json")])
+    assert code == 0 and "2-type col (ste)" in out and "| waiting A |" in out
+    assert json.loads((tmp_path / "t.json").read_text())["summary"]["steps_per_arena"] == 200
+    code, out = run(evaluate, [s["pipeline_run_id"], "--stage", "het", "--arenas", "2", "--steps", "200",
+                               "--tracking-uri", env["uri"]])
+    assert code == 0 and "2-type het (ste)" in out and s["stages"]["het"]["run_id"] in out
+
+
+def test_interrupted_study_resumes(env, tmp_path):
+    """Ctrl-C mid-run: exit 130, study run KILLED; the same command resumes the run from its checkpoint."""
+    flags = [f if f != "0.001" else "0.01" for f in RUN_FLAGS] + [
+        "--encodings", "ste", "--seed-list", "5,6", "--checkpoint-every", "0.5", "--results-dir",
+        str(tmp_path / "results"), "--tracking-uri", f"sqlite:///{tmp_path}/mlflow.db",
+        "--checkpoint-dir", str(tmp_path / "ckpt")]
+    proc_env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    proc = subprocess.Popen([sys.executable, "-m", "pipelines.compare_encodings", *flags], env=proc_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    deadline = time.time() + 300
+    while time.time() < deadline and proc.poll() is None and not list(tmp_path.glob("ckpt/*/het/checkpoint.pt")):
+        time.sleep(0.05)
+    assert proc.poll() is None, proc.communicate()
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, (out[-2000:], err[-2000:])
+    assert "rerun the same command" in out
+    code, out = run(compare_encodings, flags)
+    assert code == 0, out[-3000:]
+    assert "[het-2type-ste-seed5] resuming its unfinished pipeline" in out
+    runs = summaries(tmp_path / "results", "compare_encodings")
+    assert runs["het-2type-ste-seed5"]["source"] == "resumed" and runs["het-2type-ste-seed6"]["source"] == "trained"
+    invocations = json.loads((tmp_path / "results" / "compare_encodings" / "invocations.json").read_text())
+    assert [i["status"] for i in invocations] == ["interrupted", "finished"]
+
+
+# ------------------------------------------------------------------------------- helpers
+def test_subsample_and_ci_band():
+    points = [{"agent_steps": i} for i in range(1000)]
+    sub = studies.subsample(points, 200)
+    assert len(sub) <= 200 and sub[0] == points[0] and sub[-1] == points[-1]
+    assert studies.subsample(points[:5], 200) == points[:5]
+    x = np.array([0.0, 10.0])
+    grid, mean, low, high = studies.mean_ci_band([(x, np.array([0.0, 10.0])), (x, np.array([2.0, 14.0]))], points=3)
+    assert grid.tolist() == [0.0, 5.0, 10.0] and mean.tolist() == [1.0, 6.5, 12.0]
+    # n = 2: half width = t_{0.975, 1} * std / sqrt(2) = 12.7062 * |a - b| / 2
+    assert high[0] - mean[0] == pytest.approx(12.706205 * 2 / 2, rel=1e-5)
+    assert high[2] - mean[2] == pytest.approx(12.706205 * 4 / 2, rel=1e-5)
+    # curves over different ranges: only the steps all of them cover
+    grid, *_ = studies.mean_ci_band([(np.array([0.0, 10.0]), np.zeros(2)), (np.array([2.0, 8.0]), np.ones(2))], points=4)
+    assert grid[0] == 2.0 and grid[-1] == 8.0
+
+
+def test_cells_share_keys_across_studies():
+    from warp_het.paper_studies import curriculum_cells, encoding_cells, scratch_cells
+
+    opts = studies.StudyOptions(seeds=(0, 1), types=(3,), steps_scale=0.5)
+    enc = {c.name: c.key for c in encoding_cells(opts, ("none", "ohe", "ste"))}
+    cur = {c.name: c.key for c in curriculum_cells(opts)}
+    scr = {c.name: c for c in scratch_cells(opts)}
+    for seed in (0, 1):
+        assert cur[f"het-3type-ste-seed{seed}"] == enc[f"het-3type-ste-seed{seed}"]
+        assert scr[f"col-3type-ste-seed{seed}"].key == cur[f"col-3type-ste-seed{seed}"]
+    scratch = scr["colscratch-3type-ste-seed0"].settings
+    assert scratch.stages == ("col",) and dict(scratch.steps) == {"col": 15_000_000}
+    full = studies.StudyOptions()
+    assert [dict(c.settings.steps) for c in encoding_cells(full, ("ste",))][::7] == [{"het": 10_000_000}, {"het": 20_000_000}]
+
+
+def test_summary_index_latest_wins(tmp_path):
+    index = studies.SummaryIndex(tmp_path)
+    base = {"format": studies.SUMMARY_FORMAT, "key": "k1", "cell": "c"}
+    index.add(tmp_path / "a" / "runs" / "c-k1.json", {**base, "finished_at": "2026-01-01T00:00:00+00:00", "v": 1})
+    index.add(tmp_path / "b" / "runs" / "c-k1.json", {**base, "finished_at": "2026-01-02T00:00:00+00:00", "v": 2})
+    (tmp_path / "a" / "runs" / "broken.json").write_text("{")
+    again = studies.SummaryIndex(tmp_path)
+    assert again.get("k1")["v"] == 2 and again.get("nope") is None
