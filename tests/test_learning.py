@@ -1,0 +1,74 @@
+"""Real learning, default PPO settings, 2-type het (Table I), 2 process runners.
+
+STE from scratch must reach a task completion per 1000 steps of at least 5x the random
+policy's and at least 5 right interactions per wrong one; the `none` encoding, with the same
+budget, must separate right from wrong clearly less (it cannot tell which tasks are its own).
+Evaluation: `Algorithm.evaluate`, 1000 steps on 64 fresh arenas, stochastic policy, per arena
+per 1000 steps. The random policy is the untrained one (uniform to within 0.02 per action).
+
+Measured (BUDGET = 1.2M agent-steps, default settings: 512 arenas x 16 steps, 32 minibatches,
+3 epochs; evaluation means per arena per 1000 steps; 2-core Xeon, 2026-12-14):
+    random policy:  right 34.8, wrong 51.2 (DESIGN.md calibration: 36, 53)
+    ste  seed 0:    right 389.1, wrong 29.5, ratio 13.2   (thresholds: right >= 174, ratio >= 5)
+    ste  seed 1:    right 392.0, wrong 26.1, ratio 15.0
+    ste  seed 2:    right 392.4, wrong 30.2, ratio 13.0
+    none seed 0:    right 147.8, wrong 126.6, ratio 1.17
+    none seed 1:    right 153.5, wrong 162.6, ratio 0.94
+    none seed 2:    right 165.9, wrong 117.7, ratio 1.41
+Each run takes ~17 s on an idle 2-core machine (training ~13 s at ~100k agent-steps/s).
+"""
+
+import functools
+
+import pytest
+
+from warp_het import presets
+from warp_het.algorithm import PPOConfig, summarize_metrics
+
+BUDGET = 1_200_000
+SEEDS = (0, 1, 2)
+
+
+def config(encoding: str, seed: int) -> PPOConfig:
+    return (PPOConfig()
+            .environment(config=presets.two_type(encoding=encoding), seed=seed)
+            .env_runners(num_env_runners=2, backend="process"))
+
+
+@functools.lru_cache(maxsize=None)
+def learned(encoding: str, seed: int) -> dict:
+    with config(encoding, seed).build() as algo:
+        algo.train_steps(BUDGET, progress=False)
+        result = summarize_metrics(algo.evaluate(steps=1000, arena_count=64), algo.type_names)
+    print(f"\n{encoding} seed {seed}: right {result['right_per_1000']:.1f} wrong {result['wrong_per_1000']:.1f} "
+          f"ratio {result['right_wrong_ratio']:.2f} completion {result['task_completion_per_1000']:.1f}")
+    return result
+
+
+@functools.lru_cache(maxsize=None)
+def random_policy() -> dict:
+    with config("ste", 0).env_runners(backend="inline", num_env_runners=1).build() as algo:
+        result = summarize_metrics(algo.evaluate(steps=1000, arena_count=64), algo.type_names)
+    print(f"\nrandom: right {result['right_per_1000']:.1f} wrong {result['wrong_per_1000']:.1f}")
+    return result
+
+
+def test_random_policy_matches_the_calibration():
+    # DESIGN.md: random policy right 36, wrong 53 per arena per 1000 steps.
+    baseline = random_policy()
+    assert 25 < baseline["task_completion_per_1000"] < 50
+    assert 40 < baseline["wrong_per_1000"] < 70
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_ste_learns_to_pick_its_own_tasks(seed):
+    result = learned("ste", seed)
+    assert result["task_completion_per_1000"] >= 5 * random_policy()["task_completion_per_1000"]
+    assert result["right_wrong_ratio"] >= 5
+
+
+@pytest.mark.parametrize("seed", SEEDS)
+def test_none_encoding_separates_clearly_less(seed):
+    none, ste = learned("none", seed), learned("ste", seed)
+    assert none["right_wrong_ratio"] < 2.0  # DESIGN.md: never above 1.4
+    assert none["right_wrong_ratio"] < ste["right_wrong_ratio"] / 2.5
