@@ -148,6 +148,14 @@ def kernel_profile(arena_count: int, steps: int = 50, seed: int = 0) -> dict[str
     return {name: 1e3 * total / steps for name, total in sorted(totals.items(), key=lambda kv: -kv[1])}
 
 
+def load_note(start: float, end: float) -> str:
+    """The 1-minute load average around a measurement: figures taken beside other work are low."""
+    note = f"1-minute load average at start / end: {start:.2f} / {end:.2f}"
+    if max(start, end) > 0.7:
+        note += " (other processes were using the cores: figures are lower than on an idle machine)"
+    return note + "."
+
+
 def format_table(rows: list[dict]) -> str:
     lines = ["| arenas | agents | 1 process (agent-steps/s) | 2 processes (agent-steps/s) | 2-process speed-up |",
              "| ---: | ---: | ---: | ---: | ---: |"]
@@ -211,6 +219,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.repeats < 1:
         build_parser().error(f"--repeats must be >= 1, got {args.repeats}")
     _make_batch(1, 0, 0).step(np.zeros(12, np.int32))  # compile or load the kernels once, untimed
+    load_start = os.getloadavg()[0]
     rows = []
     try:
         from tqdm import tqdm
@@ -228,7 +237,7 @@ def main(argv: list[str] | None = None) -> int:
         total = sum(prof.values())
         split = ", ".join(f"{name} {ms:.2f} ms ({100 * ms / total:.0f}%)" for name, ms in prof.items())
         body += f"\n\nPer-step kernel time at {args.profile} arenas, one process: {total:.1f} ms = {split}."
-    body += f"\n\nMedian of {args.repeats} runs per figure."
+    body += f"\n\nMedian of {args.repeats} runs per figure. {load_note(load_start, os.getloadavg()[0])}"
     print(body)
     if not args.no_write:
         command = "python -m warp_het.bench " + " ".join(argv)
