@@ -16,7 +16,7 @@ ARENA = presets.two_type(ray_count=8, episode_length=20)
 
 def small(backend="inline", runners=2, arenas=4, seed=0, **training):
     """A config that trains in well under a second per iteration (batch 8 x 4 x 12 = 384)."""
-    training = {"minibatch_count": 2, "hidden_sizes": (32,), **training}
+    training = {"minibatch_count": 2, "hidden_sizes": (32,), "learner_workers": 1, **training}
     return (PPOConfig()
             .environment(config=ARENA, arena_count=arenas, seed=seed)
             .env_runners(num_env_runners=runners, backend=backend, rollout_length=8)

@@ -428,3 +428,52 @@ def test_learner_modules_never_import_warp():
     code = "import sys, warp_het.policy, warp_het.ppo; sys.exit('warp' in sys.modules)"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr or "importing warp_het.ppo pulled in warp"
+
+
+# ----------------------------------------------------------------------------- gradient workers
+
+
+def test_gradient_workers_match_the_single_process_update():
+    """workers=2 splits every minibatch between this process and a helper: same update up to
+    float summation order, deterministic, and the helper is gone after close()."""
+    import os
+
+    batch = rollout_batch(make_learner().policy, size=256, seed=3)
+    single = make_learner(seed=1)
+    expected = single.update(batch)
+    runs = []
+    for _ in range(2):
+        torch.manual_seed(1)
+        learner = Learner(SharedPolicy(OBS_DIM), PPOSettings(), seed=1, workers=2)
+        pids = learner._workers.pids
+        metrics = learner.update(batch)
+        runs.append([p.detach().clone() for p in learner.policy.parameters()])
+        learner.close()
+        for pid in pids:
+            with pytest.raises(ProcessLookupError):
+                os.kill(pid, 0)
+        for key, value in expected.items():
+            assert metrics[key] == pytest.approx(value, rel=1e-4, abs=1e-6), key
+    for a, b, c in zip(runs[0], runs[1], single.policy.parameters()):
+        assert torch.equal(a, b)
+        torch.testing.assert_close(a, c.detach(), rtol=1e-4, atol=1e-6)
+
+
+def test_gradient_worker_nan_rolls_back_and_a_dead_worker_is_reported():
+    import os
+    import signal
+
+    learner = Learner(make_learner().policy, PPOSettings(), seed=0, workers=2)
+    try:
+        learner.update(rollout_batch(learner.policy, seed=7))
+        before = learner_tensors(learner)
+        batch = rollout_batch(learner.policy)
+        batch["obs"] = batch["obs"] * 1e30
+        with pytest.raises(FloatingPointError, match="non-finite loss"):
+            learner.update(batch)
+        assert_same_state(before, learner)
+        os.kill(learner._workers.pids[0], signal.SIGKILL)
+        with pytest.raises(RuntimeError, match=r"gradient worker 1 \(pid \d+\) died"):
+            learner.update(rollout_batch(learner.policy))
+    finally:
+        learner.close()

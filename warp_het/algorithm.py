@@ -96,6 +96,11 @@ class TrainingSettings:
     small Adam steps learn faster per sample, and chunked backward keeps them cheap on CPU."""
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     """Network architecture (`.training(hidden_sizes=...)`)."""
+    learner_workers: int | None = None
+    """Processes computing each minibatch's gradient in parallel (this one + helpers, one torch
+    thread each; see warp_het.grad_workers); 1: this process alone on torch's threads. None:
+    min(2, cores), which on 2 cores is ~30% faster than two OpenMP threads and far less hurt by
+    a busy machine."""
     lr_annealing: bool = False
     """Anneal the learning rate linearly to 0 over `anneal_agent_steps`."""
     anneal_agent_steps: int | None = None
@@ -106,6 +111,8 @@ class TrainingSettings:
             raise ValueError(f"ppo must be PPOSettings, got {type(self.ppo).__name__}")
         if not isinstance(self.policy, PolicyConfig):
             raise ValueError(f"policy must be a PolicyConfig, got {type(self.policy).__name__}")
+        if self.learner_workers is not None:
+            _check_int("learner_workers", self.learner_workers, 1)
         if not isinstance(self.lr_annealing, bool):
             raise ValueError(f"lr_annealing must be a bool, got {self.lr_annealing!r}")
         if self.anneal_agent_steps is not None:
@@ -151,6 +158,7 @@ class AlgorithmConfig:
         out.update({f"env_runners.{f.name}": getattr(self.env_runners, f.name) for f in fields(self.env_runners)})
         out.update({f"training.{f.name}": getattr(self.training.ppo, f.name) for f in fields(self.training.ppo)})
         out.update({f"training.{f.name}": getattr(self.training.policy, f.name) for f in fields(self.training.policy)})
+        out["training.learner_workers"] = self.training.learner_workers
         out["training.lr_annealing"] = self.training.lr_annealing
         out["training.anneal_agent_steps"] = self.training.anneal_agent_steps
         out["training.batch_size"] = self.batch_size
@@ -189,7 +197,7 @@ class PPOConfig:
         tr = self._settings.training
         ppo_names = {f.name for f in fields(PPOSettings)}
         policy_names = {f.name for f in fields(PolicyConfig)}
-        own = {"lr_annealing", "anneal_agent_steps"}
+        own = {"lr_annealing", "anneal_agent_steps", "learner_workers"}
         _check_known("training", changes, ppo_names | policy_names | own)
         ppo = replace(tr.ppo, **{k: v for k, v in changes.items() if k in ppo_names})
         if "hidden_sizes" in changes and isinstance(changes["hidden_sizes"], list):
@@ -291,18 +299,23 @@ class Algorithm:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(runner_seed(env.seed, 0, 3))
             self.policy = SharedPolicy(env.config.obs_dim, tr.policy)
-        self.learner = Learner(self.policy, tr.ppo, seed=runner_seed(env.seed, 0, 4))
+        workers = tr.learner_workers if tr.learner_workers is not None else min(2, os.cpu_count() or 1)
+        self.learner = Learner(self.policy, tr.ppo, seed=runner_seed(env.seed, 0, 4), workers=workers)
         self.iteration = 0
         self.agent_steps = 0
         self.weights_version = 0
         self.time_total_s = 0.0
-        self.runners = make_runners(run.backend, env.config, env.arena_count, run.num_env_runners, env.seed,
-                                    tr.policy, run.rollout_length, run.timeout_s, run.restart_failed,
-                                    run.max_restarts)
+        try:
+            self.runners = make_runners(run.backend, env.config, env.arena_count, run.num_env_runners, env.seed,
+                                        tr.policy, run.rollout_length, run.timeout_s, run.restart_failed,
+                                        run.max_restarts)
+        except BaseException:
+            self.learner.close()
+            raise
         try:
             self.runners.push_weights(self.policy, self.weights_version)
         except BaseException:
-            self.runners.close()
+            self.stop()
             raise
 
     # The loop ------------------------------------------------------------------------------
@@ -494,8 +507,11 @@ class Algorithm:
 
     # Lifetime ------------------------------------------------------------------------------
     def stop(self) -> None:
-        """Shuts the runners down (no process or shared memory is left behind)."""
-        self.runners.close()
+        """Shuts the runners and gradient workers down (no process or shared memory is left)."""
+        try:
+            self.runners.close()
+        finally:
+            self.learner.close()
 
     def __enter__(self):
         return self

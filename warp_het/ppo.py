@@ -198,6 +198,59 @@ _BATCH_FLOAT_KEYS = ("obs", "logprobs", "values", "advantages", "returns")
 _BATCH_KEYS = ("obs", "actions", "logprobs", "values", "advantages", "returns")
 
 
+def backward_rows(
+    policy: SharedPolicy,
+    batch: dict[str, torch.Tensor],
+    rows: torch.Tensor,
+    advantages: torch.Tensor,
+    settings: PPOSettings,
+    minibatch_size: int,
+    where: str = "",
+) -> dict[str, float]:
+    """Adds to the parameters' `.grad` the gradient of (len(rows) / minibatch_size) x the mean
+    PPO loss over batch rows `rows` (int64 indices; `advantages` [len(rows)] already normalised).
+
+    Works in chunks of rows, so [rows, hidden] activations stay in cache: the same gradient,
+    up to float summation order, several times faster on CPU. Returns policy_loss, value_loss,
+    entropy, approx_kl and clip_fraction weighted the same way (they sum to minibatch means).
+    Raises FloatingPointError (naming `where`) before any backward of a non-finite loss.
+    """
+    s = settings
+    parts = dict.fromkeys(("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction"), 0.0)
+    count = rows.numel()
+    if count == 0:
+        return parts
+    chunks = -(-count // _CHUNK_ROWS)
+    chunk_rows = -(-count // chunks)  # even chunks: 6144 -> 2 x 3072, not 4096 + 2048
+    for lo in range(0, count, chunk_rows):
+        hi = min(lo + chunk_rows, count)
+        weight = (hi - lo) / minibatch_size
+        chunk = rows[lo:hi]
+        old_logprob = batch["logprobs"].index_select(0, chunk)  # much faster than [chunk]
+        logprob, entropy, value = policy.evaluate(batch["obs"].index_select(0, chunk),
+                                                  batch["actions"].index_select(0, chunk))
+        pg_loss = clipped_policy_loss(logprob, old_logprob, advantages[lo:hi], s.clip)
+        v_loss = value_loss(value, batch["values"].index_select(0, chunk),
+                            batch["returns"].index_select(0, chunk), s.clip, s.clip_value_loss)
+        entropy_mean = entropy.mean()
+        loss = pg_loss - s.entropy_coef * entropy_mean + s.value_coef * v_loss
+        terms = {"loss": loss.item(), "policy_loss": pg_loss.item(), "value_loss": v_loss.item(),
+                 "entropy": entropy_mean.item()}
+        for name, term in terms.items():
+            if not math.isfinite(term):
+                raise FloatingPointError(f"non-finite {name} ({term}) {where}")
+        (loss * weight).backward()
+        with torch.no_grad():
+            log_ratio = logprob - old_logprob
+            ratio = log_ratio.exp()
+            parts["approx_kl"] += weight * float(((ratio - 1.0) - log_ratio).mean())
+            parts["clip_fraction"] += weight * float(((ratio - 1.0).abs() > s.clip).float().mean())
+        parts["policy_loss"] += weight * terms["policy_loss"]
+        parts["value_loss"] += weight * terms["value_loss"]
+        parts["entropy"] += weight * terms["entropy"]
+    return parts
+
+
 class Learner:
     """Owns the optimizer and minibatch RNG, and runs PPO updates on a `SharedPolicy`.
 
@@ -209,9 +262,18 @@ class Learner:
         generator: CPU torch.Generator (seeded with `seed`) for minibatch shuffles.
     """
 
-    def __init__(self, policy: SharedPolicy, settings: PPOSettings, seed: int = 0) -> None:
+    def __init__(self, policy: SharedPolicy, settings: PPOSettings, seed: int = 0, workers: int = 1) -> None:
+        if isinstance(workers, bool) or not isinstance(workers, int) or workers < 1:
+            raise ValueError(f"workers must be an int >= 1, got {workers!r}")
         self.policy = policy
         self.settings = settings
+        # workers > 1: each minibatch's gradient is split over this process and workers - 1
+        # helper processes (one thread each), summed here; see warp_het.grad_workers.
+        self._workers = None
+        if workers > 1:
+            from warp_het.grad_workers import GradientWorkers
+
+            self._workers = GradientWorkers(workers - 1, policy, settings)
         # fused: one kernel for all parameters, ~3x faster per step on CPU; same state dict format.
         self.optimizer = torch.optim.Adam(policy.parameters(), lr=settings.lr, eps=settings.adam_eps, fused=True)
         self.generator = torch.Generator(device="cpu")
@@ -297,72 +359,63 @@ class Learner:
             ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm"), 0.0
         )
         steps = 0
-        for epoch in range(s.epochs):
-            order = torch.randperm(size, generator=self.generator).to(device)
-            for index in range(s.minibatch_count):
-                where = f"at epoch {epoch + 1}, minibatch {index + 1}; parameters left unchanged"
-                idx = order[index * minibatch_size:(index + 1) * minibatch_size]
-                advantages = batch["advantages"].index_select(0, idx)
-                if s.normalize_advantages:
-                    advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+        pool = self._workers
+        threads = torch.get_num_threads()
+        if pool is not None:
+            pool.load_batch(batch)
+            torch.set_num_threads(1)  # one core per worker process
+        try:
+            for epoch in range(s.epochs):
+                order = torch.randperm(size, generator=self.generator).to(device)
+                if pool is not None:
+                    pool.set_order(order)
+                for index in range(s.minibatch_count):
+                    where = f"at epoch {epoch + 1}, minibatch {index + 1}; parameters left unchanged"
+                    start = index * minibatch_size
+                    idx = order[start:start + minibatch_size]
+                    advantages = batch["advantages"].index_select(0, idx)
+                    if s.normalize_advantages:
+                        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
 
-                # The minibatch loss (a mean) is accumulated over chunks of rows, so activations
-                # stay in cache: same gradient, up to float summation order, much faster on CPU.
-                self.optimizer.zero_grad(set_to_none=True)
-                parts = dict.fromkeys(("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction"), 0.0)
-                chunks = -(-minibatch_size // _CHUNK_ROWS)
-                chunk_rows = -(-minibatch_size // chunks)  # even chunks: 6144 -> 2 x 3072, not 4096 + 2048
-                for lo in range(0, minibatch_size, chunk_rows):
-                    hi = min(lo + chunk_rows, minibatch_size)
-                    weight = (hi - lo) / minibatch_size
-                    rows = idx[lo:hi]
-                    old_logprob = batch["logprobs"].index_select(0, rows)  # much faster than [rows]
-                    logprob, entropy, value = self.policy.evaluate(batch["obs"].index_select(0, rows),
-                                                                   batch["actions"].index_select(0, rows))
-                    pg_loss = clipped_policy_loss(logprob, old_logprob, advantages[lo:hi], s.clip)
-                    v_loss = value_loss(value, batch["values"].index_select(0, rows),
-                                        batch["returns"].index_select(0, rows), s.clip, s.clip_value_loss)
-                    entropy_mean = entropy.mean()
-                    loss = pg_loss - s.entropy_coef * entropy_mean + s.value_coef * v_loss
-                    terms = {"loss": loss.item(), "policy_loss": pg_loss.item(), "value_loss": v_loss.item(),
-                             "entropy": entropy_mean.item()}
-                    for name, term in terms.items():
-                        if not math.isfinite(term):
-                            raise FloatingPointError(f"non-finite {name} ({term}) {where}")
-                    (loss * weight).backward()
-                    with torch.no_grad():
-                        log_ratio = logprob - old_logprob
-                        ratio = log_ratio.exp()
-                        parts["approx_kl"] += weight * float(((ratio - 1.0) - log_ratio).mean())
-                        parts["clip_fraction"] += weight * float(((ratio - 1.0).abs() > s.clip).float().mean())
-                    parts["policy_loss"] += weight * terms["policy_loss"]
-                    parts["value_loss"] += weight * terms["value_loss"]
-                    parts["entropy"] += weight * terms["entropy"]
+                    self.optimizer.zero_grad(set_to_none=True)
+                    if pool is None:
+                        parts = backward_rows(self.policy, batch, idx, advantages, s, minibatch_size, where)
+                    else:
+                        parts = pool.backward(self.policy, batch, start, idx, advantages, where)
 
-                params = [param for param in self.policy.parameters() if param.grad is not None]
-                grad_norm = nn.utils.get_total_norm([param.grad for param in params])
-                if not math.isfinite(float(grad_norm)):
-                    for name, param in self.policy.named_parameters():
-                        if param.grad is not None and not bool(torch.isfinite(param.grad).all()):
-                            raise FloatingPointError(f"non-finite gradient in {name} {where}")
-                    raise FloatingPointError(f"gradient norm overflows float32 {where}")
-                nn.utils.clip_grads_with_norm_(params, s.max_grad_norm, grad_norm)
-                self.optimizer.step()
-                # One reduction over all parameters; look for the culprit only if it is not finite.
-                total = torch.stack([param.detach().sum(dtype=torch.float64) for param in params]).sum()
-                if not math.isfinite(float(total)):
-                    for name, param in self.policy.named_parameters():
-                        if not bool(torch.isfinite(param).all()):
-                            raise FloatingPointError(f"non-finite parameter {name} after the optimizer step {where}")
+                    params = [param for param in self.policy.parameters() if param.grad is not None]
+                    grad_norm = nn.utils.get_total_norm([param.grad for param in params])
+                    if not math.isfinite(float(grad_norm)):
+                        for name, param in self.policy.named_parameters():
+                            if param.grad is not None and not bool(torch.isfinite(param.grad).all()):
+                                raise FloatingPointError(f"non-finite gradient in {name} {where}")
+                        raise FloatingPointError(f"gradient norm overflows float32 {where}")
+                    nn.utils.clip_grads_with_norm_(params, s.max_grad_norm, grad_norm)
+                    self.optimizer.step()
+                    # One reduction over all parameters; look for the culprit only if it is not finite.
+                    total = torch.stack([param.detach().sum(dtype=torch.float64) for param in params]).sum()
+                    if not math.isfinite(float(total)):
+                        for name, param in self.policy.named_parameters():
+                            if not bool(torch.isfinite(param).all()):
+                                raise FloatingPointError(
+                                    f"non-finite parameter {name} after the optimizer step {where}")
 
-                for key, value in parts.items():
-                    totals[key] += value
-                totals["grad_norm"] += grad_norm.item()
-                steps += 1
+                    for key, value in parts.items():
+                        totals[key] += value
+                    totals["grad_norm"] += grad_norm.item()
+                    steps += 1
+        finally:
+            torch.set_num_threads(threads)
         self.optimizer.zero_grad(set_to_none=True)
         metrics = {key: total / steps for key, total in totals.items()}
         metrics["explained_variance"] = explained_variance(batch["values"], batch["returns"])
         return metrics
+
+    def close(self) -> None:
+        """Stops the gradient worker processes (if any); the learner then updates in-process."""
+        if self._workers is not None:
+            self._workers.close()
+            self._workers = None
 
     def _snapshot(self) -> dict:
         return copy.deepcopy(self.state_dict())
