@@ -206,6 +206,7 @@ def test_failing_cell_is_isolated(env, encoding_done, tmp_path, monkeypatch):
     (compare_encodings, ["--types", "1"], "--types"),
     (compare_encodings, ["--steps-scale", "0"], "--steps-scale"),
     (compare_encodings, ["--runners", "0"], "--runners"),
+    (compare_encodings, ["--tracking-uri", "mlruns/x.db"], "--tracking-uri"),
     (curriculum_study, ["--fine-tune", "het"], "--fine-tune"),
     (curriculum_study, ["--seeds", "1"], "--seeds"),
     (scratch_vs_curriculum, ["--arenas", "1", "--runners", "2"], "--arenas"),
@@ -216,6 +217,19 @@ def test_bad_input_exits_2_naming_the_flag(module, argv, flag, capsys):
         module.main(argv)
     assert exit_info.value.code == 2
     assert flag in capsys.readouterr().err
+
+
+def test_failed_dependency_skips_its_dependants(env, encoding_done, tmp_path, monkeypatch):
+    """het fails -> the fine-tuning cells that need it are skipped (named), nothing is trained."""
+    monkeypatch.setenv(studies.FAIL_ENV, "het-2type-ste-seed*")
+    flags = [f if f != str(env["results"]) else str(tmp_path / "results") for f in env["flags"]]
+    code, out = run(curriculum_study, flags + ["--fine-tune", "seq", "--no-reuse"])
+    assert code == 1
+    assert "seq-2type-ste-seed0: skipped: CellSkipped: needs het-2type-ste-seed0, which failed" in out
+    assert "(0 trained now" in out
+    failed = {r[0]: r[1] for r in table_rows((tmp_path / "results" / "curriculum_study" / "report.md").read_text(),
+                                             "## Failed or missing runs")}
+    assert set(failed) == {f"{stage}-2type-ste-seed{s}" for stage in ("het", "seq") for s in (0, 1)}
 
 
 # ------------------------------------------------------------------------------- curriculum and scratch
@@ -362,7 +376,7 @@ def test_cells_share_keys_across_studies():
     scratch = scr["colscratch-3type-ste-seed0"].settings
     assert scratch.stages == ("col",) and dict(scratch.steps) == {"col": 15_000_000}
     full = studies.StudyOptions()
-    assert [dict(c.settings.steps) for c in encoding_cells(full, ("ste",))][::7] == [{"het": 10_000_000}, {"het": 20_000_000}]
+    assert [dict(c.settings.steps) for c in encoding_cells(full, ("ste",))][:2] == [{"het": 10_000_000}, {"het": 20_000_000}]
 
 
 def test_summary_index_latest_wins(tmp_path):

@@ -105,14 +105,15 @@ def scratch_cell(opts: StudyOptions, types: int, seed: int) -> Cell:
                 {"types": types, "encoding": "ste", "seed": seed, "stage": "col", "arm": "scratch"})
 
 
+# Seed-major order: a study stopped half-way has every configuration at the first seeds.
 def encoding_cells(opts: StudyOptions, encodings: tuple[str, ...]) -> list[Cell]:
-    return [het_cell(opts, t, e, s) for t in opts.types for e in encodings for s in opts.seeds]
+    return [het_cell(opts, t, e, s) for s in opts.seeds for t in opts.types for e in encodings]
 
 
 def curriculum_cells(opts: StudyOptions, fine_tune: tuple[str, ...] = ("seq", "col")) -> list[Cell]:
     cells = []
-    for t in opts.types:
-        for s in opts.seeds:
+    for s in opts.seeds:
+        for t in opts.types:
             cells.append(het_cell(opts, t, "ste", s))
             cells += [fine_tune_cell(opts, t, stage, s) for stage in fine_tune]
     return cells
@@ -120,8 +121,8 @@ def curriculum_cells(opts: StudyOptions, fine_tune: tuple[str, ...] = ("seq", "c
 
 def scratch_cells(opts: StudyOptions) -> list[Cell]:
     cells = []
-    for t in opts.types:
-        for s in opts.seeds:
+    for s in opts.seeds:
+        for t in opts.types:
             cells += [scratch_cell(opts, t, s), het_cell(opts, t, "ste", s), fine_tune_cell(opts, t, "col", s)]
     return cells
 

@@ -200,6 +200,9 @@ def options_from_args(args: argparse.Namespace) -> StudyOptions:
         raise ValueError(f"--arenas must be >= --runners ({args.runners}), got {args.arenas}")
     if args.eval_arenas is not None and args.eval_arenas < 1:
         raise ValueError(f"--eval-arenas must be >= 1, got {args.eval_arenas}")
+    if args.tracking_uri is not None and "://" not in args.tracking_uri:
+        raise ValueError(f"--tracking-uri must be a URI such as {DEFAULT_TRACKING_URI} or http://host:port, "
+                         f"got {args.tracking_uri!r}")
     if args.gif_frames is not None and args.gif_frames < 0:
         raise ValueError(f"--gif-frames must be >= 0, got {args.gif_frames}")
     return StudyOptions(seeds=seeds, types=types, steps_scale=float(scale), runners=args.runners, backend=args.backend,
