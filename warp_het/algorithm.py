@@ -99,8 +99,8 @@ class TrainingSettings:
     learner_workers: int | None = None
     """Processes computing each minibatch's gradient in parallel (this one + helpers, one torch
     thread each; see warp_het.grad_workers); 1: this process alone on torch's threads. None:
-    min(2, cores), which on 2 cores is ~30% faster than two OpenMP threads and far less hurt by
-    a busy machine."""
+    2 on a machine with >= 2 cores when minibatches hold >= 1024 samples (on 2 cores ~30% faster
+    than two OpenMP threads and far less hurt by a busy machine), else 1."""
     lr_annealing: bool = False
     """Anneal the learning rate linearly to 0 over `anneal_agent_steps`."""
     anneal_agent_steps: int | None = None
@@ -299,7 +299,10 @@ class Algorithm:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(runner_seed(env.seed, 0, 3))
             self.policy = SharedPolicy(env.config.obs_dim, tr.policy)
-        workers = tr.learner_workers if tr.learner_workers is not None else min(2, os.cpu_count() or 1)
+        workers = tr.learner_workers
+        if workers is None:
+            big = config.batch_size // tr.ppo.minibatch_count >= 1024
+            workers = 2 if big and (os.cpu_count() or 1) >= 2 else 1
         self.learner = Learner(self.policy, tr.ppo, seed=runner_seed(env.seed, 0, 4), workers=workers)
         self.iteration = 0
         self.agent_steps = 0
