@@ -153,6 +153,13 @@ def _best(ctx: StudyContext, cells: list[Cell], stage: str) -> tuple[Cell, dict]
     return cell, ctx.summaries[cell.name]
 
 
+def _het_end(summary: dict) -> float:
+    """Agent-steps het actually trained (its last iteration may overshoot the budget): where the
+    fine-tuning curves start in the plots."""
+    het = summary["stages"]["het"]
+    return float(het["curve"][-1]["agent_steps"]) if het.get("curve") else float(het["steps"])
+
+
 def _our_row(summary: dict, stage: str) -> dict:
     """A best run's evaluation in the paper's row keys (delay and waiting in seconds)."""
     st = summary["stages"][stage]
@@ -436,7 +443,7 @@ def curriculum_report(fine_tune: tuple[str, ...]):
             for ax, st in zip(axes, stages):
                 for c in _cells_of(ctx, st, types=t):
                     s = ctx.summaries.get(c.name)
-                    offset = s["stages"]["het"]["steps"] if s and st != "het" else 0
+                    offset = _het_end(s) if s and st != "het" else 0
                     arr = curve_arrays(s, st, offset=offset)
                     if arr is not None:
                         ax.plot(arr[0] / 1e6, arr[1], lw=1, alpha=0.8)
@@ -514,7 +521,7 @@ def scratch_report(ctx: StudyContext) -> tuple[str, dict]:
         col = []
         for c in _cells_of(ctx, "col", types=t):
             s = ctx.summaries.get(c.name)
-            col.append(curve_arrays(s, "col", offset=s["stages"]["het"]["steps"]) if s else None)
+            col.append(curve_arrays(s, "col", offset=_het_end(s)) if s else None)
         plot_band(ax, scratch, "col from scratch", color="tab:red")
         plot_band(ax, het, "curriculum: het", color="tab:blue")
         plot_band(ax, col, "curriculum: col (from het)", color="tab:green")
@@ -543,14 +550,15 @@ def _load_report(results_dir: Path, study: str) -> dict | None:
 
 
 def _combine(verdicts: list[bool | None]) -> str:
+    """One verdict per type setup (None: not enough runs yet) -> the claim's verdict."""
     known = [v for v in verdicts if v is not None]
     if not known:
         return NOT_RUN
-    if all(known) and len(known) == len(verdicts):
+    if len(known) == len(verdicts) and all(known):
         return REPRODUCED
-    if any(known):
-        return PARTLY
-    return NOT
+    if len(known) == len(verdicts) and not any(known):
+        return NOT
+    return PARTLY
 
 
 def _sig_better(test: dict | None) -> bool | None:
@@ -679,7 +687,9 @@ def reproduction_markdown(results_dir: str | Path = "results") -> tuple[str, dic
              "`report.md` has the full tables and plots). A claim is *reproduced* when its test below holds in every "
              "type setup studied, *partly* when in some, *not reproduced* when in none, *not yet run* when its study "
              "has no results. Numbers: final cumulative reward per arena per 1000 steps in a 1000-step evaluation "
-             "of each seed's final policy (mean ± sample std over seeds); p-values two-sided.", ""]
+             "of each seed's final policy (mean ± sample std over seeds); p-values two-sided. Our world is a 2-D "
+             "Warp abstraction of the paper's Unity scene (DESIGN.md §2), so absolute numbers are not expected to "
+             "match the paper's; the claims are comparisons, and those are what is tested.", ""]
     verdicts = {}
     lines += ["| claim | verdict | study | budget |", "| --- | --- | --- | --- |"]
     details = []
