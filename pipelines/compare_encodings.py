@@ -11,7 +11,7 @@ import argparse
 import sys
 
 from warp_het.paper_studies import encoding_cells, encoding_report
-from warp_het.studies import Study, add_study_args, exit_with_study, options_from_args, parse_encodings
+from warp_het.studies import HelpFormatter, Study, add_study_args, exit_with_study, options_from_args, parse_encodings
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -21,7 +21,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "paper's budgets (2-type 10M, 3-type 20M agent-steps, x --steps-scale); report with Tables "
                     "III-V (mean, std, t-based 95% CI; STE vs each baseline: Student and Welch t-tests, Cohen's d; "
                     "IQM with stratified-bootstrap CIs and probability of improvement) and Fig. 3 curves.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        formatter_class=HelpFormatter)
     p.add_argument("--encodings", default="none,ohe,ste", help="type encodings to compare, any of none,ohe,ste")
     add_study_args(p)
     return p

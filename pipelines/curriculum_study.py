@@ -10,7 +10,7 @@ import argparse
 import sys
 
 from warp_het.paper_studies import curriculum_cells, curriculum_report
-from warp_het.studies import Study, add_study_args, exit_with_study, options_from_args
+from warp_het.studies import HelpFormatter, Study, add_study_args, exit_with_study, options_from_args
 
 FINE_TUNE = ("seq", "col")
 
@@ -31,7 +31,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "--eval-arenas so het is reused) fine-tuned on seq and on col for 10M agent-steps each (x "
                     "--steps-scale). Report: cumulative reward and task completion before and after fine-tuning "
                     "with t-tests (independent and paired), col waiting times, Table VI from the best runs, Fig. 4.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        formatter_class=HelpFormatter)
     p.add_argument("--fine-tune", default="seq,col", help="stages fine-tuned from het, any of seq,col")
     add_study_args(p)
     return p

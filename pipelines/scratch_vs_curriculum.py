@@ -11,7 +11,7 @@ import argparse
 import sys
 
 from warp_het.paper_studies import scratch_cells, scratch_report
-from warp_het.studies import Study, add_study_args, exit_with_study, options_from_args
+from warp_het.studies import HelpFormatter, Study, add_study_args, exit_with_study, options_from_args
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -22,7 +22,7 @@ def build_parser() -> argparse.ArgumentParser:
                     "from it, over seeds, STE. Report: final cumulative reward of both arms, Student/Welch t-tests, "
                     "Cohen's d, P(curriculum > scratch), Fig. 7 curves. Use the same run flags as the other studies "
                     "so their runs are reused.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+        formatter_class=HelpFormatter)
     add_study_args(p, default_types="3")
     return p
 

@@ -363,6 +363,18 @@ def test_subsample_and_ci_band():
     assert grid[0] == 2.0 and grid[-1] == 8.0
 
 
+def test_paired_test_against_scipy():
+    from scipy import stats as sps
+
+    a, b = [3.0, 5.0, 4.0, 8.0], [1.0, 4.0, 4.5, 5.0]
+    ref = sps.ttest_rel(a, b)
+    got = studies.paired_test(a + [None], b + [2.0])  # the unpaired fifth value is dropped
+    assert got["n_pairs"] == 4 and got["t"] == pytest.approx(ref.statistic) and got["p"] == pytest.approx(ref.pvalue)
+    assert studies.paired_test([2.0, 3.0], [1.0, 2.0])["p"] == 0.0  # constant non-zero difference
+    assert math.isnan(studies.paired_test([2.0, 3.0], [2.0, 3.0])["p"])
+    assert studies.paired_test([1.0], [2.0]) is None
+
+
 def test_cells_share_keys_across_studies():
     from warp_het.paper_studies import curriculum_cells, encoding_cells, scratch_cells
 

@@ -667,7 +667,8 @@ CLAIMS = (
      "for every type setup: mean final cumulative reward of STE above one-hot, Welch p < 0.05",
      lambda reps: _claim_encoding(reps["compare_encodings"], "ohe")),
     ("seq fine-tuning raises task completion (Section V.B, Table VI)", "curriculum_study",
-     "for every type setup: mean evaluation task completion after seq above het's, paired p < 0.05",
+     "for every type setup: mean evaluation task completion after seq above het's, paired t-test over seeds "
+     "p < 0.05 (Welch's if the paired test is undefined)",
      lambda reps: _claim_seq(reps["curriculum_study"])),
     ("col is learned with the curriculum and earlier robots wait (Section V.C, Table VI)", "curriculum_study",
      "for every type setup: 95% CI of col's full completions and of its cumulative reward above 0; every type but "

@@ -147,11 +147,20 @@ def parse_encodings(text: str) -> tuple[str, ...]:
     return tuple(n for n in ENCODINGS if n in names)
 
 
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows defaults, except "(default: None)" where the help already says what None means."""
+
+    def _get_help_string(self, action):
+        if action.default is None and "default" in (action.help or ""):
+            return action.help
+        return super()._get_help_string(action)
+
+
 def add_study_args(p: argparse.ArgumentParser, default_types: str = "2,3") -> None:
     """The options every study shares (passed through to each cell's PipelineSettings)."""
     p.add_argument("--seeds", type=int, default=7, help="seeds 0..N-1 per configuration (the paper: 7); at least 2")
     p.add_argument("--seed-list", default=None, metavar="S,S,...",
-                   help="explicit seeds instead of --seeds, e.g. 7,8 to extend a study seed by seed")
+                   help="explicit seeds instead of --seeds (default: 0..N-1), e.g. 7,8 to extend a study seed by seed")
     p.add_argument("--types", default=default_types, help="robot-type setups, comma-separated (>= 2)")
     p.add_argument("--steps-scale", type=float, default=None,
                    help=f"multiplies the paper's budgets (0.1: 10x shorter); default 1 with --preset paper, "
@@ -693,8 +702,10 @@ def paired_test(a: list[float | None], b: list[float | None]) -> dict | None:
     if len(pairs) < 2:
         return None
     x, y = np.array(pairs).T
-    if np.all(x - y == (x - y)[0]):
-        return {"n_pairs": len(pairs), "t": math.nan, "p": math.nan, "mean_diff": float(np.mean(x - y))}
+    d = x - y
+    if np.all(d == d[0]):  # zero variance of the differences: stats.t_test's convention
+        t, p = (math.nan, math.nan) if d[0] == 0 else (math.copysign(math.inf, d[0]), 0.0)
+        return {"n_pairs": len(pairs), "t": t, "p": p, "mean_diff": float(d[0])}
     res = sps.ttest_rel(x, y)
     return {"n_pairs": len(pairs), "t": float(res.statistic), "p": float(res.pvalue), "mean_diff": float(np.mean(x - y))}
 
