@@ -13,12 +13,12 @@ import math
 import numpy as np
 import warp as wp
 
-from kernels import collision, motion, rays, spawn, tasks
+wp.config.log_level = wp.LOG_WARNING  # before the kernels import: no init banner or per-module load lines
+
+from kernels import collision, motion, rays, spawn, tasks  # noqa: E402
 
 from .config import ArenaConfig
 from .encoding import encoding_table
-
-wp.config.quiet = True
 
 _MODE_INDEX = {"het": 0, "seq": 1, "col": 2}
 
