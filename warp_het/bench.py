@@ -150,9 +150,9 @@ def kernel_profile(arena_count: int, steps: int = 50, seed: int = 0) -> dict[str
 
 def load_note(start: float, end: float) -> str:
     """The 1-minute load average around a measurement: figures taken beside other work are low."""
-    note = f"1-minute load average at start / end: {start:.2f} / {end:.2f}"
-    if max(start, end) > 0.7:
-        note += " (other processes were using the cores: figures are lower than on an idle machine)"
+    note = f"1-minute load average at start / end: {start:.2f} / {end:.2f} (the end value includes this benchmark)"
+    if start > 1.0:
+        note += "; other processes were using the cores at the start: figures are lower than on an idle machine"
     return note + "."
 
 
