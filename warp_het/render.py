@@ -335,6 +335,9 @@ def write_gif(frames: Sequence[np.ndarray], path, fps: float = 10) -> str:
         with os.fdopen(fd, "wb") as handle:
             images[0].save(handle, format="GIF", save_all=True, append_images=images[1:],
                            duration=max(10, int(round(1000.0 / fps))), loop=0)
+        umask = os.umask(0)
+        os.umask(umask)
+        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the GIF a normal file's mode
         os.replace(tmp, path)
     except BaseException:
         try:
