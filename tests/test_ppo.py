@@ -477,3 +477,36 @@ def test_gradient_worker_nan_rolls_back_and_a_dead_worker_is_reported():
             learner.update(rollout_batch(learner.policy))
     finally:
         learner.close()
+
+
+@pytest.mark.parametrize("clip_value", [False, True])
+def test_hand_written_loss_gradient_matches_autograd(clip_value):
+    from warp_het.ppo import ppo_loss_grad
+
+    gen = torch.Generator().manual_seed(4)
+    n = 512
+    heads = (torch.randn(n, 4, generator=gen, dtype=torch.float64) * 2.0).requires_grad_()
+    actions = torch.randint(0, 3, (n,), generator=gen)
+    old_logprob = torch.log_softmax(torch.randn(n, 3, generator=gen, dtype=torch.float64), -1).gather(
+        -1, actions.unsqueeze(-1)).squeeze(-1)  # far from the current policy: many ratios clipped
+    advantages = torch.randn(n, generator=gen, dtype=torch.float64)
+    old_value = torch.randn(n, generator=gen, dtype=torch.float64)
+    returns = torch.randn(n, generator=gen, dtype=torch.float64)
+    s = PPOSettings(clip_value_loss=clip_value, entropy_coef=0.05)
+
+    log_probs = torch.log_softmax(heads[:, :3], -1)
+    logprob = log_probs.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+    entropy = -(log_probs.exp() * log_probs).sum(-1)
+    pg = clipped_policy_loss(logprob, old_logprob, advantages, s.clip)
+    v = value_loss(heads[:, 3], old_value, returns, s.clip, clip_value)
+    loss = pg - s.entropy_coef * entropy.mean() + s.value_coef * v
+    loss.backward()
+
+    grad, terms = ppo_loss_grad(heads.detach(), actions, old_logprob, advantages, old_value, returns, s)
+    ratio = (logprob - old_logprob).exp().detach()
+    assert float(((ratio - 1).abs() > s.clip).double().mean()) > 0.3  # the clipped branch is exercised
+    torch.testing.assert_close(grad, heads.grad, rtol=1e-10, atol=1e-12)
+    assert terms["loss"] == pytest.approx(loss.item(), rel=1e-12)
+    assert terms["policy_loss"] == pytest.approx(pg.item(), rel=1e-12)
+    assert terms["value_loss"] == pytest.approx(v.item(), rel=1e-12)
+    assert terms["entropy"] == pytest.approx(entropy.mean().item(), rel=1e-12)

@@ -131,6 +131,12 @@ class SharedPolicy(nn.Module):
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         """obs [B, obs_dim] -> (logits [B, action_count], value [B])."""
+        out = self.heads(obs)
+        count = self.config.action_count
+        return out[:, :count], out[:, count]
+
+    def heads(self, obs: torch.Tensor) -> torch.Tensor:
+        """obs [B, obs_dim] -> [B, action_count + 1]: the logits, then the value (one tensor)."""
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
             raise ValueError(
                 f"obs must have shape [B, {self.obs_dim}], got {list(obs.shape)}"
@@ -138,9 +144,7 @@ class SharedPolicy(nn.Module):
         params = [p for layer in self.trunk if isinstance(layer, nn.Linear) for p in (layer.weight, layer.bias)]
         head_weight = torch.cat([self.policy_head.weight, self.value_head.weight])
         head_bias = torch.cat([self.policy_head.bias, self.value_head.bias])
-        out = _FusedMLP.apply(obs, self.config.activation, head_weight, head_bias, *params)
-        count = self.config.action_count
-        return out[:, :count], out[:, count]
+        return _FusedMLP.apply(obs, self.config.activation, head_weight, head_bias, *params)
 
     @torch.no_grad()
     def act(

@@ -198,6 +198,69 @@ _BATCH_FLOAT_KEYS = ("obs", "logprobs", "values", "advantages", "returns")
 _BATCH_KEYS = ("obs", "actions", "logprobs", "values", "advantages", "returns")
 
 
+@torch.no_grad()
+def ppo_loss_grad(
+    heads: torch.Tensor,
+    actions: torch.Tensor,
+    old_logprob: torch.Tensor,
+    advantages: torch.Tensor,
+    old_value: torch.Tensor,
+    returns: torch.Tensor,
+    settings: PPOSettings,
+) -> tuple[torch.Tensor, dict[str, float]]:
+    """The PPO loss of `SharedPolicy.heads` output [n, A + 1] and its gradient, by hand.
+
+    loss = mean(clipped surrogate) - entropy_coef * mean(entropy) + value_coef * value loss,
+    exactly `clipped_policy_loss` / `value_loss` / the entropy of `SharedPolicy.evaluate`, but
+    in a dozen fused tensor ops instead of an autograd graph of ~40 (the graph costs as much as
+    the loss itself on CPU). Returns (d loss / d heads [n, A + 1], terms) where terms holds
+    loss, policy_loss, value_loss, entropy, approx_kl and clip_fraction as floats.
+    """
+    s = settings
+    count = heads.shape[0]
+    logits = heads[:, :-1]
+    value = heads[:, -1]
+    log_probs = torch.log_softmax(logits, dim=-1)
+    probs = log_probs.exp()
+    index = actions.long().unsqueeze(-1)
+    logprob = log_probs.gather(-1, index).squeeze(-1)
+    entropy = -(probs * log_probs).sum(-1)
+    log_ratio = logprob - old_logprob
+    ratio = log_ratio.exp()
+    clipped_ratio = ratio.clamp(1.0 - s.clip, 1.0 + s.clip)
+    unclipped, clipped = -advantages * ratio, -advantages * clipped_ratio
+    # d max(u, c) / d logprob: -A r where the unclipped term is the max or the ratio is inside
+    # the clip range (then both terms are equal and move together), 0 where clipping wins.
+    active = (unclipped >= clipped) | (ratio == clipped_ratio)
+    g_logprob = torch.where(active, unclipped, 0.0) / count
+    # d logprob / d logits = onehot(a) - p;  d entropy / d logits = -p (log p + H).
+    grad = probs * (s.entropy_coef / count * (log_probs + entropy.unsqueeze(-1)) - g_logprob.unsqueeze(-1))
+    grad.scatter_add_(-1, index, g_logprob.unsqueeze(-1))
+    error = value - returns
+    if s.clip_value_loss:
+        value_clipped = old_value + (value - old_value).clamp(-s.clip, s.clip)
+        error_clipped = value_clipped - returns
+        use_clipped = error_clipped.square() > error.square()
+        inside = (value - old_value).abs() < s.clip
+        v_loss = 0.5 * torch.maximum(error.square(), error_clipped.square()).mean()
+        g_value = torch.where(use_clipped, torch.where(inside, error_clipped, 0.0), error)
+    else:
+        v_loss = 0.5 * error.square().mean()
+        g_value = error
+    grad_heads = torch.cat([grad, (s.value_coef / count * g_value).unsqueeze(-1)], dim=-1)
+    pg_loss = torch.maximum(unclipped, clipped).mean()
+    entropy_mean = entropy.mean()
+    terms = {
+        "policy_loss": pg_loss.item(),
+        "value_loss": v_loss.item(),
+        "entropy": entropy_mean.item(),
+        "approx_kl": float(((ratio - 1.0) - log_ratio).mean()),
+        "clip_fraction": float(((ratio - 1.0).abs() > s.clip).float().mean()),
+    }
+    terms["loss"] = terms["policy_loss"] - s.entropy_coef * terms["entropy"] + s.value_coef * terms["value_loss"]
+    return grad_heads, terms
+
+
 def backward_rows(
     policy: SharedPolicy,
     batch: dict[str, torch.Tensor],
@@ -226,28 +289,19 @@ def backward_rows(
         hi = min(lo + chunk_rows, count)
         weight = (hi - lo) / minibatch_size
         chunk = rows[lo:hi]
-        old_logprob = batch["logprobs"].index_select(0, chunk)  # much faster than [chunk]
-        logprob, entropy, value = policy.evaluate(batch["obs"].index_select(0, chunk),
-                                                  batch["actions"].index_select(0, chunk))
-        pg_loss = clipped_policy_loss(logprob, old_logprob, advantages[lo:hi], s.clip)
-        v_loss = value_loss(value, batch["values"].index_select(0, chunk),
-                            batch["returns"].index_select(0, chunk), s.clip, s.clip_value_loss)
-        entropy_mean = entropy.mean()
-        loss = pg_loss - s.entropy_coef * entropy_mean + s.value_coef * v_loss
-        terms = {"loss": loss.item(), "policy_loss": pg_loss.item(), "value_loss": v_loss.item(),
-                 "entropy": entropy_mean.item()}
-        for name, term in terms.items():
-            if not math.isfinite(term):
-                raise FloatingPointError(f"non-finite {name} ({term}) {where}")
-        (loss * weight).backward()
-        with torch.no_grad():
-            log_ratio = logprob - old_logprob
-            ratio = log_ratio.exp()
-            parts["approx_kl"] += weight * float(((ratio - 1.0) - log_ratio).mean())
-            parts["clip_fraction"] += weight * float(((ratio - 1.0).abs() > s.clip).float().mean())
-        parts["policy_loss"] += weight * terms["policy_loss"]
-        parts["value_loss"] += weight * terms["value_loss"]
-        parts["entropy"] += weight * terms["entropy"]
+
+        def take(key):
+            return batch[key].index_select(0, chunk)  # much faster than batch[key][chunk]
+
+        heads = policy.heads(take("obs"))
+        grad, terms = ppo_loss_grad(heads, take("actions"), take("logprobs"), advantages[lo:hi], take("values"),
+                                    take("returns"), s)
+        for name in ("loss", "policy_loss", "value_loss", "entropy"):
+            if not math.isfinite(terms[name]):
+                raise FloatingPointError(f"non-finite {name} ({terms[name]}) {where}")
+        heads.backward(grad.mul_(weight))
+        for key in parts:
+            parts[key] += weight * terms[key]
     return parts
 
 
@@ -298,7 +352,7 @@ class Learner:
             if not batch[key].is_floating_point():
                 raise ValueError(f"batch[{key!r}] must be a float tensor, got {batch[key].dtype}")
             # A finite sum (one cheap pass) proves every entry finite; only then is it skipped.
-            if not math.isfinite(float(batch[key].sum(dtype=torch.float64))) and not bool(
+            if not math.isfinite(float(batch[key].sum())) and not bool(
                     torch.isfinite(batch[key]).all()):
                 bad = int((~torch.isfinite(batch[key])).sum())
                 raise FloatingPointError(
