@@ -331,6 +331,15 @@ class Algorithm:
         clip_fraction, grad_norm, explained_variance), lr, and the arena metrics of this
         rollout per 1000 steps per arena (see `summarize_metrics`).
         """
+        threads = torch.get_num_threads()
+        if self.learner.workers > 1:
+            torch.set_num_threads(1)  # the learner's work runs in 1-thread processes (see Learner)
+        try:
+            return self._train()
+        finally:
+            torch.set_num_threads(threads)
+
+    def _train(self) -> dict:
         s = self.config.training.ppo
         start = time.perf_counter()
         infos = self.runners.sample_all()

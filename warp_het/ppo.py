@@ -321,6 +321,7 @@ class Learner:
             raise ValueError(f"workers must be an int >= 1, got {workers!r}")
         self.policy = policy
         self.settings = settings
+        self.workers = workers
         # workers > 1: each minibatch's gradient is split over this process and workers - 1
         # helper processes (one thread each), summed here; see warp_het.grad_workers.
         self._workers = None
@@ -397,13 +398,21 @@ class Learner:
                 then restored to their state before the call.
             ValueError / KeyError: malformed batch.
         """
-        size = self._check_batch(batch)
-        snapshot = self._snapshot()
+        threads = torch.get_num_threads()
+        if self._workers is not None:
+            # One thread per worker process. Also for the cheap parts: under a busy machine
+            # each multi-threaded op waits milliseconds for its second thread to be scheduled.
+            torch.set_num_threads(1)
         try:
-            return self._update(batch, size)
-        except BaseException:
-            self._restore(snapshot)
-            raise
+            size = self._check_batch(batch)
+            snapshot = self._snapshot()
+            try:
+                return self._update(batch, size)
+            except BaseException:
+                self._restore(snapshot)
+                raise
+        finally:
+            torch.set_num_threads(threads)
 
     def _update(self, batch: dict[str, torch.Tensor], size: int) -> dict[str, float]:
         s = self.settings
@@ -414,52 +423,47 @@ class Learner:
         )
         steps = 0
         pool = self._workers
-        threads = torch.get_num_threads()
         if pool is not None:
             pool.load_batch(batch)
-            torch.set_num_threads(1)  # one core per worker process
-        try:
-            for epoch in range(s.epochs):
-                order = torch.randperm(size, generator=self.generator).to(device)
-                if pool is not None:
-                    pool.set_order(order)
-                for index in range(s.minibatch_count):
-                    where = f"at epoch {epoch + 1}, minibatch {index + 1}; parameters left unchanged"
-                    start = index * minibatch_size
-                    idx = order[start:start + minibatch_size]
-                    advantages = batch["advantages"].index_select(0, idx)
-                    if s.normalize_advantages:
-                        advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+        for epoch in range(s.epochs):
+            order = torch.randperm(size, generator=self.generator).to(device)
+            if pool is not None:
+                pool.set_order(order)
+            for index in range(s.minibatch_count):
+                where = f"at epoch {epoch + 1}, minibatch {index + 1}; parameters left unchanged"
+                start = index * minibatch_size
+                idx = order[start:start + minibatch_size]
+                advantages = batch["advantages"].index_select(0, idx)
+                if s.normalize_advantages:
+                    advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
 
-                    self.optimizer.zero_grad(set_to_none=True)
-                    if pool is None:
-                        parts = backward_rows(self.policy, batch, idx, advantages, s, minibatch_size, where)
-                    else:
-                        parts = pool.backward(self.policy, batch, start, idx, advantages, where)
+                self.optimizer.zero_grad(set_to_none=True)
+                if pool is None:
+                    parts = backward_rows(self.policy, batch, idx, advantages, s, minibatch_size, where)
+                else:
+                    parts = pool.backward(self.policy, batch, start, idx, advantages, where)
 
-                    params = [param for param in self.policy.parameters() if param.grad is not None]
-                    grad_norm = nn.utils.get_total_norm([param.grad for param in params])
-                    if not math.isfinite(float(grad_norm)):
-                        for name, param in self.policy.named_parameters():
-                            if param.grad is not None and not bool(torch.isfinite(param.grad).all()):
-                                raise FloatingPointError(f"non-finite gradient in {name} {where}")
-                        raise FloatingPointError(f"gradient norm overflows float32 {where}")
-                    nn.utils.clip_grads_with_norm_(params, s.max_grad_norm, grad_norm)
-                    self.optimizer.step()
-                    # One reduction over all parameters; look for the culprit only if it is not finite.
-                    total = torch.stack([param.detach().sum(dtype=torch.float64) for param in params]).sum()
-                    if not math.isfinite(float(total)):
-                        for name, param in self.policy.named_parameters():
-                            if not bool(torch.isfinite(param).all()):
-                                raise FloatingPointError(
-                                    f"non-finite parameter {name} after the optimizer step {where}")
+                params = [param for param in self.policy.parameters() if param.grad is not None]
+                grad_norm = nn.utils.get_total_norm([param.grad for param in params])
+                if not math.isfinite(float(grad_norm)):
+                    for name, param in self.policy.named_parameters():
+                        if param.grad is not None and not bool(torch.isfinite(param.grad).all()):
+                            raise FloatingPointError(f"non-finite gradient in {name} {where}")
+                    raise FloatingPointError(f"gradient norm overflows float32 {where}")
+                nn.utils.clip_grads_with_norm_(params, s.max_grad_norm, grad_norm)
+                self.optimizer.step()
+                # One reduction over all parameters; look for the culprit only if it is not finite.
+                total = torch.stack([param.detach().sum(dtype=torch.float64) for param in params]).sum()
+                if not math.isfinite(float(total)):
+                    for name, param in self.policy.named_parameters():
+                        if not bool(torch.isfinite(param).all()):
+                            raise FloatingPointError(
+                                f"non-finite parameter {name} after the optimizer step {where}")
 
-                    for key, value in parts.items():
-                        totals[key] += value
-                    totals["grad_norm"] += grad_norm.item()
-                    steps += 1
-        finally:
-            torch.set_num_threads(threads)
+                for key, value in parts.items():
+                    totals[key] += value
+                totals["grad_norm"] += grad_norm.item()
+                steps += 1
         self.optimizer.zero_grad(set_to_none=True)
         metrics = {key: total / steps for key, total in totals.items()}
         metrics["explained_variance"] = explained_variance(batch["values"], batch["returns"])
