@@ -475,6 +475,9 @@ def test_gradient_worker_nan_rolls_back_and_a_dead_worker_is_reported():
         os.kill(learner._workers.pids[0], signal.SIGKILL)
         with pytest.raises(RuntimeError, match=r"gradient worker 1 \(pid \d+\) died"):
             learner.update(rollout_batch(learner.policy))
+        assert_same_state(before, learner)
+        learner.update(rollout_batch(learner.policy))  # reported once; the next update starts a new worker
+        assert not learner._workers.closed
     finally:
         learner.close()
 

@@ -186,6 +186,10 @@ class GradientWorkers:
     def pids(self) -> list[int]:
         return [proc.pid for proc in self._processes]
 
+    @property
+    def closed(self) -> bool:
+        return not self._processes
+
     def _receive(self, k: int, what: str, timeout: float):
         conn, proc = self._conns[k], self._processes[k]
         deadline = time.monotonic() + timeout
@@ -275,12 +279,25 @@ class GradientWorkers:
             parts = backward_rows(policy, batch, idx[:bounds[1]], advantages[:bounds[1]], self.settings, size, where)
         except FloatingPointError as caught:  # collect the helpers' answers first, then raise
             error, parts = caught, {}
+        except BaseException:  # e.g. Ctrl-C: drain the helpers' answers so the protocol stays in step
+            try:
+                for k in range(self.count):
+                    try:
+                        self._receive(k, "a gradient", REPLY_TIMEOUT_S)
+                    except FloatingPointError:
+                        pass
+            except BaseException:
+                self.close()
+            raise
         replies = []
         for k in range(self.count):
             try:
                 replies.append(self._receive(k, "a gradient", REPLY_TIMEOUT_S))
             except FloatingPointError as caught:
                 error = error or caught
+            except KeyboardInterrupt:
+                self.close()  # answers still pending: these workers cannot be used again
+                raise
         if error is not None:
             raise error
         with torch.no_grad():

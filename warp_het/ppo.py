@@ -398,6 +398,11 @@ class Learner:
                 then restored to their state before the call.
             ValueError / KeyError: malformed batch.
         """
+        if self._workers is not None and self._workers.closed:
+            # A previous update lost a worker (reported then); start fresh ones.
+            from warp_het.grad_workers import GradientWorkers
+
+            self._workers = GradientWorkers(self.workers - 1, self.policy, self.settings)
         threads = torch.get_num_threads()
         if self._workers is not None:
             # One thread per worker process. Also for the cheap parts: under a busy machine
