@@ -315,8 +315,9 @@ class Algorithm:
         except BaseException:
             self.learner.close()
             raise
+        self._pushed = False
         try:
-            self.runners.push_weights(self.policy, self.weights_version)
+            self._push()
         except BaseException:
             self.stop()
             raise
@@ -339,8 +340,17 @@ class Algorithm:
         finally:
             torch.set_num_threads(threads)
 
+    def _push(self) -> None:
+        # Marked done only once every runner has the weights: an interrupted push (Ctrl-C) is
+        # redone before the next sample or save, so no runner samples with stale weights.
+        self._pushed = False
+        self.runners.push_weights(self.policy, self.weights_version)
+        self._pushed = True
+
     def _train(self) -> dict:
         s = self.config.training.ppo
+        if not self._pushed:
+            self._push()
         start = time.perf_counter()
         infos = self.runners.sample_all()
         sampled = time.perf_counter()
@@ -367,13 +377,12 @@ class Algorithm:
         stats = self.learner.update(batch)
         del batch, rewards, values  # no views of the shared buffers outlive the update
         updated = time.perf_counter()
-        self.weights_version += 1
-        self.runners.push_weights(self.policy, self.weights_version)
-        done = time.perf_counter()
-
         steps = sum(i["agent_steps"] for i in infos)
         self.iteration += 1
         self.agent_steps += steps
+        self.weights_version += 1
+        self._push()
+        done = time.perf_counter()
         self.time_total_s += done - start
         per_arena = {k: np.concatenate([i["metrics"][k] for i in infos]) for k in infos[0]["metrics"]}
         result = {
@@ -453,7 +462,7 @@ class Algorithm:
         with torch.no_grad():
             self.policy.load_state_dict(weights)
         self.weights_version += 1
-        self.runners.push_weights(self.policy, self.weights_version)
+        self._push()
 
     # Checkpoints ---------------------------------------------------------------------------
     def save(self, path: str | os.PathLike) -> str:
@@ -461,6 +470,8 @@ class Algorithm:
         policy, optimizer, learner generator, every runner's RNG and arena state, counters,
         config and format version. Returns the path."""
         path = os.fspath(path)
+        if not self._pushed:
+            self._push()
         state = {
             "format_version": CHECKPOINT_FORMAT,
             "config": self.config.to_dict(),
@@ -506,7 +517,7 @@ class Algorithm:
         self.agent_steps = int(counters["agent_steps"])
         self.weights_version = int(counters["weights_version"])
         self.time_total_s = float(counters["time_total_s"])
-        self.runners.push_weights(self.policy, self.weights_version)
+        self._push()
 
     def check_compatible(self, saved: dict, source: str = "checkpoint") -> None:
         """ValueError naming the structural settings in which `saved` (a to_dict()) differs."""
