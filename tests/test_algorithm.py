@@ -243,3 +243,18 @@ def test_process_backend_trains_like_inline_and_cleans_up():
     for pid in pids:
         with pytest.raises(ProcessLookupError):
             os.kill(pid, 0)
+
+
+def test_gradient_workers_read_the_shared_rollout_in_place():
+    """learner_workers=2 with process runners (helper reads obs etc. from the runners' shared
+    segment) == learner_workers=2 inline (helper gets copies), bit for bit."""
+    results = []
+    for backend in ("inline", "process"):
+        with small(backend=backend, learner_workers=2).build() as algo:
+            assert algo.learner.workers == 2
+            if backend == "process":
+                assert algo._shared_fields() is not None
+            losses = [algo.train()["policy_loss"] for _ in range(2)]
+            results.append((losses, params(algo)))
+    assert results[0][0] == results[1][0]
+    assert_same_params(results[0][1], results[1][1])

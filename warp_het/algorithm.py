@@ -374,7 +374,7 @@ class Algorithm:
         lr = self._learning_rate()
         for group in self.learner.optimizer.param_groups:
             group["lr"] = lr
-        stats = self.learner.update(batch)
+        stats = self.learner.update(batch, shared=self._shared_fields())
         del batch, rewards, values  # no views of the shared buffers outlive the update
         updated = time.perf_counter()
         steps = sum(i["agent_steps"] for i in infos)
@@ -402,6 +402,17 @@ class Algorithm:
         result.update(stats)
         result.update(summarize_metrics(per_arena, self.type_names))
         return result
+
+    def _shared_fields(self):
+        """Where the rollout's obs/actions/logprobs/values live in shared memory (process backend),
+        so the learner's gradient workers read them in place; None otherwise."""
+        buf = self.runners.buffers
+        if getattr(buf, "shm", None) is None:
+            return None
+        offsets, size = buf.layout.offsets(), buf.layout.rollout_length * buf.layout.rows
+        shapes = {"obs": (size, buf.layout.obs_dim), "actions": (size,), "logprobs": (size,), "values": (size,)}
+        return (buf.shm.name, {key: (offsets[key], shape, getattr(buf, key).dtype.name)
+                               for key, shape in shapes.items()})
 
     def _learning_rate(self) -> float:
         tr = self.config.training

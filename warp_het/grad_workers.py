@@ -69,7 +69,7 @@ def _worker_main(conn, obs_dim: int, policy_config: PolicyConfig, settings, para
                             .reshape(slot + 1, param_count))
     policy = SharedPolicy(obs_dim, policy_config)
     params = list(policy.parameters())
-    batch_shm, batch = None, None
+    batch_shm, batch, external_shm = None, None, {}
     conn.send(("ok", None))
     try:
         while True:
@@ -81,12 +81,19 @@ def _worker_main(conn, obs_dim: int, policy_config: PolicyConfig, settings, para
                 break
             try:
                 if message[0] == "attach":
-                    _, name, size = message
+                    _, name, size, external = message
                     batch = None
-                    if batch_shm is not None:
-                        batch_shm.close()
-                    batch_shm = SharedMemory(name=name)
+                    if batch_shm is None or batch_shm.name != name:
+                        batch_shm = SharedMemory(name=name)  # the old mapping goes with its views
                     batch = _views(batch_shm, size, obs_dim)
+                    if external is not None:  # fields the caller already keeps in shared memory
+                        ext_name, ext_fields = external
+                        if ext_name not in external_shm:
+                            external_shm[ext_name] = SharedMemory(name=ext_name)
+                        buf = external_shm[ext_name].buf
+                        for key, (offset, shape, dtype) in ext_fields.items():
+                            array = np.frombuffer(buf, dtype=np.dtype(dtype), count=int(np.prod(shape)), offset=offset)
+                            batch[key] = torch.from_numpy(array.reshape(shape))
                     conn.send(("ok", None))
                     continue
                 _, start, lo, hi, minibatch_size, where = message
@@ -166,7 +173,7 @@ class GradientWorkers:
         self._flat = torch.from_numpy(np.frombuffer(self._params_shm.buf, np.float32,
                                                     count=(count + 1) * self.param_count)
                                       .reshape(count + 1, self.param_count))
-        self._batch_shm, self._batch, self._size = None, None, 0
+        self._batch_shm, self._batch, self._size, self._attached = None, None, 0, None
         self._ready = False
         try:
             for slot in range(1, count + 1):
@@ -234,8 +241,10 @@ class GradientWorkers:
                 self._receive(k, "start-up", START_TIMEOUT_S)
             self._ready = True
 
-    def load_batch(self, batch: dict[str, torch.Tensor]) -> None:
-        """Copies the batch (all but advantages) into the shared segment the helpers read."""
+    def load_batch(self, batch: dict[str, torch.Tensor], shared: tuple | None = None) -> None:
+        """Makes the batch (all but advantages) readable by the helpers: copied into their
+        segment, except the fields `shared` = (segment name, {key: (byte offset, shape, dtype)})
+        says already live in shared memory (then read in place)."""
         if not self._processes:
             raise RuntimeError("the gradient workers are closed")
         self._wait_ready()
@@ -250,12 +259,17 @@ class GradientWorkers:
             self._segments.append(self._batch_shm)
             self._batch = _views(self._batch_shm, size, self.obs_dim)
             self._size = size
+            self._attached = None
+        if (size, shared) != self._attached:
             for k in range(self.count):
-                self._send(k, ("attach", self._batch_shm.name, size), "attach")
+                self._send(k, ("attach", self._batch_shm.name, size, shared), "attach")
             for k in range(self.count):
                 self._receive(k, "attach", REPLY_TIMEOUT_S)
+            self._attached = (size, shared)
+        in_place = set(shared[1]) if shared is not None else set()
         for key in ("obs", "actions", "logprobs", "values", "returns"):
-            self._batch[key].copy_(batch[key])
+            if key not in in_place:
+                self._batch[key].copy_(batch[key])
 
     def set_order(self, order: torch.Tensor) -> None:
         self._batch["order"].copy_(order)

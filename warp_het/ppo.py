@@ -378,13 +378,17 @@ class Learner:
             )
         return size
 
-    def update(self, batch: dict[str, torch.Tensor]) -> dict[str, float]:
+    def update(self, batch: dict[str, torch.Tensor], shared: tuple | None = None) -> dict[str, float]:
         """Run `epochs` x `minibatch_count` PPO steps on one flat batch.
 
         Args:
             batch: flat tensors of one rollout, N samples:
                 obs [N, obs_dim] float, actions [N] int, logprobs [N], values [N],
                 advantages [N], returns [N] (floats, all finite).
+            shared: with gradient workers, (shared-memory segment name, {key: (byte offset,
+                shape, numpy dtype name)}) for batch tensors that are views of that segment
+                (e.g. a process runner group's rollout): the workers read those in place
+                instead of receiving a copy.
 
         Returns:
             Means over all minibatch steps of policy_loss, value_loss, entropy,
@@ -412,14 +416,14 @@ class Learner:
             size = self._check_batch(batch)
             snapshot = self._snapshot()
             try:
-                return self._update(batch, size)
+                return self._update(batch, size, shared)
             except BaseException:
                 self._restore(snapshot)
                 raise
         finally:
             torch.set_num_threads(threads)
 
-    def _update(self, batch: dict[str, torch.Tensor], size: int) -> dict[str, float]:
+    def _update(self, batch: dict[str, torch.Tensor], size: int, shared: tuple | None = None) -> dict[str, float]:
         s = self.settings
         device = batch["obs"].device
         minibatch_size = size // s.minibatch_count
@@ -429,7 +433,7 @@ class Learner:
         steps = 0
         pool = self._workers
         if pool is not None:
-            pool.load_batch(batch)
+            pool.load_batch(batch, shared)
         for epoch in range(s.epochs):
             order = torch.randperm(size, generator=self.generator).to(device)
             if pool is not None:
