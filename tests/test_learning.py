@@ -7,15 +7,16 @@ Evaluation: `Algorithm.evaluate`, 1000 steps on 64 fresh arenas, stochastic poli
 per 1000 steps. The random policy is the untrained one (uniform to within 0.02 per action).
 
 Measured (BUDGET = 1.2M agent-steps, default settings: 512 arenas x 16 steps, 32 minibatches,
-3 epochs; evaluation means per arena per 1000 steps; 2-core Xeon, 2026-12-14):
+3 epochs, 2 gradient workers; evaluation means per arena per 1000 steps; 2-core Xeon):
     random policy:  right 34.8, wrong 51.2 (DESIGN.md calibration: 36, 53)
-    ste  seed 0:    right 389.1, wrong 29.5, ratio 13.2   (thresholds: right >= 174, ratio >= 5)
-    ste  seed 1:    right 392.0, wrong 26.1, ratio 15.0
-    ste  seed 2:    right 392.4, wrong 30.2, ratio 13.0
-    none seed 0:    right 147.8, wrong 126.6, ratio 1.17
-    none seed 1:    right 153.5, wrong 162.6, ratio 0.94
-    none seed 2:    right 165.9, wrong 117.7, ratio 1.41
-Each run takes ~17 s on an idle 2-core machine (training ~13 s at ~100k agent-steps/s).
+    ste  seed 0:    right 395.3, wrong 26.2, ratio 15.1   (thresholds: right >= 174, ratio >= 5)
+    ste  seed 1:    right 387.4, wrong 25.2, ratio 15.4
+    ste  seed 2:    right 388.3, wrong 25.0, ratio 15.5
+    none seed 0:    right 156.7, wrong 150.4, ratio 1.04
+    none seed 1:    right 142.5, wrong 146.4, ratio 0.97
+    none seed 2:    right 169.5, wrong 119.5, ratio 1.42
+(At ~1.0M, STE is already near ratio 5-8.) Each run takes ~17 s on an idle 2-core machine,
+~30 s on a busy one; the module ~3 minutes busy.
 """
 
 import functools
