@@ -126,7 +126,9 @@ def main(argv: list[str] | None = None) -> int:
             make_config(backend, runners, args.arenas, args.types).validate()
     except ValueError as error:
         parser.error(str(error))
+    load_start = _load()
     rows = run(args.layouts, args.iterations, args.repeats, args.arenas, args.types, progress=True)
+    load_end = _load()
     defaults = make_config(arenas=args.arenas, types=args.types).validate()
     ppo = defaults.training.ppo
     body = format_table(rows)
@@ -134,7 +136,8 @@ def main(argv: list[str] | None = None) -> int:
              f"{defaults.env_runners.rollout_length}, policy {defaults.training.policy.hidden_sizes}. "
              f"agent-steps/s: median of {args.repeats} windows of {args.iterations} iterations (after one warm-up); "
              f"times are means per iteration; inference and simulator are the runners' shares of sampling "
-             f"(mean over runners).")
+             f"(mean over runners). Machine load at start / end: {load_start} / {load_end} (other "
+             f"engineers share these 2 cores; CPU pressure is the % of time some task waited for a core).")
     print(body)
     if not args.no_write:
         from .bench import BENCHMARKS_FILE, append_benchmarks
@@ -144,6 +147,19 @@ def main(argv: list[str] | None = None) -> int:
         append_benchmarks("Training throughput", command, body, output)
         print(f"\nappended to {output}")
     return 0
+
+
+def _load() -> str:
+    """1-minute load average and 10 s CPU pressure, e.g. "load 0.91, cpu pressure 3%"."""
+    try:
+        load = open("/proc/loadavg").read().split()[0]
+    except OSError:
+        return "n/a"
+    try:
+        pressure = open("/proc/pressure/cpu").readline().split()[1].split("=")[1]
+        return f"load {load}, cpu pressure {float(pressure):.0f}%"
+    except (OSError, IndexError, ValueError):
+        return f"load {load}"
 
 
 main_train = main
