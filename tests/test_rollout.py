@@ -12,6 +12,7 @@ import torch
 from warp_het import presets
 from warp_het.arena import ArenaBatch
 from warp_het.policy import PolicyConfig, SharedPolicy
+from warp_het.shm import SEGMENT_PREFIX
 from warp_het.rollout import (
     BufferLayout,
     EnvRunner,
@@ -45,7 +46,8 @@ class FailingRunner(EnvRunner):
 
 
 def shm_segments():
-    return set(os.listdir("/dev/shm")) if os.path.isdir("/dev/shm") else set()
+    names = os.listdir("/dev/shm") if os.path.isdir("/dev/shm") else []
+    return {n for n in names if n.startswith(SEGMENT_PREFIX)}  # ours only: other processes share /dev/shm
 
 
 # ----------------------------------------------------------------------------- buffers

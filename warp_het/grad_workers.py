@@ -26,6 +26,7 @@ import numpy as np
 import torch
 
 from .policy import PolicyConfig, SharedPolicy
+from .shm import create_segment
 
 # Seconds a helper may take to start (import torch) or to answer one minibatch.
 START_TIMEOUT_S = 300.0
@@ -168,7 +169,7 @@ class GradientWorkers:
         self._processes, self._conns, self._segments = [], [], []
         self._finalizer = weakref.finalize(self, _cleanup, self._processes, self._conns, self._segments)
         # Row 0: the current parameters; row k: helper k's gradient.
-        self._params_shm = SharedMemory(create=True, size=(count + 1) * self.param_count * 4)
+        self._params_shm = create_segment((count + 1) * self.param_count * 4)
         self._segments.append(self._params_shm)
         self._flat = torch.from_numpy(np.frombuffer(self._params_shm.buf, np.float32,
                                                     count=(count + 1) * self.param_count)
@@ -255,7 +256,7 @@ class GradientWorkers:
                 self._segments.remove(self._batch_shm)
                 _cleanup([], [], [self._batch_shm])
             _, nbytes = _batch_fields(size, self.obs_dim)
-            self._batch_shm = SharedMemory(create=True, size=nbytes)
+            self._batch_shm = create_segment(nbytes)
             self._segments.append(self._batch_shm)
             self._batch = _views(self._batch_shm, size, self.obs_dim)
             self._size = size

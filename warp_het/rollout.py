@@ -37,6 +37,7 @@ import torch
 
 from .config import ArenaConfig
 from .policy import PolicyConfig, SharedPolicy
+from .shm import create_segment
 
 BACKENDS = ("inline", "process", "ray")
 
@@ -127,7 +128,7 @@ class RolloutBuffers:
     @classmethod
     def create_shared(cls, layout: BufferLayout) -> "RolloutBuffers":
         """Buffers in a new shared-memory segment owned (and unlinked on `unlink`) by the caller."""
-        shm = SharedMemory(create=True, size=max(layout.nbytes, 1))
+        shm = create_segment(layout.nbytes)
         return cls(layout, shm.buf, shm, owner=True)
 
     @classmethod
@@ -656,7 +657,7 @@ class ProcessRunnerGroup(RunnerGroup):
         try:
             self.buffers = RolloutBuffers.create_shared(self.layout)
             self._segments.append(self.buffers)
-            self._weights_shm = SharedMemory(create=True, size=max(self.param_count * 4, 4))
+            self._weights_shm = create_segment(self.param_count * 4)
             self._segments.append(_Segment(self._weights_shm))
             self._weights = np.frombuffer(self._weights_shm.buf, np.float32, count=self.param_count)
             warm_kernel_cache(self.arena_config)
