@@ -126,10 +126,15 @@ def test_lr_annealing():
 
 
 # ----------------------------------------------------------------------------- checkpoints
-def test_resume_continues_exactly(tmp_path):
+@pytest.mark.parametrize("learner_workers", [1, 2])
+def test_resume_continues_exactly(tmp_path, learner_workers):
     """K iterations + save + restore in a new Algorithm + K == 2K uninterrupted (bit for bit)."""
     K = 3
     path = tmp_path / "ckpt.pt"
+
+    def small(**kwargs):
+        return globals()["small"](learner_workers=learner_workers, **kwargs)
+
     with small(seed=4).build() as algo:
         for _ in range(K):
             algo.train()
