@@ -32,6 +32,9 @@ from .ppo import Learner, PPOSettings, compute_gae
 from .presets import three_type
 from .rollout import BACKENDS, make_runners, runner_seed
 
+__all__ = ["Algorithm", "AlgorithmConfig", "EnvironmentSettings", "PPOConfig", "RunnerSettings",
+           "TrainingSettings", "summarize_metrics", "CHECKPOINT_FORMAT"]
+
 CHECKPOINT_FORMAT = 1
 
 

@@ -39,6 +39,9 @@ from .config import ArenaConfig
 from .policy import PolicyConfig, SharedPolicy
 from .shm import create_segment
 
+__all__ = ["BACKENDS", "BufferLayout", "EnvRunner", "RolloutBuffers", "RunnerError", "RunnerGroup",
+           "SharedBufferSpec", "make_runners", "split_arenas", "warm_kernel_cache"]
+
 BACKENDS = ("inline", "process", "ray")
 
 # (name, dtype, per-row trailing shape, has a time axis)
@@ -904,8 +907,10 @@ def make_runners(backend: str, arena_config: ArenaConfig, arena_count: int, num_
     """A `RunnerGroup` of `num_env_runners` runners of `backend` splitting `arena_count` arenas.
 
     runner_class: EnvRunner or a subclass (importable at module level, for process/ray).
-    restart_failed: a runner that raises, dies or times out is replaced (fresh arenas, latest
-    weights) up to `max_restarts` times, instead of closing the group and raising.
+    restart_failed: (process backend) a runner that raises, dies or times out is replaced
+    (fresh arenas, latest weights) up to `max_restarts` times, instead of closing the group and
+    raising RunnerError / TimeoutError. Ray: failures always raise (Ray's own actor restarts
+    can be configured on a cluster).
     """
     if backend not in _GROUPS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
