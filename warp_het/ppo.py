@@ -193,6 +193,8 @@ def explained_variance(predicted: torch.Tensor, target: torch.Tensor) -> float:
 # Rows per forward/backward pass inside a minibatch: [rows, hidden] activations then fit in a
 # core's L2 cache, which makes large minibatches several times faster on CPU.
 _CHUNK_ROWS = 4096
+# Minibatches smaller than this are updated on one torch thread.
+_THREADED_MIN_ROWS = 2048
 
 _BATCH_FLOAT_KEYS = ("obs", "logprobs", "values", "advantages", "returns")
 _BATCH_KEYS = ("obs", "actions", "logprobs", "values", "advantages", "returns")
@@ -408,9 +410,11 @@ class Learner:
 
             self._workers = GradientWorkers(self.workers - 1, self.policy, self.settings)
         threads = torch.get_num_threads()
-        if self._workers is not None:
-            # One thread per worker process. Also for the cheap parts: under a busy machine
-            # each multi-threaded op waits milliseconds for its second thread to be scheduled.
+        small = batch["obs"].shape[0] // self.settings.minibatch_count < _THREADED_MIN_ROWS
+        if self._workers is not None or small:
+            # One thread per worker process, and for small minibatches (threads gain nothing
+            # there); on a busy machine every multi-threaded op, however small, waits
+            # milliseconds for its second thread to be scheduled.
             torch.set_num_threads(1)
         try:
             size = self._check_batch(batch)
