@@ -174,9 +174,11 @@ def test_evaluate_is_reproducible_and_leaves_training_alone():
 
 
 # ----------------------------------------------------------------------------- groups
-def sample_twice(backend, runners=2, arenas=5, **kwargs):
+def sample_twice(backend, runners=2, arenas=5, segments=None, **kwargs):
     with make_runners(backend, CONFIG, arenas, runners, seed=7, policy_config=SMALL_POLICY, rollout_length=4,
                       **kwargs) as group:
+        if segments is not None:
+            segments.extend(getattr(group, "segment_names", []))
         group.push_weights(weights(), 0)
         out = []
         for version in (1, 2):
@@ -222,9 +224,10 @@ def test_inline_group_reports_versions_and_per_arena_metrics(inline_samples):
 
 
 def test_process_group_matches_inline_exactly(inline_samples):
-    before = shm_segments()
-    assert_same_samples(sample_twice("process"), inline_samples)
-    assert shm_segments() <= before
+    segments = []
+    assert_same_samples(sample_twice("process", segments=segments), inline_samples)
+    # This group's own segments are gone (other processes may own warp_het_* segments meanwhile).
+    assert len(segments) >= 2 and not set(segments) & shm_segments()
 
 
 def test_arena_dynamics_do_not_depend_on_the_split():
