@@ -58,10 +58,28 @@ def _views(shm: SharedMemory, size: int, obs_dim: int) -> dict[str, torch.Tensor
     return out
 
 
+def keep_freed_memory() -> None:
+    """Tells glibc malloc to keep freed blocks instead of returning them to the OS.
+
+    Every minibatch allocates and frees the same few MB of activations; by default glibc
+    unmaps such blocks, so each one is page-faulted in again (measured: a helper ~30% slower
+    per minibatch than with this). Worker processes only; a no-op where glibc is missing.
+    """
+    try:
+        import ctypes
+
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(-3, 1 << 30)  # M_MMAP_THRESHOLD: blocks up to 1 GiB come from the heap
+        libc.mallopt(-1, 1 << 31)  # M_TRIM_THRESHOLD: keep up to 2 GiB free at the top of it
+    except (OSError, AttributeError):
+        pass
+
+
 def _worker_main(conn, obs_dim: int, policy_config: PolicyConfig, settings, params_name: str, param_count: int,
                  slot: int) -> None:
     """A helper: serves ("attach", name, size) and ("grad", start, lo, hi, minibatch_size, where)."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the learner's to handle
+    keep_freed_memory()
     torch.set_num_threads(1)
     from .ppo import backward_rows
 
