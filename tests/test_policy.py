@@ -123,6 +123,8 @@ def test_act_samples_follow_the_probabilities():
         ({"hidden_sizes": (256, 0)}, r"hidden_sizes must contain positive ints, got \(256, 0\)"),
         ({"hidden_sizes": [256]}, r"hidden_sizes must be a tuple"),
         ({"action_count": 1}, r"action_count must be an int >= 2, got 1"),
+        ({"compute_dtype": "float16"},
+         r"compute_dtype must be one of \['auto', 'float32', 'bfloat16'\], got 'float16'"),
     ],
 )
 def test_bad_config_raises(kwargs, message):
@@ -133,3 +135,82 @@ def test_bad_config_raises(kwargs, message):
 def test_bad_obs_dim_raises():
     with pytest.raises(ValueError, match="obs_dim must be a positive int, got 0"):
         SharedPolicy(0)
+
+
+def reference_heads(policy: SharedPolicy, obs: torch.Tensor) -> torch.Tensor:
+    """The network in float64 autograd ops: trunk, then [logits, value]."""
+    x = obs.double()
+    for layer in policy.trunk:
+        if isinstance(layer, torch.nn.Linear):
+            x = x @ layer.weight.double().T + layer.bias.double()
+        else:
+            x = x.relu() if isinstance(layer, torch.nn.ReLU) else x.tanh()
+    head_w = torch.cat([policy.policy_head.weight, policy.value_head.weight]).double()
+    head_b = torch.cat([policy.policy_head.bias, policy.value_head.bias]).double()
+    return x @ head_w.T + head_b
+
+
+@pytest.mark.parametrize("hidden, activation", [((256,), "relu"), ((64, 32), "tanh"), ((64, 32), "relu")])
+# bfloat16: besides operand rounding, pre-activations near 0 may flip sign (measured up to 5%
+# for the first layer of a 2-layer ReLU trunk, 3.4% for Table II's network).
+@pytest.mark.parametrize("dtype, tol", [("float32", 1e-5), ("bfloat16", 0.1)])
+def test_fused_forward_and_backward_match_float64_autograd(hidden, activation, dtype, tol):
+    """The hand-written backward of the fused network against autograd in float64: to float32
+    rounding in float32, and within bfloat16's ~0.4% rounding per operand in bfloat16."""
+    policy = make_policy(hidden_sizes=hidden, activation=activation, compute_dtype=dtype)
+    with torch.no_grad():  # heads large enough that every term of the gradient matters
+        policy.policy_head.weight.normal_(0, 0.3)
+        for name, param in policy.named_parameters():
+            if name.endswith("bias"):
+                param.normal_(0, 0.1)
+    gen = torch.Generator().manual_seed(5)
+    obs = torch.rand(512, OBS_DIM, generator=gen)
+    grad_out = torch.randn(512, 4, generator=gen)
+    out = policy.heads(obs)
+    assert out.dtype == torch.float32
+    out.backward(grad_out)
+    ref_policy = make_policy(hidden_sizes=hidden, activation=activation, compute_dtype="float32")
+    ref_policy.load_state_dict(policy.state_dict())
+    params = dict(ref_policy.named_parameters())
+    ref = reference_heads(ref_policy, obs)
+    ref.backward(grad_out.double())
+
+    def rel(a, b):
+        a, b = a.detach().double(), b.detach().double()
+        return float((a - b).norm() / b.norm())
+
+    assert rel(out, ref) < tol / 10
+    for name, param in policy.named_parameters():
+        assert param.grad.dtype == torch.float32, name
+        assert rel(param.grad, params[name].grad) < tol, name
+
+
+def test_auto_dtype_is_bfloat16_only_with_bfloat16_matrix_instructions():
+    from warp_het.policy import bfloat16_matmul_is_fast
+
+    expected = torch.bfloat16 if bfloat16_matmul_is_fast() else torch.float32
+    assert PolicyConfig().resolved_dtype() == expected
+    assert make_policy().compute_dtype == expected
+    assert PolicyConfig(compute_dtype="float32").resolved_dtype() == torch.float32
+    assert PolicyConfig(compute_dtype="bfloat16").resolved_dtype() == torch.bfloat16
+
+
+def test_bfloat16_policy_stays_close_to_float32():
+    """The same weights in both dtypes: logits within 3% of their spread, the logprobs of
+    sampled actions within 0.02 nats (so PPO's first ratio is within ~2% of 1) and values
+    within 2% (measured here: 1.6%, 0.003 nats, 0.7%)."""
+    fast = make_policy(compute_dtype="bfloat16")
+    exact = make_policy(compute_dtype="float32")
+    with torch.no_grad():
+        fast.policy_head.weight.normal_(0, 0.1)
+    exact.load_state_dict(fast.state_dict())
+    obs = torch.rand(4096, OBS_DIM, generator=torch.Generator().manual_seed(2))
+    actions = torch.randint(0, 3, (4096,), generator=torch.Generator().manual_seed(3))
+    with torch.no_grad():
+        logits_fast, value_fast = fast(obs)
+        logits_exact, value_exact = exact(obs)
+        lp_fast, _, _ = fast.evaluate(obs, actions)
+        lp_exact, _, _ = exact.evaluate(obs, actions)
+    assert float((logits_fast - logits_exact).abs().max()) < 0.03 * float(logits_exact.std())
+    assert float((lp_fast - lp_exact).abs().max()) < 0.02
+    assert float((value_fast - value_exact).abs().max()) < 0.02 * float(value_exact.abs().max())

@@ -213,9 +213,9 @@ def test_default_settings():
 # ----------------------------------------------------------------------------- learner
 
 
-def make_learner(seed: int = 0, **settings) -> Learner:
+def make_learner(seed: int = 0, policy: PolicyConfig = PolicyConfig(), **settings) -> Learner:
     torch.manual_seed(seed)
-    return Learner(SharedPolicy(OBS_DIM), PPOSettings(**settings), seed=seed)
+    return Learner(SharedPolicy(OBS_DIM, policy), PPOSettings(**settings), seed=seed)
 
 
 def rollout_batch(policy: SharedPolicy, size: int = 64, seed: int = 1) -> dict[str, torch.Tensor]:
@@ -438,13 +438,14 @@ def test_gradient_workers_match_the_single_process_update():
     float summation order, deterministic, and the helper is gone after close()."""
     import os
 
+    exact = PolicyConfig(compute_dtype="float32")  # bfloat16 rounds each part's sum: not comparable
     batch = rollout_batch(make_learner().policy, size=256, seed=3)
-    single = make_learner(seed=1)
+    single = make_learner(seed=1, policy=exact)
     expected = single.update(batch)
     runs = []
     for _ in range(2):
         torch.manual_seed(1)
-        learner = Learner(SharedPolicy(OBS_DIM), PPOSettings(), seed=1, workers=2)
+        learner = Learner(SharedPolicy(OBS_DIM, exact), PPOSettings(), seed=1, workers=2)
         pids = learner._workers.pids
         metrics = learner.update(batch)
         runs.append([p.detach().clone() for p in learner.policy.parameters()])

@@ -101,9 +101,10 @@ class TrainingSettings:
     """Network architecture (`.training(hidden_sizes=...)`)."""
     learner_workers: int | None = None
     """Processes computing each minibatch's gradient in parallel (this one + helpers, one torch
-    thread each; see warp_het.grad_workers); 1: this process alone on torch's threads. None:
-    2 on a machine with >= 2 cores when minibatches hold >= 1024 samples (on 2 cores ~30% faster
-    than two OpenMP threads and far less hurt by a busy machine), else 1."""
+    thread each; see warp_het.grad_workers); 1: this process alone on torch's threads. None: 1.
+    (With bfloat16 matmuls a 3072-sample minibatch takes ~4 ms, and splitting it over two
+    processes costs more in synchronisation than it gains: measured 0.51 s vs 0.41 s per
+    98,304-sample update on this 2-core machine.)"""
     lr_annealing: bool = False
     """Anneal the learning rate linearly to 0 over `anneal_agent_steps`."""
     anneal_agent_steps: int | None = None
@@ -302,10 +303,7 @@ class Algorithm:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(runner_seed(env.seed, 0, 3))
             self.policy = SharedPolicy(env.config.obs_dim, tr.policy)
-        workers = tr.learner_workers
-        if workers is None:
-            big = config.batch_size // tr.ppo.minibatch_count >= 1024
-            workers = 2 if big and (os.cpu_count() or 1) >= 2 else 1
+        workers = 1 if tr.learner_workers is None else tr.learner_workers
         self.learner = Learner(self.policy, tr.ppo, seed=runner_seed(env.seed, 0, 4), workers=workers)
         self.iteration = 0
         self.agent_steps = 0

@@ -25,6 +25,7 @@ from multiprocessing.shared_memory import SharedMemory
 import numpy as np
 import torch
 
+from .memory import keep_freed_memory
 from .policy import PolicyConfig, SharedPolicy
 from .shm import create_segment
 
@@ -56,23 +57,6 @@ def _views(shm: SharedMemory, size: int, obs_dim: int) -> dict[str, torch.Tensor
         array = np.frombuffer(shm.buf, dtype=np_dtype, count=int(np.prod(shape)), offset=offset).reshape(shape)
         out[name] = torch.from_numpy(array)
     return out
-
-
-def keep_freed_memory() -> None:
-    """Tells glibc malloc to keep freed blocks instead of returning them to the OS.
-
-    Every minibatch allocates and frees the same few MB of activations; by default glibc
-    unmaps such blocks, so each one is page-faulted in again (measured: a helper ~30% slower
-    per minibatch than with this). Worker processes only; a no-op where glibc is missing.
-    """
-    try:
-        import ctypes
-
-        libc = ctypes.CDLL("libc.so.6")
-        libc.mallopt(-3, 1 << 30)  # M_MMAP_THRESHOLD: blocks up to 1 GiB come from the heap
-        libc.mallopt(-1, 1 << 31)  # M_TRIM_THRESHOLD: keep up to 2 GiB free at the top of it
-    except (OSError, AttributeError):
-        pass
 
 
 def _worker_main(conn, obs_dim: int, policy_config: PolicyConfig, settings, params_name: str, param_count: int,

@@ -30,6 +30,14 @@ class PolicyConfig:
     """Trunk nonlinearity, one of "relu" or "tanh"."""
     action_count: int = 3
     """Number of discrete actions (logits produced by the policy head)."""
+    compute_dtype: str = "auto"
+    """Dtype of the network's matrix products, one of "auto", "float32" or "bfloat16".
+
+    Parameters, optimizer state, logits and values stay float32 either way; "bfloat16" runs
+    the matmuls (forward and backward) in bfloat16 with float32 accumulation, like mixed-
+    precision training on GPUs. "auto" picks bfloat16 where the CPU has bfloat16 matrix
+    instructions (AMX or AVX512-BF16: ~4x faster matmuls here) and float32 elsewhere.
+    """
 
     def __post_init__(self) -> None:
         if not isinstance(self.hidden_sizes, tuple):
@@ -47,6 +55,32 @@ class PolicyConfig:
             )
         if isinstance(self.action_count, bool) or not isinstance(self.action_count, int) or self.action_count < 2:
             raise ValueError(f"action_count must be an int >= 2, got {self.action_count!r}")
+        if self.compute_dtype not in _COMPUTE_DTYPES:
+            raise ValueError(
+                f"compute_dtype must be one of {list(_COMPUTE_DTYPES)}, got {self.compute_dtype!r}"
+            )
+
+    def resolved_dtype(self) -> torch.dtype:
+        """The torch dtype `compute_dtype` stands for on this machine."""
+        if self.compute_dtype == "auto":
+            return torch.bfloat16 if bfloat16_matmul_is_fast() else torch.float32
+        return _COMPUTE_DTYPES[self.compute_dtype]
+
+
+_COMPUTE_DTYPES = {"auto": None, "float32": torch.float32, "bfloat16": torch.bfloat16}
+
+
+def bfloat16_matmul_is_fast() -> bool:
+    """True where the CPU has bfloat16 matrix instructions (Intel AMX tiles or AVX512-BF16)."""
+    cpu = getattr(torch, "cpu", None)
+    for probe in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"):
+        check = getattr(cpu, probe, None)
+        try:
+            if check is not None and check():
+                return True
+        except RuntimeError:
+            pass
+    return False
 
 
 def _orthogonal(layer: nn.Linear, gain: float) -> nn.Linear:
@@ -54,6 +88,22 @@ def _orthogonal(layer: nn.Linear, gain: float) -> nn.Linear:
     nn.init.orthogonal_(layer.weight, gain)
     nn.init.zeros_(layer.bias)
     return layer
+
+
+_fused_linear_relu = [True]
+
+
+def _linear_activation(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, activation: str) -> torch.Tensor:
+    """activation(x @ weight.T + bias). In bfloat16 the ReLU runs inside oneDNN's matmul
+    (measured: 0.45 ms instead of 0.87 ms for [3072, 155] x [155, 256]); the op is the one
+    torch.compile uses on CPU, with plain addmm + relu as the fallback where it is missing."""
+    if activation == "relu" and x.dtype == torch.bfloat16 and _fused_linear_relu[0]:
+        try:
+            return torch.ops.mkldnn._linear_pointwise(x, weight, bias, "relu", [], "")
+        except (AttributeError, RuntimeError, NotImplementedError):
+            _fused_linear_relu[0] = False
+    out = torch.addmm(bias, x, weight.t())
+    return out.relu_() if activation == "relu" else out.tanh_()
 
 
 class _FusedMLP(torch.autograd.Function):
@@ -65,24 +115,30 @@ class _FusedMLP(torch.autograd.Function):
     """
 
     @staticmethod
-    def forward(ctx, obs, activation, head_weight, head_bias, *params):
-        inputs, x = [], obs
-        for i in range(0, len(params), 2):
+    def forward(ctx, obs, activation, dtype, head_weight, head_bias, *params):
+        # Matmuls in `dtype` (float32 or bfloat16, float32 accumulation); float32 result.
+        cast = (lambda t: t) if dtype == torch.float32 else (lambda t: t.to(dtype))
+        inputs, x = [], cast(obs)
+        weights = [cast(w) for w in params[0::2]]
+        for i, weight in enumerate(weights):
             inputs.append(x)
-            x = torch.addmm(params[i + 1], x, params[i].t())
-            x = x.relu_() if activation == "relu" else x.tanh_()
+            x = _linear_activation(x, weight, cast(params[2 * i + 1]), activation)
+        head = cast(head_weight)
         ctx.activation = activation
-        ctx.save_for_backward(head_weight, x, *inputs, *params[0::2])
-        return torch.addmm(head_bias, x, head_weight.t())
+        ctx.obs_dtype = obs.dtype
+        ctx.save_for_backward(head, x, *inputs, *weights)
+        if dtype == torch.float32:
+            return torch.addmm(head_bias, x, head.t())
+        return x.mm(head.t()).float().add_(head_bias)  # float32 bias: logits keep its precision
 
     @staticmethod
     def backward(ctx, grad_out):
         head_weight, hidden, *rest = ctx.saved_tensors
         layers = len(rest) // 2
         inputs, weights = rest[:layers], rest[layers:]
-        grad_out = grad_out.contiguous()
-        grad_head_weight = grad_out.t().mm(hidden)
         grad_head_bias = grad_out.sum(0)
+        grad_out = grad_out.contiguous().to(hidden.dtype)
+        grad_head_weight = grad_out.t().mm(hidden).float()
         grad_x = grad_out.mm(head_weight)
         grads = [None] * (2 * layers)
         grad_obs = None
@@ -92,13 +148,13 @@ class _FusedMLP(torch.autograd.Function):
                 grad_z = torch.ops.aten.threshold_backward(grad_x, out, 0.0)
             else:
                 grad_z = grad_x * (1.0 - out * out)
-            grads[2 * i] = grad_z.t().mm(inputs[i])
-            grads[2 * i + 1] = grad_z.sum(0)
+            grads[2 * i] = grad_z.t().mm(inputs[i]).float()
+            grads[2 * i + 1] = grad_z.sum(0).float()  # sum(dtype=float32) would copy grad_z first
             if i > 0 or ctx.needs_input_grad[0]:
                 grad_x = grad_z.mm(weights[i])
                 if i == 0:
-                    grad_obs = grad_x
-        return (grad_obs, None, grad_head_weight, grad_head_bias, *grads)
+                    grad_obs = grad_x.to(ctx.obs_dtype)
+        return (grad_obs, None, None, grad_head_weight, grad_head_bias, *grads)
 
 
 class SharedPolicy(nn.Module):
@@ -119,6 +175,7 @@ class SharedPolicy(nn.Module):
             raise ValueError(f"obs_dim must be a positive int, got {obs_dim!r}")
         self.obs_dim = obs_dim
         self.config = config
+        self.compute_dtype = config.resolved_dtype()
         layers: list[nn.Module] = []
         width = obs_dim
         for size in config.hidden_sizes:
@@ -144,7 +201,7 @@ class SharedPolicy(nn.Module):
         params = [p for layer in self.trunk if isinstance(layer, nn.Linear) for p in (layer.weight, layer.bias)]
         head_weight = torch.cat([self.policy_head.weight, self.value_head.weight])
         head_bias = torch.cat([self.policy_head.bias, self.value_head.bias])
-        return _FusedMLP.apply(obs, self.config.activation, head_weight, head_bias, *params)
+        return _FusedMLP.apply(obs, self.config.activation, self.compute_dtype, head_weight, head_bias, *params)
 
     @torch.no_grad()
     def act(

@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from warp_het.memory import keep_freed_memory
 from warp_het.policy import SharedPolicy
 
 
@@ -324,6 +325,7 @@ class Learner:
         self.policy = policy
         self.settings = settings
         self.workers = workers
+        keep_freed_memory()  # ~1.5x faster minibatches: no page faults on every activation
         # workers > 1: each minibatch's gradient is split over this process and workers - 1
         # helper processes (one thread each), summed here; see warp_het.grad_workers.
         self._workers = None

@@ -36,6 +36,7 @@ import numpy as np
 import torch
 
 from .config import ArenaConfig
+from .memory import keep_freed_memory
 from .policy import PolicyConfig, SharedPolicy
 from .shm import create_segment
 
@@ -582,6 +583,7 @@ class InlineRunnerGroup(RunnerGroup):
 def _runner_main(conn, runner_class, kwargs, weights_name, param_count):
     """Entry point of a runner process: build the runner, then serve commands until told to stop."""
     signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the learner's to handle
+    keep_freed_memory()
     runner = weights = None
     try:
         runner = runner_class(**kwargs)

@@ -1,0 +1,30 @@
+"""Process-wide allocator setting for the training processes (learner, gradient workers, runners)."""
+
+from __future__ import annotations
+
+import ctypes
+
+_M_TRIM_THRESHOLD = -1
+_M_MMAP_THRESHOLD = -3
+_done = False
+
+
+def keep_freed_memory() -> None:
+    """Tells glibc malloc to keep freed blocks instead of returning them to the OS.
+
+    Every minibatch (and every rollout step) allocates and frees the same few MB of
+    activations; by default glibc serves blocks over 128 KiB-32 MiB with mmap and unmaps them
+    on free, so each one is page-faulted in again. Measured on the learner: a 98,304-sample
+    3-epoch update takes 0.85 s on one thread without this and 0.55 s with it. Idempotent; a
+    no-op where glibc is missing. Memory freed by the process stays reserved by it.
+    """
+    global _done
+    if _done:
+        return
+    _done = True
+    try:
+        libc = ctypes.CDLL("libc.so.6")
+        libc.mallopt(_M_MMAP_THRESHOLD, 1 << 30)  # blocks up to 1 GiB come from the heap
+        libc.mallopt(_M_TRIM_THRESHOLD, 1 << 31)  # keep up to 2 GiB free at the top of it
+    except (OSError, AttributeError):
+        pass
