@@ -14,12 +14,13 @@ from warp_het.algorithm import AlgorithmConfig, PPOConfig, summarize_metrics
 ARENA = presets.two_type(ray_count=8, episode_length=20)
 
 
-def small(backend="inline", runners=2, arenas=4, seed=0, **training):
+def small(backend="inline", runners=2, arenas=4, seed=0, async_sampling=False, **training):
     """A config that trains in well under a second per iteration (batch 8 x 4 x 12 = 384)."""
     training = {"minibatch_count": 2, "hidden_sizes": (32,), "learner_workers": 1, **training}
     return (PPOConfig()
             .environment(config=ARENA, arena_count=arenas, seed=seed)
-            .env_runners(num_env_runners=runners, backend=backend, rollout_length=8)
+            .env_runners(num_env_runners=runners, backend=backend, rollout_length=8,
+                         async_sampling=async_sampling)
             .training(**training))
 
 
@@ -67,6 +68,9 @@ def test_builder_changes_only_what_is_asked():
     (lambda c: c.env_runners(runners=2), r"unknown env_runners setting\(s\) \['runners'\]"),
     (lambda c: c.environment(arena_count=0), r"arena_count must be an int >= 1, got 0"),
     (lambda c: c.training(lr_annealing=True), r"lr_annealing=True needs anneal_agent_steps"),
+    (lambda c: c.env_runners(async_sampling=True), r"async_sampling=True needs backend 'process' or 'ray'"),
+    (lambda c: c.env_runners(async_sampling="yes"), r"async_sampling must be a bool, got 'yes'"),
+    (lambda c: c.training(compute_dtype="half"), r"compute_dtype must be one of"),
 ])
 def test_bad_input_fails_at_build_naming_the_setting(change, message):
     with pytest.raises(ValueError, match=message):
@@ -237,7 +241,7 @@ def test_process_backend_trains_like_inline_and_cleans_up():
     with small(backend="inline").build() as inline:
         expected = [inline.train()["cum_reward_per_1000"] for _ in range(2)]
         expected_params = params(inline)
-    algo = small(backend="process").build()
+    algo = small(backend="process", async_sampling=False).build()
     try:
         got = [algo.train()["cum_reward_per_1000"] for _ in range(2)]
         assert got == expected
@@ -255,7 +259,7 @@ def test_gradient_workers_read_the_shared_rollout_in_place():
     segment) == learner_workers=2 inline (helper gets copies), bit for bit."""
     results = []
     for backend in ("inline", "process"):
-        with small(backend=backend, learner_workers=2).build() as algo:
+        with small(backend=backend, learner_workers=2, async_sampling=False).build() as algo:
             assert algo.learner.workers == 2
             if backend == "process":
                 assert algo._shared_fields() is not None
@@ -263,3 +267,58 @@ def test_gradient_workers_read_the_shared_rollout_in_place():
             results.append((losses, params(algo)))
     assert results[0][0] == results[1][0]
     assert_same_params(results[0][1], results[1][1])
+
+
+def test_overlapped_sampling_trains_on_rollouts_one_update_old(tmp_path):
+    """async_sampling=True: iteration 1 is the synchronous one; from then on
+    each rollout was sampled with the weights from before the latest update (policy lag 1) and
+    the runners sample the next rollout during the update. Checkpoints, evaluation and weight
+    loads work in between; nothing is left behind."""
+
+    with small(backend="process", async_sampling=False).build() as sync:
+        sync_first = sync.train()
+        sync_params = params(sync)
+    algo = small(backend="process", async_sampling=True).build()
+    try:
+        v0 = params(algo)
+        first = algo.train()
+        assert first["policy_lag"] == 0 and algo.runners.sampling  # the next rollout is under way
+        assert "behaviour_kl" not in first
+        assert first["policy_loss"] == pytest.approx(sync_first["policy_loss"], rel=1e-5)
+        for key in v0:
+            torch.testing.assert_close(algo.policy.state_dict()[key], sync_params[key], rtol=1e-5, atol=1e-7)
+        v1 = params(algo)
+        second = algo.train()
+        assert second["policy_lag"] == 1 and second["weights_version"] == 2
+        assert second["behaviour_kl"] > 0  # the decoupled objective was used
+        # The rollout update 2 used was sampled by v0, not by v1: its log-probs say so.
+        local = algo._local
+        obs = torch.from_numpy(local.obs).reshape(-1, local.obs.shape[-1])
+        actions = torch.from_numpy(local.actions).reshape(-1).long()
+        logged = torch.from_numpy(local.logprobs).reshape(-1)
+
+        def logprob_under(weights):
+            algo.policy.load_state_dict(weights)
+            with torch.no_grad():
+                return algo.policy.evaluate(obs, actions)[0]
+
+        current = params(algo)
+        under_v0, under_v1 = logprob_under(v0), logprob_under(v1)
+        algo.policy.load_state_dict(current)
+        assert float((under_v0 - logged).abs().max()) < 1e-5
+        assert float((under_v1 - logged).abs().max()) > 1e-3
+        ev = algo.evaluate(steps=10, arena_count=2)  # collects the rollout in flight first
+        assert not algo.runners.sampling and ev["steps"].tolist() == [10, 10]
+        path = algo.save(tmp_path / "overlapped.pt")
+        third = algo.train()  # trains on the collected rollout
+        assert third["iteration"] == 3 and third["policy_lag"] == 1
+        pids = algo.runners.pids
+    finally:
+        algo.stop()
+    for pid in pids:
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+    with small(backend="process", async_sampling=True).build() as resumed:
+        resumed.restore(path)
+        assert resumed.iteration == 2
+        assert resumed.train()["iteration"] == 3

@@ -514,3 +514,52 @@ def test_hand_written_loss_gradient_matches_autograd(clip_value):
     assert terms["policy_loss"] == pytest.approx(pg.item(), rel=1e-12)
     assert terms["value_loss"] == pytest.approx(v.item(), rel=1e-12)
     assert terms["entropy"] == pytest.approx(entropy.mean().item(), rel=1e-12)
+
+
+# ----------------------------------------------------------------------------- proximal (policy lag)
+
+
+def test_proximal_update_on_fresh_samples_is_the_plain_update():
+    """proximal=True clips around the policy at the start of the update and weights samples by
+    pi_start / pi_sampling: for samples of the current policy that weight is 1, the same update."""
+    plain, prox = make_learner(seed=2), make_learner(seed=2)
+    batch = rollout_batch(plain.policy, size=256, seed=5)
+    batch["logprobs"] = plain.logprobs(batch["obs"], batch["actions"])
+    expected = plain.update(batch)
+    got = prox.update(batch, proximal=True)
+    assert got.pop("behaviour_kl") == 0.0
+    for key, value in expected.items():
+        assert got[key] == pytest.approx(value, rel=1e-6, abs=1e-9), key
+    for a, b in zip(plain.policy.parameters(), prox.policy.parameters()):
+        torch.testing.assert_close(a, b, rtol=1e-6, atol=1e-8)
+
+
+def test_proximal_weights_are_capped():
+    """Sampling log-probs 3 nats below the current ones: weight e^3 is capped at
+    MAX_BEHAVIOUR_WEIGHT = 2, the same update as sampling log-probs log 2 below."""
+    from warp_het.ppo import MAX_BEHAVIOUR_WEIGHT
+
+    assert MAX_BEHAVIOUR_WEIGHT == 2.0
+    runs = []
+    for gap in (3.0, math.log(2.0)):
+        learner = make_learner(seed=2)
+        batch = rollout_batch(learner.policy, size=256, seed=5)
+        batch["logprobs"] = learner.logprobs(batch["obs"], batch["actions"]) - gap
+        metrics = learner.update(batch, proximal=True)
+        assert metrics["behaviour_kl"] == pytest.approx(math.exp(gap) - 1 - gap, rel=1e-4)
+        runs.append([p.detach().clone() for p in learner.policy.parameters()])
+    for a, b in zip(*runs):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+    baseline = make_learner(seed=2)
+    batch = rollout_batch(baseline.policy, size=256, seed=5)
+    batch["logprobs"] = baseline.logprobs(batch["obs"], batch["actions"])
+    baseline.update(batch, proximal=True)
+    moved = [float((p - q.detach()).abs().sum()) for p, q in zip(runs[0], baseline.policy.parameters())]
+    assert max(moved) > 1e-4  # weight 2 is not weight 1
+
+
+def test_logprobs_match_evaluate():
+    learner = make_learner(seed=3)
+    batch = rollout_batch(learner.policy, size=300, seed=2)
+    expected, _, _ = learner.policy.evaluate(batch["obs"], batch["actions"])
+    torch.testing.assert_close(learner.logprobs(batch["obs"], batch["actions"]), expected.detach())

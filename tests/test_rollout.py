@@ -174,7 +174,7 @@ def test_evaluate_is_reproducible_and_leaves_training_alone():
 
 
 # ----------------------------------------------------------------------------- groups
-def sample_twice(backend, runners=2, arenas=5, segments=None, **kwargs):
+def sample_twice(backend, runners=2, arenas=5, segments=None, start_wait=False, **kwargs):
     with make_runners(backend, CONFIG, arenas, runners, seed=7, policy_config=SMALL_POLICY, rollout_length=4,
                       **kwargs) as group:
         if segments is not None:
@@ -182,7 +182,13 @@ def sample_twice(backend, runners=2, arenas=5, segments=None, **kwargs):
         group.push_weights(weights(), 0)
         out = []
         for version in (1, 2):
-            infos = group.sample_all()
+            if start_wait:
+                group.sample_start()
+                assert group.sampling
+                infos = group.sample_wait()
+                assert not group.sampling
+            else:
+                infos = group.sample_all()
             out.append(({k: v.copy() for k, v in group.buffers.arrays().items()}, infos))
             group.push_weights(weights(seed=version + 1), version)
         evaluation = group.evaluate(steps=10, arena_count=3)
@@ -228,6 +234,29 @@ def test_process_group_matches_inline_exactly(inline_samples):
     assert_same_samples(sample_twice("process", segments=segments), inline_samples)
     # This group's own segments are gone (other processes may own warp_het_* segments meanwhile).
     assert len(segments) >= 2 and not set(segments) & shm_segments()
+
+
+@pytest.mark.parametrize("backend", ["inline", "process"])
+def test_sample_start_then_wait_is_sample_all(backend, inline_samples):
+    assert_same_samples(sample_twice(backend, start_wait=True), inline_samples)
+
+
+def test_nothing_else_runs_while_a_sample_is_in_flight():
+    with make_runners("process", CONFIG, 4, 2, seed=7, policy_config=SMALL_POLICY, rollout_length=4) as group:
+        group.push_weights(weights(), 0)
+        with pytest.raises(RuntimeError, match=r"no sample in flight; call sample_start\(\) first"):
+            group.sample_wait()
+        group.sample_start()
+        with pytest.raises(RuntimeError, match=r"a sample is already in flight"):
+            group.sample_start()
+        for call in (group.sample_all, group.get_states, lambda: group.push_weights(weights(), 1),
+                     lambda: group.evaluate(steps=2)):
+            with pytest.raises(RuntimeError, match=r"while a sample is in flight; call sample_wait\(\) first"):
+                call()
+        infos = group.sample_wait()
+        assert [i["weights_version"] for i in infos] == [0, 0]
+        group.push_weights(weights(), 1)  # usable again
+        assert [i["weights_version"] for i in group.sample_all()] == [1, 1]
 
 
 def test_arena_dynamics_do_not_depend_on_the_split():
@@ -357,4 +386,5 @@ def local_ray():
 
 def test_ray_group_matches_inline_exactly(local_ray, inline_samples):
     assert_same_samples(sample_twice("ray"), inline_samples)
+    assert_same_samples(sample_twice("ray", start_wait=True), inline_samples)
     assert local_ray.is_initialized()  # the group did not shut down a Ray it did not start

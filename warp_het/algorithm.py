@@ -12,8 +12,13 @@
 
 `PPOConfig` is a builder over three frozen dataclasses (EnvironmentSettings, RunnerSettings,
 TrainingSettings) gathered in a frozen `AlgorithmConfig`; `config.to_dict()` flattens them for
-MLflow params. Synchronous PPO: the runners sample while the learner waits, then the learner
-updates on all cores (torch's default threads) while the runners wait.
+MLflow params.
+
+By default PPO is synchronous: the runners sample while the learner waits, then the learner
+updates while the runners wait. With `env_runners(async_sampling=True)` (process and ray
+backends) the runners sample rollout k+1 while the learner updates on rollout k, which was
+sampled with the weights from before update k-1 (a policy lag of one update, corrected by the
+decoupled PPO objective): on 2 cores this keeps both busy, ~1.35x the agent-steps/s.
 """
 
 from __future__ import annotations
@@ -30,7 +35,7 @@ from .config import ArenaConfig
 from .policy import PolicyConfig, SharedPolicy
 from .ppo import Learner, PPOSettings, compute_gae
 from .presets import three_type
-from .rollout import BACKENDS, make_runners, runner_seed
+from .rollout import BACKENDS, RolloutBuffers, make_runners, runner_seed
 
 __all__ = ["Algorithm", "AlgorithmConfig", "EnvironmentSettings", "PPOConfig", "RunnerSettings",
            "TrainingSettings", "summarize_metrics", "CHECKPOINT_FORMAT"]
@@ -76,6 +81,14 @@ class RunnerSettings:
     """Replace a runner that raises, dies or hangs (fresh arenas) instead of stopping."""
     max_restarts: int = 3
     """Restarts allowed per runner when `restart_failed`."""
+    async_sampling: bool = False
+    """Sample the next rollout while the learner updates on this one (process and ray
+    backends only). The runners' cores then never idle during the update (on this 2-core
+    machine with 1 runner: ~1.35x the agent-steps/s of the synchronous default), at the price
+    of a policy lag of one update: a rollout is sampled with the weights from before the latest
+    update, and the learner uses the decoupled PPO objective (`Learner.update(proximal=True)`).
+    Measured (BENCHMARKS.md, 3-type het, 10M agent-steps): the lag slows learning per sample
+    early on (train reward at 2M: 371 vs 551) and gives the same reward from ~4M on."""
 
     def __post_init__(self):
         _check_int("num_env_runners", self.num_env_runners, 1)
@@ -87,6 +100,11 @@ class RunnerSettings:
         if not isinstance(self.restart_failed, bool):
             raise ValueError(f"restart_failed must be a bool, got {self.restart_failed!r}")
         _check_int("max_restarts", self.max_restarts, 0)
+        if not isinstance(self.async_sampling, bool):
+            raise ValueError(f"async_sampling must be a bool, got {self.async_sampling!r}")
+        if self.async_sampling and self.backend == "inline":
+            raise ValueError("async_sampling=True needs backend 'process' or 'ray' (inline runners "
+                             "sample in the learner's process)")
 
 
 @dataclass(frozen=True)
@@ -191,13 +209,15 @@ class PPOConfig:
         return self._replace(environment=replace(env, **changes))
 
     def env_runners(self, **changes) -> "PPOConfig":
-        """num_env_runners, backend, rollout_length, timeout_s, restart_failed, max_restarts."""
+        """num_env_runners, backend, rollout_length, timeout_s, restart_failed, max_restarts,
+        async_sampling."""
         _check_known("env_runners", changes, {f.name for f in fields(RunnerSettings)})
         return self._replace(env_runners=replace(self._settings.env_runners, **changes))
 
     def training(self, **changes) -> "PPOConfig":
         """Any PPOSettings field (lr, epochs, minibatch_count, ...), PolicyConfig field
-        (hidden_sizes, activation), lr_annealing or anneal_agent_steps."""
+        (hidden_sizes, activation, compute_dtype), learner_workers, lr_annealing or
+        anneal_agent_steps."""
         tr = self._settings.training
         ppo_names = {f.name for f in fields(PPOSettings)}
         policy_names = {f.name for f in fields(PolicyConfig)}
@@ -317,6 +337,12 @@ class Algorithm:
             self.learner.close()
             raise
         self._pushed = False
+        # async_sampling: rollouts are copied out of the runners' buffers into _local, so the
+        # runners can write the next one during the update; _ready holds a rollout that
+        # _drain() collected (before save, evaluate, ...) and the next train() uses.
+        self._overlapped = run.async_sampling
+        self._local = RolloutBuffers.allocate(self.runners.layout) if self._overlapped else None
+        self._ready = None
         try:
             self._push()
         except BaseException:
@@ -336,6 +362,11 @@ class Algorithm:
         threads = torch.get_num_threads()
         if self.learner.workers > 1:
             torch.set_num_threads(1)  # the learner's work runs in 1-thread processes (see Learner)
+        elif self._overlapped:
+            # The runners keep their cores busy during the update: the learner takes the rest
+            # (measured on 2 cores, 2 runners: 2 learner threads 122k agent-steps/s, 1 thread 148k+).
+            spare = (os.cpu_count() or 1) - self.config.env_runners.num_env_runners
+            torch.set_num_threads(max(1, min(threads, spare)))
         try:
             return self._train()
         finally:
@@ -348,17 +379,54 @@ class Algorithm:
         self.runners.push_weights(self.policy, self.weights_version)
         self._pushed = True
 
+    def _wait_copy(self) -> list[dict]:
+        """Waits for the rollout in flight and copies it to `_local` (the runners may then
+        overwrite their buffers)."""
+        infos = self.runners.sample_wait()
+        for name, array in self.runners.buffers.arrays().items():
+            np.copyto(getattr(self._local, name), array)
+        return infos
+
+    def _drain(self) -> None:
+        """Before any other call to the runners: collect the rollout in flight (kept for the
+        next train())."""
+        if self._overlapped and self.runners.sampling:
+            self._ready = self._wait_copy()
+
+    def _collect_overlapped(self) -> list[dict]:
+        """This iteration's rollout (in `_local`); the runners already sample the next one."""
+        if self._ready is not None:
+            infos, self._ready = self._ready, None
+        else:
+            if not self.runners.sampling:
+                if not self._pushed:
+                    self._push()
+                self.runners.sample_start()
+            infos = self._wait_copy()
+        if not self._pushed:
+            self._push()  # the latest update's weights, before the next rollout starts
+        self.runners.sample_start()
+        return infos
+
     def _train(self) -> dict:
         s = self.config.training.ppo
-        if not self._pushed:
-            self._push()
         start = time.perf_counter()
-        infos = self.runners.sample_all()
+        if self._overlapped:
+            infos = self._collect_overlapped()
+            buf = self._local
+            allowed = {self.weights_version, self.weights_version - 1}
+        else:
+            if not self._pushed:
+                self._push()
+            infos = self.runners.sample_all()
+            buf = self.runners.buffers
+            allowed = {self.weights_version}
         sampled = time.perf_counter()
-        stale = [i["runner_id"] for i in infos if i["weights_version"] != self.weights_version]
+        stale = [i["runner_id"] for i in infos if i["weights_version"] not in allowed]
         if stale:
-            raise RuntimeError(f"env runners {stale} sampled with stale weights (expected version {self.weights_version})")
-        buf = self.runners.buffers
+            raise RuntimeError(f"env runners {stale} sampled with stale weights (expected version "
+                               f"{self.weights_version}{' or the one before' if self._overlapped else ''})")
+        policy_lag = self.weights_version - min(i["weights_version"] for i in infos)
         rewards = torch.from_numpy(buf.rewards)
         values = torch.from_numpy(buf.values)
         advantages, returns = compute_gae(rewards, values, torch.from_numpy(buf.truncated),
@@ -375,14 +443,17 @@ class Algorithm:
         lr = self._learning_rate()
         for group in self.learner.optimizer.param_groups:
             group["lr"] = lr
-        stats = self.learner.update(batch, shared=self._shared_fields())
+        stats = self.learner.update(batch, shared=self._shared_fields(), proximal=policy_lag > 0)
         del batch, rewards, values  # no views of the shared buffers outlive the update
         updated = time.perf_counter()
         steps = sum(i["agent_steps"] for i in infos)
         self.iteration += 1
         self.agent_steps += steps
         self.weights_version += 1
-        self._push()
+        if self._overlapped:
+            self._pushed = False  # the runners are sampling; pushed before the next rollout
+        else:
+            self._push()
         done = time.perf_counter()
         self.time_total_s += done - start
         per_arena = {k: np.concatenate([i["metrics"][k] for i in infos]) for k in infos[0]["metrics"]}
@@ -399,16 +470,17 @@ class Algorithm:
             "time_total_s": self.time_total_s,
             "lr": lr,
             "weights_version": self.weights_version,
+            "policy_lag": policy_lag,
         }
         result.update(stats)
         result.update(summarize_metrics(per_arena, self.type_names))
         return result
 
     def _shared_fields(self):
-        """Where the rollout's obs/actions/logprobs/values live in shared memory (process backend),
-        so the learner's gradient workers read them in place; None otherwise."""
+        """Where the rollout's obs/actions/logprobs/values live in shared memory (process backend,
+        synchronous), so the learner's gradient workers read them in place; None otherwise."""
         buf = self.runners.buffers
-        if getattr(buf, "shm", None) is None:
+        if self._overlapped or getattr(buf, "shm", None) is None:
             return None
         offsets, size = buf.layout.offsets(), buf.layout.rollout_length * buf.layout.rows
         shapes = {"obs": (size, buf.layout.obs_dim), "actions": (size,), "logprobs": (size,), "values": (size,)}
@@ -453,6 +525,9 @@ class Algorithm:
         """Per-arena metrics (`ArenaBatch.metrics` arrays, global arena order) of the current
         policy over `steps` steps on fresh arenas (default: as many as training, seed + 1).
         Training state is untouched. `summarize_metrics(result, algo.type_names)` gives means."""
+        self._drain()
+        if not self._pushed:
+            self._push()  # overlapped sampling: the runners still hold the weights before the latest update
         return self.runners.evaluate(steps=steps, arena_count=arena_count, seed=seed, greedy=greedy)
 
     # Weights -------------------------------------------------------------------------------
@@ -473,6 +548,8 @@ class Algorithm:
                              f"shape mismatches (given, expected) {bad}")
         with torch.no_grad():
             self.policy.load_state_dict(weights)
+        self._drain()
+        self._ready = None  # sampled by the old weights
         self.weights_version += 1
         self._push()
 
@@ -480,8 +557,13 @@ class Algorithm:
     def save(self, path: str | os.PathLike) -> str:
         """Writes a checkpoint atomically (a new file in the same directory, then os.replace):
         policy, optimizer, learner generator, every runner's RNG and arena state, counters,
-        config and format version. Returns the path."""
+        config and format version. Returns the path.
+
+        With `async_sampling` the rollout in flight is first collected (this run trains on it
+        next); the checkpoint holds the arenas after it, so a run restored from it skips that
+        one rollout (exact resumption is the inline backend's)."""
         path = os.fspath(path)
+        self._drain()
         if not self._pushed:
             self._push()
         state = {
@@ -522,6 +604,8 @@ class Algorithm:
             version = state.get("format_version") if isinstance(state, dict) else None
             raise ValueError(f"{path} is not a warp-het checkpoint of format {CHECKPOINT_FORMAT} (got {version!r})")
         self.check_compatible(state["config"], path)
+        self._drain()
+        self._ready = None
         self.learner.load_state_dict(state["learner"])
         self.runners.set_states([_unpack(s) for s in state["runners"]])
         counters = state["counters"]

@@ -16,27 +16,32 @@ import statistics
 import sys
 from pathlib import Path
 
-DEFAULT_LAYOUTS = (("inline", 1), ("process", 1), ("process", 2))
+DEFAULT_LAYOUTS = (("inline", 1, False), ("process", 1, False), ("process", 2, False), ("process", 1, True),
+                   ("process", 2, True))
+_MODES = {"": False, "sync": False, "async": True}
 
 
-def _layouts(text: str) -> tuple[tuple[str, int], ...]:
+def _layouts(text: str) -> tuple[tuple[str, int, bool], ...]:
     out = []
     for item in text.split(","):
-        backend, _, count = item.strip().partition(":")
+        backend, _, rest = item.strip().partition(":")
+        count, _, mode = rest.partition(":")
         try:
-            out.append((backend, int(count or 1)))
-        except ValueError:
-            raise argparse.ArgumentTypeError(f"expected backend[:runners],... e.g. inline,process:2, got {text!r}")
+            out.append((backend, int(count or 1), _MODES[mode]))
+        except (ValueError, KeyError):
+            raise argparse.ArgumentTypeError(
+                f"expected backend[:runners[:sync|async]],... e.g. inline,process:2:sync, got {text!r}")
     return tuple(out)
 
 
-def make_config(backend: str = "process", runners: int = 2, arenas: int | None = None, types: int = 3, **training):
+def make_config(backend: str = "process", runners: int = 2, arenas: int | None = None, types: int = 3,
+                async_sampling: bool = False, **training):
     """The default PPOConfig with the benchmark's layout (3-type het Table I preset by default)."""
     from . import presets
     from .algorithm import PPOConfig
 
-    config = PPOConfig().environment(config=presets.by_types(types)).env_runners(num_env_runners=runners,
-                                                                              backend=backend)
+    config = PPOConfig().environment(config=presets.by_types(types)).env_runners(
+        num_env_runners=runners, backend=backend, async_sampling=async_sampling)
     if arenas is not None:
         config = config.environment(arena_count=arenas)
     if training:
@@ -45,10 +50,11 @@ def make_config(backend: str = "process", runners: int = 2, arenas: int | None =
 
 
 def measure(backend: str, runners: int, iterations: int = 5, repeats: int = 3, arenas: int | None = None,
-            types: int = 3, progress: bool = False, **training) -> dict:
+            types: int = 3, progress: bool = False, async_sampling: bool = False, **training) -> dict:
     """Median end-to-end agent-steps/s of one layout and the mean time split per iteration."""
-    config = make_config(backend, runners, arenas, types, **training)
+    config = make_config(backend, runners, arenas, types, async_sampling, **training)
     settings = config.validate()
+    mode = "overlapped" if settings.env_runners.async_sampling else "sync"
     rates, results = [], []
     with config.build() as algo:
         algo.train()  # warm-up: first-touch of buffers, allocator, caches
@@ -57,13 +63,13 @@ def measure(backend: str, runners: int, iterations: int = 5, repeats: int = 3, a
             results += window
             rates.append(sum(settings.batch_size for _ in window) / sum(r["time_iteration_s"] for r in window))
             if progress:
-                print(f"  {backend} x{runners}: {rates[-1]:,.0f} agent-steps/s", file=sys.stderr)
+                print(f"  {backend} x{runners} {mode}: {rates[-1]:,.0f} agent-steps/s", file=sys.stderr)
 
     def mean(key):
         return statistics.fmean(r[key] for r in results)
 
     return {
-        "backend": backend, "runners": runners, "arenas": settings.environment.arena_count,
+        "backend": backend, "runners": runners, "mode": mode, "arenas": settings.environment.arena_count,
         "batch_size": settings.batch_size, "agent_steps_per_s": statistics.median(rates),
         "rates": rates, "iteration_s": mean("time_iteration_s"), "sample_s": mean("time_sample_s"),
         "inference_s": mean("time_inference_s"), "sim_s": mean("time_sim_s"), "update_s": mean("time_update_s"),
@@ -73,22 +79,22 @@ def measure(backend: str, runners: int, iterations: int = 5, repeats: int = 3, a
 
 def run(layouts=DEFAULT_LAYOUTS, iterations: int = 5, repeats: int = 3, arenas: int | None = None,
         types: int = 3, progress: bool = False, **training) -> list[dict]:
-    """`measure` for each (backend, runners) layout."""
-    return [measure(backend, runners, iterations, repeats, arenas, types, progress, **training)
-            for backend, runners in layouts]
+    """`measure` for each (backend, runners, async_sampling) layout."""
+    return [measure(backend, runners, iterations, repeats, arenas, types, progress, mode, **training)
+            for backend, runners, mode in layouts]
 
 
 def format_table(rows: list[dict]) -> str:
-    lines = ["| backend | runners | arenas | batch | agent-steps/s | iteration | sampling | (inference) | (simulator) "
-             "| update | push |",
-             "| --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    lines = ["| backend | runners | sampling | arenas | batch | agent-steps/s | iteration | wait for rollout "
+             "| (inference) | (simulator) | update | push |",
+             "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
     for r in rows:
         it = r["iteration_s"]
 
         def part(key):
             return f"{r[key]:.3f} s ({100 * r[key] / it:.0f}%)"
 
-        lines.append(f"| {r['backend']} | {r['runners']} | {r['arenas']} | {r['batch_size']:,} | "
+        lines.append(f"| {r['backend']} | {r['runners']} | {r['mode']} | {r['arenas']} | {r['batch_size']:,} | "
                      f"{r['agent_steps_per_s']:,.0f} | {it:.3f} s | {part('sample_s')} | {part('inference_s')} | "
                      f"{part('sim_s')} | {part('update_s')} | {part('push_s')} |")
     return "\n".join(lines)
@@ -106,7 +112,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--arenas", type=int, default=None, help="arenas in total (default: the algorithm's default)")
     parser.add_argument("--types", type=int, default=3, help="robot types of the Table I preset (default: 3)")
     parser.add_argument("--layouts", type=_layouts, default=DEFAULT_LAYOUTS,
-                        help="comma-separated backend[:runners] (default: inline,process:1,process:2)")
+                        help="comma-separated backend[:runners[:sync|async]] (async: async_sampling=True; "
+                             "default: inline,process:1,process:2,process:1:async,process:2:async)")
     parser.add_argument("--no-write", action="store_true", help="print only; do not append to BENCHMARKS.md")
     parser.add_argument("--output", type=Path, default=None, help="file to append to (default: BENCHMARKS.md)")
     return parser
@@ -122,8 +129,8 @@ def main(argv: list[str] | None = None) -> int:
     if args.arenas is not None and args.arenas < 1:
         parser.error(f"--arenas must be >= 1, got {args.arenas}")
     try:
-        for backend, runners in args.layouts:
-            make_config(backend, runners, args.arenas, args.types).validate()
+        for backend, runners, mode in args.layouts:
+            make_config(backend, runners, args.arenas, args.types, mode).validate()
     except ValueError as error:
         parser.error(str(error))
     load_start = _load()
@@ -135,8 +142,10 @@ def main(argv: list[str] | None = None) -> int:
     body += (f"\n\n{args.types}-type het, {ppo.epochs} epochs x {ppo.minibatch_count} minibatches, rollout_length "
              f"{defaults.env_runners.rollout_length}, policy {defaults.training.policy.hidden_sizes}. "
              f"agent-steps/s: median of {args.repeats} windows of {args.iterations} iterations (after one warm-up); "
-             f"times are means per iteration; inference and simulator are the runners' shares of sampling "
-             f"(mean over runners). Machine load at start / end: {load_start} / {load_end} (other "
+             f"times are means per iteration. sync: the learner waits for the rollout (wait = sampling), "
+             f"then updates; overlapped (async_sampling): the runners sample the next rollout during the "
+             f"update, so the wait is what sampling takes beyond the update. inference and simulator are the "
+             f"runners' time per rollout (mean over runners). Machine load at start / end: {load_start} / {load_end} (other "
              f"engineers share these 2 cores; CPU pressure is the % of time some task waited for a core).")
     print(body)
     if not args.no_write:

@@ -194,6 +194,9 @@ def explained_variance(predicted: torch.Tensor, target: torch.Tensor) -> float:
 # Rows per forward/backward pass inside a minibatch: [rows, hidden] activations then fit in a
 # core's L2 cache, which makes large minibatches several times faster on CPU.
 _CHUNK_ROWS = 4096
+MAX_BEHAVIOUR_WEIGHT = 2.0
+"""Cap of pi_start / pi_sampling in `Learner.update(proximal=True)` (a truncated importance
+weight, as V-trace's rho-bar; rarely reached with a lag of one update)."""
 # Minibatches smaller than this are updated on one torch thread.
 _THREADED_MIN_ROWS = 2048
 
@@ -382,7 +385,8 @@ class Learner:
             )
         return size
 
-    def update(self, batch: dict[str, torch.Tensor], shared: tuple | None = None) -> dict[str, float]:
+    def update(self, batch: dict[str, torch.Tensor], shared: tuple | None = None,
+               proximal: bool = False) -> dict[str, float]:
         """Run `epochs` x `minibatch_count` PPO steps on one flat batch.
 
         Args:
@@ -393,6 +397,16 @@ class Learner:
                 shape, numpy dtype name)}) for batch tensors that are views of that segment
                 (e.g. a process runner group's rollout): the workers read those in place
                 instead of receiving a copy.
+            proximal: the batch was sampled by an older policy than the current one (e.g. one
+                update behind, with overlapped sampling). Then the decoupled PPO objective of
+                Hilton et al. (2022, "Batch size-invariance for policy optimization") is used:
+                the ratio is clipped around the policy at the start of this update (its
+                log-probs are computed first, one no-grad pass over the batch) rather than
+                around the sampling policy, and each sample's advantage is weighted by
+                pi_start / pi_sampling (capped at MAX_BEHAVIOUR_WEIGHT). Without it, samples
+                whose ratio the previous update already pushed past the clip give no gradient.
+                Adds behaviour_kl (KL(pi_sampling || pi_start), the (w - 1) - log w estimator
+                with w = pi_start / pi_sampling) to the result.
 
         Returns:
             Means over all minibatch steps of policy_loss, value_loss, entropy,
@@ -422,14 +436,15 @@ class Learner:
             size = self._check_batch(batch)
             snapshot = self._snapshot()
             try:
-                return self._update(batch, size, shared)
+                return self._update(batch, size, shared, proximal)
             except BaseException:
                 self._restore(snapshot)
                 raise
         finally:
             torch.set_num_threads(threads)
 
-    def _update(self, batch: dict[str, torch.Tensor], size: int, shared: tuple | None = None) -> dict[str, float]:
+    def _update(self, batch: dict[str, torch.Tensor], size: int, shared: tuple | None = None,
+                proximal: bool = False) -> dict[str, float]:
         s = self.settings
         device = batch["obs"].device
         minibatch_size = size // s.minibatch_count
@@ -437,9 +452,20 @@ class Learner:
             ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction", "grad_norm"), 0.0
         )
         steps = 0
+        behaviour_weights = behaviour_kl = None
+        if proximal:
+            start_logprobs = self.logprobs(batch["obs"], batch["actions"])
+            log_weights = start_logprobs - batch["logprobs"]
+            behaviour_kl = float((log_weights.exp() - 1.0 - log_weights).mean())  # k3 estimator, >= 0
+            behaviour_weights = log_weights.exp_().clamp_(max=MAX_BEHAVIOUR_WEIGHT)
+            batch = dict(batch, logprobs=start_logprobs)
+            shared = None  # the workers need the new log-probs, not the rollout's
         pool = self._workers
         if pool is not None:
             pool.load_batch(batch, shared)
+        elif batch["obs"].dtype != self.policy.compute_dtype:
+            # One cast for all epochs (bfloat16 matmuls): half the bytes to gather per minibatch.
+            batch = dict(batch, obs=batch["obs"].to(self.policy.compute_dtype))
         for epoch in range(s.epochs):
             order = torch.randperm(size, generator=self.generator).to(device)
             if pool is not None:
@@ -451,6 +477,9 @@ class Learner:
                 advantages = batch["advantages"].index_select(0, idx)
                 if s.normalize_advantages:
                     advantages = (advantages - advantages.mean()) / (advantages.std() + 1e-8)
+                if behaviour_weights is not None:
+                    # w * min(r A, clip(r) A) == min(r wA, clip(r) wA) for w >= 0
+                    advantages = advantages * behaviour_weights.index_select(0, idx)
 
                 self.optimizer.zero_grad(set_to_none=True)
                 if pool is None:
@@ -482,7 +511,20 @@ class Learner:
         self.optimizer.zero_grad(set_to_none=True)
         metrics = {key: total / steps for key, total in totals.items()}
         metrics["explained_variance"] = explained_variance(batch["values"], batch["returns"])
+        if behaviour_kl is not None:
+            metrics["behaviour_kl"] = behaviour_kl
         return metrics
+
+    @torch.no_grad()
+    def logprobs(self, obs: torch.Tensor, actions: torch.Tensor) -> torch.Tensor:
+        """log pi(actions | obs) under the current policy, [N] float32 (in row chunks)."""
+        out = torch.empty(obs.shape[0], dtype=torch.float32)
+        index = actions.long().unsqueeze(-1)
+        step = 4 * _CHUNK_ROWS
+        for lo in range(0, obs.shape[0], step):
+            logits = self.policy.heads(obs[lo:lo + step])[:, :self.policy.config.action_count]
+            out[lo:lo + step] = torch.log_softmax(logits, -1).gather(-1, index[lo:lo + step]).squeeze(-1)
+        return out
 
     def close(self) -> None:
         """Stops the gradient worker processes (if any); the learner then updates in-process."""

@@ -482,6 +482,7 @@ class RunnerGroup:
         self.param_count = sum(p.numel() for p in SharedPolicy(arena_config.obs_dim, policy_config).parameters())
         self.weights_version = -1
         self._last_weights = None
+        self._in_flight = None
         self.closed = False
 
     def runner_kwargs(self, i: int) -> dict:
@@ -489,13 +490,47 @@ class RunnerGroup:
         return dict(arena_config=self.arena_config, arena_count=count, first_arena=first, seed=self.seed,
                     policy_config=self.policy_config, rollout_length=self.rollout_length, runner_id=i)
 
-    # Backend hook: calls `method` on the runners `only` (default all) with args[i]; results in order.
-    def _call_all(self, method: str, args: list[tuple], only: list[int] | None = None) -> list:
+    # Backend hooks: `_begin` sends `method` with args[i] to the runners `only` (default all)
+    # without waiting and returns a handle; `_finish(handle)` waits for the results (in order).
+    def _begin(self, method: str, args: list[tuple], only: list[int] | None = None):
+        if self.closed:
+            raise RuntimeError("the runner group is closed")
+        return method, args, only
+
+    def _finish(self, handle) -> list:
+        return self._call_now(*handle)
+
+    def _call_now(self, method: str, args: list[tuple], only: list[int] | None = None) -> list:
         raise NotImplementedError
+
+    def _call_all(self, method: str, args: list[tuple], only: list[int] | None = None) -> list:
+        if self._in_flight is not None:
+            raise RuntimeError(f"cannot call {method!r} while a sample is in flight; call sample_wait() first")
+        return self._finish(self._begin(method, args, only))
 
     def sample_all(self) -> list[dict]:
         """Every runner samples one rollout into `buffers`; returns their info dicts (runner order)."""
         return self._call_all("sample", [()] * self.num_env_runners)
+
+    def sample_start(self) -> None:
+        """Starts one rollout on every runner and returns at once (process and ray backends:
+        the runners sample while the caller works; inline: the sample runs in `sample_wait`).
+        `buffers` must not be read, nor the runners called, until `sample_wait()` returns."""
+        if self._in_flight is not None:
+            raise RuntimeError("a sample is already in flight; call sample_wait() first")
+        self._in_flight = self._begin("sample", [()] * self.num_env_runners)
+
+    def sample_wait(self) -> list[dict]:
+        """Waits for the rollout `sample_start` began; returns the info dicts like `sample_all`."""
+        if self._in_flight is None:
+            raise RuntimeError("no sample in flight; call sample_start() first")
+        handle, self._in_flight = self._in_flight, None
+        return self._finish(handle)
+
+    @property
+    def sampling(self) -> bool:
+        """True between `sample_start()` and `sample_wait()`."""
+        return self._in_flight is not None
 
     def push_weights(self, weights, version: int) -> None:
         """Sends the policy (module, state dict or flat array) to every runner, tagged `version`."""
@@ -554,7 +589,7 @@ class InlineRunnerGroup(RunnerGroup):
         self.runners = [self.runner_class(**self.runner_kwargs(i), buffers=self.buffers.row_view(*self.row_ranges[i]))
                         for i in range(self.num_env_runners)]
 
-    def _call_all(self, method, args, only=None):
+    def _call_now(self, method, args, only=None):
         ids = range(self.num_env_runners) if only is None else only
         if self.closed:
             raise RuntimeError("the runner group is closed")
@@ -718,17 +753,28 @@ class ProcessRunnerGroup(RunnerGroup):
             raise RunnerError(i, f"{method!r} raised in the runner process", payload)
         return payload
 
-    def _call_all(self, method, args, only=None):
+    def _begin(self, method, args, only=None):
         if self.closed:
             raise RuntimeError("the runner group is closed")
         ids = list(range(self.num_env_runners)) if only is None else list(only)
-        results = {}
-        pending = []
+        sent = []
         try:
             for i in ids:
                 self._send(i, method, args[i])
-                pending.append(i)
-            deadline = time.monotonic() + self.timeout_s
+                sent.append(i)
+        except KeyboardInterrupt:
+            self._drain(method, sent)
+            raise
+        except BaseException:
+            self.close()
+            raise
+        return method, args, ids, time.monotonic() + self.timeout_s
+
+    def _finish(self, handle):
+        method, args, ids, deadline = handle
+        results = {}
+        pending = list(ids)
+        try:
             while pending:
                 i = pending[0]
                 try:
@@ -742,18 +788,21 @@ class ProcessRunnerGroup(RunnerGroup):
                     continue
                 pending.pop(0)
         except KeyboardInterrupt:
-            # Let the runners finish what they were doing, so the group stays consistent.
-            try:
-                drain = time.monotonic() + self.timeout_s
-                for i in pending:
-                    self._receive(i, method, drain)
-            except BaseException:
-                self.close()
+            self._drain(method, pending)
             raise
         except BaseException:
             self.close()
             raise
         return [results[i] for i in ids]
+
+    def _drain(self, method, ids):
+        """After Ctrl-C: lets runners `ids` finish `method`, so the group stays consistent."""
+        try:
+            deadline = time.monotonic() + self.timeout_s
+            for i in ids:
+                self._receive(i, method, deadline)
+        except BaseException:
+            self.close()
 
     def _send(self, i, method, args):
         if method == "set_weights":
@@ -855,7 +904,7 @@ class RayRunnerGroup(RunnerGroup):
             return self.actors[i].sample.remote(return_buffers=True)
         return getattr(self.actors[i], method).remote(*args)
 
-    def _call_all(self, method, args, only=None):
+    def _begin(self, method, args, only=None):
         ray = self._ray
         if self.closed:
             raise RuntimeError("the runner group is closed")
@@ -863,7 +912,11 @@ class RayRunnerGroup(RunnerGroup):
         if method == "set_weights":
             ref = ray.put(args[ids[0]][0])
             args = {i: (ref, args[i][1]) for i in ids}
-        refs = {i: self._invoke(i, method, args[i]) for i in ids}
+        return method, ids, {i: self._invoke(i, method, args[i]) for i in ids}
+
+    def _finish(self, handle):
+        ray = self._ray
+        method, ids, refs = handle
         results = {}
         deadline = time.monotonic() + self.timeout_s
         for i in ids:
