@@ -7,15 +7,17 @@ Evaluation: `Algorithm.evaluate`, 1000 steps on 64 fresh arenas, stochastic poli
 per 1000 steps. The random policy is the untrained one (uniform to within 0.02 per action).
 
 Measured (BUDGET = 1.2M agent-steps, default settings: 512 arenas x 16 steps, 32 minibatches,
-3 epochs, 2 gradient workers; evaluation means per arena per 1000 steps; 2-core Xeon):
-    random policy:  right 34.8, wrong 51.2 (DESIGN.md calibration: 36, 53)
-    ste  seed 0:    right 395.3, wrong 26.2, ratio 15.1   (thresholds: right >= 174, ratio >= 5)
-    ste  seed 1:    right 387.4, wrong 25.2, ratio 15.4
-    ste  seed 2:    right 388.3, wrong 25.0, ratio 15.5
-    none seed 0:    right 156.7, wrong 150.4, ratio 1.04
-    none seed 1:    right 142.5, wrong 146.4, ratio 0.97
-    none seed 2:    right 169.5, wrong 119.5, ratio 1.42
-(At ~1.0M, STE is already near ratio 5-8.) Each run takes ~17 s on an idle 2-core machine,
+3 epochs, synchronous sampling, bfloat16 matmuls; evaluation means per arena per 1000 steps;
+2-core Xeon with AMX):
+    random policy:  right 34.7, wrong 51.3 (DESIGN.md calibration: 36, 53)
+    ste  seed 0:    right 392.4, wrong 26.7, ratio 14.7   (thresholds: right >= 174, ratio >= 5)
+    ste  seed 1:    right 392.4, wrong 26.5, ratio 14.8
+    ste  seed 2:    right 386.5, wrong 25.3, ratio 15.3
+    none seed 0:    right 142.6, wrong 123.7, ratio 1.15
+    none seed 1:    right 147.7, wrong 159.3, ratio 0.93
+    none seed 2:    right 157.3, wrong 135.4, ratio 1.16
+(float32 matmuls gave ste 395/387/388 right, ratio 15.1-15.5; none ratio 0.97-1.42.)
+(At ~1.0M, STE is already near ratio 5-8.) Each run takes ~11 s on an idle 2-core machine,
 ~30 s on a busy one; the module ~3 minutes busy.
 """
 
