@@ -28,6 +28,12 @@ def params(algo):
     return {k: v.clone() for k, v in algo.policy.state_dict().items()}
 
 
+def assert_gone(pids):
+    for pid in pids:
+        with pytest.raises(ProcessLookupError):
+            os.kill(pid, 0)
+
+
 def assert_same_params(a, b):
     assert sorted(a) == sorted(b)
     for key in a:
@@ -249,9 +255,7 @@ def test_process_backend_trains_like_inline_and_cleans_up():
         pids = algo.runners.pids
     finally:
         algo.stop()
-    for pid in pids:
-        with pytest.raises(ProcessLookupError):
-            os.kill(pid, 0)
+    assert_gone(pids)
 
 
 def test_gradient_workers_read_the_shared_rollout_in_place():
@@ -315,9 +319,7 @@ def test_overlapped_sampling_trains_on_rollouts_one_update_old(tmp_path):
         pids = algo.runners.pids
     finally:
         algo.stop()
-    for pid in pids:
-        with pytest.raises(ProcessLookupError):
-            os.kill(pid, 0)
+    assert_gone(pids)
     with small(backend="process", async_sampling=True).build() as resumed:
         resumed.restore(path)
         assert resumed.iteration == 2
