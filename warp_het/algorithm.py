@@ -87,8 +87,9 @@ class RunnerSettings:
     machine with 1 runner: ~1.35x the agent-steps/s of the synchronous default), at the price
     of a policy lag of one update: a rollout is sampled with the weights from before the latest
     update, and the learner uses the decoupled PPO objective (`Learner.update(proximal=True)`).
-    Measured (BENCHMARKS.md, 3-type het, 10M agent-steps): the lag slows learning per sample
-    early on (train reward at 2M: 371 vs 551) and gives the same reward from ~4M on."""
+    Measured (BENCHMARKS.md, "Learning by sampling mode"; 3-type het, 10M agent-steps): the
+    lag slows learning per sample early on (train reward at 2M: 371 vs 551), is ahead per
+    wall-clock second from ~20 s to ~35 s, and ends a little lower (eval 768 vs 786)."""
 
     def __post_init__(self):
         _check_int("num_env_runners", self.num_env_runners, 1)
