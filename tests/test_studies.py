@@ -304,9 +304,15 @@ def test_reproduction_markdown(env, scratch_done, tmp_path):
         row = next(r for r in rows if r[0].startswith(title))
         assert re.match(r"\*\*(reproduced|partly reproduced|not reproduced)\*\* \(reduced budget\)", row[1]), row
     assert "p = " in text and "## Wall time on this machine" in text and "**all studies**" in text
+    assert "## Discussion" not in text
     empty = tmp_path / "empty"
+    empty.mkdir()
+    (empty / "discussion.md").write_text("Why 3-type seq lags: a hand-written note.\n")
     code, _ = run(reproduction, ["--results-dir", str(empty), "--out", str(out_file)])
-    assert code == 0 and out_file.read_text().count("**not yet run**") == 5
+    text = out_file.read_text()
+    assert code == 0 and text.count("**not yet run**") == 5
+    assert "## Discussion\n\nWhy 3-type seq lags: a hand-written note.\n" in text
+    assert text.index("## Discussion") < text.index("## Wall time on this machine")
 
 
 def test_evaluate_checkpoint_and_run_id(env, curriculum_done, tmp_path):

@@ -679,8 +679,12 @@ CLAIMS = (
 )
 
 
+DISCUSSION_FILE = "discussion.md"
+
+
 def reproduction_markdown(results_dir: str | Path = "results") -> tuple[str, dict]:
-    """REPRODUCTION.md from results/<study>/report.json: every claim with its verdict and evidence."""
+    """REPRODUCTION.md from results/<study>/report.json: every claim with its verdict and evidence,
+    then results/discussion.md (hand-written reasons, if present) and the wall times."""
     results_dir = Path(results_dir)
     reports = {s: _load_report(results_dir, s) for s in STUDIES}
     lines = ["# Reproduction of the paper's claims", "",
@@ -708,6 +712,9 @@ def reproduction_markdown(results_dir: str | Path = "results") -> tuple[str, dic
             details += [f"*Reduced budget (× {rep['options']['steps_scale']:g} of the paper's): not the paper's "
                         "experiment yet.*", ""]
     lines += ["", "## Evidence", ""] + details
+    discussion = results_dir / DISCUSSION_FILE
+    if discussion.is_file():  # hand-written: why a claim does or does not hold here
+        lines += ["## Discussion", "", discussion.read_text().strip(), ""]
     lines += ["## Wall time on this machine", "",
               "| study | runs available | compute wall time of the runs it trained | invocations | their wall time | failed or missing |",
               "| --- | ---: | ---: | ---: | ---: | --- |"]
