@@ -18,7 +18,8 @@ By default PPO is synchronous: the runners sample while the learner waits, then 
 updates while the runners wait. With `env_runners(async_sampling=True)` (process and ray
 backends) the runners sample rollout k+1 while the learner updates on rollout k, which was
 sampled with the weights from before update k-1 (a policy lag of one update, corrected by the
-decoupled PPO objective): on 2 cores this keeps both busy, ~1.35x the agent-steps/s.
+decoupled PPO objective): on 2 cores this keeps both busy, 1.1-1.35x the agent-steps/s
+(BENCHMARKS.md).
 """
 
 from __future__ import annotations
@@ -84,7 +85,7 @@ class RunnerSettings:
     async_sampling: bool = False
     """Sample the next rollout while the learner updates on this one (process and ray
     backends only). The runners' cores then never idle during the update (on this 2-core
-    machine with 1 runner: ~1.35x the agent-steps/s of the synchronous default), at the price
+    machine with 1 runner: 1.1-1.35x the agent-steps/s of the synchronous default), at the price
     of a policy lag of one update: a rollout is sampled with the weights from before the latest
     update, and the learner uses the decoupled PPO objective (`Learner.update(proximal=True)`).
     Measured (BENCHMARKS.md, "Learning by sampling mode"; 3-type het, 10M agent-steps): the
