@@ -473,6 +473,7 @@ class Algorithm:
             "lr": lr,
             "weights_version": self.weights_version,
             "policy_lag": policy_lag,
+            "runner_restarts": sum(self.runners.restarts),
         }
         result.update(stats)
         result.update(summarize_metrics(per_arena, self.type_names))

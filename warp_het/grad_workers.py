@@ -14,20 +14,19 @@ Pure torch (never imports warp).
 from __future__ import annotations
 
 import os
-import signal
 import sys
 import time
 import traceback
 import weakref
 from multiprocessing import get_context
-from multiprocessing.shared_memory import SharedMemory
 
 import numpy as np
 import torch
 
 from .memory import keep_freed_memory
 from .policy import PolicyConfig, SharedPolicy
-from .shm import create_segment
+from .shm import Segment, attach_segment, create_segment, sweep_stale_segments
+from .signals import ignore_stop_signals
 
 # Seconds a helper may take to start (import torch) or to answer one minibatch.
 START_TIMEOUT_S = 300.0
@@ -49,7 +48,7 @@ def _batch_fields(size: int, obs_dim: int):
     return out, max(offset, 1)
 
 
-def _views(shm: SharedMemory, size: int, obs_dim: int) -> dict[str, torch.Tensor]:
+def _views(shm: Segment, size: int, obs_dim: int) -> dict[str, torch.Tensor]:
     fields, _ = _batch_fields(size, obs_dim)
     out = {}
     for name, dtype, shape, offset in fields:
@@ -62,12 +61,12 @@ def _views(shm: SharedMemory, size: int, obs_dim: int) -> dict[str, torch.Tensor
 def _worker_main(conn, obs_dim: int, policy_config: PolicyConfig, settings, params_name: str, param_count: int,
                  slot: int) -> None:
     """A helper: serves ("attach", name, size) and ("grad", start, lo, hi, minibatch_size, where)."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the learner's to handle
+    ignore_stop_signals()  # the learner handles the stop; a helper exits when its pipe closes
     keep_freed_memory()
     torch.set_num_threads(1)
     from .ppo import backward_rows
 
-    params_shm = SharedMemory(name=params_name)
+    params_shm = attach_segment(params_name)
     flat = torch.from_numpy(np.frombuffer(params_shm.buf, np.float32, count=(slot + 1) * param_count)
                             .reshape(slot + 1, param_count))
     policy = SharedPolicy(obs_dim, policy_config)
@@ -87,12 +86,12 @@ def _worker_main(conn, obs_dim: int, policy_config: PolicyConfig, settings, para
                     _, name, size, external = message
                     batch = None
                     if batch_shm is None or batch_shm.name != name:
-                        batch_shm = SharedMemory(name=name)  # the old mapping goes with its views
+                        batch_shm = attach_segment(name)  # the old mapping goes with its views
                     batch = _views(batch_shm, size, obs_dim)
                     if external is not None:  # fields the caller already keeps in shared memory
                         ext_name, ext_fields = external
                         if ext_name not in external_shm:
-                            external_shm[ext_name] = SharedMemory(name=ext_name)
+                            external_shm[ext_name] = attach_segment(ext_name)
                         buf = external_shm[ext_name].buf
                         for key, (offset, shape, dtype) in ext_fields.items():
                             array = np.frombuffer(buf, dtype=np.dtype(dtype), count=int(np.prod(shape)), offset=offset)
@@ -119,10 +118,14 @@ def _worker_main(conn, obs_dim: int, policy_config: PolicyConfig, settings, para
                         grad.copy_(param.grad.reshape(-1))
                     offset += param.numel()
                 conn.send(("ok", parts))
+            except (BrokenPipeError, ConnectionResetError):  # the learner is gone: exit quietly
+                break
             except FloatingPointError as error:
                 conn.send(("nan", str(error)))
             except BaseException:
                 conn.send(("error", traceback.format_exc()))
+    except (BrokenPipeError, ConnectionResetError):
+        pass
     finally:
         conn.close()
     # Mappings go with the process; skip interpreter teardown (seconds with torch loaded).
@@ -170,6 +173,7 @@ class GradientWorkers:
         self._ctx = get_context("spawn")
         self._processes, self._conns, self._segments = [], [], []
         self._finalizer = weakref.finalize(self, _cleanup, self._processes, self._conns, self._segments)
+        sweep_stale_segments()  # what a SIGKILL of an earlier process group left in /dev/shm
         # Row 0: the current parameters; row k: helper k's gradient.
         self._params_shm = create_segment((count + 1) * self.param_count * 4)
         self._segments.append(self._params_shm)

@@ -30,7 +30,6 @@ import traceback
 import weakref
 from dataclasses import dataclass
 from multiprocessing import get_context
-from multiprocessing.shared_memory import SharedMemory
 
 import numpy as np
 import torch
@@ -38,7 +37,8 @@ import torch
 from .config import ArenaConfig
 from .memory import keep_freed_memory
 from .policy import PolicyConfig, SharedPolicy
-from .shm import create_segment
+from .shm import Segment, attach_segment, create_segment, sweep_stale_segments, unlink_name
+from .signals import ignore_stop_signals
 
 __all__ = ["BACKENDS", "BufferLayout", "EnvRunner", "RolloutBuffers", "RunnerError", "RunnerGroup",
            "SharedBufferSpec", "make_runners", "split_arenas", "warm_kernel_cache"]
@@ -63,15 +63,30 @@ START_TIMEOUT_S = 300.0
 
 
 class RunnerError(RuntimeError):
-    """A runner raised or died; `runner_id` says which, `remote_traceback` holds its traceback."""
+    """A runner raised or died; `runner_id` says which, `remote_traceback` holds its traceback.
+
+    `summary` is one line (which runner, what happened); `str()` adds the runner's traceback.
+    """
 
     def __init__(self, runner_id: int, message: str, remote_traceback: str = ""):
         self.runner_id = runner_id
         self.remote_traceback = remote_traceback
-        text = f"env runner {runner_id}: {message}"
+        self.summary = f"env runner {runner_id}: {message}"
+        text = self.summary
         if remote_traceback:
             text += f"\n--- traceback of env runner {runner_id} ---\n{remote_traceback.rstrip()}"
         super().__init__(text)
+
+    def gave_up(self, restarts: int) -> "RunnerError":
+        """The same failure, after `restarts` restarts of this runner were used up."""
+        error = RunnerError(self.runner_id, self.summary.split(": ", 1)[1] +
+                            f"; not restarted (restarts used: {restarts}, limit max_restarts)", self.remote_traceback)
+        return error
+
+
+def _last_line(error: BaseException) -> str:
+    """One line saying what went wrong with a runner (no traceback)."""
+    return getattr(error, "summary", None) or str(error).splitlines()[0]
 
 
 # ------------------------------------------------------------------------------- buffers
@@ -114,7 +129,7 @@ class RolloutBuffers:
     float32 [rows] (value of the observation after the last step).
     """
 
-    def __init__(self, layout: BufferLayout, block, shm: SharedMemory | None = None, owner: bool = False):
+    def __init__(self, layout: BufferLayout, block, shm: Segment | None = None, owner: bool = False):
         self.layout = layout
         self.shm = shm
         self.owner = owner
@@ -138,7 +153,7 @@ class RolloutBuffers:
     @classmethod
     def attach(cls, name: str, layout: BufferLayout) -> "RolloutBuffers":
         """Buffers in an existing shared-memory segment."""
-        shm = SharedMemory(name=name)
+        shm = attach_segment(name)
         return cls(layout, shm.buf, shm)
 
     def row_view(self, start: int, stop: int) -> "RolloutBuffers":
@@ -475,6 +490,8 @@ class RunnerGroup:
         self.max_restarts = int(max_restarts)
         self.runner_class = runner_class
         self.restarts = [0] * self.num_env_runners
+        self.restart_log: list[dict] = []
+        """One entry per restart: runner, restart number, the failure that caused it, time."""
         robots = arena_config.robot_count
         self.splits = split_arenas(self.arena_count, self.num_env_runners)
         self.row_ranges = [(first * robots, (first + count) * robots) for first, count in self.splits]
@@ -484,6 +501,20 @@ class RunnerGroup:
         self._last_weights = None
         self._in_flight = None
         self.closed = False
+
+    def _may_restart(self, i: int) -> bool:
+        return self.restart_failed and self.restarts[i] < self.max_restarts
+
+    def _note_restart(self, i: int, error: BaseException) -> None:
+        self.restarts[i] += 1
+        self.restart_log.append({"runner": i, "restart": self.restarts[i], "max_restarts": self.max_restarts,
+                                 "cause": _last_line(error), "time": time.time()})
+
+    def _give_up(self, i: int, error: BaseException) -> BaseException:
+        """The error to raise when runner i fails and may not be restarted."""
+        if self.restart_failed and isinstance(error, RunnerError):
+            return error.gave_up(self.restarts[i])
+        return error
 
     def runner_kwargs(self, i: int) -> dict:
         first, count = self.splits[i]
@@ -616,23 +647,41 @@ class InlineRunnerGroup(RunnerGroup):
 
 # Process backend --------------------------------------------------------------------------
 def _runner_main(conn, runner_class, kwargs, weights_name, param_count):
-    """Entry point of a runner process: build the runner, then serve commands until told to stop."""
-    signal.signal(signal.SIGINT, signal.SIG_IGN)  # Ctrl-C is the learner's to handle
+    """Entry point of a runner process: build the runner, then serve commands until told to stop.
+
+    Stop signals are the learner's to handle (it saves the runners' states first). If the
+    learner dies (its pipe closes, or a reply cannot be sent), the runner exits quietly and, as
+    the last one with the learner's segment names, removes them from /dev/shm.
+    """
+    ignore_stop_signals()
     keep_freed_memory()
-    runner = weights = None
+    parent_pid = os.getppid()
+    segment_names = [weights_name] + ([kwargs["buffers"].name] if isinstance(kwargs.get("buffers"),
+                                                                             SharedBufferSpec) else [])
+
+    def reply(message) -> bool:
+        try:
+            conn.send(message)
+            return True
+        except (OSError, EOFError):  # BrokenPipeError: the learner is gone
+            return False
+
+    runner = weights = flat = None
+    orphaned = False
     try:
-        runner = runner_class(**kwargs)
-        weights = SharedMemory(name=weights_name)
-        flat = np.frombuffer(weights.buf, np.float32, count=param_count)
-        conn.send(("ok", os.getpid()))
-    except BaseException:
-        conn.send(("error", traceback.format_exc()))
-        return
-    try:
-        while True:
+        try:
+            runner = runner_class(**kwargs)
+            weights = attach_segment(weights_name)
+            flat = np.frombuffer(weights.buf, np.float32, count=param_count)
+        except BaseException:
+            orphaned = not reply(("error", traceback.format_exc()))
+            return
+        orphaned = not reply(("ok", os.getpid()))
+        while not orphaned:
             try:
                 method, args = conn.recv()
             except (EOFError, OSError):
+                orphaned = True
                 break
             if method == "close":
                 break
@@ -641,18 +690,28 @@ def _runner_main(conn, runner_class, kwargs, weights_name, param_count):
                     result = runner.set_weights(flat, *args)
                 else:
                     result = getattr(runner, method)(*args)
-                conn.send(("ok", result))
+                orphaned = not reply(("ok", result))
             except BaseException:
-                conn.send(("error", traceback.format_exc()))
+                orphaned = not reply(("error", traceback.format_exc()))
     finally:
-        del flat
-        runner.close()
-        weights.close()
+        flat = None
+        try:
+            if runner is not None:
+                runner.close()
+            if weights is not None:
+                weights.close()
+        except BaseException:
+            pass
         conn.close()
-    # Skip interpreter teardown (torch + warp take seconds); nothing is left to flush but stdio.
-    sys.stdout.flush()
-    sys.stderr.flush()
-    os._exit(0)
+        if orphaned and os.getppid() != parent_pid:  # the learner died: nobody else will clean up
+            for name in segment_names:
+                unlink_name(name)
+        # Skip interpreter teardown (torch + warp take seconds); nothing is left to flush but stdio.
+        try:
+            sys.stdout.flush()
+            sys.stderr.flush()
+        finally:
+            os._exit(0)
 
 
 def _cleanup_processes(processes, conns, segments):
@@ -701,6 +760,7 @@ class ProcessRunnerGroup(RunnerGroup):
             self._segments.append(_Segment(self._weights_shm))
             self._weights = np.frombuffer(self._weights_shm.buf, np.float32, count=self.param_count)
             warm_kernel_cache(self.arena_config)
+            sweep_stale_segments()  # what a SIGKILL of an earlier process group left in /dev/shm
             for i in range(self.num_env_runners):
                 self._processes.append(None)
                 self._conns.append(None)
@@ -779,10 +839,10 @@ class ProcessRunnerGroup(RunnerGroup):
                 i = pending[0]
                 try:
                     results[i] = self._receive(i, method, deadline)
-                except (RunnerError, TimeoutError):
+                except (RunnerError, TimeoutError) as error:
                     if not self._may_restart(i):
-                        raise
-                    self._restart(i)
+                        raise self._give_up(i, error) from None
+                    self._restart(i, error)
                     self._send(i, method, args[i])
                     deadline = max(deadline, time.monotonic() + self.timeout_s)
                     continue
@@ -813,17 +873,18 @@ class ProcessRunnerGroup(RunnerGroup):
         try:
             self._conns[i].send((method, args))
         except (OSError, BrokenPipeError) as error:
+            proc = self._processes[i]
+            proc.join(1.0)
+            failure = RunnerError(i, f"process {proc.pid} cannot be sent {method!r} ({error}); exit code "
+                                     f"{proc.exitcode}{_signal_name(proc.exitcode)}")
             if not self._may_restart(i):
-                raise RunnerError(i, f"cannot send {method!r}: {error} (exit code {self._processes[i].exitcode})")
-            self._restart(i)
+                raise self._give_up(i, failure) from None
+            self._restart(i, failure)
             self._conns[i].send((method, args))
 
-    def _may_restart(self, i: int) -> bool:
-        return self.restart_failed and self.restarts[i] < self.max_restarts
-
-    def _restart(self, i: int) -> None:
+    def _restart(self, i: int, error: BaseException) -> None:
         """Replaces runner i by a fresh process (new arenas, the latest weights)."""
-        self.restarts[i] += 1
+        self._note_restart(i, error)
         proc = self._processes[i]
         if proc.is_alive():
             proc.kill()
@@ -859,6 +920,11 @@ class _Segment:
             pass
 
 
+def _first_line(error: BaseException) -> str:
+    lines = [line.strip() for line in str(error).splitlines() if line.strip()]
+    return lines[0][:200] if lines else type(error).__name__
+
+
 def _signal_name(exitcode) -> str:
     if exitcode is not None and exitcode < 0:
         try:
@@ -891,13 +957,31 @@ class RayRunnerGroup(RunnerGroup):
                      log_to_driver=False)
             self._started_ray = True
         self.buffers = RolloutBuffers.allocate(self.layout)
-        actor = ray.remote(num_cpus=1)(self.runner_class)
-        self.actors = [actor.remote(**self.runner_kwargs(i), torch_threads=1) for i in range(self.num_env_runners)]
+        self._actor_class = ray.remote(num_cpus=1)(self.runner_class)
+        self.actors = [self._new_actor(i) for i in range(self.num_env_runners)]
         try:
             self._call_all("ping", [()] * self.num_env_runners)
         except BaseException:
             self.close()
             raise
+
+    def _new_actor(self, i: int):
+        return self._actor_class.remote(**self.runner_kwargs(i), torch_threads=1)
+
+    def _restart(self, i: int, error: BaseException) -> None:
+        """Replaces actor i by a fresh one (new arenas, the latest weights)."""
+        ray = self._ray
+        self._note_restart(i, error)
+        try:
+            ray.kill(self.actors[i])
+        except Exception:
+            pass
+        self.actors[i] = self._new_actor(i)
+        if self._last_weights is not None:
+            ray.get(self.actors[i].set_weights.remote(self._last_weights, self.weights_version),
+                    timeout=max(self.timeout_s, START_TIMEOUT_S))
+        else:
+            ray.get(self.actors[i].ping.remote(), timeout=max(self.timeout_s, START_TIMEOUT_S))
 
     def _invoke(self, i, method, args):
         if method == "sample":
@@ -912,26 +996,37 @@ class RayRunnerGroup(RunnerGroup):
         if method == "set_weights":
             ref = ray.put(args[ids[0]][0])
             args = {i: (ref, args[i][1]) for i in ids}
-        return method, ids, {i: self._invoke(i, method, args[i]) for i in ids}
+        return method, ids, {i: self._invoke(i, method, args[i]) for i in ids}, args
 
     def _finish(self, handle):
         ray = self._ray
-        method, ids, refs = handle
+        method, ids, refs, args = handle
         results = {}
         deadline = time.monotonic() + self.timeout_s
-        for i in ids:
+        pending = list(ids)
+        while pending:
+            i = pending[0]
             try:
                 results[i] = ray.get(refs[i], timeout=max(0.0, deadline - time.monotonic()))
+                pending.pop(0)
+                continue
             except ray.exceptions.GetTimeoutError:
+                error = TimeoutError(f"env runner {i} (ray actor) did not answer {method!r} within "
+                                     f"{self.timeout_s:g} s (timeout_s)")
+            except ray.exceptions.RayActorError as caught:
+                error = RunnerError(i, f"ray actor died during {method!r} ({_first_line(caught)})", str(caught))
+            except ray.exceptions.RayTaskError as caught:
+                error = RunnerError(i, f"{method!r} raised in the ray actor", str(caught))
+            if not self._may_restart(i):
                 self.close()
-                raise TimeoutError(f"env runner {i} (ray actor) did not answer {method!r} within "
-                                   f"{self.timeout_s:g} s (timeout_s)") from None
-            except ray.exceptions.RayActorError as error:
+                raise self._give_up(i, error) from None
+            try:
+                self._restart(i, error)
+            except BaseException:
                 self.close()
-                raise RunnerError(i, f"ray actor died during {method!r}", str(error)) from None
-            except ray.exceptions.RayTaskError as error:
-                self.close()
-                raise RunnerError(i, f"{method!r} raised in the ray actor", str(error)) from None
+                raise
+            refs[i] = self._invoke(i, method, args[i])
+            deadline = max(deadline, time.monotonic() + self.timeout_s)
         if method == "sample":
             for i in ids:
                 view = self.buffers.row_view(*self.row_ranges[i])
@@ -962,10 +1057,9 @@ def make_runners(backend: str, arena_config: ArenaConfig, arena_count: int, num_
     """A `RunnerGroup` of `num_env_runners` runners of `backend` splitting `arena_count` arenas.
 
     runner_class: EnvRunner or a subclass (importable at module level, for process/ray).
-    restart_failed: (process backend) a runner that raises, dies or times out is replaced
-    (fresh arenas, latest weights) up to `max_restarts` times, instead of closing the group and
-    raising RunnerError / TimeoutError. Ray: failures always raise (Ray's own actor restarts
-    can be configured on a cluster).
+    restart_failed: (process and ray backends) a runner that raises, dies or times out is
+    replaced (fresh arenas, latest weights) up to `max_restarts` times, each restart recorded
+    in `restart_log`, instead of closing the group and raising RunnerError / TimeoutError.
     """
     if backend not in _GROUPS:
         raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
