@@ -10,8 +10,10 @@ import re
 import sys
 
 from warp_het import stages as stage_lib
+from warp_het.cli import (EXIT_CODES_HELP, StopSignals, add_fault_args, exit_code, is_operator_fault, report_fault,
+                          run_main)
 from warp_het.pipeline import BACKENDS, CurriculumPipeline, NothingToResume, PipelineSettings
-from warp_het.tracking import DEFAULT_EXPERIMENT, DEFAULT_TRACKING_URI
+from warp_het.tracking import DEFAULT_EXPERIMENT, DEFAULT_TRACKING_URI, TrackingUnreachable
 
 _SUFFIX = {"": 1, "k": 1_000, "K": 1_000, "m": 1_000_000, "M": 1_000_000}
 
@@ -70,7 +72,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--checkpoint-dir", default="mlruns/checkpoints", help="where stage checkpoints are kept")
     p.add_argument("--checkpoint-every", type=float, default=120.0, metavar="SECONDS",
                    help="save a checkpoint during a stage at most this often")
+    add_fault_args(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.epilog = EXIT_CODES_HELP
     return p
 
 
@@ -79,7 +83,7 @@ def settings_from_args(args: argparse.Namespace) -> PipelineSettings:
     kwargs = dict(stages=stages, types=args.types, encoding=args.encoding, seed=args.seed, init_from=args.init_from,
                   runners=args.runners, backend=args.backend, eval_arenas=args.eval_arenas,
                   experiment=args.experiment, checkpoint_dir=args.checkpoint_dir,
-                  checkpoint_every_s=args.checkpoint_every)
+                  checkpoint_every_s=args.checkpoint_every, max_runner_restarts=args.max_runner_restarts)
     steps = parse_steps(args.steps)
     if args.preset == "smoke":
         settings = PipelineSettings.smoke(**kwargs)
@@ -99,18 +103,26 @@ def main(argv: list[str] | None = None) -> int:
         settings = settings_from_args(args)
     except ValueError as error:
         parser.error(str(error))  # exit code 2
-    try:
-        pipeline = CurriculumPipeline(settings, tracking_uri=args.tracking_uri, resume=args.resume,
-                                      progress=not args.no_progress, argv=argv)
-        pipeline.run()
-    except NothingToResume as error:
-        parser.error(str(error))
-    except KeyboardInterrupt:
-        return 130
+    pipeline = None
+    with StopSignals() as stops:
+        try:
+            pipeline = CurriculumPipeline(settings, tracking_uri=args.tracking_uri, resume=args.resume,
+                                          progress=not args.no_progress, argv=argv)
+            pipeline.run()
+        except KeyboardInterrupt as error:  # SIGINT, SIGTERM, SIGHUP: the pipeline saved and said so
+            return exit_code(error)
+        except (NothingToResume, TrackingUnreachable) as error:
+            parser.error(str(error))  # exit code 2
+        except Exception as error:
+            if is_operator_fault(error):  # a dead runner, a damaged checkpoint, a full disk, MLflow gone
+                report_fault(error, pipeline.resume_command() if pipeline and pipeline.parent_id else None)
+                return 1
+            raise
+        stops.finished()
     print(f"\ndone. MLflow: mlflow ui --backend-store-uri {pipeline.uri}  (experiment {settings.experiment!r}, "
           f"run {pipeline.parent_id})")
     return 0
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    run_main(main)

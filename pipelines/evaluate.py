@@ -133,4 +133,6 @@ def main(argv: list[str] | None = None, out=sys.stdout) -> int:
 
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from warp_het.cli import run_main
+
+    run_main(main)

@@ -95,21 +95,22 @@ def test_bad_cli_input_exits_2(tmp_path):
 
 
 def test_interrupt_then_resume(tmp_path):
-    """Ctrl-C mid-stage saves a checkpoint and marks runs KILLED; --resume finishes without redoing het."""
-    args = ["--preset", "smoke", "--stages", "het,seq", "--steps", "het=40k", "--steps", "seq=150k",
-            "--eval-arenas", "4", "--no-progress", "--backend", "inline", "--runners", "1", "--checkpoint-every", "0.5"]
-    env = {**os.environ, "PYTHONPATH": str(ROOT)}
+    """Ctrl-C mid-stage saves a checkpoint and marks runs KILLED; --resume finishes without redoing het.
+
+    The run holds after seq's first iteration (warp_het.faults) and is interrupted there, so the
+    test never races the budget."""
+    args = ["--preset", "smoke", "--stages", "het,seq", "--steps", "het=40k", "--steps", "seq=40k",
+            "--eval-arenas", "4", "--no-progress", "--backend", "inline", "--runners", "1"]
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "WARP_HET_HOLD": "seq@1", "WARP_HET_HOLD_DIR": str(tmp_path / "holds")}
     env.pop("MLFLOW_TRACKING_URI", None)
     proc = subprocess.Popen([sys.executable, "-m", "pipelines.curriculum", *args], cwd=tmp_path, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     uri = f"sqlite:///{tmp_path}/mlruns/mlflow.db"
+    marker = tmp_path / "holds" / "hold-seq-1.json"
     deadline = time.time() + 300
-    # Interrupt as soon as the seq stage has saved its first mid-stage checkpoint.
-    while time.time() < deadline and proc.poll() is None:
-        if list(tmp_path.glob("mlruns/checkpoints/*/seq/checkpoint.pt")):
-            break
-        time.sleep(0.05)
-    assert proc.poll() is None, proc.communicate()
+    while time.time() < deadline and proc.poll() is None and not marker.exists():
+        time.sleep(0.02)
+    assert marker.exists(), proc.communicate()
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, (out[-2000:], err[-3000:])
@@ -119,7 +120,7 @@ def test_interrupt_then_resume(tmp_path):
     assert parents[0].info.status == "KILLED"
     by_stage = {r.data.tags["stage"]: r for r in children}
     assert by_stage["het"].info.status == "FINISHED" and by_stage["seq"].info.status == "KILLED"
-    assert list(tmp_path.glob("mlruns/checkpoints/*/seq/checkpoint.pt"))
+    assert list(tmp_path.glob("mlruns/checkpoints/*/seq/set-000000001/checkpoint.pt"))
     proc2 = run_cli(args + ["--resume"], tmp_path)
     assert "finished earlier" in proc2.stdout
     parents, children = runs_of(c)

@@ -332,13 +332,17 @@ def test_interrupted_study_resumes(env, tmp_path):
         "--encodings", "ste", "--seed-list", "5,6", "--checkpoint-every", "0.5", "--results-dir",
         str(tmp_path / "results"), "--tracking-uri", f"sqlite:///{tmp_path}/mlflow.db",
         "--checkpoint-dir", str(tmp_path / "ckpt")]
-    proc_env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1"}
+    # The first cell's run holds after its first het iteration (warp_het.faults) and is
+    # interrupted there: the test never races the budget.
+    proc_env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1", "WARP_HET_HOLD": "het@1",
+                "WARP_HET_HOLD_DIR": str(tmp_path / "holds")}
     proc = subprocess.Popen([sys.executable, "-m", "pipelines.compare_encodings", *flags], env=proc_env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    marker = tmp_path / "holds" / "hold-het-1.json"
     deadline = time.time() + 300
-    while time.time() < deadline and proc.poll() is None and not list(tmp_path.glob("ckpt/*/het/checkpoint.pt")):
-        time.sleep(0.05)
-    assert proc.poll() is None, proc.communicate()
+    while time.time() < deadline and proc.poll() is None and not marker.exists():
+        time.sleep(0.02)
+    assert marker.exists(), proc.communicate()
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, (out[-2000:], err[-2000:])

@@ -174,4 +174,6 @@ def _load() -> str:
 main_train = main
 
 if __name__ == "__main__":
-    sys.exit(main())
+    from warp_het.cli import run_main
+
+    run_main(main)

@@ -6,10 +6,18 @@ stage's run id), metrics per iteration (sent by a background thread), and artifa
 checkpoint, the evaluation table (JSON and markdown), the training curves (PNG) and a GIF of
 the evaluated policy in one arena.
 
-Faults: Ctrl-C saves a checkpoint, marks the runs KILLED and prints the resume command; an
-exception marks them FAILED; runs left RUNNING by a killed process are closed at the next
-start; `resume=True` reopens the latest unfinished pipeline with the same settings, reuses its
-finished stages and continues an interrupted stage from its last checkpoint.
+Faults (docs/faults.md):
+- a stop (Ctrl-C, SIGTERM, SIGHUP: `warp_het.signals.Interrupted`) saves a checkpoint set,
+  marks the runs KILLED and prints the resume command;
+- a runner that dies or hangs is restarted (`max_runner_restarts` times per runner; each restart
+  is printed and counted in the `runner_restarts` metric); past the limit the runs are marked
+  FAILED and the error is one line (see `pipelines.curriculum`);
+- checkpoints are written as checksummed sets (`warp_het.checkpoints`), the last two kept; on
+  resume a damaged set is named and the one before it used, or the stage starts again;
+- any other exception marks the runs FAILED; runs left RUNNING by a killed process are closed
+  at the next start; `resume=True` reopens the latest unfinished pipeline with the same
+  settings, reuses its finished stages and continues an interrupted stage from its newest
+  intact checkpoint set.
 """
 
 from __future__ import annotations
@@ -22,13 +30,16 @@ import shlex
 import sys
 import tempfile
 import time
-from dataclasses import dataclass, field
+from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
+from . import faults
 from . import stages as stage_lib
 from . import tracking
+from .checkpoints import CheckpointStore, DamagedCheckpoint, verify_file
+from .signals import signal_name
 
 PRESETS = ("paper", "smoke")
 BACKENDS = ("inline", "process", "ray")
@@ -58,6 +69,8 @@ class PipelineSettings:
     checkpoint_every_s: float = 120.0
     training: tuple[tuple[str, object], ...] = ()
     """Extra PPO settings (name, value) passed to `PPOConfig.training`."""
+    max_runner_restarts: int = 3
+    """Restarts allowed per runner when one dies or hangs (0: a runner failure stops the run)."""
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -70,6 +83,9 @@ class PipelineSettings:
             raise ValueError(f"--types must be an integer >= 1, got {self.types!r}")
         if self.runners < 1:
             raise ValueError(f"--runners must be >= 1, got {self.runners}")
+        if isinstance(self.max_runner_restarts, bool) or not isinstance(self.max_runner_restarts, int) \
+                or self.max_runner_restarts < 0:
+            raise ValueError(f"--max-runner-restarts must be an integer >= 0, got {self.max_runner_restarts!r}")
         if self.arenas is not None and self.arenas < self.runners:
             raise ValueError(f"--arenas must be >= --runners ({self.runners}), got {self.arenas}")
         if self.eval_arenas < 1 or self.eval_steps < 1:
@@ -98,7 +114,7 @@ class PipelineSettings:
     def key(self) -> str:
         """Identifies 'the same pipeline' for --resume (everything that changes the result)."""
         d = self.to_dict()
-        for name in ("checkpoint_every_s", "experiment", "checkpoint_dir"):
+        for name in ("checkpoint_every_s", "experiment", "checkpoint_dir", "max_runner_restarts"):
             d.pop(name, None)
         return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
@@ -121,16 +137,11 @@ def build_algorithm(settings: PipelineSettings, stage: str, seed_offset: int = 0
         env_kwargs["arena_count"] = settings.arenas
     config = (PPOConfig()
               .environment(**env_kwargs)
-              .env_runners(num_env_runners=settings.runners, backend=settings.backend)
+              .env_runners(num_env_runners=settings.runners, backend=settings.backend,
+                           restart_failed=settings.max_runner_restarts > 0,
+                           max_restarts=settings.max_runner_restarts)
               .training(**_training_kwargs(settings)))
     return config, config.build()
-
-
-def _atomic_write(path: Path, text: str) -> None:
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(path.name + ".tmp")
-    tmp.write_text(text)
-    os.replace(tmp, path)
 
 
 def plot_curves(history: list[dict], path: Path, title: str) -> None:
@@ -196,6 +207,7 @@ class CurriculumPipeline:
         self.outer_parent_id = parent_run_id
         self.run_name = run_name
         self.uri = tracking.resolve_tracking_uri(tracking_uri)
+        tracking.check_tracking_uri(self.uri)  # a server that does not answer fails here, in seconds
         self.resume = resume
         self.progress = progress
         self.argv = argv
@@ -268,6 +280,20 @@ class CurriculumPipeline:
         return Path(self.settings.checkpoint_dir) / self.parent_id / stage
 
     # The pipeline -----------------------------------------------------------------------------
+    def resume_command(self) -> str | None:
+        """The command that continues this pipeline (None when it is not run from the CLI)."""
+        if self.argv is None:
+            return None
+        resume = "" if "--resume" in self.argv else " --resume"
+        return f"python -m pipelines.curriculum {shlex.join(self.argv)}{resume}".replace("  ", " ")
+
+    def _terminate_runs(self, status: str) -> None:
+        for run_id in filter(None, (self._current_child, self.parent_id)):
+            try:
+                self.client.set_terminated(run_id, status=status)
+            except Exception as error:  # e.g. the tracking server is gone: say so, do not hide the cause
+                self._say(f"could not mark MLflow run {run_id} {status} at {self.uri}: {str(error).splitlines()[0][:200]}")
+
     def run(self) -> dict[str, dict]:
         """Runs every stage; returns {stage: {"run_id", "table", "checkpoint"}}."""
         self._start_parent()
@@ -277,31 +303,34 @@ class CurriculumPipeline:
             for spec in self.settings.plan():
                 child = children.get(spec.name)
                 if child is not None and child.info.status == "FINISHED":
-                    self.results[spec.name] = json.loads(child.data.tags["warp_het.result"])
-                    self._say(f"[{spec.name}] finished earlier in run {child.info.run_id}; reused")
-                    continue
+                    result = json.loads(child.data.tags["warp_het.result"])
+                    try:
+                        verify_file(result["checkpoint"])
+                    except (FileNotFoundError, DamagedCheckpoint) as error:
+                        self._say(f"[{spec.name}] finished earlier in run {child.info.run_id}, but its checkpoint "
+                                  f"cannot be used ({error}); the stage runs again")
+                    else:
+                        self.results[spec.name] = result
+                        self._say(f"[{spec.name}] finished earlier in run {child.info.run_id}; reused")
+                        continue
                 if spec.name in self.given:
                     self._adopt(spec, self.given[spec.name])
                     continue
                 self._run_stage(spec, child.info.run_id if child is not None else None, logger)
-            logger.close()
+            if not logger.close():
+                self._say(f"warning: {logger.unsent} metric points could not be sent to {self.uri} "
+                          f"({logger.last_error})")
             self.client.set_terminated(self.parent_id, status="FINISHED")
-        except KeyboardInterrupt:
-            logger.close()
-            for run_id in filter(None, (self._current_child, self.parent_id)):
-                self.client.set_terminated(run_id, status="KILLED")
-            command = shlex.join(self.argv) if self.argv is not None else "..."
-            resume = "" if "--resume" in (self.argv or []) else " --resume"
-            self._say(f"\ninterrupted: checkpoint saved; runs marked KILLED. Resume with:\n"
-                      f"  python -m pipelines.curriculum {command}{resume}")
+        except KeyboardInterrupt as error:
+            logger.close(timeout_s=10.0)
+            self._terminate_runs("KILLED")
+            command = self.resume_command()
+            self._say(f"\ninterrupted ({signal_name(error)}): checkpoint saved; runs marked KILLED." +
+                      (f" Resume with:\n  {command}" if command else ""))
             raise
         except BaseException:
-            try:
-                logger.close()
-            except Exception:
-                pass
-            for run_id in filter(None, (self._current_child, self.parent_id)):
-                self.client.set_terminated(run_id, status="FAILED")
+            logger.close(timeout_s=10.0)
+            self._terminate_runs("FAILED")
             raise
         return self.results
 
@@ -323,21 +352,20 @@ class CurriculumPipeline:
         s = self.settings
         config, algo = build_algorithm(s, spec.name, seed_offset=stage_lib.STAGES.index(spec.name))
         arena = stage_lib.stage_config(s.types, spec.name, s.encoding)
-        ckpt_dir = self._checkpoint_dir(spec.name)
-        ckpt_dir.mkdir(parents=True, exist_ok=True)
-        ckpt = ckpt_dir / "checkpoint.pt"
+        store = CheckpointStore(self._checkpoint_dir(spec.name))
         source = self.results.get(spec.init_from) if spec.init_from else None
-        if spec.init_from and source is None:
-            raise RuntimeError(f"stage {spec.name} starts from {spec.init_from}, which has no result")
+        history: list[dict] = []
+        ready = False  # a stop before the weights are in place saves nothing (the older set stays)
         try:
+            if spec.init_from and source is None:
+                raise RuntimeError(f"stage {spec.name} starts from {spec.init_from}, which has no result")
             resumed = False
             if run_id is not None:
                 self._current_child = run_id
                 self.client.update_run(run_id, status="RUNNING")
                 self.client.set_tag(run_id, "warp_het.pid", str(os.getpid()))
-                if ckpt.exists():
-                    algo.restore(str(ckpt))
-                    resumed = True
+                resumed, history = self._restore(spec, algo, store)
+                self._relog_missing(run_id, history, logger)
             else:
                 tags = {"stage": spec.name, "encoding": s.encoding, "types": str(s.types), "seed": str(s.seed),
                         "init_from": source["run_id"] if source else "scratch", "init_from_stage": spec.init_from or "",
@@ -351,60 +379,100 @@ class CurriculumPipeline:
             self._current_child = run_id
             if not resumed and source is not None:
                 algo.set_weights(load_policy_weights(source["checkpoint"]))
-            history = self._train(algo, spec, run_id, logger, ckpt)
-            algo.save(str(ckpt))
-            result = self._finish_stage(algo, spec, arena, run_id, ckpt, history)
+            ready = True
+            self._train(algo, spec, run_id, logger, store, history)
+            result = self._finish_stage(algo, spec, arena, run_id, store, history)
             self.results[spec.name] = result
             self.client.set_tag(run_id, "warp_het.result", json.dumps(result))
             self.client.set_terminated(run_id, status="FINISHED")
             self._current_child = None
             return run_id
         except KeyboardInterrupt:
-            try:
-                algo.save(str(ckpt))
-            finally:
-                algo.stop()
+            if ready:
+                try:
+                    saved = store.save(algo, history)
+                    self._say(f"[{spec.name}] checkpoint set saved: {saved.path}")
+                except Exception as error:
+                    self._say(f"[{spec.name}] could not save a checkpoint at the stop ({error}); "
+                              f"the newest intact set is kept")
             raise
         finally:
             algo.stop()
 
-    def _train(self, algo, spec, run_id, logger, ckpt: Path) -> list[dict]:
+    def _relog_missing(self, run_id: str, history: list[dict], logger: tracking.MetricLogger) -> None:
+        """Sends the restored iterations that never reached MLflow (e.g. logged while the
+        tracking server was down, when the run then ended)."""
+        logged = self.client.get_metric_history(run_id, "iteration")
+        last = max((m.step for m in logged), default=-1)
+        for entry in history:
+            if int(entry.get("agent_steps", -1)) > last:
+                logger.log(run_id, int(entry["agent_steps"]), entry)
+
+    def _restore(self, spec, algo, store: CheckpointStore) -> tuple[bool, list[dict]]:
+        """Continues an interrupted stage from its newest intact checkpoint set, if any."""
+        found = store.latest_intact(lambda text: self._say(f"[{spec.name}] {text}"))
+        if found is not None:
+            algo.restore(str(found.checkpoint))
+            self._say(f"[{spec.name}] resuming from {found.path} (iteration {found.iteration}, "
+                      f"{int(algo.agent_steps):,} agent-steps)")
+            return True, found.load_history()
+        legacy = store.directory / "checkpoint.pt"  # the layout before checkpoint sets
+        if legacy.is_file():
+            try:
+                algo.restore(str(legacy))
+                history_file = store.directory / "history.json"
+                history = json.loads(history_file.read_text()) if history_file.exists() else []
+                self._say(f"[{spec.name}] resuming from {legacy}")
+                return True, history
+            except (RuntimeError, OSError, json.JSONDecodeError, EOFError) as error:
+                self._say(f"[{spec.name}] {legacy} is damaged ({str(error).splitlines()[0][:200]})")
+        if store.sets() or legacy.exists():
+            self._say(f"warning: [{spec.name}] no intact checkpoint set in {store.directory}: "
+                      f"the stage starts again from its beginning")
+        return False, []
+
+    def _train(self, algo, spec, run_id, logger, store: CheckpointStore, history: list[dict]) -> None:
+        """Trains until the stage's budget; `history` (the per-iteration metrics) grows in place."""
         from tqdm import tqdm
 
-        history_file = ckpt.with_name("history.json")
-        history = json.loads(history_file.read_text()) if history_file.exists() and ckpt.exists() else []
         done = int(getattr(algo, "agent_steps", 0))
         bar = tqdm(total=spec.steps, initial=min(done, spec.steps), desc=f"{spec.name}", unit="step", unit_scale=True,
                    disable=not self.progress, dynamic_ncols=True, file=sys.stderr)
         last_save = time.monotonic()
+        restarts_seen = len(algo.runners.restart_log)
         try:
             while done < spec.steps:
                 metrics = algo.train()
                 bar.update(min(metrics["agent_steps"], spec.steps) - min(done, spec.steps))
                 done = int(metrics["agent_steps"])
+                for event in algo.runners.restart_log[restarts_seen:]:
+                    bar.clear()
+                    self._say(f"[{spec.name}] env runner {event['runner']} restarted ({event['restart']} of "
+                              f"{event['max_restarts']} allowed): {event['cause']}")
+                restarts_seen = len(algo.runners.restart_log)
                 bar.set_postfix({"sps": f"{metrics.get('agent_steps_per_s', 0):,.0f}",
                                  "reward": f"{metrics.get('cum_reward_per_1000', float('nan')):.1f}",
                                  "compl": f"{metrics.get('task_completion_per_1000', float('nan')):.1f}"}, refresh=False)
                 scalar = {k: float(v) for k, v in metrics.items() if isinstance(v, (int, float, np.floating, np.integer))}
                 history.append(scalar)
                 logger.log(run_id, done, scalar)
-                if time.monotonic() - last_save >= self.settings.checkpoint_every_s:
-                    algo.save(str(ckpt))
-                    _atomic_write(history_file, json.dumps(history))
+                held = faults.hold_requested(spec.name, algo.iteration)
+                if held or time.monotonic() - last_save >= self.settings.checkpoint_every_s:
+                    store.save(algo, history)
                     last_save = time.monotonic()
+                if held:
+                    faults.hold(spec.name, algo.iteration, {"runner_pids": list(getattr(algo.runners, "pids", [])),
+                                                            "run_id": run_id, "parent_run_id": self.parent_id})
         finally:
             bar.close()
-            if history:
-                _atomic_write(history_file, json.dumps(history))
-        return history
 
-    def _finish_stage(self, algo, spec, arena, run_id, ckpt: Path, history: list[dict]) -> dict:
+    def _finish_stage(self, algo, spec, arena, run_id, store: CheckpointStore, history: list[dict]) -> dict:
         s = self.settings
         metrics, frames = stage_lib.evaluate_policy(algo.policy, arena, arena_count=s.eval_arenas, steps=s.eval_steps,
                                                     seed=s.seed, record_frames=s.gif_frames)
         table = stage_lib.evaluation_table(metrics, arena)
         title = f"{s.types}-type {spec.name} ({s.encoding}, seed {s.seed})"
-        _atomic_write(ckpt.with_name("evaluation.json"), stage_lib.table_json(table))
+        final = store.save(algo, history, evaluation_json=stage_lib.table_json(table))
         with tempfile.TemporaryDirectory() as tmp:
             tmp = Path(tmp)
             (tmp / "evaluation.json").write_text(stage_lib.table_json(table))
@@ -414,31 +482,35 @@ class CurriculumPipeline:
             if frames:
                 make_gif(frames, arena, tmp / f"{spec.name}_policy.gif", title)
             self.client.log_artifacts(run_id, str(tmp))
-        self.client.log_artifact(run_id, str(ckpt), artifact_path="checkpoint")
-        final = {f"eval_{k}": v for k, v in table["summary"].items() if isinstance(v, (int, float)) and np.isfinite(v)}
+        self.client.log_artifact(run_id, str(final.checkpoint), artifact_path="checkpoint")
+        summary = {f"eval_{k}": v for k, v in table["summary"].items() if isinstance(v, (int, float)) and np.isfinite(v)}
         for row in table["rows"]:
             if np.isfinite(row["mean"]):
-                final["eval." + row["metric"].replace(" ", "_").replace("(", "").replace(")", "")] = row["mean"]
+                summary["eval." + row["metric"].replace(" ", "_").replace("(", "").replace(")", "")] = row["mean"]
         from mlflow.entities import Metric
 
         stamp = int(time.time() * 1000)
-        self.client.log_batch(run_id, metrics=[Metric(k, float(v), stamp, 0) for k, v in final.items()], synchronous=True)
+        self.client.log_batch(run_id, metrics=[Metric(k, float(v), stamp, 0) for k, v in summary.items()],
+                              synchronous=True)
         self._say(stage_lib.table_markdown(table, f"Evaluation: {title} (MLflow run {run_id})"))
         tail = history[-5:]
         final_train = {key: float(np.nanmean([h.get(key, np.nan) for h in tail])) if tail else float("nan")
                        for key in ("cum_reward_per_1000", "task_completion_per_1000")}
-        return {"run_id": run_id, "checkpoint": str(ckpt.resolve()), "summary": table["summary"],
-                "final_train": final_train, "history": str(ckpt.with_name("history.json").resolve()),
-                "table": str(ckpt.with_name("evaluation.json").resolve())}
+        return {"run_id": run_id, "checkpoint": str(final.checkpoint.resolve()), "summary": table["summary"],
+                "final_train": final_train, "history": str(final.history.resolve()),
+                "table": str(final.evaluation.resolve())}
 
 
 def load_policy_weights(path: str) -> dict:
-    """The policy state dict of an `Algorithm.save` checkpoint."""
+    """The policy state dict of an `Algorithm.save` checkpoint (checked against its set's
+    manifest; FileNotFoundError / DamagedCheckpoint name the file)."""
     import torch
 
-    if not os.path.isfile(path):
-        raise FileNotFoundError(f"checkpoint not found: {path}")
-    state = torch.load(path, map_location="cpu", weights_only=True)
+    verify_file(path)
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except (RuntimeError, EOFError, OSError) as error:
+        raise DamagedCheckpoint(f"{path}: not a readable torch checkpoint ({str(error).splitlines()[0][:200]})") from None
     try:
         return state["learner"]["policy"]
     except (KeyError, TypeError):

@@ -14,7 +14,8 @@ report. For every cell, first found wins:
    (their checkpoint) instead of being trained again.
 
 A cell that raises is recorded (cell, error) and the study goes on; its dependants are skipped
-and the exit status is 1. Ctrl-C marks the study run KILLED; the same command continues.
+and the exit status is 1. Ctrl-C, SIGTERM or SIGHUP marks the study run KILLED (exit 130 / 143 / 129);
+the same command continues.
 
 Each finished cell leaves `results/<study>/runs/<cell>-<key>.json` (settings, run ids, final
 metrics, evaluation rows, training curve subsampled to <= 200 points, wall time): small,
@@ -42,14 +43,15 @@ from pathlib import Path
 import numpy as np
 
 from . import stats
+from .checkpoints import DamagedCheckpoint, verify_file
+from .faults import FAIL_ENV  # test hook: cell-name patterns that raise instead of running
+from .cli import EXIT_CODES_HELP, StopSignals, add_fault_args, exit_code, fault_line, is_operator_fault
 from .pipeline import BACKENDS, PRESETS, CurriculumPipeline, PipelineSettings
 from .tracking import DEFAULT_EXPERIMENT, DEFAULT_TRACKING_URI
 
 SUMMARY_FORMAT = 1
 CURVE_POINTS = 200
 CURVE_KEYS = ("agent_steps", "cum_reward_per_1000", "task_completion_per_1000", "right_wrong_ratio")
-FAIL_ENV = "WARP_HET_STUDY_FAIL"
-"""Test hook: comma-separated cell-name patterns (fnmatch) that raise instead of running."""
 SMOKE_SCALE = 0.03
 ENCODINGS = ("none", "ohe", "ste")
 
@@ -76,6 +78,8 @@ class StudyOptions:
     results_dir: str = "results"
     tracking_uri: str | None = None
     progress: bool = True
+    max_runner_restarts: int = 3
+    """Restarts allowed per env runner that dies or hangs (0: a runner failure fails the cell)."""
 
     def grid_dict(self) -> dict:
         """The options that change what a cell trains (not seeds, reuse, paths or output)."""
@@ -104,7 +108,8 @@ def cell_settings(opts: StudyOptions, types: int, encoding: str, seed: int, stag
         eval_arenas=opts.eval_arenas if opts.eval_arenas is not None else (8 if smoke else 64),
         gif_frames=opts.gif_frames if opts.gif_frames is not None else (60 if smoke else 150),
         preset=opts.preset, experiment=opts.experiment, checkpoint_dir=opts.checkpoint_dir,
-        checkpoint_every_s=opts.checkpoint_every_s if not smoke else min(opts.checkpoint_every_s, 30.0))
+        checkpoint_every_s=opts.checkpoint_every_s if not smoke else min(opts.checkpoint_every_s, 30.0),
+        max_runner_restarts=opts.max_runner_restarts)
 
 
 @dataclass(frozen=True, eq=False)
@@ -186,7 +191,9 @@ def add_study_args(p: argparse.ArgumentParser, default_types: str = "2,3") -> No
     p.add_argument("--checkpoint-dir", default="mlruns/checkpoints", help="where stage checkpoints are kept")
     p.add_argument("--checkpoint-every", type=float, default=120.0, metavar="SECONDS",
                    help="save a checkpoint during a stage at most this often")
+    add_fault_args(p)
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.epilog = EXIT_CODES_HELP
 
 
 def options_from_args(args: argparse.Namespace) -> StudyOptions:
@@ -214,11 +221,14 @@ def options_from_args(args: argparse.Namespace) -> StudyOptions:
                          f"got {args.tracking_uri!r}")
     if args.gif_frames is not None and args.gif_frames < 0:
         raise ValueError(f"--gif-frames must be >= 0, got {args.gif_frames}")
+    if args.max_runner_restarts < 0:
+        raise ValueError(f"--max-runner-restarts must be >= 0, got {args.max_runner_restarts}")
     return StudyOptions(seeds=seeds, types=types, steps_scale=float(scale), runners=args.runners, backend=args.backend,
                         arenas=args.arenas, eval_arenas=args.eval_arenas, preset=args.preset, gif_frames=args.gif_frames,
                         experiment=args.experiment, checkpoint_dir=args.checkpoint_dir,
                         checkpoint_every_s=args.checkpoint_every, reuse=args.reuse, results_dir=args.results_dir,
-                        tracking_uri=args.tracking_uri, progress=not args.no_progress)
+                        tracking_uri=args.tracking_uri, progress=not args.no_progress,
+                        max_runner_restarts=args.max_runner_restarts)
 
 
 # ------------------------------------------------------------------------------- summaries
@@ -399,6 +409,8 @@ class Study:
         self.client = None
         self.exp_id = None
         self.study_run_id: str | None = None
+        self.stop_code = 130
+        """Exit status after a stop: 128 + the signal (warp_het.signals)."""
 
     def _say(self, text: str) -> None:
         print(text, file=self.out, flush=True)
@@ -413,6 +425,7 @@ class Study:
         from . import tracking
 
         uri = tracking.resolve_tracking_uri(self.opts.tracking_uri)
+        tracking.check_tracking_uri(uri)  # a server that does not answer fails here, in seconds
         self.uri = uri
         self.client = tracking.client_for(uri)
         self.exp_id = tracking.experiment_id(self.client, self.opts.experiment, uri)
@@ -456,8 +469,10 @@ class Study:
             if dep is None:
                 raise CellSkipped(f"needs {dep_name}, which {'failed' if dep_name in self.failures else 'has no result'}")
             result = dep["stages"][stage]["result"]
-            if not os.path.isfile(result.get("checkpoint", "")):
-                self._say(f"[{cell.name}] checkpoint of {dep_name} not on this machine ({result.get('checkpoint')}); "
+            try:
+                verify_file(result.get("checkpoint", ""))
+            except (FileNotFoundError, DamagedCheckpoint) as error:
+                self._say(f"[{cell.name}] checkpoint of {dep_name} cannot be used ({error}); "
                           f"training {dep_name} again")
                 dep = self._train(by_name[dep_name], {}, fresh=True)
                 self.summaries[dep_name] = dep
@@ -525,13 +540,16 @@ class Study:
                     except Exception as error:  # one failing cell must not stop the others
                         self.summaries[cell.name] = None
                         kind = "skipped" if isinstance(error, CellSkipped) else "failed"
-                        self.failures[cell.name] = f"{kind}: {type(error).__name__}: {error}"
-                        self._say(f"[{cell.name}] {kind}: {error}")
-                        if kind == "failed":
+                        fault = is_operator_fault(error)  # a dead runner, MLflow gone...: one line
+                        line = fault_line(error) if fault else f"{type(error).__name__}: {error}"
+                        self.failures[cell.name] = f"{kind}: {line}"
+                        self._say(f"[{cell.name}] {kind}: {line}")
+                        if kind == "failed" and not fault:
                             self._say("".join(traceback.format_exception(error))[-3000:])
                 status = "failed" if self.failures else "finished"
-        except KeyboardInterrupt:
+        except KeyboardInterrupt as error:
             status = "interrupted"
+            self.stop_code = exit_code(error)
         wall = time.monotonic() - t0
         if not report_only:
             self._record_invocation(started, wall, status)
@@ -548,7 +566,7 @@ class Study:
         if status == "interrupted":
             self._say(f"interrupted: rerun the same command to continue ({self.command} "
                       f"{shlex.join(self.argv or [])}); finished cells are reused, the interrupted one resumes")
-            return 130
+            return self.stop_code
         return 1 if self.failures else 0
 
     def _record_invocation(self, started: str, wall: float, status: str) -> None:
@@ -789,7 +807,11 @@ def save_figure(fig, path: Path) -> str:
 
 
 def exit_with_study(study: Study, report_only: bool) -> int:
-    try:
-        return study.run(report_only=report_only)
-    except KeyboardInterrupt:
-        return 130
+    """Runs `study` as a CLI does: stop signals as Ctrl-C, the exit codes of `warp_het.cli`."""
+    with StopSignals() as stops:
+        try:
+            code = study.run(report_only=report_only)
+        except KeyboardInterrupt as error:
+            return exit_code(error)
+        stops.finished()
+    return code

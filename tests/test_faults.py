@@ -1,0 +1,345 @@
+"""Faults an operator meets, end to end on tiny budgets: stop signals, dead runners, a killed
+pipeline, damaged checkpoints, a tracking URI that does not answer, a tracking server that
+goes away.
+
+Every test stops the run at a point it controls (`warp_het.faults`: WARP_HET_HOLD makes the
+pipeline wait after a given iteration until the test removes a marker file), never after a
+race with the run's budget, so each passes on a fast machine and a slow one alike.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import signal
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import psutil
+import pytest
+
+ROOT = Path(__file__).resolve().parent.parent
+BASE = ["--preset", "smoke", "--stages", "het", "--steps", "het=40k", "--eval-arenas", "2", "--no-progress",
+        "--checkpoint-every", "3600"]
+INLINE = BASE + ["--backend", "inline", "--runners", "1"]
+PROCESS = BASE + ["--backend", "process", "--runners", "2", "--arenas", "8"]
+WAIT_S = 300  # generous bound for a slow machine; tests wait for conditions, never for time
+
+
+def env_for(tmp_path: Path, hold: str | None = None) -> dict:
+    env = {**os.environ, "PYTHONPATH": str(ROOT), "WARP_HET_HOLD_DIR": str(tmp_path / "holds")}
+    env.pop("MLFLOW_TRACKING_URI", None)
+    env.pop("WARP_HET_HOLD", None)
+    if hold:
+        env["WARP_HET_HOLD"] = hold
+    return env
+
+
+def start(args, tmp_path, hold=None) -> subprocess.Popen:
+    return subprocess.Popen([sys.executable, "-m", "pipelines.curriculum", *args], cwd=tmp_path,
+                            env=env_for(tmp_path, hold), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def run(args, tmp_path, hold=None, timeout=WAIT_S) -> subprocess.CompletedProcess:
+    return subprocess.run([sys.executable, "-m", "pipelines.curriculum", *args], cwd=tmp_path,
+                          env=env_for(tmp_path, hold), capture_output=True, text=True, timeout=timeout)
+
+
+def wait_hold(proc, tmp_path, stage: str, iteration: int) -> tuple[Path, dict]:
+    """Waits until the run holds at stage@iteration; returns the marker and what it says."""
+    marker = tmp_path / "holds" / f"hold-{stage}-{iteration}.json"
+    deadline = time.monotonic() + WAIT_S
+    while not marker.exists():
+        if proc.poll() is not None:
+            out, err = proc.communicate()
+            pytest.fail(f"run ended (exit {proc.returncode}) before holding at {stage}@{iteration}\n{out[-2000:]}\n"
+                        f"{err[-3000:]}")
+        if time.monotonic() > deadline:
+            proc.kill()
+            pytest.fail(f"run did not reach {stage}@{iteration}")
+        time.sleep(0.02)
+    return marker, json.loads(marker.read_text())
+
+
+def finish(proc, timeout=WAIT_S) -> tuple[str, str]:
+    try:
+        return proc.communicate(timeout=timeout)
+    except subprocess.TimeoutExpired:
+        proc.kill()
+        raise
+
+
+def store(tmp_path):
+    from mlflow.tracking import MlflowClient
+
+    return MlflowClient(tracking_uri=f"sqlite:///{tmp_path}/mlruns/mlflow.db")
+
+
+def statuses(tmp_path) -> dict[str, str]:
+    """{'pipeline': status, <stage>: status} of the (single) pipeline in the store."""
+    c = store(tmp_path)
+    exp = c.get_experiment_by_name("warp-het-curriculum")
+    out = {}
+    for run in c.search_runs([exp.experiment_id], max_results=50):
+        out[run.data.tags.get("stage", "pipeline")] = run.info.status
+    return out
+
+
+def segments_of(pid: int) -> list[str]:
+    return sorted(p.name for p in Path("/dev/shm").glob(f"warp_het_{pid}_*"))
+
+
+def wait_gone(pids, timeout=30.0) -> list[int]:
+    """Pids still alive after `timeout` seconds."""
+    deadline = time.monotonic() + timeout
+    alive = list(pids)
+    while alive and time.monotonic() < deadline:
+        alive = [p for p in alive if psutil.pid_exists(p) and psutil.Process(p).status() != psutil.STATUS_ZOMBIE]
+        time.sleep(0.05)
+    return alive
+
+
+def assert_quiet(err: str) -> None:
+    assert "Traceback" not in err, err[-4000:]
+    assert "leaked shared_memory" not in err, err[-4000:]
+    assert "BrokenPipeError" not in err, err[-4000:]
+
+
+def final_weights(tmp_path):
+    import torch
+
+    from warp_het.pipeline import load_policy_weights
+
+    sets = sorted(tmp_path.glob("mlruns/checkpoints/*/het/set-*/checkpoint.pt"))
+    return load_policy_weights(str(sets[-1])), torch
+
+
+def evaluation(tmp_path) -> dict:
+    tables = sorted(tmp_path.glob("mlruns/checkpoints/*/het/set-*/evaluation.json"))
+    assert len(tables) == 1, tables
+    return json.loads(tables[0].read_text())
+
+
+# ------------------------------------------------------------------------------ stop signals
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=["INT", "TERM", "HUP"])
+def test_stop_signal_saves_marks_killed_and_resumes(tmp_path, signum):
+    """SIGINT, SIGTERM and SIGHUP: checkpoint, runs KILLED, resume command, exit 128 + signal."""
+    proc = start(INLINE, tmp_path, hold="het@2")
+    wait_hold(proc, tmp_path, "het", 2)
+    proc.send_signal(signum)
+    out, err = finish(proc)
+    assert proc.returncode == 128 + signum, (out[-2000:], err[-3000:])
+    assert_quiet(err)
+    assert f"interrupted ({signal.Signals(signum).name})" in out and "--resume" in out
+    assert statuses(tmp_path) == {"pipeline": "KILLED", "het": "KILLED"}
+    assert list(tmp_path.glob("mlruns/checkpoints/*/het/set-000000002/manifest.json"))
+    resumed = run(INLINE + ["--resume"], tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "resuming from" in resumed.stdout and "iteration 2" in resumed.stdout
+    assert statuses(tmp_path) == {"pipeline": "FINISHED", "het": "FINISHED"}
+
+
+def test_resume_after_sigterm_equals_uninterrupted_run(tmp_path):
+    """Inline backend: stopped at iteration 3 and resumed == never stopped (weights and table)."""
+    straight, stopped = tmp_path / "straight", tmp_path / "stopped"
+    straight.mkdir(), stopped.mkdir()
+    assert run(INLINE, straight).returncode == 0
+    proc = start(INLINE, stopped, hold="het@3")
+    wait_hold(proc, stopped, "het", 3)
+    proc.send_signal(signal.SIGTERM)
+    finish(proc)
+    assert proc.returncode == 143
+    assert run(INLINE + ["--resume"], stopped).returncode == 0
+    (a, torch), (b, _) = final_weights(straight), final_weights(stopped)
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    assert evaluation(straight)["rows"] == evaluation(stopped)["rows"]
+
+
+def test_sigterm_with_process_runners_leaves_nothing(tmp_path):
+    """SIGTERM to the whole process group (as systemd and docker do): runners wait for the
+    learner, the checkpoint holds their arenas, then every process and segment is gone."""
+    proc = subprocess.Popen([sys.executable, "-m", "pipelines.curriculum", *PROCESS], cwd=tmp_path,
+                            env={**env_for(tmp_path, "het@1")}, stdout=subprocess.PIPE, stderr=subprocess.PIPE,
+                            text=True, start_new_session=True)
+    _, info = wait_hold(proc, tmp_path, "het", 1)
+    assert len(info["runner_pids"]) == 2 and segments_of(proc.pid)
+    os.killpg(proc.pid, signal.SIGTERM)
+    out, err = finish(proc)
+    assert proc.returncode == 143, (out[-2000:], err[-3000:])
+    assert_quiet(err)
+    assert wait_gone(info["runner_pids"]) == []
+    assert segments_of(proc.pid) == []
+    assert statuses(tmp_path) == {"pipeline": "KILLED", "het": "KILLED"}
+
+
+def test_sigkill_of_pipeline_then_resume_quietly(tmp_path):
+    """The learner is SIGKILLed: runners exit quietly and remove the shared segments; --resume
+    continues from the checkpoint set."""
+    proc = start(PROCESS, tmp_path, hold="het@2")
+    _, info = wait_hold(proc, tmp_path, "het", 2)
+    proc.kill()
+    out, err = finish(proc)
+    assert wait_gone(info["runner_pids"]) == []
+    assert_quiet(err)
+    assert segments_of(proc.pid) == []
+    resumed = run(PROCESS + ["--resume"], tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert_quiet(resumed.stderr)
+    assert "iteration 2" in resumed.stdout
+    assert statuses(tmp_path) == {"pipeline": "FINISHED", "het": "FINISHED"}
+
+
+# ------------------------------------------------------------------------------ dead runners
+def test_killed_runner_is_restarted_and_training_goes_on(tmp_path):
+    proc = start(PROCESS, tmp_path, hold="het@1")
+    marker, info = wait_hold(proc, tmp_path, "het", 1)
+    victim = info["runner_pids"][1]
+    os.kill(victim, signal.SIGKILL)
+    assert wait_gone([victim]) == []
+    marker.unlink()
+    out, err = finish(proc)
+    assert proc.returncode == 0, (out[-2000:], err[-3000:])
+    assert "env runner 1 restarted (1 of 3 allowed)" in out and "SIGKILL" in out, out[-3000:]
+    assert_quiet(err)
+    c = store(tmp_path)
+    het = next(r for r in c.search_runs([c.get_experiment_by_name("warp-het-curriculum").experiment_id])
+               if r.data.tags.get("stage") == "het")
+    assert max(m.value for m in c.get_metric_history(het.info.run_id, "runner_restarts")) == 1
+    assert statuses(tmp_path) == {"pipeline": "FINISHED", "het": "FINISHED"}
+    assert segments_of(proc.pid) == []
+
+
+def test_runner_failure_past_the_limit_is_one_line(tmp_path):
+    args = PROCESS + ["--max-runner-restarts", "0"]
+    proc = start(args, tmp_path, hold="het@1")
+    marker, info = wait_hold(proc, tmp_path, "het", 1)
+    os.kill(info["runner_pids"][0], signal.SIGKILL)
+    assert wait_gone([info["runner_pids"][0]]) == []
+    marker.unlink()
+    out, err = finish(proc)
+    assert proc.returncode == 1, (out[-2000:], err[-3000:])
+    assert_quiet(err)
+    lines = [line for line in err.splitlines() if line.startswith("error:")]
+    assert len(lines) == 1 and "env runner 0" in lines[0] and "SIGKILL" in lines[0], err[-3000:]
+    assert "--resume" in err
+    assert statuses(tmp_path) == {"pipeline": "FAILED", "het": "FAILED"}
+    assert wait_gone(info["runner_pids"]) == [] and segments_of(proc.pid) == []
+
+
+# ------------------------------------------------------------------------------ damaged checkpoints
+def _stopped_with_two_sets(tmp_path) -> Path:
+    """A run stopped at het@2 after holding at het@1: sets 1 and 2 on disk."""
+    proc = start(INLINE, tmp_path, hold="het@1,het@2")
+    marker, _ = wait_hold(proc, tmp_path, "het", 1)
+    marker.unlink()
+    wait_hold(proc, tmp_path, "het", 2)
+    proc.send_signal(signal.SIGINT)
+    finish(proc)
+    assert proc.returncode == 130
+    sets = sorted(tmp_path.glob("mlruns/checkpoints/*/het/set-*"))
+    assert [s.name for s in sets] == ["set-000000001", "set-000000002"]
+    return sets[0].parent
+
+
+@pytest.mark.parametrize("name", ["history.json", "checkpoint.pt", "manifest.json"])
+def test_damaged_newest_set_is_named_and_the_one_before_used(tmp_path, name):
+    stage_dir = _stopped_with_two_sets(tmp_path)
+    damaged = stage_dir / "set-000000002" / name
+    damaged.write_bytes(damaged.read_bytes()[: damaged.stat().st_size // 2])
+    resumed = run(INLINE + ["--resume"], tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert_quiet(resumed.stderr)
+    assert f"set-000000002 is damaged" in resumed.stdout and name in resumed.stdout, resumed.stdout[-3000:]
+    assert "resuming from" in resumed.stdout and "iteration 1" in resumed.stdout
+    assert statuses(tmp_path) == {"pipeline": "FINISHED", "het": "FINISHED"}
+
+
+def test_no_intact_set_restarts_the_stage_with_a_warning(tmp_path):
+    stage_dir = _stopped_with_two_sets(tmp_path)
+    for ckpt in stage_dir.glob("set-*/checkpoint.pt"):
+        ckpt.write_bytes(ckpt.read_bytes()[:100])
+    resumed = run(INLINE + ["--resume"], tmp_path)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert_quiet(resumed.stderr)
+    assert "no intact checkpoint set" in resumed.stdout and "starts again" in resumed.stdout
+    assert statuses(tmp_path) == {"pipeline": "FINISHED", "het": "FINISHED"}
+
+
+# ------------------------------------------------------------------------------ tracking
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+def test_unreachable_tracking_uri_fails_fast_naming_it(tmp_path):
+    uri = f"http://127.0.0.1:{_free_port()}"
+    proc = run(INLINE + ["--tracking-uri", uri], tmp_path, timeout=120)
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    assert uri in proc.stderr and "Traceback" not in proc.stderr
+    assert not list(tmp_path.glob("mlruns/checkpoints/*"))  # nothing trained
+
+
+def _mlflow_server(tmp_path: Path, port: int) -> subprocess.Popen:
+    import urllib.request
+
+    server = subprocess.Popen(
+        [sys.executable, "-m", "mlflow", "server", "--host", "127.0.0.1", "--port", str(port),
+         "--backend-store-uri", f"sqlite:///{tmp_path}/server.db", "--default-artifact-root",
+         str(tmp_path / "server-artifacts"), "--workers", "1"],
+        cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
+        env={**os.environ, "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"})
+    deadline = time.monotonic() + 120
+    while True:
+        try:
+            urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=2)
+            return server
+        except OSError:
+            if time.monotonic() > deadline or server.poll() is not None:
+                _stop(server)
+                pytest.fail("mlflow server did not start")
+            time.sleep(0.3)
+
+
+def _stop(server: subprocess.Popen) -> None:
+    if server.poll() is None:
+        os.killpg(server.pid, signal.SIGKILL)
+        server.wait(timeout=30)
+
+
+def test_tracking_server_gone_mid_run(tmp_path):
+    """The server dies mid-stage: training goes on; the stage's end cannot be recorded, so the
+    run ends with its checkpoint set, one line naming the failure and the resume command; with
+    the server back, --resume finishes the stage without training it again."""
+    port = _free_port()
+    uri = f"http://127.0.0.1:{port}"
+    args = INLINE + ["--tracking-uri", uri]
+    server = _mlflow_server(tmp_path, port)
+    try:
+        proc = start(args, tmp_path, hold="het@1")
+        marker, _ = wait_hold(proc, tmp_path, "het", 1)
+        _stop(server)
+        marker.unlink()
+        out, err = finish(proc)
+        assert proc.returncode == 1, (out[-2000:], err[-3000:])
+        assert "Traceback" not in err
+        lines = [line for line in err.splitlines() if line.startswith("error:")]
+        assert len(lines) == 1 and "--resume" in err, err[-3000:]
+        sets = sorted(tmp_path.glob("mlruns/checkpoints/*/het/set-*"))
+        assert sets and (sets[-1] / "evaluation.json").exists()  # the stage trained to its end
+        server = _mlflow_server(tmp_path, port)
+        resumed = run(args + ["--resume"], tmp_path)
+        assert resumed.returncode == 0, resumed.stderr[-3000:]
+        from mlflow.tracking import MlflowClient
+
+        c = MlflowClient(tracking_uri=uri)
+        runs = c.search_runs([c.get_experiment_by_name("warp-het-curriculum").experiment_id])
+        assert sorted(r.info.status for r in runs) == ["FINISHED", "FINISHED"]
+        het = next(r for r in runs if r.data.tags.get("stage") == "het")
+        steps = [m.step for m in c.get_metric_history(het.info.run_id, "cum_reward_per_1000")]
+        assert max(steps) >= 40_000  # the iterations trained while the server was down were sent
+    finally:
+        _stop(server)

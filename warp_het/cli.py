@@ -1,0 +1,84 @@
+"""What every command line shares: stop signals, exit codes, and one line (not a traceback) for
+a fault an operator can cause.
+
+Exit codes: 0 done; 1 the run failed (a runner past its restarts, a tracking server gone, a
+full disk...: one line on stderr, plus the resume command where there is one); 2 bad input
+(argparse's code); 128 + signal when stopped by SIGINT (130), SIGHUP (129) or SIGTERM (143).
+`WARP_HET_TRACEBACK=1` prints the full traceback of a fault as well.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import traceback
+
+from .signals import StopSignals, exit_code, ignore_stop_signals, signal_name
+
+__all__ = ["StopSignals", "exit_code", "fault_line", "is_operator_fault", "report_fault", "run_main"]
+
+
+def _fault_types() -> tuple[type, ...]:
+    from .checkpoints import DamagedCheckpoint
+    from .rollout import RunnerError
+
+    types: list[type] = [RunnerError, TimeoutError, DamagedCheckpoint, OSError]
+    try:
+        from mlflow.exceptions import MlflowException
+
+        types.append(MlflowException)
+    except ImportError:  # pragma: no cover
+        pass
+    return tuple(types)
+
+
+def is_operator_fault(error: BaseException) -> bool:
+    """A failure of the world around the run (processes, disk, network), not of the code."""
+    return isinstance(error, _fault_types())
+
+
+def fault_line(error: BaseException) -> str:
+    """One line saying what happened."""
+    text = getattr(error, "summary", None) or str(error)
+    lines = [line.strip() for line in text.splitlines() if line.strip()]
+    first = lines[0] if lines else ""
+    return f"{type(error).__name__}: {first[:400]}"
+
+
+def report_fault(error: BaseException, resume: str | None = None, out=None) -> None:
+    """Prints `error: <one line>` and the resume command to stderr."""
+    out = out or sys.stderr
+    if os.environ.get("WARP_HET_TRACEBACK"):
+        traceback.print_exception(error, file=out)
+    print(f"error: {fault_line(error)}", file=out)
+    if resume:
+        print(f"the newest checkpoint set is kept; resume with:\n  {resume}", file=out)
+    out.flush()
+
+
+def run_main(main) -> None:
+    """`if __name__ == "__main__": run_main(main)`: runs `main()` with SIGINT, SIGTERM and SIGHUP
+    stopping it as Ctrl-C does (commands with something to save handle the stop inside `main`),
+    exits with its code, and ignores stop signals during interpreter teardown."""
+    with StopSignals():
+        try:
+            code = main()
+        except KeyboardInterrupt as error:  # a stop that reached the top: nothing (more) to save
+            print(f"\ninterrupted ({signal_name(error)}); nothing was written", file=sys.stderr, flush=True)
+            code = exit_code(error)
+        finally:
+            ignore_stop_signals()
+    ignore_stop_signals()
+    sys.exit(code)
+
+
+def add_fault_args(parser) -> None:
+    """The fault-handling options every training command line takes."""
+    parser.add_argument("--max-runner-restarts", type=int, default=3, metavar="N",
+                        help="restarts allowed per env runner that dies or hangs (fresh arenas, latest weights); "
+                             "0: a runner failure stops the run")
+
+
+EXIT_CODES_HELP = ("Exit codes: 0 done, 1 failed (a one-line error and how to continue), 2 bad input, "
+                   "130/143/129 stopped by SIGINT/SIGTERM/SIGHUP (checkpoint saved, MLflow runs KILLED, "
+                   "the command to continue printed).")
