@@ -1,4 +1,5 @@
-"""Simulator throughput benchmark: `python -m warp_het.bench` (`--train` for end-to-end training).
+"""Simulator throughput benchmark: `python -m warp_het.bench` (`--train` for end-to-end training,
+`--concurrent` for several training jobs at once).
 
 Random actions, 3-type het (Table I), the default sensor (16 sphere-cast rays over 360
 degrees). For each arena count it measures agent-steps/s (robots x steps per second) in one
@@ -193,6 +194,9 @@ def build_parser() -> argparse.ArgumentParser:
         description="Simulator throughput (random actions, 3-type het, 16 rays): agent-steps/s for several "
                     "arena counts in one and two processes; appends the table to BENCHMARKS.md. "
                     "With --train, end-to-end training throughput instead (see --train --help).")
+    parser.add_argument("--concurrent", action="store_true",
+                        help="benchmark N default curricula at once against one alone instead "
+                             "(remaining arguments go to warp_het.bench_concurrent; see --concurrent --help)")
     parser.add_argument("--train", action="store_true",
                         help="benchmark end-to-end PPO training instead (remaining arguments go to warp_het.bench_train)")
     parser.add_argument("--arenas", type=_positive_ints, default=DEFAULT_ARENAS,
@@ -210,6 +214,11 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
+    if "--concurrent" in argv:
+        argv.remove("--concurrent")
+        from warp_het import bench_concurrent
+
+        return bench_concurrent.main(argv)
     if "--train" in argv:
         argv.remove("--train")
         from warp_het import bench_train

@@ -454,7 +454,7 @@ class CurriculumPipeline:
                                  "reward": f"{metrics.get('cum_reward_per_1000', float('nan')):.1f}",
                                  "compl": f"{metrics.get('task_completion_per_1000', float('nan')):.1f}"}, refresh=False)
                 scalar = {k: float(v) for k, v in metrics.items() if isinstance(v, (int, float, np.floating, np.integer))}
-                history.append(scalar)
+                history.append({**scalar, "wall_time": time.time()})  # wall_time: for bench_concurrent
                 logger.log(run_id, done, scalar)
                 held = faults.hold_requested(spec.name, algo.iteration)
                 if held or time.monotonic() - last_save >= self.settings.checkpoint_every_s:

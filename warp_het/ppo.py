@@ -13,6 +13,7 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
+from warp_het.cpus import update_threads
 from warp_het.memory import keep_freed_memory
 from warp_het.policy import SharedPolicy
 
@@ -432,6 +433,10 @@ class Learner:
             # there); on a busy machine every multi-threaded op, however small, waits
             # milliseconds for its second thread to be scheduled.
             torch.set_num_threads(1)
+        else:
+            # Threads only while the CPUs are free: another job's processes would leave our
+            # OpenMP threads spinning at every barrier (warp_het.cpus).
+            torch.set_num_threads(update_threads(threads))
         try:
             size = self._check_batch(batch)
             snapshot = self._snapshot()
