@@ -1,6 +1,6 @@
 """`python -m pipelines.evaluate`: the paper's per-1000-step metrics (Tables V-VI) of a trained policy.
 
-SOURCE is a checkpoint written by `Algorithm.save` (e.g. mlruns/checkpoints/<run>/het/checkpoint.pt)
+SOURCE is a checkpoint written by `Algorithm.save` (e.g. mlruns/checkpoints/<run>/het/set-<iteration>/checkpoint.pt)
 or an MLflow run id: a stage run, or a pipeline run (then --stage picks the stage, default its
 last). The arena is the one the policy was trained in (from the checkpoint's config), in the
 task mode of --mode if given. Prints the table as markdown; --json also writes it as JSON.

@@ -124,9 +124,10 @@ def evaluation(tmp_path) -> dict:
 
 
 # ------------------------------------------------------------------------------ stop signals
-@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGTERM, signal.SIGHUP], ids=["INT", "TERM", "HUP"])
-def test_stop_signal_saves_marks_killed_and_resumes(tmp_path, signum):
-    """SIGINT, SIGTERM and SIGHUP: checkpoint, runs KILLED, resume command, exit 128 + signal."""
+@pytest.mark.parametrize("signum", [signal.SIGINT, signal.SIGHUP], ids=["INT", "HUP"])
+def test_stop_signal_saves_and_marks_killed(tmp_path, signum):
+    """SIGINT and SIGHUP (SIGTERM: the next test): checkpoint, runs KILLED, resume command,
+    exit 128 + signal."""
     proc = start(INLINE, tmp_path, hold="het@2")
     wait_hold(proc, tmp_path, "het", 2)
     proc.send_signal(signum)
@@ -136,23 +137,26 @@ def test_stop_signal_saves_marks_killed_and_resumes(tmp_path, signum):
     assert f"interrupted ({signal.Signals(signum).name})" in out and "--resume" in out
     assert statuses(tmp_path) == {"pipeline": "KILLED", "het": "KILLED"}
     assert list(tmp_path.glob("mlruns/checkpoints/*/het/set-000000002/manifest.json"))
-    resumed = run(INLINE + ["--resume"], tmp_path)
-    assert resumed.returncode == 0, resumed.stderr[-3000:]
-    assert "resuming from" in resumed.stdout and "iteration 2" in resumed.stdout
-    assert statuses(tmp_path) == {"pipeline": "FINISHED", "het": "FINISHED"}
 
 
-def test_resume_after_sigterm_equals_uninterrupted_run(tmp_path):
-    """Inline backend: stopped at iteration 3 and resumed == never stopped (weights and table)."""
+def test_sigterm_then_resume_equals_uninterrupted_run(tmp_path):
+    """SIGTERM at iteration 3: exit 143, runs KILLED, the resume command; resumed on the inline
+    backend, the run ends exactly as one never stopped (weights and evaluation table)."""
     straight, stopped = tmp_path / "straight", tmp_path / "stopped"
     straight.mkdir(), stopped.mkdir()
     assert run(INLINE, straight).returncode == 0
     proc = start(INLINE, stopped, hold="het@3")
     wait_hold(proc, stopped, "het", 3)
     proc.send_signal(signal.SIGTERM)
-    finish(proc)
-    assert proc.returncode == 143
-    assert run(INLINE + ["--resume"], stopped).returncode == 0
+    out, err = finish(proc)
+    assert proc.returncode == 143, (out[-2000:], err[-3000:])
+    assert_quiet(err)
+    assert "interrupted (SIGTERM)" in out and "--resume" in out
+    assert statuses(stopped) == {"pipeline": "KILLED", "het": "KILLED"}
+    resumed = run(INLINE + ["--resume"], stopped)
+    assert resumed.returncode == 0, resumed.stderr[-3000:]
+    assert "resuming from" in resumed.stdout and "iteration 3" in resumed.stdout
+    assert statuses(stopped) == {"pipeline": "FINISHED", "het": "FINISHED"}
     (a, torch), (b, _) = final_weights(straight), final_weights(stopped)
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
     assert evaluation(straight)["rows"] == evaluation(stopped)["rows"]
@@ -190,6 +194,46 @@ def test_sigkill_of_pipeline_then_resume_quietly(tmp_path):
     assert_quiet(resumed.stderr)
     assert "iteration 2" in resumed.stdout
     assert statuses(tmp_path) == {"pipeline": "FINISHED", "het": "FINISHED"}
+
+
+def test_sigterm_stops_a_study_like_ctrl_c(tmp_path):
+    """A study: SIGTERM -> exit 143, its cell pipeline and the study run KILLED, the same command
+    continues it."""
+    flags = ["--types", "2", "--seed-list", "0,1", "--encodings", "ste", "--preset", "smoke", "--steps-scale", "0.004",
+             "--arenas", "8", "--eval-arenas", "2", "--gif-frames", "0", "--backend", "inline", "--runners", "1",
+             "--no-progress", "--results-dir", str(tmp_path / "results"),
+             "--tracking-uri", f"sqlite:///{tmp_path}/mlruns/mlflow.db"]
+    command = [sys.executable, "-m", "pipelines.compare_encodings", *flags]
+    proc = subprocess.Popen(command, cwd=tmp_path, env=env_for(tmp_path, "het@1"), stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True)
+    wait_hold(proc, tmp_path, "het", 1)
+    proc.send_signal(signal.SIGTERM)
+    out, err = finish(proc)
+    assert proc.returncode == 143, (out[-2000:], err[-3000:])
+    assert_quiet(err)
+    assert "rerun the same command" in out
+    c = store(tmp_path)
+    runs = c.search_runs([c.get_experiment_by_name("warp-het-curriculum").experiment_id], max_results=50)
+    assert runs and {r.info.status for r in runs} == {"KILLED"}
+    invocations = json.loads((tmp_path / "results" / "compare_encodings" / "invocations.json").read_text())
+    assert [i["status"] for i in invocations] == ["interrupted"]
+    again = subprocess.run(command, cwd=tmp_path, env=env_for(tmp_path), capture_output=True, text=True,
+                           timeout=WAIT_S)
+    assert again.returncode == 0, again.stderr[-3000:]
+    assert "resuming its unfinished pipeline" in again.stdout
+
+
+def test_sigterm_stops_a_benchmark_writing_nothing(tmp_path):
+    output = tmp_path / "BENCH.md"
+    proc = subprocess.Popen([sys.executable, "-m", "warp_het.bench", "--arenas", "4", "--no-two", "--profile", "0",
+                             "--output", str(output)], cwd=tmp_path, env=env_for(tmp_path, "bench@0"),
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    wait_hold(proc, tmp_path, "bench", 0)
+    proc.send_signal(signal.SIGTERM)
+    out, err = finish(proc)
+    assert proc.returncode == 143, (out[-2000:], err[-3000:])
+    assert "interrupted (SIGTERM)" in err and "Traceback" not in err
+    assert not output.exists()
 
 
 # ------------------------------------------------------------------------------ dead runners
@@ -241,31 +285,51 @@ def _stopped_with_two_sets(tmp_path) -> Path:
     assert proc.returncode == 130
     sets = sorted(tmp_path.glob("mlruns/checkpoints/*/het/set-*"))
     assert [s.name for s in sets] == ["set-000000001", "set-000000002"]
-    return sets[0].parent
+    return sets[0].parent.relative_to(tmp_path)
 
 
-@pytest.mark.parametrize("name", ["history.json", "checkpoint.pt", "manifest.json"])
-def test_damaged_newest_set_is_named_and_the_one_before_used(tmp_path, name):
-    stage_dir = _stopped_with_two_sets(tmp_path)
-    damaged = stage_dir / "set-000000002" / name
-    damaged.write_bytes(damaged.read_bytes()[: damaged.stat().st_size // 2])
-    resumed = run(INLINE + ["--resume"], tmp_path)
+def test_damaged_checkpoint_sets_are_named_and_skipped(tmp_path):
+    """A file of the newest set cut short: named, the set before it used. Both sets damaged:
+    the stage starts again with a warning. Never a traceback."""
+    import shutil
+
+    base = tmp_path / "base"
+    base.mkdir()
+    stage_dir = _stopped_with_two_sets(base)
+    for name in ("history.json", "checkpoint.pt", "manifest.json", "both"):
+        work = tmp_path / name
+        shutil.copytree(base, work)
+        for set_name in (("set-000000001", "set-000000002") if name == "both" else ("set-000000002",)):
+            damaged = work / stage_dir / set_name / ("checkpoint.pt" if name == "both" else name)
+            damaged.write_bytes(damaged.read_bytes()[: damaged.stat().st_size // 2])
+        resumed = run(INLINE + ["--resume"], work)
+        assert resumed.returncode == 0, (name, resumed.stderr[-3000:])
+        assert_quiet(resumed.stderr)
+        if name == "both":
+            assert "no intact checkpoint set" in resumed.stdout and "starts again" in resumed.stdout
+        else:
+            assert "set-000000002 is damaged" in resumed.stdout and name in resumed.stdout, resumed.stdout[-3000:]
+            assert "resuming from" in resumed.stdout and "iteration 1" in resumed.stdout
+        assert statuses(work) == {"pipeline": "FINISHED", "het": "FINISHED"}
+
+
+def test_damaged_checkpoint_of_a_finished_stage_runs_it_again(tmp_path):
+    """het finished, seq stopped; het's final checkpoint then damaged: --resume names it and
+    trains het again instead of starting seq from a broken file."""
+    args = ["het,seq" if a == "het" else a for a in INLINE] + ["--steps", "seq=20k"]
+    proc = start(args, tmp_path, hold="seq@1")
+    wait_hold(proc, tmp_path, "seq", 1)
+    proc.send_signal(signal.SIGINT)
+    finish(proc)
+    assert proc.returncode == 130
+    [final] = tmp_path.glob("mlruns/checkpoints/*/het/set-*/evaluation.json")
+    ckpt = final.parent / "checkpoint.pt"
+    ckpt.write_bytes(ckpt.read_bytes()[:1000])
+    resumed = run(args + ["--resume"], tmp_path)
     assert resumed.returncode == 0, resumed.stderr[-3000:]
     assert_quiet(resumed.stderr)
-    assert f"set-000000002 is damaged" in resumed.stdout and name in resumed.stdout, resumed.stdout[-3000:]
-    assert "resuming from" in resumed.stdout and "iteration 1" in resumed.stdout
-    assert statuses(tmp_path) == {"pipeline": "FINISHED", "het": "FINISHED"}
-
-
-def test_no_intact_set_restarts_the_stage_with_a_warning(tmp_path):
-    stage_dir = _stopped_with_two_sets(tmp_path)
-    for ckpt in stage_dir.glob("set-*/checkpoint.pt"):
-        ckpt.write_bytes(ckpt.read_bytes()[:100])
-    resumed = run(INLINE + ["--resume"], tmp_path)
-    assert resumed.returncode == 0, resumed.stderr[-3000:]
-    assert_quiet(resumed.stderr)
-    assert "no intact checkpoint set" in resumed.stdout and "starts again" in resumed.stdout
-    assert statuses(tmp_path) == {"pipeline": "FINISHED", "het": "FINISHED"}
+    assert "[het] finished earlier" in resumed.stdout and "the stage runs again" in resumed.stdout
+    assert statuses(tmp_path) == {"pipeline": "FINISHED", "het": "FINISHED", "seq": "FINISHED"}
 
 
 # ------------------------------------------------------------------------------ tracking

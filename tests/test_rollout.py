@@ -347,10 +347,48 @@ def test_failed_runner_is_restarted_when_configured(monkeypatch):
         infos = group.sample_all()
         assert group.restarts == [0, 1] and group.pids[1] != old
         assert [i["weights_version"] for i in infos] == [0, 0]  # the new runner got the weights
+        [event] = group.restart_log
+        assert event["runner"] == 1 and event["restart"] == 1
+        assert f"process {old} died during 'sample' with exit code -9 (killed by SIGKILL)" in event["cause"]
         group.sample_all()
     finally:
         group.close()
     assert_all_gone(group)
+
+
+def test_restarts_past_the_limit_raise_one_line(monkeypatch):
+    group = process_group(monkeypatch, "none", restart_failed=True, max_restarts=1)
+    try:
+        os.kill(group.pids[0], signal.SIGKILL)
+        group.sample_all()
+        os.kill(group.pids[0], signal.SIGKILL)
+        with pytest.raises(RunnerError) as info:
+            group.sample_all()
+        assert info.value.summary.startswith("env runner 0: process ") and "killed by SIGKILL" in info.value.summary
+        assert "not restarted (restarts used: 1" in info.value.summary and "\n" not in info.value.summary
+    finally:
+        group.close()
+    assert_all_gone(group)
+
+
+def test_ray_actor_that_dies_is_restarted_then_gives_up():
+    """The Ray backend restarts a dead actor (fresh arenas, latest weights) like the process one."""
+    ray = pytest.importorskip("ray")
+    group = make_runners("ray", CONFIG, 4, 2, seed=7, policy_config=SMALL_POLICY, rollout_length=4,
+                         restart_failed=True, max_restarts=1)
+    try:
+        group.push_weights(weights(), 3)
+        group.sample_all()
+        ray.kill(group.actors[1], no_restart=True)
+        infos = group.sample_all()
+        assert group.restarts == [0, 1] and [i["weights_version"] for i in infos] == [3, 3]
+        assert "ray actor died during 'sample'" in group.restart_log[0]["cause"]
+        ray.kill(group.actors[1], no_restart=True)
+        with pytest.raises(RunnerError, match=r"env runner 1: ray actor died during 'sample'.*not restarted"):
+            group.sample_all()
+        assert group.closed
+    finally:
+        group.close()
 
 
 def test_close_is_idempotent_and_leaves_nothing(monkeypatch):

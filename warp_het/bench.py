@@ -23,6 +23,8 @@ from pathlib import Path
 
 import numpy as np
 
+from warp_het import faults
+
 DEFAULT_ARENAS = (1, 64, 1024, 4096)
 BENCHMARKS_FILE = Path(__file__).resolve().parent.parent / "BENCHMARKS.md"
 
@@ -228,6 +230,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.repeats < 1:
         build_parser().error(f"--repeats must be >= 1, got {args.repeats}")
     _make_batch(1, 0, 0).step(np.zeros(12, np.int32))  # compile or load the kernels once, untimed
+    faults.hold("bench", 0)  # test hook (warp_het.faults); nothing happens unless asked for
     load_start = os.getloadavg()[0]
     rows = []
     try:

@@ -8,7 +8,8 @@ test acts (sends a signal, kills a runner, damages a file) while nothing else mo
   `WARP_HET_HOLD_DIR=<dir>`: after iteration 2 of stage `seq` of a pipeline (its metrics
   logged and a checkpoint set saved), the run writes `<dir>/hold-seq-2.json` (its pid and its
   runner processes' pids) and waits until that file is removed. A stop signal while it waits
-  stops the run as it would at any other moment.
+  stops the run as it would at any other moment. `bench@0`: the simulator benchmark, after
+  compiling its kernels.
 - `WARP_HET_STUDY_FAIL` (see `warp_het.studies`): cells that raise instead of running.
 
 Nothing happens when the variables are unset.

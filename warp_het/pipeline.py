@@ -39,7 +39,7 @@ from . import faults
 from . import stages as stage_lib
 from . import tracking
 from .checkpoints import CheckpointStore, DamagedCheckpoint, verify_file
-from .signals import signal_name
+from .signals import shielded, signal_name
 
 PRESETS = ("paper", "smoke")
 BACKENDS = ("inline", "process", "ray")
@@ -322,11 +322,12 @@ class CurriculumPipeline:
                           f"({logger.last_error})")
             self.client.set_terminated(self.parent_id, status="FINISHED")
         except KeyboardInterrupt as error:
-            logger.close(timeout_s=10.0)
-            self._terminate_runs("KILLED")
-            command = self.resume_command()
-            self._say(f"\ninterrupted ({signal_name(error)}): checkpoint saved; runs marked KILLED." +
-                      (f" Resume with:\n  {command}" if command else ""))
+            with shielded():
+                logger.close(timeout_s=10.0)
+                self._terminate_runs("KILLED")
+                command = self.resume_command()
+                self._say(f"\ninterrupted ({signal_name(error)}): checkpoint saved; runs marked KILLED." +
+                          (f" Resume with:\n  {command}" if command else ""))
             raise
         except BaseException:
             logger.close(timeout_s=10.0)
@@ -388,13 +389,15 @@ class CurriculumPipeline:
             self._current_child = None
             return run_id
         except KeyboardInterrupt:
-            if ready:
-                try:
-                    saved = store.save(algo, history)
-                    self._say(f"[{spec.name}] checkpoint set saved: {saved.path}")
-                except Exception as error:
-                    self._say(f"[{spec.name}] could not save a checkpoint at the stop ({error}); "
-                              f"the newest intact set is kept")
+            with shielded():
+                if ready:
+                    try:
+                        saved = store.save(algo, history)
+                        self._say(f"[{spec.name}] checkpoint set saved: {saved.path}")
+                    except Exception as error:
+                        self._say(f"[{spec.name}] could not save a checkpoint at the stop ({error}); "
+                                  f"the newest intact set is kept")
+                algo.stop()
             raise
         finally:
             algo.stop()

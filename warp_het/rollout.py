@@ -38,7 +38,7 @@ from .config import ArenaConfig
 from .memory import keep_freed_memory
 from .policy import PolicyConfig, SharedPolicy
 from .shm import Segment, attach_segment, create_segment, sweep_stale_segments, unlink_name
-from .signals import ignore_stop_signals
+from .signals import ignore_stop_signals, shielded
 
 __all__ = ["BACKENDS", "BufferLayout", "EnvRunner", "RolloutBuffers", "RunnerError", "RunnerGroup",
            "SharedBufferSpec", "make_runners", "split_arenas", "warm_kernel_cache"]
@@ -857,12 +857,13 @@ class ProcessRunnerGroup(RunnerGroup):
 
     def _drain(self, method, ids):
         """After Ctrl-C: lets runners `ids` finish `method`, so the group stays consistent."""
-        try:
-            deadline = time.monotonic() + self.timeout_s
-            for i in ids:
-                self._receive(i, method, deadline)
-        except BaseException:
-            self.close()
+        with shielded():
+            try:
+                deadline = time.monotonic() + self.timeout_s
+                for i in ids:
+                    self._receive(i, method, deadline)
+            except BaseException:
+                self.close()
 
     def _send(self, i, method, args):
         if method == "set_weights":

@@ -89,7 +89,8 @@ def attach_segment(name: str) -> Segment:
     return Segment(name)
 
 
-def _pid_alive(pid: int) -> bool:
+def pid_alive(pid: int) -> bool:
+    """Whether process `pid` exists on this host."""
     try:
         os.kill(pid, 0)
     except ProcessLookupError:
@@ -108,7 +109,7 @@ def sweep_stale_segments() -> list[str]:
         return removed
     for entry in entries:
         match = _NAME.match(entry.name)
-        if match and not _pid_alive(int(match.group(1))):
+        if match and not pid_alive(int(match.group(1))):
             _unlink_path(entry)
             removed.append(entry.name)
     return removed

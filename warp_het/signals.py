@@ -6,8 +6,11 @@ checkpoint, mark the MLflow runs KILLED, print the resume command) serves all th
 A CLI exits with `exit_code(error)`: 128 + the signal number (130 SIGINT, 143 SIGTERM, 129
 SIGHUP), as a shell reports a process killed by that signal.
 
-While a stop is being handled, further signals do not interrupt the clean-up (a second Ctrl-C
-during the checkpoint save would leave nothing to resume); they are reported on stderr. Once
+While a stop is being handled (code inside `shielded()`: the checkpoint save, marking the runs
+KILLED), further signals do not interrupt the clean-up (a second Ctrl-C during the save would
+leave nothing to resume); they are reported on stderr. Outside it every signal raises again,
+so a stop can never be lost (an exception raised inside a `__del__` or a weakref finalizer
+is only printed by Python, and the next signal must still stop the run). Once
 the work is finished (`StopSignals.finished()`), a late signal is ignored: there is nothing
 left to save, and the run exits with its own status. Helper processes (runners, gradient
 workers) call `ignore_stop_signals()`: the parent coordinates the stop, a helper exits when its
@@ -16,6 +19,7 @@ parent closes it or dies.
 
 from __future__ import annotations
 
+import contextlib
 import signal
 import sys
 import threading
@@ -45,7 +49,7 @@ def signal_name(error: BaseException) -> str:
 
 
 class StopSignals:
-    """Context manager for a CLI's main: SIGINT, SIGTERM and SIGHUP raise `Interrupted` once.
+    """Context manager for a CLI's main: SIGINT, SIGTERM and SIGHUP raise `Interrupted`.
 
     After `finished()` the signals are ignored; on leaving, the previous handlers come back (a
     CLI's `__main__` then calls `ignore_stop_signals()`, so a signal during interpreter teardown
@@ -63,10 +67,11 @@ class StopSignals:
         name = signal.Signals(signum).name
         if self._done:
             return
-        if len(self.received) == 1:
-            raise Interrupted(signum)
-        print(f"\n{name} received: already stopping (saving the checkpoint); "
-              f"SIGKILL stops at once", file=self.out or sys.stderr, flush=True)
+        if _shield_depth:
+            print(f"\n{name} received: already stopping (saving the checkpoint); "
+                  f"SIGKILL stops at once", file=self.out or sys.stderr, flush=True)
+            return
+        raise Interrupted(signum)
 
     def __enter__(self) -> "StopSignals":
         if threading.current_thread() is threading.main_thread():
@@ -83,6 +88,20 @@ class StopSignals:
         for signum, previous in self._previous.items():
             signal.signal(signum, previous)
         self._previous.clear()
+
+
+_shield_depth = 0
+
+
+@contextlib.contextmanager
+def shielded():
+    """Stop signals received inside this block are reported, not raised (clean-up after a stop)."""
+    global _shield_depth
+    _shield_depth += 1
+    try:
+        yield
+    finally:
+        _shield_depth -= 1
 
 
 def ignore_stop_signals() -> None:

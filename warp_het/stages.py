@@ -122,9 +122,20 @@ def evaluate_policy(
     batch = ArenaBatch(config, arena_count, seed=(seed + EVAL_SEED_OFFSET) % 2**31)
     obs = batch.reset()
     generator = torch.Generator().manual_seed(seed)
+    policy.eval()
+    threads = torch.get_num_threads()
+    # One thread, as in a runner: the same numbers on every machine, and no OpenMP threads
+    # spinning against another job's processes (warp_het.cpus).
+    torch.set_num_threads(1)
+    try:
+        return _evaluate_steps(policy, batch, obs, steps, generator, greedy, record_frames, frame_every)
+    finally:
+        torch.set_num_threads(threads)
+
+
+def _evaluate_steps(policy, batch, obs, steps, generator, greedy, record_frames, frame_every):
     frames: list[dict] = []
     arena0_reward = 0.0
-    policy.eval()
     with torch.inference_mode():
         for t in range(steps):
             obs_t = torch.from_numpy(obs)

@@ -26,6 +26,7 @@ sqlite store stay in `mlruns/` (ignored by git).
 from __future__ import annotations
 
 import argparse
+import contextlib
 import fnmatch
 import hashlib
 import json
@@ -46,6 +47,7 @@ from . import stats
 from .checkpoints import DamagedCheckpoint, verify_file
 from .faults import FAIL_ENV  # test hook: cell-name patterns that raise instead of running
 from .cli import EXIT_CODES_HELP, StopSignals, add_fault_args, exit_code, fault_line, is_operator_fault
+from .signals import shielded
 from .pipeline import BACKENDS, PRESETS, CurriculumPipeline, PipelineSettings
 from .tracking import DEFAULT_EXPERIMENT, DEFAULT_TRACKING_URI
 
@@ -550,6 +552,11 @@ class Study:
         except KeyboardInterrupt as error:
             status = "interrupted"
             self.stop_code = exit_code(error)
+        with shielded() if status == "interrupted" else contextlib.nullcontext():
+            return self._close(status, started, t0, report_only)
+
+    def _close(self, status: str, started: str, t0: float, report_only: bool) -> int:
+        """Records the invocation, writes the report, closes the study run; the exit status."""
         wall = time.monotonic() - t0
         if not report_only:
             self._record_invocation(started, wall, status)

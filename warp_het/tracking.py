@@ -44,6 +44,8 @@ import urllib.request
 from collections import deque
 from pathlib import Path
 
+from .shm import pid_alive
+
 DEFAULT_TRACKING_URI = "sqlite:///mlruns/mlflow.db"
 DEFAULT_EXPERIMENT = "warp-het-curriculum"
 _HOST_TAG, _PID_TAG = "warp_het.host", "warp_het.pid"
@@ -243,16 +245,6 @@ def experiment_id(client, name: str, uri: str) -> str:
     return client.create_experiment(name, artifact_location=artifact_root(uri))
 
 
-def _pid_alive(pid: int) -> bool:
-    try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
-
-
 def close_stale_runs(client, exp_id: str) -> list[str]:
     """Marks KILLED the RUNNING runs whose process (same host, recorded pid) no longer exists."""
     closed = []
@@ -265,7 +257,7 @@ def close_stale_runs(client, exp_id: str) -> list[str]:
             pid = int(tags.get(_PID_TAG, "-1"))
         except ValueError:
             pid = -1
-        if pid == os.getpid() or (pid > 0 and _pid_alive(pid)):
+        if pid == os.getpid() or (pid > 0 and pid_alive(pid)):
             continue
         client.set_tag(run.info.run_id, "warp_het.closed_reason", "process gone at next start")
         client.set_terminated(run.info.run_id, status="KILLED")
