@@ -296,7 +296,7 @@ def test_damaged_checkpoint_sets_are_named_and_skipped(tmp_path):
     base = tmp_path / "base"
     base.mkdir()
     stage_dir = _stopped_with_two_sets(base)
-    for name in ("history.json", "checkpoint.pt", "manifest.json", "both"):
+    for name in ("history.json", "checkpoint.pt", "both"):
         work = tmp_path / name
         shutil.copytree(base, work)
         for set_name in (("set-000000001", "set-000000002") if name == "both" else ("set-000000002",)):

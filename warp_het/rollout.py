@@ -703,7 +703,7 @@ def _runner_main(conn, runner_class, kwargs, weights_name, param_count):
         except BaseException:
             pass
         conn.close()
-        if orphaned and os.getppid() != parent_pid:  # the learner died: nobody else will clean up
+        if orphaned and _parent_died(parent_pid):  # the learner died: nobody else will clean up
             for name in segment_names:
                 unlink_name(name)
         # Skip interpreter teardown (torch + warp take seconds); nothing is left to flush but stdio.
@@ -712,6 +712,17 @@ def _runner_main(conn, runner_class, kwargs, weights_name, param_count):
             sys.stderr.flush()
         finally:
             os._exit(0)
+
+
+def _parent_died(parent_pid: int, wait_s: float = 5.0) -> bool:
+    """True once this process has been re-parented (its parent exited). A dying parent's pipes
+    close before the kernel re-parents its children, so wait a moment for that to show."""
+    deadline = time.monotonic() + wait_s
+    while os.getppid() == parent_pid:
+        if time.monotonic() > deadline:
+            return False
+        time.sleep(0.01)
+    return True
 
 
 def _cleanup_processes(processes, conns, segments):
