@@ -347,6 +347,16 @@ def test_unreachable_tracking_uri_fails_fast_naming_it(tmp_path):
     assert not list(tmp_path.glob("mlruns/checkpoints/*"))  # nothing trained
 
 
+def test_unreachable_tracking_uri_fails_a_study_fast_naming_it(tmp_path):
+    uri = f"http://127.0.0.1:{_free_port()}"
+    proc = subprocess.run([sys.executable, "-m", "pipelines.compare_encodings", "--preset", "smoke", "--seeds", "2",
+                           "--tracking-uri", uri, "--results-dir", str(tmp_path / "results"), "--no-progress"],
+                          cwd=tmp_path, env=env_for(tmp_path), capture_output=True, text=True, timeout=120)
+    assert proc.returncode == 2, proc.stderr[-3000:]
+    assert uri in proc.stderr and "Traceback" not in proc.stderr
+    assert not (tmp_path / "results" / "compare_encodings").exists()  # nothing written
+
+
 def _mlflow_server(tmp_path: Path, port: int) -> subprocess.Popen:
     import urllib.request
 

@@ -45,11 +45,11 @@ import numpy as np
 
 from . import stats
 from .checkpoints import DamagedCheckpoint, verify_file
-from .faults import FAIL_ENV  # test hook: cell-name patterns that raise instead of running
 from .cli import EXIT_CODES_HELP, StopSignals, add_fault_args, exit_code, fault_line, is_operator_fault
-from .signals import shielded
+from .faults import FAIL_ENV  # test hook: cell-name patterns that raise instead of running
 from .pipeline import BACKENDS, PRESETS, CurriculumPipeline, PipelineSettings
-from .tracking import DEFAULT_EXPERIMENT, DEFAULT_TRACKING_URI
+from .signals import shielded
+from .tracking import DEFAULT_EXPERIMENT, DEFAULT_TRACKING_URI, TrackingUnreachable
 
 SUMMARY_FORMAT = 1
 CURVE_POINTS = 200
@@ -820,5 +820,8 @@ def exit_with_study(study: Study, report_only: bool) -> int:
             code = study.run(report_only=report_only)
         except KeyboardInterrupt as error:
             return exit_code(error)
+        except TrackingUnreachable as error:  # checked before any cell trains: bad input, exit 2
+            print(f"{study.command}: error: {error}", file=sys.stderr, flush=True)
+            return 2
         stops.finished()
     return code
