@@ -1,6 +1,6 @@
 """`python -m pipelines.curriculum`: the paper's curriculum (het -> seq / col), tracked in MLflow.
 
-Thin command line over `warp_het.pipeline`; run with --help for every option and its default.
+Thin command line over `warp_het.curriculum.pipeline`; run with --help for every option and its default.
 """
 
 from __future__ import annotations
@@ -9,11 +9,11 @@ import argparse
 import re
 import sys
 
-from warp_het import stages as stage_lib
+from warp_het.curriculum import stages as stage_lib
 from warp_het.cli import (EXIT_CODES_HELP, StopSignals, add_fault_args, exit_code, is_operator_fault, report_fault,
                           run_main)
-from warp_het.pipeline import BACKENDS, CurriculumPipeline, NothingToResume, PipelineSettings
-from warp_het.tracking import DEFAULT_EXPERIMENT, DEFAULT_TRACKING_URI, TrackingUnreachable
+from warp_het.curriculum.pipeline import BACKENDS, CurriculumPipeline, NothingToResume, PipelineSettings
+from warp_het.curriculum.tracking import DEFAULT_EXPERIMENT, DEFAULT_TRACKING_URI, TrackingUnreachable
 
 _SUFFIX = {"": 1, "k": 1_000, "K": 1_000, "m": 1_000_000, "M": 1_000_000}
 

@@ -9,8 +9,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from warp_het.paper_studies import curriculum_cells, curriculum_report
-from warp_het.studies import HelpFormatter, Study, add_study_args, exit_with_study, options_from_args
+from warp_het.studies.paper import curriculum_cells, curriculum_report
+from warp_het.studies.engine import HelpFormatter, Study, add_study_args, exit_with_study, options_from_args
 
 FINE_TUNE = ("seq", "col")
 

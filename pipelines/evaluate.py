@@ -15,7 +15,7 @@ import re
 import sys
 from pathlib import Path
 
-from warp_het.tracking import DEFAULT_TRACKING_URI
+from warp_het.curriculum.tracking import DEFAULT_TRACKING_URI
 
 MODES = ("het", "seq", "col")
 
@@ -44,7 +44,7 @@ def build_parser() -> argparse.ArgumentParser:
 
 def checkpoint_of_run(run_id: str, stage: str | None, tracking_uri: str | None) -> tuple[str, str]:
     """(checkpoint path, description) of an MLflow stage or pipeline run; ValueError if none."""
-    from warp_het import tracking
+    from warp_het.curriculum import tracking
 
     client = tracking.client_for(tracking.resolve_tracking_uri(tracking_uri))
     try:
@@ -80,8 +80,8 @@ def load_checkpoint(path: str, mode: str | None):
     """(ArenaConfig, SharedPolicy) of an Algorithm.save checkpoint."""
     import torch
 
-    from warp_het.config import ArenaConfig
-    from warp_het.policy import PolicyConfig, SharedPolicy
+    from warp_het.sim.config import ArenaConfig
+    from warp_het.rl.policy import PolicyConfig, SharedPolicy
 
     state = torch.load(path, map_location="cpu", weights_only=True)
     if not isinstance(state, dict) or "config" not in state or "learner" not in state:
@@ -119,7 +119,7 @@ def main(argv: list[str] | None = None, out=sys.stdout) -> int:
     except ValueError as error:
         parser.error(str(error))  # exit code 2
 
-    from warp_het import stages as stage_lib
+    from warp_het.curriculum import stages as stage_lib
 
     metrics, _ = stage_lib.evaluate_policy(policy, arena, arena_count=args.arenas, steps=args.steps, seed=args.seed,
                                            greedy=args.greedy)

@@ -10,8 +10,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from warp_het.paper_studies import reproduction_markdown
-from warp_het.studies import atomic_write
+from warp_het.studies.paper import reproduction_markdown
+from warp_het.studies.engine import atomic_write
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -10,8 +10,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from warp_het.paper_studies import scratch_cells, scratch_report
-from warp_het.studies import HelpFormatter, Study, add_study_args, exit_with_study, options_from_args
+from warp_het.studies.paper import scratch_cells, scratch_report
+from warp_het.studies.engine import HelpFormatter, Study, add_study_args, exit_with_study, options_from_args
 
 
 def build_parser() -> argparse.ArgumentParser:

@@ -13,8 +13,8 @@ import numpy as np
 import pytest
 
 from test_kernels import greedy_actions
-from warp_het.arena import ArenaBatch
-from warp_het.config import ArenaConfig
+from warp_het.sim.arena import ArenaBatch
+from warp_het.sim.config import ArenaConfig
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -239,8 +239,8 @@ DEBUG_SCRIPT = textwrap.dedent("""
     import warp as wp
     wp.config.mode = "debug"  # bounds-checked kernels: an out-of-bounds index aborts the process
     import numpy as np
-    from warp_het.arena import ArenaBatch
-    from warp_het.config import ArenaConfig
+    from warp_het.sim.arena import ArenaBatch
+    from warp_het.sim.config import ArenaConfig
     if sys.argv[1] == "canary":
         @wp.kernel
         def oob(a: wp.array(dtype=float)):

@@ -8,9 +8,9 @@ import dataclasses
 import numpy as np
 import pytest
 
-from warp_het import presets
-from warp_het.config import ENCODINGS, MODES, TAG_TASK, ArenaConfig, type_name
-from warp_het.encoding import encode, encoding_table, type_component
+from warp_het.sim import presets
+from warp_het.sim.config import ENCODINGS, MODES, TAG_TASK, ArenaConfig, type_name
+from warp_het.sim.encoding import encode, encoding_table, type_component
 
 
 # ---------------------------------------------------------------------------------------------

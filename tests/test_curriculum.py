@@ -130,7 +130,7 @@ def test_interrupt_then_resume(tmp_path):
 
 def test_stale_running_runs_are_closed(tmp_path):
     """A run left RUNNING by a process that no longer exists is marked KILLED at the next start."""
-    from warp_het import tracking
+    from warp_het.curriculum import tracking
 
     uri = tracking.resolve_tracking_uri(f"sqlite:///{tmp_path}/mlruns/mlflow.db")
     c = tracking.client_for(uri)

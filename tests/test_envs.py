@@ -12,8 +12,8 @@ from gymnasium.vector import AutoresetMode
 from pettingzoo.test import api_test, parallel_api_test, parallel_seed_test
 from pettingzoo.utils.conversions import parallel_to_aec
 
-from warp_het import presets
-from warp_het.arena import ArenaBatch
+from warp_het.sim import presets
+from warp_het.sim.arena import ArenaBatch
 from warp_het.envs import (
     ENV_ID,
     FORWARD_LIMIT,

@@ -1,4 +1,4 @@
-"""Every kernel of the simulator against the float64 numpy references of test_sim_reference.py.
+"""Every kernel of the simulator against the float64 numpy references of sim_reference.py.
 
 States are set up by writing into the batch's state views (`ArenaBatch.state()` returns
 writable numpy views of the Warp arrays on the CPU) and then stepping, so the kernels are
@@ -12,7 +12,7 @@ import math
 import numpy as np
 import pytest
 
-from test_sim_reference import (
+from sim_reference import (
     Shadow,
     angle_diff,
     cast_rays_ref,
@@ -20,8 +20,8 @@ from test_sim_reference import (
     penetrations,
     ray_obs_block,
 )
-from warp_het.arena import ArenaBatch
-from warp_het.config import TAG_OBSTACLE, TAG_ROBOT, TAG_ROBOT_ENGAGED, TAG_TASK, TAG_WALL, ArenaConfig
+from warp_het.sim.arena import ArenaBatch
+from warp_het.sim.config import TAG_OBSTACLE, TAG_ROBOT, TAG_ROBOT_ENGAGED, TAG_TASK, TAG_WALL, ArenaConfig
 
 TURN = 1  # an action that moves nobody: robots keep their positions, only headings change
 
@@ -368,7 +368,7 @@ def test_steps_match_reference(mode):
 def test_table_i_presets_match_reference(types, mode):
     """The full-size presets (20 m, 8 obstacles, 50-60 tasks, 16 rays; N = 5 beyond the paper),
     across an auto-reset."""
-    from warp_het import presets
+    from warp_het.sim import presets
 
     cfg = presets.by_types(types, mode=mode, episode_length=40)
     batch = ArenaBatch(cfg, 2, seed=types)

@@ -25,8 +25,8 @@ import functools
 
 import pytest
 
-from warp_het import presets
-from warp_het.algorithm import PPOConfig, summarize_metrics
+from warp_het.sim import presets
+from warp_het.rl.algorithm import PPOConfig, summarize_metrics
 
 BUDGET = 1_200_000
 SEEDS = (0, 1, 2)

@@ -1,11 +1,11 @@
-"""Tests for warp_het.policy: Table II shapes, init, sampling and scoring."""
+"""Tests for warp_het.rl.policy: Table II shapes, init, sampling and scoring."""
 
 import math
 
 import pytest
 import torch
 
-from warp_het.policy import PolicyConfig, SharedPolicy
+from warp_het.rl.policy import PolicyConfig, SharedPolicy
 
 OBS_DIM = 10
 
@@ -186,7 +186,7 @@ def test_fused_forward_and_backward_match_float64_autograd(hidden, activation, d
 
 
 def test_auto_dtype_is_bfloat16_only_with_bfloat16_matrix_instructions():
-    from warp_het.policy import bfloat16_matmul_is_fast
+    from warp_het.rl.policy import bfloat16_matmul_is_fast
 
     expected = torch.bfloat16 if bfloat16_matmul_is_fast() else torch.float32
     assert PolicyConfig().resolved_dtype() == expected

@@ -1,4 +1,4 @@
-"""Tests for warp_het.ppo: GAE, losses, the Learner update and its NaN safety."""
+"""Tests for warp_het.rl.ppo: GAE, losses, the Learner update and its NaN safety."""
 
 import copy
 import math
@@ -9,8 +9,8 @@ import torch
 from hypothesis import given, settings, strategies as st
 from hypothesis.extra import numpy as hnp
 
-from warp_het.policy import PolicyConfig, SharedPolicy
-from warp_het.ppo import (
+from warp_het.rl.policy import PolicyConfig, SharedPolicy
+from warp_het.rl.ppo import (
     Learner,
     PPOSettings,
     clipped_policy_loss,
@@ -425,9 +425,9 @@ def test_learner_modules_never_import_warp():
     import subprocess
     import sys
 
-    code = "import sys, warp_het.policy, warp_het.ppo; sys.exit('warp' in sys.modules)"
+    code = "import sys, warp_het.rl.policy, warp_het.rl.ppo; sys.exit('warp' in sys.modules)"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
-    assert result.returncode == 0, result.stderr or "importing warp_het.ppo pulled in warp"
+    assert result.returncode == 0, result.stderr or "importing warp_het.rl.ppo pulled in warp"
 
 
 # ----------------------------------------------------------------------------- gradient workers
@@ -485,7 +485,7 @@ def test_gradient_worker_nan_rolls_back_and_a_dead_worker_is_reported():
 
 @pytest.mark.parametrize("clip_value", [False, True])
 def test_hand_written_loss_gradient_matches_autograd(clip_value):
-    from warp_het.ppo import ppo_loss_grad
+    from warp_het.rl.ppo import ppo_loss_grad
 
     gen = torch.Generator().manual_seed(4)
     n = 512
@@ -537,7 +537,7 @@ def test_proximal_update_on_fresh_samples_is_the_plain_update():
 def test_proximal_weights_are_capped():
     """Sampling log-probs 3 nats below the current ones: weight e^3 is capped at
     MAX_BEHAVIOUR_WEIGHT = 2, the same update as sampling log-probs log 2 below."""
-    from warp_het.ppo import MAX_BEHAVIOUR_WEIGHT
+    from warp_het.rl.ppo import MAX_BEHAVIOUR_WEIGHT
 
     assert MAX_BEHAVIOUR_WEIGHT == 2.0
     runs = []

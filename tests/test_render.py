@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 from PIL import Image
 
-from warp_het import presets
-from warp_het.arena import ArenaBatch
-from warp_het.render import (
+from warp_het.sim import presets
+from warp_het.sim.arena import ArenaBatch
+from warp_het.sim.render import (
     ENGAGED_RING,
     OBSTACLE,
     legend_text,
@@ -19,7 +19,7 @@ from warp_het.render import (
     type_colors,
     world_to_pixel,
 )
-from warp_het.render import write_gif
+from warp_het.sim.render import write_gif
 
 
 def small(types: int = 3, mode: str = "het", **kw):

@@ -9,11 +9,11 @@ import numpy as np
 import pytest
 import torch
 
-from warp_het import presets
-from warp_het.arena import ArenaBatch
-from warp_het.policy import PolicyConfig, SharedPolicy
+from warp_het.sim import presets
+from warp_het.sim.arena import ArenaBatch
+from warp_het.rl.policy import PolicyConfig, SharedPolicy
 from warp_het.shm import SEGMENT_PREFIX
-from warp_het.rollout import (
+from warp_het.rl.runners.rollout import (
     BufferLayout,
     EnvRunner,
     RolloutBuffers,

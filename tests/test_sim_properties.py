@@ -2,7 +2,7 @@
 
 After every step: no robot inside a wall, obstacle, task or other robot beyond 1e-4 m; ray
 distances in [0, 1] of the ray length; every ray block a valid one-hot + no-hit flag; all
-observations and rewards finite; the step equal to the float64 reference (test_sim_reference).
+observations and rewards finite; the step equal to the float64 reference (sim_reference).
 """
 
 from __future__ import annotations
@@ -13,9 +13,9 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings, strategies as st
 
 from test_kernels import check_step
-from test_sim_reference import Shadow, penetrations
-from warp_het.arena import ArenaBatch
-from warp_het.config import ArenaConfig
+from sim_reference import Shadow, penetrations
+from warp_het.sim.arena import ArenaBatch
+from warp_het.sim.config import ArenaConfig
 
 A = 2
 CONFIGS = {

@@ -12,8 +12,8 @@ import numpy as np
 import pytest
 
 from test_kernels import greedy_actions
-from warp_het.arena import ArenaBatch
-from warp_het.config import ArenaConfig
+from warp_het.sim.arena import ArenaBatch
+from warp_het.sim.config import ArenaConfig
 
 TURN = 1
 FAR = [(-4.0, -4.0), (4.0, -4.0), (-4.0, 4.0), (4.0, 4.0), (0.0, -4.0)]

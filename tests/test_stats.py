@@ -1,4 +1,4 @@
-"""Tests for warp_het.stats: summaries, t-tests, effect sizes, IQM, stratified bootstrap, P(improvement)."""
+"""Tests for warp_het.studies.stats: summaries, t-tests, effect sizes, IQM, stratified bootstrap, P(improvement)."""
 
 import math
 
@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy import stats as sps
 
-from warp_het import stats as S
+from warp_het.studies import stats as S
 
 A = [1.0, 2.0, 3.0, 4.0, 5.0]
 B = [2.0, 4.0, 6.0, 8.0, 10.0]

@@ -24,7 +24,7 @@ import numpy as np
 import pytest
 
 from pipelines import compare_encodings, curriculum_study, evaluate, reproduction, scratch_vs_curriculum
-from warp_het import studies
+from warp_het.studies import engine as studies
 
 ROOT = Path(__file__).resolve().parent.parent
 RUN_FLAGS = ["--types", "2", "--seeds", "2", "--preset", "smoke", "--steps-scale", "0.001", "--arenas", "8",
@@ -386,7 +386,7 @@ def test_paired_test_against_scipy():
 
 
 def test_cells_share_keys_across_studies():
-    from warp_het.paper_studies import curriculum_cells, encoding_cells, scratch_cells
+    from warp_het.studies.paper import curriculum_cells, encoding_cells, scratch_cells
 
     opts = studies.StudyOptions(seeds=(0, 1), types=(3,), steps_scale=0.5)
     enc = {c.name: c.key for c in encoding_cells(opts, ("none", "ohe", "ste"))}

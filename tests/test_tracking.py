@@ -1,4 +1,4 @@
-"""warp_het.tracking against real MLflow: URI checks, HTTP retry settings, metric logging through outages.
+"""warp_het.curriculum.tracking against real MLflow: URI checks, HTTP retry settings, metric logging through outages.
 
 The servers are real `mlflow server` processes on 127.0.0.1 (one worker, no job runner), each in
 its own process group, killed in fixture teardown or `finally`.
@@ -18,7 +18,7 @@ from pathlib import Path
 
 import pytest
 
-from warp_het import tracking
+from warp_het.curriculum import tracking
 
 SERVER_START_S = 120.0  # generous: starting `mlflow server` takes ~6 s on an idle machine
 

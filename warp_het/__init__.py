@@ -1,6 +1,6 @@
 """warp-het: heterogeneous robots, one shared policy, Warp arenas, PPO and curriculum learning."""
 
-from .config import ENCODINGS, MODES, ArenaConfig
+from warp_het.sim.config import ENCODINGS, MODES, ArenaConfig
 
 __all__ = ["ArenaConfig", "ArenaBatch", "ENCODINGS", "MODES"]
 
@@ -8,7 +8,7 @@ __all__ = ["ArenaConfig", "ArenaBatch", "ENCODINGS", "MODES"]
 def __getattr__(name):
     # ArenaBatch imports warp; keep `import warp_het` light for the learner side.
     if name == "ArenaBatch":
-        from .arena import ArenaBatch
+        from warp_het.sim.arena import ArenaBatch
 
         return ArenaBatch
     raise AttributeError(name)

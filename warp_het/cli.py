@@ -13,14 +13,14 @@ import os
 import sys
 import traceback
 
-from .signals import StopSignals, exit_code, ignore_stop_signals, signal_name
+from warp_het.signals import StopSignals, exit_code, ignore_stop_signals, signal_name
 
 __all__ = ["StopSignals", "exit_code", "fault_line", "is_operator_fault", "report_fault", "run_main"]
 
 
 def _fault_types() -> tuple[type, ...]:
-    from .checkpoints import DamagedCheckpoint
-    from .rollout import RunnerError
+    from warp_het.curriculum.checkpoints import DamagedCheckpoint
+    from warp_het.rl.runners.rollout import RunnerError
 
     types: list[type] = [RunnerError, TimeoutError, DamagedCheckpoint, OSError]
     try:

@@ -186,7 +186,7 @@ def render_arena(
     else:
         top = max(int(robot_type.max(initial=0)), int(task_label.max(initial=0)))
         n_types = top + 1
-        from .config import type_name
+        from warp_het.sim.config import type_name
 
         labels = [type_name(i) for i in range(n_types)]
     if robot_type.size and (robot_type.min() < 0 or robot_type.max() >= n_types):

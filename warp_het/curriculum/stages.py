@@ -20,10 +20,10 @@ from dataclasses import asdict, dataclass
 import numpy as np
 import torch
 
-from . import presets
-from .arena import ArenaBatch
-from .config import ArenaConfig
-from .policy import SharedPolicy
+from warp_het.sim import presets
+from warp_het.sim.arena import ArenaBatch
+from warp_het.sim.config import ArenaConfig
+from warp_het.rl.policy import SharedPolicy
 
 STAGES = ("het", "seq", "col")
 INIT_MODES = ("het", "chain", "scratch")

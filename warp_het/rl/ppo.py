@@ -14,8 +14,8 @@ import torch
 from torch import nn
 
 from warp_het.cpus import update_threads
-from warp_het.memory import keep_freed_memory
-from warp_het.policy import SharedPolicy
+from warp_het.rl.memory import keep_freed_memory
+from warp_het.rl.policy import SharedPolicy
 
 
 @dataclass(frozen=True)
@@ -331,10 +331,10 @@ class Learner:
         self.workers = workers
         keep_freed_memory()  # ~1.5x faster minibatches: no page faults on every activation
         # workers > 1: each minibatch's gradient is split over this process and workers - 1
-        # helper processes (one thread each), summed here; see warp_het.grad_workers.
+        # helper processes (one thread each), summed here; see warp_het.rl.grad_workers.
         self._workers = None
         if workers > 1:
-            from warp_het.grad_workers import GradientWorkers
+            from warp_het.rl.grad_workers import GradientWorkers
 
             self._workers = GradientWorkers(workers - 1, policy, settings)
         # fused: one kernel for all parameters, ~3x faster per step on CPU; same state dict format.
@@ -423,7 +423,7 @@ class Learner:
         """
         if self._workers is not None and self._workers.closed:
             # A previous update lost a worker (reported then); start fresh ones.
-            from warp_het.grad_workers import GradientWorkers
+            from warp_het.rl.grad_workers import GradientWorkers
 
             self._workers = GradientWorkers(self.workers - 1, self.policy, self.settings)
         threads = torch.get_num_threads()

@@ -60,8 +60,8 @@ def machine_description() -> str:
 
 
 def _make_batch(arena_count: int, first_arena: int, seed: int):
-    from warp_het import presets
-    from warp_het.arena import ArenaBatch
+    from warp_het.sim import presets
+    from warp_het.sim.arena import ArenaBatch
 
     batch = ArenaBatch(presets.three_type(mode="het"), arena_count, seed=seed, first_arena=first_arena)
     batch.reset()
@@ -198,9 +198,9 @@ def build_parser() -> argparse.ArgumentParser:
                     "With --train, end-to-end training throughput instead (see --train --help).")
     parser.add_argument("--concurrent", action="store_true",
                         help="benchmark N default curricula at once against one alone instead "
-                             "(remaining arguments go to warp_het.bench_concurrent; see --concurrent --help)")
+                             "(remaining arguments go to warp_het.bench.concurrent; see --concurrent --help)")
     parser.add_argument("--train", action="store_true",
-                        help="benchmark end-to-end PPO training instead (remaining arguments go to warp_het.bench_train)")
+                        help="benchmark end-to-end PPO training instead (remaining arguments go to warp_het.bench.training)")
     parser.add_argument("--arenas", type=_positive_ints, default=DEFAULT_ARENAS,
                         help="comma-separated arena counts (default: %(default)s)")
     parser.add_argument("--repeats", type=int, default=5, help="timed runs per figure; the median is reported (default: 5)")
@@ -218,12 +218,12 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if "--concurrent" in argv:
         argv.remove("--concurrent")
-        from warp_het import bench_concurrent
+        from warp_het.bench import concurrent as bench_concurrent
 
         return bench_concurrent.main(argv)
     if "--train" in argv:
         argv.remove("--train")
-        from warp_het import bench_train
+        from warp_het.bench import training as bench_train
 
         return bench_train.main(argv)
     args = build_parser().parse_args(argv)

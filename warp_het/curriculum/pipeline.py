@@ -12,7 +12,7 @@ Faults (docs/faults.md):
 - a runner that dies or hangs is restarted (`max_runner_restarts` times per runner; each restart
   is printed and counted in the `runner_restarts` metric); past the limit the runs are marked
   FAILED and the error is one line (see `pipelines.curriculum`);
-- checkpoints are written as checksummed sets (`warp_het.checkpoints`), the last two kept; on
+- checkpoints are written as checksummed sets (`warp_het.curriculum.checkpoints`), the last two kept; on
   resume a damaged set is named and the one before it used, or the stage starts again;
 - any other exception marks the runs FAILED; runs left RUNNING by a killed process are closed
   at the next start; `resume=True` reopens the latest unfinished pipeline with the same
@@ -35,11 +35,11 @@ from pathlib import Path
 
 import numpy as np
 
-from . import faults
-from . import stages as stage_lib
-from . import tracking
-from .checkpoints import CheckpointStore, DamagedCheckpoint, verify_file
-from .signals import shielded, signal_name
+from warp_het import faults
+from warp_het.curriculum import stages as stage_lib
+from warp_het.curriculum import tracking
+from warp_het.curriculum.checkpoints import CheckpointStore, DamagedCheckpoint, verify_file
+from warp_het.signals import shielded, signal_name
 
 PRESETS = ("paper", "smoke")
 BACKENDS = ("inline", "process", "ray")
@@ -129,7 +129,7 @@ def _training_kwargs(settings: PipelineSettings) -> dict:
 
 def build_algorithm(settings: PipelineSettings, stage: str, seed_offset: int = 0):
     """The PPO algorithm of one stage (arena config of that stage's mode)."""
-    from .algorithm import PPOConfig
+    from warp_het.rl.algorithm import PPOConfig
 
     arena = stage_lib.stage_config(settings.types, stage, settings.encoding)
     env_kwargs = {"config": arena, "seed": settings.seed + seed_offset}
@@ -177,7 +177,7 @@ def plot_curves(history: list[dict], path: Path, title: str) -> None:
 
 
 def make_gif(frames: list[dict], config, path: Path, title: str) -> None:
-    from .render import render_arena, write_gif
+    from warp_het.sim.render import render_arena, write_gif
 
     pictures = [render_arena(f["state"], 0, size=400, labels=config.type_names,
                              title=f"{title}  step {f['step']}  reward {f['reward']:.1f}") for f in frames]

@@ -23,10 +23,10 @@ from multiprocessing import get_context
 import numpy as np
 import torch
 
-from .memory import keep_freed_memory
-from .policy import PolicyConfig, SharedPolicy
-from .shm import Segment, attach_segment, create_segment, sweep_stale_segments
-from .signals import ignore_stop_signals
+from warp_het.rl.memory import keep_freed_memory
+from warp_het.rl.policy import PolicyConfig, SharedPolicy
+from warp_het.shm import Segment, attach_segment, create_segment, sweep_stale_segments
+from warp_het.signals import ignore_stop_signals
 
 # Seconds a helper may take to start (import torch) or to answer one minibatch.
 START_TIMEOUT_S = 300.0
@@ -64,7 +64,7 @@ def _worker_main(conn, obs_dim: int, policy_config: PolicyConfig, settings, para
     ignore_stop_signals()  # the learner handles the stop; a helper exits when its pipe closes
     keep_freed_memory()
     torch.set_num_threads(1)
-    from .ppo import backward_rows
+    from warp_het.rl.ppo import backward_rows
 
     params_shm = attach_segment(params_name)
     flat = torch.from_numpy(np.frombuffer(params_shm.buf, np.float32, count=(slot + 1) * param_count)
@@ -284,7 +284,7 @@ class GradientWorkers:
     def backward(self, policy: SharedPolicy, batch: dict[str, torch.Tensor], start: int, idx: torch.Tensor,
                  advantages: torch.Tensor, where: str) -> dict[str, float]:
         """Gradient of the minibatch order[start:start + len(idx)] into policy's .grad; its stats."""
-        from .ppo import backward_rows
+        from warp_het.rl.ppo import backward_rows
 
         size = idx.numel()
         parts_count = self.count + 1

@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .studies import (Cell, StudyContext, StudyOptions, cell_settings, compare_groups, curve_arrays, fmt, fmt_ci,
+from warp_het.studies.engine import (Cell, StudyContext, StudyOptions, cell_settings, compare_groups, curve_arrays, fmt, fmt_ci,
                       fmt_p, group_stats, new_figure, paired_test, plot_band, save_figure, scaled, stage_value, _hms)
 
 ENC_NAMES = {"none": "No Type", "ohe": "One Hot", "ste": "Signed Type"}
@@ -97,7 +97,7 @@ def fine_tune_cell(opts: StudyOptions, types: int, stage: str, seed: int) -> Cel
 
 
 def scratch_cell(opts: StudyOptions, types: int, seed: int) -> Cell:
-    from .stages import paper_steps
+    from warp_het.curriculum.stages import paper_steps
 
     steps = scaled(paper_steps(types, "het"), opts.steps_scale) + scaled(paper_steps(types, "col"), opts.steps_scale)
     return Cell(f"colscratch-{types}type-ste-seed{seed}",

@@ -8,7 +8,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .config import ENCODINGS
+from warp_het.sim.config import ENCODINGS
 
 
 def type_component(kind: str, type_index: int, type_count: int) -> np.ndarray:

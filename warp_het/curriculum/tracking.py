@@ -44,7 +44,7 @@ import urllib.request
 from collections import deque
 from pathlib import Path
 
-from .shm import pid_alive
+from warp_het.shm import pid_alive
 
 DEFAULT_TRACKING_URI = "sqlite:///mlruns/mlflow.db"
 DEFAULT_EXPERIMENT = "warp-het-curriculum"

@@ -43,13 +43,13 @@ from pathlib import Path
 
 import numpy as np
 
-from . import stats
-from .checkpoints import DamagedCheckpoint, verify_file
-from .cli import EXIT_CODES_HELP, StopSignals, add_fault_args, exit_code, fault_line, is_operator_fault
-from .faults import FAIL_ENV  # test hook: cell-name patterns that raise instead of running
-from .pipeline import BACKENDS, PRESETS, CurriculumPipeline, PipelineSettings
-from .signals import shielded
-from .tracking import DEFAULT_EXPERIMENT, DEFAULT_TRACKING_URI, TrackingUnreachable
+from warp_het.studies import stats
+from warp_het.curriculum.checkpoints import DamagedCheckpoint, verify_file
+from warp_het.cli import EXIT_CODES_HELP, StopSignals, add_fault_args, exit_code, fault_line, is_operator_fault
+from warp_het.faults import FAIL_ENV  # test hook: cell-name patterns that raise instead of running
+from warp_het.curriculum.pipeline import BACKENDS, PRESETS, CurriculumPipeline, PipelineSettings
+from warp_het.signals import shielded
+from warp_het.curriculum.tracking import DEFAULT_EXPERIMENT, DEFAULT_TRACKING_URI, TrackingUnreachable
 
 SUMMARY_FORMAT = 1
 CURVE_POINTS = 200
@@ -99,7 +99,7 @@ def cell_settings(opts: StudyOptions, types: int, encoding: str, seed: int, stag
     """The pipeline of one cell; the same inputs give the same settings (and key) in every study.
 
     Budgets: `steps` where given, else the paper's (stages.paper_steps) times `steps_scale`."""
-    from . import stages as stage_lib
+    from warp_het.curriculum import stages as stage_lib
 
     budget = {s: (steps or {}).get(s, scaled(stage_lib.paper_steps(types, s), opts.steps_scale)) for s in stages}
     smoke = opts.preset == "smoke"
@@ -307,7 +307,7 @@ def _run_wall_s(client, run_id: str) -> float | None:
 def make_summary(study: str, cell: Cell, results: dict[str, dict], client, pipeline_run_id: str | None,
                  study_run_id: str | None, source: str, wall_s: float | None) -> dict:
     """The committed record of one finished cell (see the module docstring)."""
-    from . import stages as stage_lib
+    from warp_het.curriculum import stages as stage_lib
 
     s = cell.settings
     adopted = {stage for stage, _ in cell.given}
@@ -424,7 +424,7 @@ class Study:
 
     # MLflow --------------------------------------------------------------------------------
     def _open_tracking(self) -> None:
-        from . import tracking
+        from warp_het.curriculum import tracking
 
         uri = tracking.resolve_tracking_uri(self.opts.tracking_uri)
         tracking.check_tracking_uri(uri)  # a server that does not answer fails here, in seconds

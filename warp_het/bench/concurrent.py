@@ -95,8 +95,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from .bench import BENCHMARKS_FILE, append_benchmarks
-    from .bench_train import _load
+    from warp_het.bench.simulator import BENCHMARKS_FILE, append_benchmarks
+    from warp_het.bench.training import _load
 
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()

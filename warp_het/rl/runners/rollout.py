@@ -34,11 +34,11 @@ from multiprocessing import get_context
 import numpy as np
 import torch
 
-from .config import ArenaConfig
-from .memory import keep_freed_memory
-from .policy import PolicyConfig, SharedPolicy
-from .shm import Segment, attach_segment, create_segment, sweep_stale_segments, unlink_name
-from .signals import ignore_stop_signals, shielded
+from warp_het.sim.config import ArenaConfig
+from warp_het.rl.memory import keep_freed_memory
+from warp_het.rl.policy import PolicyConfig, SharedPolicy
+from warp_het.shm import Segment, attach_segment, create_segment, sweep_stale_segments, unlink_name
+from warp_het.signals import ignore_stop_signals, shielded
 
 __all__ = ["BACKENDS", "BufferLayout", "EnvRunner", "RolloutBuffers", "RunnerError", "RunnerGroup",
            "SharedBufferSpec", "make_runners", "split_arenas", "warm_kernel_cache"]
@@ -237,7 +237,7 @@ class EnvRunner:
         runner_id: int = 0,
         torch_threads: int | None = None,
     ):
-        from .arena import ArenaBatch  # warp stays out of the learner's imports until needed
+        from warp_het.sim.arena import ArenaBatch  # warp stays out of the learner's imports until needed
 
         if isinstance(rollout_length, bool) or not isinstance(rollout_length, int) or rollout_length < 1:
             raise ValueError(f"rollout_length must be a positive int, got {rollout_length!r}")
@@ -368,7 +368,7 @@ class EnvRunner:
         training seed + 1, so evaluation arenas differ from training ones). Stochastic unless
         `greedy` (argmax). The training batch and generator are not touched.
         """
-        from .arena import ArenaBatch
+        from warp_het.sim.arena import ArenaBatch
 
         if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
             raise ValueError(f"steps must be a positive int, got {steps!r}")
@@ -450,7 +450,7 @@ def _check_int(name, value, minimum=1):
 
 def warm_kernel_cache(arena_config: ArenaConfig) -> None:
     """Compiles (or loads) every Warp kernel once in this process, so runner processes only load."""
-    from .arena import ArenaBatch
+    from warp_het.sim.arena import ArenaBatch
 
     batch = ArenaBatch(arena_config, 1)
     batch.reset()

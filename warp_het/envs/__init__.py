@@ -40,8 +40,8 @@ from gymnasium.vector import AutoresetMode, VectorEnv
 from gymnasium.vector.utils import batch_space
 from pettingzoo import ParallelEnv
 
-from . import presets
-from .config import ArenaConfig
+from warp_het.sim import presets
+from warp_het.sim.config import ArenaConfig
 
 ENV_ID = "warp_het/Arena-v0"
 RENDER_MODES = ("rgb_array",)
@@ -61,7 +61,7 @@ __all__ = [
 
 
 def _arena_batch_cls():
-    from .arena import ArenaBatch  # imports warp
+    from warp_het.sim.arena import ArenaBatch  # imports warp
 
     return ArenaBatch
 
@@ -112,7 +112,7 @@ def _guard_forward(obs: np.ndarray, column: int) -> None:
 
 
 def _render(batch, config: ArenaConfig, arena: int, title: str) -> np.ndarray:
-    from .render import render_arena
+    from warp_het.sim.render import render_arena
 
     return render_arena(batch.state(), arena=arena, labels=config.type_names, title=title,
                         ray_angles=getattr(batch, "ray_angles", None))

@@ -1,4 +1,4 @@
-"""End-to-end training throughput: `python -m warp_het.bench --train` (or `-m warp_het.bench_train`).
+"""End-to-end training throughput: `python -m warp_het.bench --train` (or `-m warp_het.bench.training`).
 
 Default PPO settings and default algorithm layout (3-type het, Table I), measured for the
 inline backend, 1 process runner and 2 process runners. A figure is all agent-steps of
@@ -37,8 +37,8 @@ def _layouts(text: str) -> tuple[tuple[str, int, bool], ...]:
 def make_config(backend: str = "process", runners: int = 2, arenas: int | None = None, types: int = 3,
                 async_sampling: bool = False, **training):
     """The default PPOConfig with the benchmark's layout (3-type het Table I preset by default)."""
-    from . import presets
-    from .algorithm import PPOConfig
+    from warp_het.sim import presets
+    from warp_het.rl.algorithm import PPOConfig
 
     config = PPOConfig().environment(config=presets.by_types(types)).env_runners(
         num_env_runners=runners, backend=backend, async_sampling=async_sampling)
@@ -149,7 +149,7 @@ def main(argv: list[str] | None = None) -> int:
              f"engineers share these 2 cores; CPU pressure is the % of time some task waited for a core).")
     print(body)
     if not args.no_write:
-        from .bench import BENCHMARKS_FILE, append_benchmarks
+        from warp_het.bench.simulator import BENCHMARKS_FILE, append_benchmarks
 
         command = ("python -m warp_het.bench --train " + " ".join(argv)).strip()
         output = args.output or BENCHMARKS_FILE

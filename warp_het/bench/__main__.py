@@ -1,0 +1,6 @@
+"""`python -m warp_het.bench`: the simulator benchmark; `--train`, `--learning`, `--concurrent` pick the others."""
+
+from warp_het.bench.simulator import main
+from warp_het.cli import run_main
+
+run_main(main)

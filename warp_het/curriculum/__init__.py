@@ -1,0 +1,1 @@
+"""The curriculum: stages, evaluation tables, the het -> seq / col pipeline, MLflow tracking, checkpoints, artifacts."""

@@ -1,0 +1,677 @@
+"""The PPO algorithm loop in RLlib's shape: collect -> update -> push weights.
+
+    config = (PPOConfig()
+              .environment(config=presets.two_type(), arena_count=512, seed=0)
+              .env_runners(num_env_runners=2, backend="process")
+              .training(lr=3e-4))
+    with config.build() as algo:
+        result = algo.train()                 # one iteration, a flat metrics dict
+        algo.train_steps(2_000_000)           # until 2M agent-steps in total, with a tqdm bar
+        algo.save("runs/het.pt")              # atomic: new file, then rename
+        table = algo.evaluate(steps=1000)     # per-arena metrics on fresh arenas
+
+`PPOConfig` is a builder over three frozen dataclasses (EnvironmentSettings, RunnerSettings,
+TrainingSettings) gathered in a frozen `AlgorithmConfig`; `config.to_dict()` flattens them for
+MLflow params.
+
+By default PPO is synchronous: the runners sample while the learner waits, then the learner
+updates while the runners wait. With `env_runners(async_sampling=True)` (process and ray
+backends) the runners sample rollout k+1 while the learner updates on rollout k, which was
+sampled with the weights from before update k-1 (a policy lag of one update, corrected by the
+decoupled PPO objective): on 2 cores this keeps both busy, 1.1-1.35x the agent-steps/s
+(BENCHMARKS.md).
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import time
+from dataclasses import dataclass, field, fields, replace
+
+import numpy as np
+import torch
+
+from warp_het.sim.config import ArenaConfig
+from warp_het.rl.policy import PolicyConfig, SharedPolicy
+from warp_het.rl.ppo import Learner, PPOSettings, compute_gae
+from warp_het.sim.presets import three_type
+from warp_het.rl.runners.rollout import BACKENDS, RolloutBuffers, make_runners, runner_seed
+
+__all__ = ["Algorithm", "AlgorithmConfig", "EnvironmentSettings", "PPOConfig", "RunnerSettings",
+           "TrainingSettings", "summarize_metrics", "CHECKPOINT_FORMAT"]
+
+CHECKPOINT_FORMAT = 1
+
+
+# ------------------------------------------------------------------------------- settings
+@dataclass(frozen=True)
+class EnvironmentSettings:
+    """What is simulated."""
+
+    config: ArenaConfig = field(default_factory=three_type)
+    """The arena (Table I 3-type het with STE by default)."""
+    arena_count: int = 512
+    """Arenas stepped in parallel, split among the env runners (12 robots each by default)."""
+    seed: int = 0
+    """Seeds arenas (keyed by seed and arena id), action sampling, policy init and minibatches."""
+
+    def __post_init__(self):
+        if not isinstance(self.config, ArenaConfig):
+            raise ValueError(f"environment config must be an ArenaConfig, got {type(self.config).__name__}")
+        _check_int("arena_count", self.arena_count, 1)
+        _check_int("seed", self.seed, 0)
+        if self.seed >= 2**31:
+            raise ValueError(f"seed must be an int in [0, 2**31), got {self.seed!r}")
+
+
+@dataclass(frozen=True)
+class RunnerSettings:
+    """Who steps the arenas."""
+
+    num_env_runners: int = 2
+    """EnvRunners (processes / Ray actors); one core each while sampling."""
+    backend: str = "process"
+    """`inline` (this process), `process` (spawned, shared memory) or `ray` (Ray actors)."""
+    rollout_length: int = 16
+    """Steps per arena per iteration (T); a batch holds T * arena_count * robot_count samples
+    (16 * 512 * 12 = 98,304 by default)."""
+    timeout_s: float = 300.0
+    """A runner that does not answer within this many seconds is an error (or is restarted)."""
+    restart_failed: bool = False
+    """Replace a runner that raises, dies or hangs (fresh arenas) instead of stopping."""
+    max_restarts: int = 3
+    """Restarts allowed per runner when `restart_failed`."""
+    async_sampling: bool = False
+    """Sample the next rollout while the learner updates on this one (process and ray
+    backends only). The runners' cores then never idle during the update (on this 2-core
+    machine with 1 runner: 1.1-1.35x the agent-steps/s of the synchronous default), at the price
+    of a policy lag of one update: a rollout is sampled with the weights from before the latest
+    update, and the learner uses the decoupled PPO objective (`Learner.update(proximal=True)`).
+    Measured (BENCHMARKS.md, "Learning by sampling mode"; 3-type het, 10M agent-steps): the
+    lag slows learning per sample early on (train reward at 2M: 371 vs 551), is ahead per
+    wall-clock second from ~20 s to ~35 s, and ends a little lower (eval 768 vs 786)."""
+
+    def __post_init__(self):
+        _check_int("num_env_runners", self.num_env_runners, 1)
+        if self.backend not in BACKENDS:
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        _check_int("rollout_length", self.rollout_length, 1)
+        if isinstance(self.timeout_s, bool) or not isinstance(self.timeout_s, (int, float)) or not self.timeout_s > 0:
+            raise ValueError(f"timeout_s must be a positive number, got {self.timeout_s!r}")
+        if not isinstance(self.restart_failed, bool):
+            raise ValueError(f"restart_failed must be a bool, got {self.restart_failed!r}")
+        _check_int("max_restarts", self.max_restarts, 0)
+        if not isinstance(self.async_sampling, bool):
+            raise ValueError(f"async_sampling must be a bool, got {self.async_sampling!r}")
+        if self.async_sampling and self.backend == "inline":
+            raise ValueError("async_sampling=True needs backend 'process' or 'ray' (inline runners "
+                             "sample in the learner's process)")
+
+
+@dataclass(frozen=True)
+class TrainingSettings:
+    """How the policy learns."""
+
+    ppo: PPOSettings = field(default_factory=lambda: PPOSettings(minibatch_count=32))
+    """PPO hyper-parameters (`.training(lr=..., epochs=...)` sets these fields by name). Default:
+    PPOSettings' defaults but 32 minibatches (3072 samples each with the default layout): many
+    small Adam steps learn faster per sample, and chunked backward keeps them cheap on CPU."""
+    policy: PolicyConfig = field(default_factory=PolicyConfig)
+    """Network architecture (`.training(hidden_sizes=...)`)."""
+    learner_workers: int | None = None
+    """Processes computing each minibatch's gradient in parallel (this one + helpers, one torch
+    thread each; see warp_het.rl.grad_workers); 1: this process alone on torch's threads. None: 1.
+    (With bfloat16 matmuls a 3072-sample minibatch takes ~4 ms, and splitting it over two
+    processes costs more in synchronisation than it gains: measured 0.51 s vs 0.41 s per
+    98,304-sample update on this 2-core machine.)"""
+    lr_annealing: bool = False
+    """Anneal the learning rate linearly to 0 over `anneal_agent_steps`."""
+    anneal_agent_steps: int | None = None
+    """Agent-steps over which the learning rate is annealed (required with `lr_annealing`)."""
+
+    def __post_init__(self):
+        if not isinstance(self.ppo, PPOSettings):
+            raise ValueError(f"ppo must be PPOSettings, got {type(self.ppo).__name__}")
+        if not isinstance(self.policy, PolicyConfig):
+            raise ValueError(f"policy must be a PolicyConfig, got {type(self.policy).__name__}")
+        if self.learner_workers is not None:
+            _check_int("learner_workers", self.learner_workers, 1)
+        if not isinstance(self.lr_annealing, bool):
+            raise ValueError(f"lr_annealing must be a bool, got {self.lr_annealing!r}")
+        if self.anneal_agent_steps is not None:
+            _check_int("anneal_agent_steps", self.anneal_agent_steps, 1)
+        elif self.lr_annealing:
+            raise ValueError("lr_annealing=True needs anneal_agent_steps (the agent-steps to anneal over)")
+
+
+@dataclass(frozen=True)
+class AlgorithmConfig:
+    """The whole, validated configuration of a run."""
+
+    environment: EnvironmentSettings = field(default_factory=EnvironmentSettings)
+    env_runners: RunnerSettings = field(default_factory=RunnerSettings)
+    training: TrainingSettings = field(default_factory=TrainingSettings)
+
+    def __post_init__(self):
+        env, run, ppo = self.environment, self.env_runners, self.training.ppo
+        if run.num_env_runners > env.arena_count:
+            raise ValueError(f"num_env_runners ({run.num_env_runners}) must not exceed arena_count "
+                             f"({env.arena_count}): every runner needs at least one arena")
+        size = self.batch_size
+        if size % ppo.minibatch_count:
+            raise ValueError(
+                f"minibatch_count ({ppo.minibatch_count}) must divide the batch size rollout_length "
+                f"({run.rollout_length}) x arena_count ({env.arena_count}) x robots per arena "
+                f"({env.config.robot_count}) = {size}")
+        if ppo.normalize_advantages and size // ppo.minibatch_count < 2:
+            raise ValueError(f"minibatch_count ({ppo.minibatch_count}) leaves minibatches of "
+                             f"{size // ppo.minibatch_count} sample(s); normalize_advantages needs >= 2")
+
+    @property
+    def batch_size(self) -> int:
+        """Samples per iteration: rollout_length x arena_count x robots per arena."""
+        return self.env_runners.rollout_length * self.environment.arena_count * self.environment.config.robot_count
+
+    def to_dict(self) -> dict:
+        """Flat {"section.field": value} of every setting (plus obs_dim and batch_size)."""
+        out = {f"environment.{k}": v for k, v in self.environment.config.to_dict().items()}
+        out["environment.arena_count"] = self.environment.arena_count
+        out["environment.seed"] = self.environment.seed
+        out["environment.obs_dim"] = self.environment.config.obs_dim
+        out.update({f"env_runners.{f.name}": getattr(self.env_runners, f.name) for f in fields(self.env_runners)})
+        out.update({f"training.{f.name}": getattr(self.training.ppo, f.name) for f in fields(self.training.ppo)})
+        out.update({f"training.{f.name}": getattr(self.training.policy, f.name) for f in fields(self.training.policy)})
+        out["training.learner_workers"] = self.training.learner_workers
+        out["training.lr_annealing"] = self.training.lr_annealing
+        out["training.anneal_agent_steps"] = self.training.anneal_agent_steps
+        out["training.batch_size"] = self.batch_size
+        return out
+
+
+# Settings a checkpoint must share with the algorithm restoring it (the rest may change).
+_STRUCTURAL = ("environment.", "env_runners.num_env_runners", "env_runners.rollout_length",
+               "training.hidden_sizes", "training.activation", "training.action_count")
+
+
+class PPOConfig:
+    """RLlib-style builder: every method returns the builder; `build()` makes the Algorithm."""
+
+    def __init__(self, settings: AlgorithmConfig | None = None):
+        self._settings = settings or AlgorithmConfig()
+
+    @property
+    def settings(self) -> AlgorithmConfig:
+        return self._settings
+
+    def environment(self, config: ArenaConfig | None = None, arena_count: int | None = None,
+                    seed: int | None = None) -> "PPOConfig":
+        env = self._settings.environment
+        changes = {k: v for k, v in (("config", config), ("arena_count", arena_count), ("seed", seed)) if v is not None}
+        return self._replace(environment=replace(env, **changes))
+
+    def env_runners(self, **changes) -> "PPOConfig":
+        """num_env_runners, backend, rollout_length, timeout_s, restart_failed, max_restarts,
+        async_sampling."""
+        _check_known("env_runners", changes, {f.name for f in fields(RunnerSettings)})
+        return self._replace(env_runners=replace(self._settings.env_runners, **changes))
+
+    def training(self, **changes) -> "PPOConfig":
+        """Any PPOSettings field (lr, epochs, minibatch_count, ...), PolicyConfig field
+        (hidden_sizes, activation, compute_dtype), learner_workers, lr_annealing or
+        anneal_agent_steps."""
+        tr = self._settings.training
+        ppo_names = {f.name for f in fields(PPOSettings)}
+        policy_names = {f.name for f in fields(PolicyConfig)}
+        own = {"lr_annealing", "anneal_agent_steps", "learner_workers"}
+        _check_known("training", changes, ppo_names | policy_names | own)
+        ppo = replace(tr.ppo, **{k: v for k, v in changes.items() if k in ppo_names})
+        if "hidden_sizes" in changes and isinstance(changes["hidden_sizes"], list):
+            changes["hidden_sizes"] = tuple(changes["hidden_sizes"])
+        policy = replace(tr.policy, **{k: v for k, v in changes.items() if k in policy_names})
+        return self._replace(training=replace(tr, ppo=ppo, policy=policy,
+                                              **{k: v for k, v in changes.items() if k in own}))
+
+    def _replace(self, **sections) -> "PPOConfig":
+        # Cross-section checks (runners vs arenas, batch divisibility) run in build(), once all is set.
+        self._settings = _unchecked_replace(self._settings, **sections)
+        return self
+
+    def validate(self) -> AlgorithmConfig:
+        """The settings, checked across sections (raises ValueError naming the setting)."""
+        s = self._settings
+        return AlgorithmConfig(s.environment, s.env_runners, s.training)
+
+    def to_dict(self) -> dict:
+        return self._settings.to_dict()
+
+    def build(self) -> "Algorithm":
+        return Algorithm(self.validate())
+
+    def copy(self) -> "PPOConfig":
+        return PPOConfig(self._settings)
+
+    def __repr__(self):
+        return f"PPOConfig({self._settings!r})"
+
+
+def _unchecked_replace(settings: AlgorithmConfig, **sections) -> AlgorithmConfig:
+    """AlgorithmConfig with sections swapped, skipping cross-section checks (the builder may
+    pass through invalid intermediate states, e.g. more runners before more arenas)."""
+    out = object.__new__(AlgorithmConfig)
+    for f in fields(AlgorithmConfig):
+        object.__setattr__(out, f.name, sections.get(f.name, getattr(settings, f.name)))
+    return out
+
+
+def _check_known(section, changes, known):
+    unknown = sorted(set(changes) - known)
+    if unknown:
+        raise ValueError(f"unknown {section} setting(s) {unknown}; allowed: {sorted(known)}")
+
+
+def _check_int(name, value, minimum):
+    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
+        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
+
+
+# ------------------------------------------------------------------------------- metrics
+def summarize_metrics(per_arena: dict, type_names: tuple[str, ...]) -> dict[str, float]:
+    """Per-arena counters (`ArenaBatch.metrics`, arenas concatenated) -> means over arenas,
+    per 1000 steps per arena: cum_reward_per_1000, task_completion_per_1000,
+    right_per_1000_<label>, wrong_per_1000_<label>, full_completions_per_1000, right_wrong_ratio
+    (total right / total wrong), interaction_delay_<label> [steps] and waiting_<type> [steps]
+    (means over all completions / waits)."""
+    steps = np.maximum(per_arena["steps"].astype(np.float64), 1.0)
+    scale = 1000.0 / steps
+
+    def rate(x):
+        return float(np.mean(x * scale))
+
+    out = {
+        "cum_reward_per_1000": rate(per_arena["cum_reward"]),
+        "task_completion_per_1000": rate(per_arena["task_completion"]),
+        "full_completions_per_1000": rate(per_arena["full_completions"]),
+    }
+    right, wrong = per_arena["right"], per_arena["wrong"]
+    for i, name in enumerate(type_names):
+        out[f"right_per_1000_{name}"] = rate(right[:, i])
+        out[f"wrong_per_1000_{name}"] = rate(wrong[:, i])
+    out["right_per_1000"] = rate(right.sum(1))
+    out["wrong_per_1000"] = rate(wrong.sum(1))
+    total_wrong = int(wrong.sum())
+    out["right_wrong_ratio"] = float(right.sum() / total_wrong) if total_wrong else math.inf
+    for key, count_key, prefix in (("interaction_delay", "interaction_count", "interaction_delay_"),
+                                   ("waiting", "waiting_count", "waiting_")):
+        counts = per_arena[count_key]
+        sums = np.where(counts > 0, np.nan_to_num(per_arena[key]) * counts, 0.0)
+        for i, name in enumerate(type_names):
+            n = counts[:, i].sum()
+            out[prefix + name] = float(sums[:, i].sum() / n) if n else math.nan
+    return out
+
+
+# ------------------------------------------------------------------------------- algorithm
+class Algorithm:
+    """Owns the learner (policy, Adam, minibatch RNG) and a RunnerGroup; see the module doc."""
+
+    def __init__(self, config: AlgorithmConfig):
+        if isinstance(config, PPOConfig):
+            config = config.validate()
+        self.config = config
+        env, run, tr = config.environment, config.env_runners, config.training
+        self.arena_config = env.config
+        self.type_names = env.config.type_names
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(runner_seed(env.seed, 0, 3))
+            self.policy = SharedPolicy(env.config.obs_dim, tr.policy)
+        workers = 1 if tr.learner_workers is None else tr.learner_workers
+        self.learner = Learner(self.policy, tr.ppo, seed=runner_seed(env.seed, 0, 4), workers=workers)
+        self.iteration = 0
+        self.agent_steps = 0
+        self.weights_version = 0
+        self.time_total_s = 0.0
+        try:
+            self.runners = make_runners(run.backend, env.config, env.arena_count, run.num_env_runners, env.seed,
+                                        tr.policy, run.rollout_length, run.timeout_s, run.restart_failed,
+                                        run.max_restarts)
+        except BaseException:
+            self.learner.close()
+            raise
+        self._pushed = False
+        # async_sampling: rollouts are copied out of the runners' buffers into _local, so the
+        # runners can write the next one during the update; _ready holds a rollout that
+        # _drain() collected (before save, evaluate, ...) and the next train() uses.
+        self._overlapped = run.async_sampling
+        self._local = RolloutBuffers.allocate(self.runners.layout) if self._overlapped else None
+        self._ready = None
+        try:
+            self._push()
+        except BaseException:
+            self.stop()
+            raise
+
+    # The loop ------------------------------------------------------------------------------
+    def train(self) -> dict:
+        """One iteration: sample every runner, GAE, PPO update, push the new weights.
+
+        Returns a flat dict: iteration, agent_steps (total), agent_steps_per_s, time_sample_s,
+        time_inference_s / time_sim_s (mean over runners, inside sampling), time_update_s,
+        time_push_s, the learner's losses (policy_loss, value_loss, entropy, approx_kl,
+        clip_fraction, grad_norm, explained_variance), lr, and the arena metrics of this
+        rollout per 1000 steps per arena (see `summarize_metrics`).
+        """
+        threads = torch.get_num_threads()
+        if self.learner.workers > 1:
+            torch.set_num_threads(1)  # the learner's work runs in 1-thread processes (see Learner)
+        elif self._overlapped:
+            # The runners keep their cores busy during the update: the learner takes the rest
+            # (measured on 2 cores, 2 runners: 2 learner threads 122k agent-steps/s, 1 thread 148k+).
+            spare = (os.cpu_count() or 1) - self.config.env_runners.num_env_runners
+            torch.set_num_threads(max(1, min(threads, spare)))
+        try:
+            return self._train()
+        finally:
+            torch.set_num_threads(threads)
+
+    def _push(self) -> None:
+        # Marked done only once every runner has the weights: an interrupted push (Ctrl-C) is
+        # redone before the next sample or save, so no runner samples with stale weights.
+        self._pushed = False
+        self.runners.push_weights(self.policy, self.weights_version)
+        self._pushed = True
+
+    def _wait_copy(self) -> list[dict]:
+        """Waits for the rollout in flight and copies it to `_local` (the runners may then
+        overwrite their buffers)."""
+        infos = self.runners.sample_wait()
+        for name, array in self.runners.buffers.arrays().items():
+            np.copyto(getattr(self._local, name), array)
+        return infos
+
+    def _drain(self) -> None:
+        """Before any other call to the runners: collect the rollout in flight (kept for the
+        next train())."""
+        if self._overlapped and self.runners.sampling:
+            self._ready = self._wait_copy()
+
+    def _collect_overlapped(self) -> list[dict]:
+        """This iteration's rollout (in `_local`); the runners already sample the next one."""
+        if self._ready is not None:
+            infos, self._ready = self._ready, None
+        else:
+            if not self.runners.sampling:
+                if not self._pushed:
+                    self._push()
+                self.runners.sample_start()
+            infos = self._wait_copy()
+        if not self._pushed:
+            self._push()  # the latest update's weights, before the next rollout starts
+        self.runners.sample_start()
+        return infos
+
+    def _train(self) -> dict:
+        s = self.config.training.ppo
+        start = time.perf_counter()
+        if self._overlapped:
+            infos = self._collect_overlapped()
+            buf = self._local
+            allowed = {self.weights_version, self.weights_version - 1}
+        else:
+            if not self._pushed:
+                self._push()
+            infos = self.runners.sample_all()
+            buf = self.runners.buffers
+            allowed = {self.weights_version}
+        sampled = time.perf_counter()
+        stale = [i["runner_id"] for i in infos if i["weights_version"] not in allowed]
+        if stale:
+            raise RuntimeError(f"env runners {stale} sampled with stale weights (expected version "
+                               f"{self.weights_version}{' or the one before' if self._overlapped else ''})")
+        policy_lag = self.weights_version - min(i["weights_version"] for i in infos)
+        rewards = torch.from_numpy(buf.rewards)
+        values = torch.from_numpy(buf.values)
+        advantages, returns = compute_gae(rewards, values, torch.from_numpy(buf.truncated),
+                                          torch.from_numpy(buf.last_value), s.gamma, s.gae_lambda,
+                                          bootstrap_values=torch.from_numpy(buf.bootstrap_values))
+        batch = {
+            "obs": torch.from_numpy(buf.obs).reshape(-1, buf.obs.shape[-1]),
+            "actions": torch.from_numpy(buf.actions).reshape(-1),
+            "logprobs": torch.from_numpy(buf.logprobs).reshape(-1),
+            "values": values.reshape(-1),
+            "advantages": advantages.reshape(-1),
+            "returns": returns.reshape(-1),
+        }
+        lr = self._learning_rate()
+        for group in self.learner.optimizer.param_groups:
+            group["lr"] = lr
+        stats = self.learner.update(batch, shared=self._shared_fields(), proximal=policy_lag > 0)
+        del batch, rewards, values  # no views of the shared buffers outlive the update
+        updated = time.perf_counter()
+        steps = sum(i["agent_steps"] for i in infos)
+        self.iteration += 1
+        self.agent_steps += steps
+        self.weights_version += 1
+        if self._overlapped:
+            self._pushed = False  # the runners are sampling; pushed before the next rollout
+        else:
+            self._push()
+        done = time.perf_counter()
+        self.time_total_s += done - start
+        per_arena = {k: np.concatenate([i["metrics"][k] for i in infos]) for k in infos[0]["metrics"]}
+        result = {
+            "iteration": self.iteration,
+            "agent_steps": self.agent_steps,
+            "agent_steps_per_s": steps / (done - start),
+            "time_iteration_s": done - start,
+            "time_sample_s": sampled - start,
+            "time_inference_s": float(np.mean([i["time_inference_s"] for i in infos])),
+            "time_sim_s": float(np.mean([i["time_sim_s"] for i in infos])),
+            "time_update_s": updated - sampled,
+            "time_push_s": done - updated,
+            "time_total_s": self.time_total_s,
+            "lr": lr,
+            "weights_version": self.weights_version,
+            "policy_lag": policy_lag,
+            "runner_restarts": sum(self.runners.restarts),
+        }
+        result.update(stats)
+        result.update(summarize_metrics(per_arena, self.type_names))
+        return result
+
+    def _shared_fields(self):
+        """Where the rollout's obs/actions/logprobs/values live in shared memory (process backend,
+        synchronous), so the learner's gradient workers read them in place; None otherwise."""
+        buf = self.runners.buffers
+        if self._overlapped or getattr(buf, "shm", None) is None:
+            return None
+        offsets, size = buf.layout.offsets(), buf.layout.rollout_length * buf.layout.rows
+        shapes = {"obs": (size, buf.layout.obs_dim), "actions": (size,), "logprobs": (size,), "values": (size,)}
+        return (buf.shm.name, {key: (offsets[key], shape, getattr(buf, key).dtype.name)
+                               for key, shape in shapes.items()})
+
+    def _learning_rate(self) -> float:
+        tr = self.config.training
+        if not tr.lr_annealing:
+            return tr.ppo.lr
+        return tr.ppo.lr * max(0.0, 1.0 - self.agent_steps / tr.anneal_agent_steps)
+
+    def train_steps(self, total_agent_steps: int, progress: bool = True, callback=None) -> list[dict]:
+        """Trains until `agent_steps` (the lifetime total, so a resumed run continues towards the
+        same target) reaches `total_agent_steps`; returns the iterations' results.
+
+        progress: a tqdm bar with agent-steps/s, reward and task completion per 1000 steps.
+        callback(algo, result) runs after each iteration; a truthy return stops early.
+        """
+        from tqdm.auto import tqdm
+
+        _check_int("total_agent_steps", total_agent_steps, 0)
+        history = []
+        bar = tqdm(total=total_agent_steps, initial=min(self.agent_steps, total_agent_steps), unit="step",
+                   unit_scale=True, disable=not progress, dynamic_ncols=True, desc="train")
+        try:
+            while self.agent_steps < total_agent_steps:
+                result = self.train()
+                history.append(result)
+                bar.update(min(self.agent_steps, total_agent_steps) - bar.n)
+                bar.set_postfix({"agent-steps/s": f"{result['agent_steps_per_s']:,.0f}",
+                                 "reward/1000": f"{result['cum_reward_per_1000']:.1f}",
+                                 "tasks/1000": f"{result['task_completion_per_1000']:.1f}"}, refresh=False)
+                if callback is not None and callback(self, result):
+                    break
+        finally:
+            bar.close()
+        return history
+
+    def evaluate(self, steps: int = 1000, arena_count: int | None = None, seed: int | None = None,
+                 greedy: bool = False) -> dict:
+        """Per-arena metrics (`ArenaBatch.metrics` arrays, global arena order) of the current
+        policy over `steps` steps on fresh arenas (default: as many as training, seed + 1).
+        Training state is untouched. `summarize_metrics(result, algo.type_names)` gives means."""
+        self._drain()
+        if not self._pushed:
+            self._push()  # overlapped sampling: the runners still hold the weights before the latest update
+        return self.runners.evaluate(steps=steps, arena_count=arena_count, seed=seed, greedy=greedy)
+
+    # Weights -------------------------------------------------------------------------------
+    def get_weights(self) -> dict[str, torch.Tensor]:
+        """A copy of the policy's state dict."""
+        return {k: v.detach().clone() for k, v in self.policy.state_dict().items()}
+
+    def set_weights(self, weights) -> None:
+        """Loads policy weights (a state dict, e.g. another stage's `get_weights()`) and pushes
+        them to the runners. The optimizer state is kept."""
+        if not isinstance(weights, dict):
+            raise ValueError(f"weights must be a state dict, got {type(weights).__name__}")
+        own = self.policy.state_dict()
+        bad = {k: (tuple(v.shape), tuple(own[k].shape)) for k, v in weights.items() if k in own and v.shape != own[k].shape}
+        if set(weights) != set(own) or bad:
+            raise ValueError(f"weights do not fit this policy (obs_dim {self.policy.obs_dim}, hidden_sizes "
+                             f"{self.policy.config.hidden_sizes}): keys {sorted(weights)} vs {sorted(own)}, "
+                             f"shape mismatches (given, expected) {bad}")
+        with torch.no_grad():
+            self.policy.load_state_dict(weights)
+        self._drain()
+        self._ready = None  # sampled by the old weights
+        self.weights_version += 1
+        self._push()
+
+    # Checkpoints ---------------------------------------------------------------------------
+    def save(self, path: str | os.PathLike) -> str:
+        """Writes a checkpoint atomically (a new file in the same directory, then os.replace):
+        policy, optimizer, learner generator, every runner's RNG and arena state, counters,
+        config and format version. Returns the path.
+
+        With `async_sampling` the rollout in flight is first collected (this run trains on it
+        next); the checkpoint holds the arenas after it, so a run restored from it skips that
+        one rollout (exact resumption is the inline backend's)."""
+        path = os.fspath(path)
+        self._drain()
+        if not self._pushed:
+            self._push()
+        state = {
+            "format_version": CHECKPOINT_FORMAT,
+            "config": self.config.to_dict(),
+            "learner": self.learner.state_dict(),
+            "runners": [_pack(s) for s in self.runners.get_states()],
+            "counters": {"iteration": self.iteration, "agent_steps": self.agent_steps,
+                         "weights_version": self.weights_version, "time_total_s": self.time_total_s},
+        }
+        directory = os.path.dirname(os.path.abspath(path))
+        os.makedirs(directory, exist_ok=True)
+        tmp = os.path.join(directory, f".{os.path.basename(path)}.tmp-{os.getpid()}")
+        try:
+            with open(tmp, "wb") as handle:
+                torch.save(state, handle)
+                handle.flush()
+                os.fsync(handle.fileno())
+            os.replace(tmp, path)
+        except BaseException:
+            if os.path.exists(tmp):
+                os.unlink(tmp)
+            raise
+        return path
+
+    def restore(self, path: str | os.PathLike) -> None:
+        """Loads a `save()` checkpoint; continues exactly as the saved run would have.
+
+        Raises FileNotFoundError (with the path) if missing, ValueError naming every setting
+        that differs in a way the state cannot follow (arena config, arena_count, seed,
+        obs_dim, runner layout, policy sizes). Training hyper-parameters and backend may differ.
+        """
+        path = os.fspath(path)
+        if not os.path.isfile(path):
+            raise FileNotFoundError(f"checkpoint not found: {path}")
+        state = torch.load(path, map_location="cpu", weights_only=True)
+        if not isinstance(state, dict) or state.get("format_version") != CHECKPOINT_FORMAT:
+            version = state.get("format_version") if isinstance(state, dict) else None
+            raise ValueError(f"{path} is not a warp-het checkpoint of format {CHECKPOINT_FORMAT} (got {version!r})")
+        self.check_compatible(state["config"], path)
+        self._drain()
+        self._ready = None
+        self.learner.load_state_dict(state["learner"])
+        self.runners.set_states([_unpack(s) for s in state["runners"]])
+        counters = state["counters"]
+        self.iteration = int(counters["iteration"])
+        self.agent_steps = int(counters["agent_steps"])
+        self.weights_version = int(counters["weights_version"])
+        self.time_total_s = float(counters["time_total_s"])
+        self._push()
+
+    def check_compatible(self, saved: dict, source: str = "checkpoint") -> None:
+        """ValueError naming the structural settings in which `saved` (a to_dict()) differs."""
+        current = self.config.to_dict()
+        keys = sorted(k for k in set(saved) | set(current) if k.startswith(_STRUCTURAL))
+        diff = [f"{k}: checkpoint {_norm(saved.get(k))!r} != current {_norm(current.get(k))!r}"
+                for k in keys if _norm(saved.get(k)) != _norm(current.get(k))]
+        if diff:
+            raise ValueError(f"{source} comes from another config; differing settings:\n  " + "\n  ".join(diff))
+
+    # Lifetime ------------------------------------------------------------------------------
+    def stop(self) -> None:
+        """Shuts the runners and gradient workers down (no process or shared memory is left)."""
+        try:
+            self.runners.close()
+        finally:
+            self.learner.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+def _norm(value):
+    if isinstance(value, list):
+        return tuple(_norm(v) for v in value)
+    if isinstance(value, tuple):
+        return tuple(_norm(v) for v in value)
+    return value
+
+
+def _pack(runner_state: dict) -> dict:
+    """Numpy arrays -> tensors (raw bytes + dtype + shape), so checkpoints load with weights_only."""
+    def tensor(array):
+        array = np.ascontiguousarray(array)
+        return {"dtype": array.dtype.str, "shape": list(array.shape),
+                "data": torch.from_numpy(array.reshape(-1).view(np.uint8).copy())}
+
+    return {
+        "generator": torch.from_numpy(np.asarray(runner_state["generator"], np.uint8).copy()),
+        "weights_version": int(runner_state["weights_version"]),
+        "episode_step": int(runner_state["episode_step"]),
+        "arrays": {k: tensor(v) for k, v in runner_state["arrays"].items()},
+    }
+
+
+def _unpack(packed: dict) -> dict:
+    def array(entry):
+        return entry["data"].numpy().view(np.dtype(entry["dtype"])).reshape(entry["shape"])
+
+    return {
+        "generator": packed["generator"].numpy(),
+        "weights_version": packed["weights_version"],
+        "episode_step": packed["episode_step"],
+        "arrays": {k: array(v) for k, v in packed["arrays"].items()},
+    }

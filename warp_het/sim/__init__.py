@@ -1,0 +1,1 @@
+"""The simulator: arena configuration and presets (Table I), type encodings, the Warp-stepped ArenaBatch."""
