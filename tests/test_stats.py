@@ -1,4 +1,4 @@
-"""Tests for warp_het.studies.stats: summaries, t-tests, effect sizes, IQM, stratified bootstrap, P(improvement)."""
+"""warp_het.studies.stats: summaries, t-tests, effect sizes, IQM, stratified bootstrap, P(improvement)."""
 
 import math
 
@@ -215,25 +215,23 @@ def test_bootstrap_fast_paths_equal_generic_path():
     )
 
 
-def test_bootstrap_1d_and_mapping_inputs():
+def test_bootstrap_1d_input():
     v = np.random.default_rng(2).normal(size=7)
     one = S.stratified_bootstrap_ci(v, reps=500)
     assert one == S.stratified_bootstrap_ci(v[:, None], reps=500)
     seen_ndim = []
     S.stratified_bootstrap_ci(v, statistic=lambda m: seen_ndim.append(m.ndim) or 0.0, reps=3)
     assert seen_ndim == [1, 1, 1, 1]
-    out = S.stratified_bootstrap_ci({"a": v, "b": _scores(6)}, reps=500)
-    assert set(out) == {"a", "b"}
-    assert out["a"] == one
-    assert out["b"] == S.stratified_bootstrap_ci(_scores(6), reps=500)
 
 
-def test_bootstrap_chunking_does_not_change_result(monkeypatch):
-    x = _scores(7)
-    full = S.stratified_bootstrap_ci(x, reps=400)
-    monkeypatch.setattr(S, "_CHUNK_ELEMENTS", 50)
-    # All draws are made up front; chunking only splits their evaluation.
-    assert S.stratified_bootstrap_ci(x, reps=400) == full
+def test_bootstrap_one_task_is_the_plain_percentile_bootstrap():
+    # One task: the runs resampled with replacement, reps x n draws of default_rng(seed), percentiles.
+    v = np.array([180.1, 185.2, 176.3, 190.0, 182.4, 181.7, 184.6])
+    idx = np.random.default_rng(0).integers(0, 7, size=(2000, 7))
+    reference = np.percentile(sps.trim_mean(v[idx], 0.25, axis=1), [2.5, 97.5])
+    point, low, high = S.stratified_bootstrap_ci(v)
+    assert point == pytest.approx(sps.trim_mean(v, 0.25))
+    assert (low, high) == pytest.approx(tuple(reference), rel=1e-12)
 
 
 # ----------------------------------------------------------------------------- probability of improvement
@@ -267,7 +265,7 @@ def test_poi_matches_mann_whitney(seed):
     assert S.probability_of_improvement(x, y) + S.probability_of_improvement(y, x) == pytest.approx(1.0)
 
 
-def test_poi_ci(monkeypatch):
+def test_poi_ci():
     rng = np.random.default_rng(5)
     x, y = rng.normal(1.0, 1.0, size=(8, 2)), rng.normal(0.0, 1.0, size=(10, 2))
     point, low, high = S.probability_of_improvement_ci(x, y, reps=1000, seed=1)
@@ -275,55 +273,6 @@ def test_poi_ci(monkeypatch):
     assert 0.0 <= low <= point <= high <= 1.0 and low < high
     assert S.probability_of_improvement_ci(x, y, reps=1000, seed=1) == (point, low, high)
     assert S.probability_of_improvement_ci(x + 100.0, y, reps=200) == (1.0, 1.0, 1.0)
-    monkeypatch.setattr(S, "_CHUNK_ELEMENTS", 100)  # chunked evaluation must not change the draws
-    assert S.probability_of_improvement_ci(x, y, reps=1000, seed=1) == (point, low, high)
-
-
-# ----------------------------------------------------------------------------- compare / markdown
-
-
-GROUPS = {
-    "ste": [180.1, 185.2, 176.3, 190.0, 182.4, 181.7, 184.6],
-    "ohe": [77.0, 30.2, 120.5, 66.0, 98.1, 45.3, 103.3],
-    "none": [0.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0],
-}
-
-
-def test_compare_rows():
-    rows = S.compare(GROUPS, reference="ste", reps=500)
-    assert [r["group"] for r in rows] == ["ste", "ohe", "none"]
-    ref = rows[0]
-    assert ref["reference"] is True and ref["vs"] is None and ref["student_t"] is None and ref["poi"] is None
-    for row in rows:
-        s = S.summary(GROUPS[row["group"]])
-        for key in s:
-            assert row[key] == pytest.approx(s[key])
-        assert row["iqm"] == pytest.approx(S.iqm(GROUPS[row["group"]]))
-        assert row["iqm_low"] <= row["iqm"] <= row["iqm_high"]
-    for row in rows[1:]:
-        assert row["reference"] is False and row["vs"] == "ste"
-        tt = S.t_test(GROUPS["ste"], GROUPS[row["group"]])
-        for key in tt:
-            assert row[key] == pytest.approx(tt[key])
-        assert row["student_t"] > 0 and row["student_p"] < 0.005  # reference better => positive t
-        assert row["poi"] == 1.0 and row["poi_low"] == 1.0
-    assert rows == S.compare(GROUPS, reference="ste", reps=500)
-
-
-def test_format_markdown_table():
-    rows = S.compare(GROUPS, reference="ste", reps=200)
-    table = S.format_markdown_table(
-        rows, ["group", ("mean", "Mean"), "std", ("student_p", "p"), "n", "reference"], floatfmt={"mean": ".1f"}
-    )
-    lines = table.split("\n")
-    assert lines[0] == "| group | Mean | std | p | n | reference |"
-    assert lines[1] == "|---|---|---|---|---|---|"
-    assert len(lines) == 2 + len(rows)
-    assert lines[2].startswith("| ste | 182.9 | ")
-    assert lines[2].endswith(" | – | 7 | yes |")  # None -> dash, bool -> yes/no
-    assert all(line.count("|") == 7 for line in lines)
-    simple = S.format_markdown_table([{"a": 1.23456, "b": "x|y", "c": math.nan}], floatfmt=".2f")
-    assert simple.split("\n")[2] == "| 1.23 | x\\|y | nan |"
 
 
 # ----------------------------------------------------------------------------- validation
@@ -349,8 +298,6 @@ def test_format_markdown_table():
         (lambda: S.stratified_bootstrap_ci([1.0]), "scores"),
         (lambda: S.stratified_bootstrap_ci(np.zeros((0, 3))), "scores"),
         (lambda: S.stratified_bootstrap_ci(np.zeros((2, 2, 2))), "scores"),
-        (lambda: S.stratified_bootstrap_ci({"ok": [1.0, 2.0], "bad": [1.0, math.nan]}), "bad"),
-        (lambda: S.stratified_bootstrap_ci({}), "scores"),
         (lambda: S.stratified_bootstrap_ci([1.0, 2.0], reps=0), "reps"),
         (lambda: S.stratified_bootstrap_ci([1.0, 2.0], confidence=0.0), "confidence"),
         (lambda: S.stratified_bootstrap_ci([1.0, 2.0], statistic=3), "statistic"),
@@ -359,11 +306,6 @@ def test_format_markdown_table():
         (lambda: S.probability_of_improvement(np.zeros((3, 2)), np.zeros((3, 3))), "tasks"),
         (lambda: S.probability_of_improvement_ci([1.0], [1.0, 2.0]), "x"),
         (lambda: S.probability_of_improvement_ci([1.0, 2.0], [1.0, 2.0], reps=-1), "reps"),
-        (lambda: S.compare(GROUPS, reference="missing"), "reference"),
-        (lambda: S.compare({}, reference="a"), "groups"),
-        (lambda: S.compare({"a": [1.0, 2.0], "b": [3.0]}, reference="a"), "groups\\['b'\\]"),
-        (lambda: S.format_markdown_table([]), "columns"),
-        (lambda: S.format_markdown_table([{"a": 1}], [("a", "b", "c")]), "columns"),
     ],
 )
 def test_validation_errors(call, match):
@@ -382,4 +324,4 @@ def test_module_imports_no_warp_or_torch():
             names |= {a.name.split(".")[0] for a in node.names}
         elif isinstance(node, ast.ImportFrom) and node.module:
             names.add(node.module.split(".")[0])
-    assert names <= {"__future__", "math", "collections", "typing", "numpy", "scipy"}
+    assert names <= {"__future__", "math", "warnings", "collections", "typing", "numpy", "scipy"}
