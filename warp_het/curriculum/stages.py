@@ -4,11 +4,11 @@ A stage is a task mode (`het`, `seq`, `col`) with a step budget and the stage wh
 weights it starts from (`None`: from scratch). The observation width is the same in every mode,
 so seq and col fine-tune the het policy with no change of architecture.
 
-`evaluate_policy` runs a policy for 1000 steps on fresh arenas (a seed the training never
-used) and `evaluation_table` turns the per-arena counters into the paper's rows: right and
-wrong interactions per task type, interaction delay, waiting per robot type, task completion,
-full completions and cumulative reward, each per arena per 1000 steps (mean and std over
-arenas).
+The evaluation itself is `warp_het.rl.evaluation.evaluate_policy` (re-exported here);
+`evaluation_table` turns its per-arena counters into the paper's rows (the one aggregation of
+`warp_het.rl.metrics`): right and wrong interactions per task type, interaction delay, waiting
+per robot type, task completion, full completions and cumulative reward, per arena per 1000
+steps (mean and std over arenas).
 """
 
 from __future__ import annotations
@@ -18,20 +18,21 @@ import math
 from dataclasses import asdict, dataclass
 
 import numpy as np
-import torch
 
+from warp_het.rl.evaluation import EVAL_SEED_OFFSET, EVAL_STEPS, evaluate_policy
+from warp_het.rl.metrics import metric_rows, right_wrong_ratio
 from warp_het.sim import presets
-from warp_het.sim.arena import ArenaBatch
 from warp_het.sim.config import ArenaConfig
-from warp_het.rl.policy import SharedPolicy
+
+__all__ = ["EVAL_SEED_OFFSET", "EVAL_STEPS", "INIT_MODES", "STAGES", "StageSpec", "evaluate_policy",
+           "evaluation_table", "paper_steps", "parse_stages", "plan", "stage_config", "table_json",
+           "table_markdown"]
 
 STAGES = ("het", "seq", "col")
 INIT_MODES = ("het", "chain", "scratch")
 # The paper's budgets (Section V): 2-type het 10M, 3-type het 20M, then +10M for seq and col.
 _PAPER_HET_STEPS = {1: 10_000_000, 2: 10_000_000, 3: 20_000_000}
 _PAPER_FINE_TUNE_STEPS = 10_000_000
-EVAL_STEPS = 1000
-EVAL_SEED_OFFSET = 1_000_003  # evaluation arenas never share a random stream with training
 
 
 @dataclass(frozen=True)
@@ -99,108 +100,34 @@ def stage_config(types: int, stage: str, encoding: str, **overrides) -> ArenaCon
     return presets.by_types(types, mode=stage, encoding=encoding, **overrides)
 
 
-# Evaluation ---------------------------------------------------------------------------------
-def evaluate_policy(
-    policy: SharedPolicy,
-    config: ArenaConfig,
-    arena_count: int = 64,
-    steps: int = EVAL_STEPS,
-    seed: int = 0,
-    greedy: bool = False,
-    record_frames: int = 0,
-    frame_every: int = 2,
-) -> tuple[dict[str, np.ndarray], list[dict]]:
-    """Runs `policy` for `steps` steps on `arena_count` fresh arenas.
-
-    Returns the per-arena counters of `ArenaBatch.metrics` and, when `record_frames` > 0, up to
-    that many snapshots (copies of `state()` of arena 0 plus step, reward so far) taken every
-    `frame_every` steps, for a GIF. Actions are sampled from the policy (as ML-Agents does at
-    inference) with a seeded generator, or its most likely action when `greedy`.
-    """
-    if steps < 1 or arena_count < 1:
-        raise ValueError(f"evaluation needs steps >= 1 and arena_count >= 1, got {steps}, {arena_count}")
-    batch = ArenaBatch(config, arena_count, seed=(seed + EVAL_SEED_OFFSET) % 2**31)
-    obs = batch.reset()
-    generator = torch.Generator().manual_seed(seed)
-    policy.eval()
-    threads = torch.get_num_threads()
-    # One thread, as in a runner: the same numbers on every machine, and no OpenMP threads
-    # spinning against another job's processes (warp_het.cpus).
-    torch.set_num_threads(1)
-    try:
-        return _evaluate_steps(policy, batch, obs, steps, generator, greedy, record_frames, frame_every)
-    finally:
-        torch.set_num_threads(threads)
-
-
-def _evaluate_steps(policy, batch, obs, steps, generator, greedy, record_frames, frame_every):
-    frames: list[dict] = []
-    arena0_reward = 0.0
-    with torch.inference_mode():
-        for t in range(steps):
-            obs_t = torch.from_numpy(obs)
-            if greedy:
-                logits, _ = policy(obs_t)
-                actions = logits.argmax(-1)
-            else:
-                actions, _, _ = policy.act(obs_t, generator)
-            obs, reward, _, _, _ = batch.step(actions.numpy().astype(np.int32))
-            arena0_reward += float(reward[: batch.robot_count].sum())
-            if record_frames and len(frames) < record_frames and t % frame_every == 0:
-                state = {k: (v.copy() if k == "arena_bounds" else v[:1].copy()) for k, v in batch.state().items()}
-                frames.append({"state": state, "step": t + 1, "reward": arena0_reward})
-    return batch.metrics(), frames
-
-
-def _per_1000(values: np.ndarray, steps: np.ndarray) -> np.ndarray:
-    scale = 1000.0 / np.maximum(steps, 1)
-    return values * (scale if values.ndim == 1 else scale[:, None])
+# Evaluation tables ---------------------------------------------------------------------------
+_TRAINING_ONLY = {"right_per_1000", "wrong_per_1000"}  # totals over labels: curves, not table rows
 
 
 def evaluation_table(metrics: dict[str, np.ndarray], config: ArenaConfig) -> dict:
-    """The paper's metric rows (Tables V-VI), per arena per 1000 steps, mean and std over arenas.
+    """The paper's metric rows (Tables V-VI) of an evaluation's per-arena counters: the rows of
+    `warp_het.rl.metrics.metric_rows` (mean and std over arenas), waiting only in col.
 
-    Returns {"rows": [{"metric", "mean", "std"}...], "summary": {...}} where summary holds the
-    headline numbers (cum_reward, task_completion, full_completions, right_wrong_ratio).
+    Returns {"mode", "types", "rows": [{"metric", "unit", "mean", "std"}...], "summary": {...}}
+    where summary holds the headline numbers (cum_reward, task_completion, full_completions,
+    right_wrong_ratio, arenas, steps_per_arena).
     """
-    steps = metrics["steps"]
     names = config.type_names
-    rows = []
-
-    def add(metric: str, values: np.ndarray, unit: str = "per 1000 steps") -> None:
-        finite = values[np.isfinite(values)]
-        mean = float(finite.mean()) if finite.size else float("nan")
-        std = float(finite.std(ddof=1)) if finite.size > 1 else float("nan")
-        rows.append({"metric": metric, "unit": unit, "mean": mean, "std": std})
-
-    right = _per_1000(metrics["right"].astype(float), steps)
-    wrong = _per_1000(metrics["wrong"].astype(float), steps)
-    for i, name in enumerate(names):
-        add(f"right {name}", right[:, i])
-    for i, name in enumerate(names):
-        add(f"wrong {name}", wrong[:, i])
-    for i, name in enumerate(names):
-        add(f"interaction delay {name}", metrics["interaction_delay"][:, i], "steps")
-        add(f"interaction delay {name} (s)", metrics["interaction_delay"][:, i] * config.dt, "s")
-    if config.mode == "col":
-        for i, name in enumerate(names):
-            add(f"waiting {name}", metrics["waiting"][:, i], "steps per engagement")
-    completion = _per_1000(metrics["task_completion"].astype(float), steps)
-    full = _per_1000(metrics["full_completions"].astype(float), steps)
-    reward = _per_1000(metrics["cum_reward"].astype(float), steps)
-    add("task completion", completion)
-    add("full completions", full)
-    add("cumulative reward", reward)
-    total_right, total_wrong = float(metrics["right"].sum()), float(metrics["wrong"].sum())
+    rows = [row for row in metric_rows(metrics, names, dt=config.dt, waiting=config.mode == "col")
+            if row.key not in _TRAINING_ONLY]
+    means = {row.key: row.mean for row in rows}
+    steps = metrics["steps"]
     summary = {
-        "cum_reward": float(reward.mean()),
-        "task_completion": float(completion.mean()),
-        "full_completions": float(full.mean()),
-        "right_wrong_ratio": total_right / total_wrong if total_wrong else float("inf"),
+        "cum_reward": means["cum_reward_per_1000"],
+        "task_completion": means["task_completion_per_1000"],
+        "full_completions": means["full_completions_per_1000"],
+        "right_wrong_ratio": right_wrong_ratio(metrics),
         "arenas": int(len(steps)),
         "steps_per_arena": int(steps.max()) if len(steps) else 0,
     }
-    return {"mode": config.mode, "types": list(names), "rows": rows, "summary": summary}
+    return {"mode": config.mode, "types": list(names),
+            "rows": [{"metric": r.metric, "unit": r.unit, "mean": r.mean, "std": r.std} for r in rows],
+            "summary": summary}
 
 
 def table_markdown(table: dict, title: str | None = None) -> str:

@@ -24,7 +24,6 @@ decoupled PPO objective): on 2 cores this keeps both busy, 1.1-1.35x the agent-s
 
 from __future__ import annotations
 
-import math
 import os
 import time
 from dataclasses import dataclass, field, fields, replace
@@ -34,6 +33,7 @@ import torch
 
 from warp_het.sim.config import ArenaConfig
 from warp_het.rl.policy import PolicyConfig, SharedPolicy
+from warp_het.rl.metrics import summarize_metrics
 from warp_het.rl.ppo import Learner, PPOSettings, compute_gae
 from warp_het.sim.presets import three_type
 from warp_het.rl.runners.rollout import BACKENDS, RolloutBuffers, make_runners, runner_seed
@@ -275,42 +275,6 @@ def _check_int(name, value, minimum):
         raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
 
 
-# ------------------------------------------------------------------------------- metrics
-def summarize_metrics(per_arena: dict, type_names: tuple[str, ...]) -> dict[str, float]:
-    """Per-arena counters (`ArenaBatch.metrics`, arenas concatenated) -> means over arenas,
-    per 1000 steps per arena: cum_reward_per_1000, task_completion_per_1000,
-    right_per_1000_<label>, wrong_per_1000_<label>, full_completions_per_1000, right_wrong_ratio
-    (total right / total wrong), interaction_delay_<label> [steps] and waiting_<type> [steps]
-    (means over all completions / waits)."""
-    steps = np.maximum(per_arena["steps"].astype(np.float64), 1.0)
-    scale = 1000.0 / steps
-
-    def rate(x):
-        return float(np.mean(x * scale))
-
-    out = {
-        "cum_reward_per_1000": rate(per_arena["cum_reward"]),
-        "task_completion_per_1000": rate(per_arena["task_completion"]),
-        "full_completions_per_1000": rate(per_arena["full_completions"]),
-    }
-    right, wrong = per_arena["right"], per_arena["wrong"]
-    for i, name in enumerate(type_names):
-        out[f"right_per_1000_{name}"] = rate(right[:, i])
-        out[f"wrong_per_1000_{name}"] = rate(wrong[:, i])
-    out["right_per_1000"] = rate(right.sum(1))
-    out["wrong_per_1000"] = rate(wrong.sum(1))
-    total_wrong = int(wrong.sum())
-    out["right_wrong_ratio"] = float(right.sum() / total_wrong) if total_wrong else math.inf
-    for key, count_key, prefix in (("interaction_delay", "interaction_count", "interaction_delay_"),
-                                   ("waiting", "waiting_count", "waiting_")):
-        counts = per_arena[count_key]
-        sums = np.where(counts > 0, np.nan_to_num(per_arena[key]) * counts, 0.0)
-        for i, name in enumerate(type_names):
-            n = counts[:, i].sum()
-            out[prefix + name] = float(sums[:, i].sum() / n) if n else math.nan
-    return out
-
-
 # ------------------------------------------------------------------------------- algorithm
 class Algorithm:
     """Owns the learner (policy, Adam, minibatch RNG) and a RunnerGroup; see the module doc."""
@@ -526,8 +490,10 @@ class Algorithm:
     def evaluate(self, steps: int = 1000, arena_count: int | None = None, seed: int | None = None,
                  greedy: bool = False) -> dict:
         """Per-arena metrics (`ArenaBatch.metrics` arrays, global arena order) of the current
-        policy over `steps` steps on fresh arenas (default: as many as training, seed + 1).
-        Training state is untouched. `summarize_metrics(result, algo.type_names)` gives means."""
+        policy over `steps` steps on evaluation arenas (default: as many as training) of
+        evaluation seed `seed` (default: the training seed) — the numbers of
+        `warp_het.rl.evaluation.evaluate_policy` with the same arguments. Training state is
+        untouched. `summarize_metrics(result, algo.type_names)` gives the means."""
         self._drain()
         if not self._pushed:
             self._push()  # overlapped sampling: the runners still hold the weights before the latest update

@@ -361,30 +361,15 @@ class EnvRunner:
 
     def evaluate(self, steps: int = 1000, arena_count: int | None = None, first_arena: int | None = None,
                  seed: int | None = None, greedy: bool = False) -> dict:
-        """Runs the current policy `steps` steps on fresh arenas; returns their per-arena metrics.
+        """`warp_het.rl.evaluation.evaluate_policy` of the current policy on arenas first_arena ...
+        (default: this runner's arena count and ids) of evaluation seed `seed` (default: the
+        training seed); returns their per-arena metrics. The training batch is not touched."""
+        from warp_het.rl.evaluation import evaluate_policy
 
-        Fresh arenas: a new ArenaBatch of `arena_count` arenas (default: as many as training)
-        with global ids from `first_arena` (default: this runner's) under `seed` (default: the
-        training seed + 1, so evaluation arenas differ from training ones). Stochastic unless
-        `greedy` (argmax). The training batch and generator are not touched.
-        """
-        from warp_het.sim.arena import ArenaBatch
-
-        if isinstance(steps, bool) or not isinstance(steps, int) or steps < 1:
-            raise ValueError(f"steps must be a positive int, got {steps!r}")
-        arena_count = self.batch.arena_count if arena_count is None else arena_count
-        first_arena = self.first_arena if first_arena is None else first_arena
-        seed = self.seed + 1 if seed is None else seed
-        batch = ArenaBatch(self.arena_config, arena_count, seed=seed, first_arena=first_arena)
-        gen = torch.Generator().manual_seed(runner_seed(seed, first_arena, 2))
-        obs = torch.from_numpy(batch.reset())
-        start = time.perf_counter()
-        with torch.inference_mode():
-            for _ in range(steps):
-                actions, _, _ = self._act(obs, gen, greedy)
-                batch.step(actions.to(torch.int32).numpy())
-        metrics = batch.metrics()
-        metrics["time_s"] = np.float64(time.perf_counter() - start)
+        metrics, _ = evaluate_policy(self.policy, self.arena_config,
+                                     arena_count=self.batch.arena_count if arena_count is None else arena_count,
+                                     steps=steps, seed=self.seed if seed is None else seed, greedy=greedy,
+                                     first_arena=self.first_arena if first_arena is None else first_arena)
         return metrics
 
     # State for checkpoints -----------------------------------------------------------------
@@ -586,11 +571,13 @@ class RunnerGroup:
 
     def evaluate(self, steps: int = 1000, arena_count: int | None = None, seed: int | None = None,
                  greedy: bool = False) -> dict:
-        """Per-arena metrics of `arena_count` fresh arenas (default: as many as training), split
-        among the runners like training arenas; arrays are in global arena order."""
+        """Per-arena metrics of `arena_count` evaluation arenas (default: as many as training) of
+        evaluation seed `seed` (default: the training seed), split among the runners like
+        training arenas; arrays are in global arena order, identical to one
+        `warp_het.rl.evaluation.evaluate_policy` over all of them."""
         arena_count = self.arena_count if arena_count is None else arena_count
         _check_int("arena_count", arena_count)
-        seed = self.seed + 1 if seed is None else seed
+        seed = self.seed if seed is None else seed
         n = min(self.num_env_runners, arena_count)
         splits = split_arenas(arena_count, n) + [(0, 0)] * (self.num_env_runners - n)
         args = [(steps, count, first, seed, greedy) for first, count in splits]

@@ -1,0 +1,97 @@
+"""The one evaluation: the same checkpoint and seed give the identical table through
+`Algorithm.evaluate` (split among runners), `evaluate_policy` and `python -m pipelines.evaluate`;
+training metrics and tables share one aggregation."""
+
+from __future__ import annotations
+
+import io
+import json
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from pipelines import evaluate as evaluate_cli
+from warp_het.curriculum.stages import evaluation_table
+from warp_het.rl.algorithm import PPOConfig
+from warp_het.rl.evaluation import action_uniforms, evaluate_policy, sample_actions
+from warp_het.rl.metrics import metric_rows, summarize_metrics
+from warp_het.sim import presets
+
+ARENA = presets.two_type(ray_count=8, episode_length=50)
+
+
+def test_one_checkpoint_one_table_every_way(tmp_path):
+    config = (PPOConfig().environment(config=ARENA, arena_count=4, seed=3)
+              .env_runners(num_env_runners=2, backend="inline", rollout_length=8)
+              .training(minibatch_count=2, hidden_sizes=(32,)))
+    with config.build() as algo:
+        algo.train()
+        path = algo.save(tmp_path / "ckpt")
+        by_runners = algo.evaluate(steps=200, arena_count=4, seed=11)
+        direct, _ = evaluate_policy(algo.policy, ARENA, arena_count=4, steps=200, seed=11)
+    for key in ("cum_reward", "right", "wrong", "interaction_delay", "steps"):
+        np.testing.assert_array_equal(by_runners[key], direct[key], err_msg=key)
+    out = io.StringIO()
+    assert evaluate_cli.main([str(path), "--seed", "11", "--arenas", "4", "--steps", "200",
+                              "--json", str(tmp_path / "t.json")], out=out) == 0
+    from_cli = json.loads((tmp_path / "t.json").read_text())
+    expected = json.loads(json.dumps(evaluation_table(by_runners, ARENA), default=float).replace("NaN", "null"))
+    assert from_cli["rows"] == expected["rows"] and from_cli["summary"] == expected["summary"]
+    reward = summarize_metrics(by_runners, ARENA.type_names)["cum_reward_per_1000"]
+    assert f"| cumulative reward | {reward:.1f} |" in out.getvalue()
+
+
+def test_uniforms_do_not_depend_on_the_split():
+    whole = action_uniforms(5, 0, 6, 12, 7)
+    parts = np.concatenate([action_uniforms(5, 0, 2, 12, 7), action_uniforms(5, 2, 4, 12, 7)])
+    np.testing.assert_array_equal(whole, parts)
+    assert whole.min() >= 0.0 and whole.max() < 1.0
+    assert not np.array_equal(whole, action_uniforms(5, 0, 6, 12, 8))  # a new draw per step
+    assert not np.array_equal(whole, action_uniforms(6, 0, 6, 12, 7))  # and per seed
+    many = action_uniforms(0, 0, 1000, 12, 0)  # uniform: the mean and a tail frequency
+    assert abs(many.mean() - 0.5) < 0.01 and abs((many < 0.1).mean() - 0.1) < 0.01
+
+
+def test_sampled_actions_follow_the_policy():
+    logits = torch.log(torch.tensor([[0.2, 0.5, 0.3]])).repeat(20_000, 1)
+    actions = sample_actions(logits, action_uniforms(1, 0, 20_000, 1, 0))
+    freq = np.bincount(actions.numpy(), minlength=3) / 20_000
+    np.testing.assert_allclose(freq, [0.2, 0.5, 0.3], atol=0.015)
+
+
+def per_arena_counters():
+    return {
+        "steps": np.array([500, 500]),
+        "cum_reward": np.array([10.0, 30.0]),
+        "right": np.array([[4, 1], [6, 3]]),
+        "wrong": np.array([[1, 0], [1, 2]]),
+        "task_completion": np.array([5, 9]),
+        "full_completions": np.array([5, 9]),
+        "interaction_delay": np.array([[10.0, np.nan], [40.0, 20.0]]),
+        "interaction_count": np.array([[1, 0], [3, 1]]),
+        "waiting": np.array([[np.nan, np.nan], [np.nan, np.nan]]),
+        "waiting_count": np.array([[0, 0], [0, 0]]),
+    }
+
+
+def test_training_metrics_and_tables_are_one_aggregation():
+    counters = per_arena_counters()
+    summary = summarize_metrics(counters, ("A", "B"))
+    assert summary["cum_reward_per_1000"] == 40.0  # (20 + 60) / 2
+    assert summary["right_per_1000_A"] == 10.0 and summary["wrong_per_1000_B"] == 2.0
+    assert summary["interaction_delay_A"] == 32.5  # (10 + 3 * 40) / 4 completions, not (10 + 40) / 2
+    assert summary["interaction_delay_B"] == 20.0
+    assert math.isnan(summary["waiting_A"])
+    assert summary["right_wrong_ratio"] == 14 / 4
+    table = evaluation_table(counters, ARENA.replace(mode="het"))
+    by_name = {row["metric"]: row for row in table["rows"]}
+    rows = {row.metric: row for row in metric_rows(counters, ("A", "B"), dt=ARENA.dt)}
+    for name, row in by_name.items():
+        assert row["mean"] == pytest.approx(rows[name].mean, nan_ok=True), name
+    assert by_name["interaction delay A"]["mean"] == summary["interaction_delay_A"]
+    assert by_name["interaction delay A (s)"]["mean"] == pytest.approx(32.5 * ARENA.dt)
+    assert by_name["interaction delay A"]["std"] == pytest.approx(np.std([10.0, 40.0], ddof=1))
+    assert "waiting A" not in by_name  # waiting rows only in col
+    assert table["summary"]["cum_reward"] == summary["cum_reward_per_1000"]
