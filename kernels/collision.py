@@ -8,6 +8,8 @@ is at a valid spot when robot r moves, so no state after a step has any penetrat
 
 import warp as wp
 
+from .structs import ArenaModel, ArenaState
+
 wp.set_module_options({"enable_backward": False, "optimization_level": 3})
 
 PUSH_PASSES = 3
@@ -46,32 +48,29 @@ def disc_overlaps(p: wp.vec2, radius: float, center: wp.vec2, other_radius: floa
 
 
 @wp.kernel
-def resolve_collisions(
-    bounds: wp.vec4,
-    robot_move: wp.array2d(dtype=wp.vec2),
-    robot_radius: wp.array2d(dtype=float),
-    obstacle_pos: wp.array2d(dtype=wp.vec2),
-    obstacle_radius: wp.array2d(dtype=float),
-    task_pos: wp.array2d(dtype=wp.vec2),
-    task_radius: wp.array2d(dtype=float),
-    robot_pos: wp.array2d(dtype=wp.vec2),
-    robot_forward: wp.array2d(dtype=float),
-):
+def resolve_collisions(model: ArenaModel, state: ArenaState):
     """Moves every robot of arena a by its requested move [m], as far as it is free.
 
-    robot_pos [A, R] is updated in place; robot_forward [A, R] is the achieved forward
-    displacement as a fraction of the requested one, clamped to [0, 1] (0 when turning, held
-    or blocked).
+    Reads state.robot_move [A, R]; updates state.robot_pos [A, R] in place and writes
+    state.robot_forward [A, R], the achieved forward displacement as a fraction of the requested
+    one, clamped to [0, 1] (0 when turning, held or blocked).
     """
     a = wp.tid()
+    bounds = model.bounds
+    robot_radius = model.robot_radius
+    task_radius = model.task_radius
+    robot_pos = state.robot_pos
+    obstacle_pos = state.obstacle_pos
+    obstacle_radius = state.obstacle_radius
+    task_pos = state.task_pos
     robot_n = robot_pos.shape[1]
     obstacle_n = obstacle_pos.shape[1]
     task_n = task_pos.shape[1]
     for r in range(robot_n):
-        move = robot_move[a, r]
+        move = state.robot_move[a, r]
         move_sq = wp.length_sq(move)
         if move_sq == 0.0:
-            robot_forward[a, r] = 0.0
+            state.robot_forward[a, r] = 0.0
             continue
         radius = robot_radius[a, r]
         start = robot_pos[a, r]
@@ -105,4 +104,4 @@ def resolve_collisions(
         robot_pos[a, r] = p
         # Push-outs can add a little forward travel (sliding past a disc) or take a hair back
         # (starting in contact): the feature is the achieved fraction, kept in [0, 1].
-        robot_forward[a, r] = wp.clamp(wp.dot(p - start, move) / move_sq, 0.0, 1.0)
+        state.robot_forward[a, r] = wp.clamp(wp.dot(p - start, move) / move_sq, 0.0, 1.0)

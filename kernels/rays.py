@@ -5,20 +5,17 @@ q + c, and against a wall is a thin ray against the wall moved inwards by c. Per
 output is the tag of the first thing hit, a no-hit flag and the hit distance / ray length.
 A ray that starts inside an inflated disc reports a hit at distance 0.
 
-Speed (Warp's CPU backend runs a launch on one thread, so this loop is the simulator's hot
-spot). The kernel is brute force over the rays of every disc in range — no angular culling —
-because that is what compiles to straight-line code: the ray count K is a compile-time
-constant (one kernel per K, built by `cast_rays_kernel(K)` and cached), the ray directions,
-best distances and tags live in fixed-length local vectors (registers/stack, not global
-memory), and each ray test is a few multiply-adds and a rarely taken branch. Measured on
-the 3-type default (16 rays, 12 robots, 60 tasks, 8 obstacles, 1024 arenas, other core busy):
-28.6 ms per launch against 39.1 ms for the previous version, which culled rays by the disc's
-angular span with atan2/asin and updated the hits in global arrays (identical outputs). A
-fully branchless select (sqrt for every ray) was slower: 51.6 ms. Discs further than
-ray_length + q + c are still skipped with one distance test.
+The ray kernel is the simulator's hot spot (Warp's CPU backend runs a launch on one thread).
+It is brute force over every disc in range, without angular culling, because that compiles to
+straight-line code: the ray count K is a compile-time constant (one kernel per K, built by
+`cast_rays_kernel(K)` and cached), ray directions, best distances and tags live in fixed-length
+local vectors, and each ray test is a few multiply-adds and a rarely taken branch. Discs
+further than ray_length + q + c are skipped with one distance test.
 """
 
 import warp as wp
+
+from .structs import ArenaModel, ArenaState
 
 wp.set_module_options({"enable_backward": False, "optimization_level": 3})
 
@@ -41,40 +38,33 @@ def cast_rays_kernel(ray_count: int):
     vec_i = wp.types.vector(length=K, dtype=wp.int32)
 
     @wp.kernel(module="unique")
-    def cast_rays(
-        bounds: wp.vec4,
-        ray_cos: wp.array(dtype=float),
-        ray_sin: wp.array(dtype=float),
-        ray_length: float,
-        cast_radius: float,
-        robot_pos: wp.array2d(dtype=wp.vec2),
-        robot_heading: wp.array2d(dtype=float),
-        robot_radius: wp.array2d(dtype=float),
-        robot_engaged: wp.array2d(dtype=wp.int32),
-        obstacle_pos: wp.array2d(dtype=wp.vec2),
-        obstacle_radius: wp.array2d(dtype=float),
-        task_pos: wp.array2d(dtype=wp.vec2),
-        task_radius: wp.array2d(dtype=float),
-        task_label: wp.array2d(dtype=wp.int32),
-        obs_offset: int,
-        tag_count: int,
-        ray_dist: wp.array3d(dtype=float),
-        ray_tag: wp.array3d(dtype=wp.int32),
-        obs: wp.array2d(dtype=float),
-    ):
+    def cast_rays(model: ArenaModel, state: ArenaState, obs: wp.array2d(dtype=float)):
         """Rays of robot (a, r).
 
-        ray_cos/ray_sin [K]: ray directions relative to the heading. ray_dist [A, R, K] hit
-        distance [m] (ray_length if none), ray_tag [A, R, K] tag or -1. obs[a*R + r,
-        obs_offset:] gets K blocks of (one-hot tag, no-hit flag, dist / ray_length).
+        Writes state.ray_dist [A, R, K] hit distance [m] (ray_length if none), state.ray_tag
+        [A, R, K] tag or -1, and obs[a*R + r, ray_obs_offset:] (obs: float32 [A*R, obs_dim]):
+        K blocks of (one-hot tag, no-hit flag, dist / ray_length).
         """
         a, r = wp.tid()
+        bounds = model.bounds
+        ray_cos = model.ray_cos
+        ray_sin = model.ray_sin
+        ray_length = model.ray_length
+        cast_radius = model.ray_cast_radius
+        robot_radius = model.robot_radius
+        task_radius = model.task_radius
+        robot_pos = state.robot_pos
+        robot_engaged = state.robot_engaged
+        obstacle_pos = state.obstacle_pos
+        obstacle_radius = state.obstacle_radius
+        task_pos = state.task_pos
+        task_label = state.task_label
         robot_n = robot_pos.shape[1]
         obstacle_n = obstacle_pos.shape[1]
         task_n = task_pos.shape[1]
         o = robot_pos[a, r]
-        cos_h = wp.cos(robot_heading[a, r])
-        sin_h = wp.sin(robot_heading[a, r])
+        cos_h = wp.cos(state.robot_heading[a, r])
+        sin_h = wp.sin(state.robot_heading[a, r])
         # Walls: the box shrunk by the cast radius; the origin is always inside it.
         x_lo = bounds[0] + cast_radius - o[0]
         y_lo = bounds[1] + cast_radius - o[1]
@@ -144,6 +134,8 @@ def cast_rays_kernel(ray_count: int):
                         best[k] = t
                         tag[k] = disc_tag
         row = a * robot_n + r
+        obs_offset = model.ray_obs_offset
+        tag_count = model.tag_count
         width = tag_count + 2
         for k in range(K):
             base = obs_offset + k * width
@@ -151,8 +143,8 @@ def cast_rays_kernel(ray_count: int):
                 obs[row, base + j] = wp.where(j == tag[k], 1.0, 0.0)
             obs[row, base + tag_count] = wp.where(tag[k] < 0, 1.0, 0.0)
             obs[row, base + tag_count + 1] = best[k] / ray_length
-            ray_dist[a, r, k] = best[k]
-            ray_tag[a, r, k] = tag[k]
+            state.ray_dist[a, r, k] = best[k]
+            state.ray_tag[a, r, k] = tag[k]
 
     _KERNELS[ray_count] = cast_rays
     return cast_rays

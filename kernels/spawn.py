@@ -1,11 +1,13 @@
 """Spawn: free-spot placement of obstacles, tasks and robots.
 
-Every arena owns one random stream, `arena_rng[a]`, seeded from (seed, global arena id): an
+Every arena owns one random stream, `state.rng[a]`, seeded from (seed, global arena id): an
 arena's layouts do not depend on how many arenas share its batch. All placement for an arena
 runs in that arena's thread, so the stream is consumed in a fixed order.
 """
 
 import warp as wp
+
+from .structs import ArenaMetrics, ArenaModel, ArenaState
 
 wp.set_module_options({"enable_backward": False, "optimization_level": 3})
 
@@ -15,18 +17,18 @@ SPAWN_ATTEMPTS = 2000
 
 
 @wp.kernel
-def seed_arenas(seed: int, first_arena: int, arena_rng: wp.array(dtype=wp.uint32)):
-    """arena_rng [A]: the random stream of arena `first_arena + a` under `seed`."""
+def seed_arenas(seed: int, first_arena: int, state: ArenaState):
+    """state.rng [A]: the random stream of arena `first_arena + a` under `seed`."""
     a = wp.tid()
-    arena_rng[a] = wp.rand_init(seed, first_arena + a)
+    state.rng[a] = wp.rand_init(seed, first_arena + a)
 
 
 @wp.func
-def draw(arena_rng: wp.array(dtype=wp.uint32), a: int) -> float:
-    """One uniform float in [0, 1) from arena a's stream."""
-    state = arena_rng[a]
-    x = wp.randf(state)
-    arena_rng[a] = state
+def draw(rng: wp.array(dtype=wp.uint32), a: int) -> float:
+    """One uniform float in [0, 1) from arena a's stream rng[a] (advanced in place)."""
+    stream = rng[a]
+    x = wp.randf(stream)
+    rng[a] = stream
     return x
 
 
@@ -34,32 +36,29 @@ def draw(arena_rng: wp.array(dtype=wp.uint32), a: int) -> float:
 def spot_is_free(
     p: wp.vec2,
     radius: float,
-    margin: float,
     a: int,
-    obstacle_pos: wp.array2d(dtype=wp.vec2),
-    obstacle_radius: wp.array2d(dtype=float),
+    model: ArenaModel,
+    state: ArenaState,
     obstacle_n: int,
-    task_pos: wp.array2d(dtype=wp.vec2),
-    task_radius: wp.array2d(dtype=float),
     task_n: int,
     skip_task: int,
-    robot_pos: wp.array2d(dtype=wp.vec2),
-    robot_radius: wp.array2d(dtype=float),
     robot_n: int,
 ) -> int:
-    """1 if a disc at p keeps `margin` from the first obstacle_n / task_n / robot_n items."""
+    """1 if a disc of `radius` [m] at p keeps the spawn margin from the first obstacle_n
+    obstacles, task_n tasks (except skip_task) and robot_n robots of arena a."""
+    margin = model.spawn_margin
     for i in range(obstacle_n):
-        gap = radius + obstacle_radius[a, i] + margin
-        if wp.length_sq(p - obstacle_pos[a, i]) < gap * gap:
+        gap = radius + state.obstacle_radius[a, i] + margin
+        if wp.length_sq(p - state.obstacle_pos[a, i]) < gap * gap:
             return 0
     for i in range(task_n):
         if i != skip_task:
-            gap = radius + task_radius[a, i] + margin
-            if wp.length_sq(p - task_pos[a, i]) < gap * gap:
+            gap = radius + model.task_radius[a, i] + margin
+            if wp.length_sq(p - state.task_pos[a, i]) < gap * gap:
                 return 0
     for i in range(robot_n):
-        gap = radius + robot_radius[a, i] + margin
-        if wp.length_sq(p - robot_pos[a, i]) < gap * gap:
+        gap = radius + model.robot_radius[a, i] + margin
+        if wp.length_sq(p - state.robot_pos[a, i]) < gap * gap:
             return 0
     return 1
 
@@ -67,87 +66,60 @@ def spot_is_free(
 @wp.func
 def find_free_spot(
     radius: float,
-    margin: float,
-    bounds: wp.vec4,
     a: int,
-    arena_rng: wp.array(dtype=wp.uint32),
-    obstacle_pos: wp.array2d(dtype=wp.vec2),
-    obstacle_radius: wp.array2d(dtype=float),
+    model: ArenaModel,
+    state: ArenaState,
+    metrics: ArenaMetrics,
     obstacle_n: int,
-    task_pos: wp.array2d(dtype=wp.vec2),
-    task_radius: wp.array2d(dtype=float),
     task_n: int,
     skip_task: int,
-    robot_pos: wp.array2d(dtype=wp.vec2),
-    robot_radius: wp.array2d(dtype=float),
     robot_n: int,
-    spawn_failures: wp.array(dtype=wp.int32),
 ) -> wp.vec2:
-    """A uniformly random point inside the walls where a disc of `radius` is free."""
+    """A uniformly random point [m] inside the walls where a disc of `radius` is free (see
+    spot_is_free); draws from state.rng[a]; counts a failure in metrics.spawn_failures[a]."""
+    bounds = model.bounds
+    margin = model.spawn_margin
     lo_x = bounds[0] + radius + margin
     lo_y = bounds[1] + radius + margin
     span_x = bounds[2] - bounds[0] - 2.0 * (radius + margin)
     span_y = bounds[3] - bounds[1] - 2.0 * (radius + margin)
     p = wp.vec2(0.0, 0.0)
     for attempt in range(SPAWN_ATTEMPTS):
-        p = wp.vec2(lo_x + span_x * draw(arena_rng, a), lo_y + span_y * draw(arena_rng, a))
-        if spot_is_free(p, radius, margin, a, obstacle_pos, obstacle_radius, obstacle_n, task_pos,
-                        task_radius, task_n, skip_task, robot_pos, robot_radius, robot_n) == 1:
+        p = wp.vec2(lo_x + span_x * draw(state.rng, a), lo_y + span_y * draw(state.rng, a))
+        if spot_is_free(p, radius, a, model, state, obstacle_n, task_n, skip_task, robot_n) == 1:
             return p
-    spawn_failures[a] = spawn_failures[a] + 1
+    metrics.spawn_failures[a] = metrics.spawn_failures[a] + 1
     return p
 
 
 @wp.kernel
-def spawn_arenas(
-    bounds: wp.vec4,
-    margin: float,
-    obstacle_radius_lo: float,
-    obstacle_radius_hi: float,
-    initial_task_label: wp.array(dtype=wp.int32),
-    episode_step: int,
-    arena_rng: wp.array(dtype=wp.uint32),
-    obstacle_pos: wp.array2d(dtype=wp.vec2),
-    obstacle_radius: wp.array2d(dtype=float),
-    task_pos: wp.array2d(dtype=wp.vec2),
-    task_radius: wp.array2d(dtype=float),
-    task_label: wp.array2d(dtype=wp.int32),
-    task_stage_start: wp.array2d(dtype=wp.int32),
-    robot_pos: wp.array2d(dtype=wp.vec2),
-    robot_heading: wp.array2d(dtype=float),
-    robot_radius: wp.array2d(dtype=float),
-    robot_engaged: wp.array2d(dtype=wp.int32),
-    robot_engaged_since: wp.array2d(dtype=wp.int32),
-    robot_forward: wp.array2d(dtype=float),
-    robot_turn: wp.array2d(dtype=float),
-    robot_contact: wp.array3d(dtype=wp.uint8),
-    spawn_failures: wp.array(dtype=wp.int32),
-):
-    """New episode in arena a: obstacles, then tasks, then robots, each at a free spot."""
+def spawn_arenas(model: ArenaModel, episode_step: int, state: ArenaState, metrics: ArenaMetrics):
+    """New episode in arena a: obstacles, then tasks, then robots, each at a free spot.
+
+    episode_step: the step the new episode starts at (stage start of every task). Writes the
+    obstacles, tasks and robots of `state` for arena a and clears engagements and contacts.
+    """
     a = wp.tid()
-    obstacle_n = obstacle_pos.shape[1]
-    task_n = task_pos.shape[1]
-    robot_n = robot_pos.shape[1]
+    obstacle_n = state.obstacle_pos.shape[1]
+    task_n = state.task_pos.shape[1]
+    robot_n = state.robot_pos.shape[1]
+    radius_lo = model.obstacle_radius_lo
+    radius_hi = model.obstacle_radius_hi
     for i in range(obstacle_n):
-        radius = obstacle_radius_lo + (obstacle_radius_hi - obstacle_radius_lo) * draw(arena_rng, a)
-        obstacle_radius[a, i] = radius
-        obstacle_pos[a, i] = find_free_spot(radius, margin, bounds, a, arena_rng, obstacle_pos,
-                                            obstacle_radius, i, task_pos, task_radius, 0, -1,
-                                            robot_pos, robot_radius, 0, spawn_failures)
+        radius = radius_lo + (radius_hi - radius_lo) * draw(state.rng, a)
+        state.obstacle_radius[a, i] = radius
+        state.obstacle_pos[a, i] = find_free_spot(radius, a, model, state, metrics, i, 0, -1, 0)
     for i in range(task_n):
-        task_pos[a, i] = find_free_spot(task_radius[a, i], margin, bounds, a, arena_rng, obstacle_pos,
-                                        obstacle_radius, obstacle_n, task_pos, task_radius, i, -1,
-                                        robot_pos, robot_radius, 0, spawn_failures)
-        task_label[a, i] = initial_task_label[i]
-        task_stage_start[a, i] = episode_step
+        state.task_pos[a, i] = find_free_spot(model.task_radius[a, i], a, model, state, metrics, obstacle_n, i, -1, 0)
+        state.task_label[a, i] = model.initial_task_label[i]
+        state.task_stage_start[a, i] = episode_step
     for i in range(robot_n):
-        robot_pos[a, i] = find_free_spot(robot_radius[a, i], margin, bounds, a, arena_rng, obstacle_pos,
-                                         obstacle_radius, obstacle_n, task_pos, task_radius, task_n, -1,
-                                         robot_pos, robot_radius, i, spawn_failures)
-        robot_heading[a, i] = (2.0 * draw(arena_rng, a) - 1.0) * wp.pi
-        robot_engaged[a, i] = 0
-        robot_engaged_since[a, i] = 0
-        robot_forward[a, i] = 0.0
-        robot_turn[a, i] = 0.0
+        state.robot_pos[a, i] = find_free_spot(model.robot_radius[a, i], a, model, state, metrics, obstacle_n,
+                                               task_n, -1, i)
+        state.robot_heading[a, i] = (2.0 * draw(state.rng, a) - 1.0) * wp.pi
+        state.robot_engaged[a, i] = 0
+        state.robot_engaged_since[a, i] = 0
+        state.robot_forward[a, i] = 0.0
+        state.robot_turn[a, i] = 0.0
         for k in range(task_n):
-            robot_contact[a, i, k] = wp.uint8(0)
+            state.robot_contact[a, i, k] = wp.uint8(0)

@@ -7,9 +7,10 @@ Section III.C; every metric counter is accumulated here, in the arena's own thre
 
 import warp as wp
 
-wp.set_module_options({"enable_backward": False, "optimization_level": 3})
-
 from .spawn import find_free_spot
+from .structs import ArenaMetrics, ArenaModel, ArenaState
+
+wp.set_module_options({"enable_backward": False, "optimization_level": 3})
 
 MODE_HET = wp.constant(0)
 MODE_SEQ = wp.constant(1)
@@ -24,77 +25,57 @@ def finish_col_task(
     a: int,
     slot: int,
     episode_step: int,
-    robot_type: wp.array2d(dtype=wp.int32),
-    col_reward: wp.array(dtype=float),
-    robot_engaged: wp.array2d(dtype=wp.int32),
-    robot_engaged_since: wp.array2d(dtype=wp.int32),
+    model: ArenaModel,
+    state: ArenaState,
+    metrics: ArenaMetrics,
     reward: wp.array(dtype=float),
-    m_wait_sum: wp.array2d(dtype=wp.float64),
-    m_wait_count: wp.array2d(dtype=wp.int32),
 ):
     """Pays and releases every robot engaged at task `slot - 1`; counts their waiting steps."""
-    robot_n = robot_type.shape[1]
+    robot_n = model.robot_type.shape[1]
     for j in range(robot_n):
-        if robot_engaged[a, j] == slot:
-            t = robot_type[a, j]
-            reward[a * robot_n + j] = reward[a * robot_n + j] + col_reward[t]
-            m_wait_sum[a, t] = m_wait_sum[a, t] + wp.float64(episode_step - robot_engaged_since[a, j])
-            m_wait_count[a, t] = m_wait_count[a, t] + 1
-            robot_engaged[a, j] = 0
+        if state.robot_engaged[a, j] == slot:
+            t = model.robot_type[a, j]
+            reward[a * robot_n + j] = reward[a * robot_n + j] + model.col_reward[t]
+            metrics.wait_sum[a, t] = metrics.wait_sum[a, t] + wp.float64(episode_step - state.robot_engaged_since[a, j])
+            metrics.wait_count[a, t] = metrics.wait_count[a, t] + 1
+            state.robot_engaged[a, j] = 0
 
 
 @wp.kernel
 def update_tasks(
-    mode: int,
-    reward_right: float,
-    reward_wrong: float,
-    col_reward: wp.array(dtype=float),
-    col_reward_wrong: float,
-    contact_tolerance: float,
-    margin: float,
-    bounds: wp.vec4,
+    model: ArenaModel,
     episode_step: int,
-    initial_task_label: wp.array(dtype=wp.int32),
-    robot_type: wp.array2d(dtype=wp.int32),
-    robot_pos: wp.array2d(dtype=wp.vec2),
-    robot_radius: wp.array2d(dtype=float),
-    obstacle_pos: wp.array2d(dtype=wp.vec2),
-    obstacle_radius: wp.array2d(dtype=float),
-    task_radius: wp.array2d(dtype=float),
-    arena_rng: wp.array(dtype=wp.uint32),
-    task_pos: wp.array2d(dtype=wp.vec2),
-    task_label: wp.array2d(dtype=wp.int32),
-    task_stage_start: wp.array2d(dtype=wp.int32),
-    robot_engaged: wp.array2d(dtype=wp.int32),
-    robot_engaged_since: wp.array2d(dtype=wp.int32),
-    robot_contact: wp.array3d(dtype=wp.uint8),
+    state: ArenaState,
+    metrics: ArenaMetrics,
     reward: wp.array(dtype=float),
-    m_reward: wp.array(dtype=wp.float64),
-    m_right: wp.array2d(dtype=wp.int32),
-    m_wrong: wp.array2d(dtype=wp.int32),
-    m_full: wp.array(dtype=wp.int32),
-    m_delay_sum: wp.array2d(dtype=wp.float64),
-    m_delay_count: wp.array2d(dtype=wp.int32),
-    m_wait_sum: wp.array2d(dtype=wp.float64),
-    m_wait_count: wp.array2d(dtype=wp.int32),
-    m_steps: wp.array(dtype=wp.int32),
-    spawn_failures: wp.array(dtype=wp.int32),
 ):
     """One step of task logic for arena a, robots in slot order.
 
-    robot_engaged [A, R] holds 1 + the task index a robot is held at (0: free). reward [A*R] is
-    this step's reward per robot. episode_step is the index of this step in the episode.
+    episode_step is the index of this step in the episode. Reads the robots' positions after
+    collisions; updates the tasks, engagements (state.robot_engaged [A, R] holds 1 + the index of
+    the task a robot is held at, 0 when free), contacts and every counter of `metrics`; respawns
+    completed tasks. reward [A*R] (row a*R + r) receives this step's reward per robot.
     """
     a = wp.tid()
+    mode = model.mode
+    robot_type = model.robot_type
+    robot_radius = model.robot_radius
+    task_radius = model.task_radius
+    robot_pos = state.robot_pos
+    task_pos = state.task_pos
+    task_label = state.task_label
+    task_stage_start = state.task_stage_start
+    robot_engaged = state.robot_engaged
+    robot_contact = state.robot_contact
     robot_n = robot_pos.shape[1]
     task_n = task_pos.shape[1]
-    last_label = col_reward.shape[0] - 1
+    last_label = model.col_reward.shape[0] - 1
     for r in range(robot_n):
         reward[a * robot_n + r] = 0.0
     for r in range(robot_n):
         t = robot_type[a, r]
         p = robot_pos[a, r]
-        reach = robot_radius[a, r] + contact_tolerance
+        reach = robot_radius[a, r] + model.contact_tolerance
         free = robot_engaged[a, r] == 0
         for k in range(task_n):
             label = task_label[a, k]
@@ -109,44 +90,44 @@ def update_tasks(
             if touching and was == wp.uint8(0) and free:
                 if label != t:
                     if mode == MODE_COL:
-                        reward[a * robot_n + r] = reward[a * robot_n + r] + col_reward_wrong
+                        reward[a * robot_n + r] = reward[a * robot_n + r] + model.col_reward_wrong
                     else:
-                        reward[a * robot_n + r] = reward[a * robot_n + r] + reward_wrong
-                    m_wrong[a, label] = m_wrong[a, label] + 1
+                        reward[a * robot_n + r] = reward[a * robot_n + r] + model.reward_wrong
+                    metrics.wrong[a, label] = metrics.wrong[a, label] + 1
                 else:
-                    m_right[a, label] = m_right[a, label] + 1
-                    m_delay_sum[a, label] = m_delay_sum[a, label] + wp.float64(episode_step - task_stage_start[a, k])
-                    m_delay_count[a, label] = m_delay_count[a, label] + 1
+                    metrics.right[a, label] = metrics.right[a, label] + 1
+                    metrics.delay_sum[a, label] = metrics.delay_sum[a, label] + wp.float64(
+                        episode_step - task_stage_start[a, k])
+                    metrics.delay_count[a, label] = metrics.delay_count[a, label] + 1
                     task_stage_start[a, k] = episode_step
                     if mode == MODE_COL:
                         robot_engaged[a, r] = k + 1
-                        robot_engaged_since[a, r] = episode_step
+                        state.robot_engaged_since[a, r] = episode_step
                         free = False
                         if label == last_label:
-                            finish_col_task(a, k + 1, episode_step, robot_type, col_reward, robot_engaged,
-                                            robot_engaged_since, reward, m_wait_sum, m_wait_count)
-                            m_full[a] = m_full[a] + 1
+                            finish_col_task(a, k + 1, episode_step, model, state, metrics, reward)
+                            metrics.full_completions[a] = metrics.full_completions[a] + 1
                             task_label[a, k] = TASK_GONE
                         else:
                             task_label[a, k] = label + 1
                     else:
-                        reward[a * robot_n + r] = reward[a * robot_n + r] + reward_right
+                        reward[a * robot_n + r] = reward[a * robot_n + r] + model.reward_right
                         if mode == MODE_HET or label == last_label:
-                            m_full[a] = m_full[a] + 1
+                            metrics.full_completions[a] = metrics.full_completions[a] + 1
                             task_label[a, k] = TASK_GONE
                         else:
                             task_label[a, k] = label + 1
+    obstacle_n = state.obstacle_pos.shape[1]
     for k in range(task_n):
         if task_label[a, k] == TASK_GONE:
-            task_pos[a, k] = find_free_spot(task_radius[a, k], margin, bounds, a, arena_rng, obstacle_pos,
-                                            obstacle_radius, obstacle_pos.shape[1], task_pos, task_radius,
-                                            task_n, k, robot_pos, robot_radius, robot_n, spawn_failures)
-            task_label[a, k] = initial_task_label[k]
+            task_pos[a, k] = find_free_spot(task_radius[a, k], a, model, state, metrics, obstacle_n, task_n, k,
+                                            robot_n)
+            task_label[a, k] = model.initial_task_label[k]
             task_stage_start[a, k] = episode_step
             for r in range(robot_n):
                 robot_contact[a, r, k] = wp.uint8(0)
     total = float(0.0)
     for r in range(robot_n):
         total = total + reward[a * robot_n + r]
-    m_reward[a] = m_reward[a] + wp.float64(total)
-    m_steps[a] = m_steps[a] + 1
+    metrics.cum_reward[a] = metrics.cum_reward[a] + wp.float64(total)
+    metrics.steps[a] = metrics.steps[a] + 1

@@ -6,7 +6,7 @@ independent implementations. The only thing borrowed from Warp is its random gen
 (PCG, `wp.rand_init` / `wp.randf`), re-implemented here bit for bit so that spawns and
 respawns can be predicted exactly.
 
-This module holds the references plus a few tests of the references themselves.
+The references' own checks, on hand-computed cases, are in test_references.py.
 """
 
 from __future__ import annotations
@@ -422,6 +422,34 @@ class ArenaRef:
         self.episode_step += 1
         reset = self.episode_step >= c.episode_length
         return reward, respawned, reset
+
+
+class Shadow:
+    """Float64 mirror of an ArenaBatch: one ArenaRef per arena, random streams keyed like the batch's."""
+
+    def __init__(self, cfg: ArenaConfig, arena_count: int, seed: int = 0, first_arena: int = 0):
+        self.cfg = cfg
+        self.arenas = [ArenaRef(cfg, seed, first_arena + a) for a in range(arena_count)]
+
+    def reset(self):
+        for ar in self.arenas:
+            ar.spawn()
+
+    def load(self, state: dict):
+        for a, ar in enumerate(self.arenas):
+            ar.load(state, a)
+
+    def step(self, actions):
+        """Returns (reward [rows], respawned task slots per arena, truncated)."""
+        R = self.cfg.robot_count
+        rewards, respawned, reset = [], [], False
+        for a, ar in enumerate(self.arenas):
+            rew, resp, reset = ar.step(np.asarray(actions)[a * R:(a + 1) * R])
+            rewards.append(rew)
+            respawned.append(resp)
+        if reset:
+            self.reset()
+        return np.concatenate(rewards), respawned, reset
 
 
 # --------------------------------------------------------------------------------------------

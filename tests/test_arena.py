@@ -1,5 +1,5 @@
-"""ArenaBatch: determinism, arena-split independence, truncation/auto-reset, metrics, buffers,
-bad actions, and a Warp debug-mode (bounds-checked) run in a subprocess."""
+"""ArenaBatch: determinism, arena-split independence, truncation/auto-reset, metrics, out-buffers,
+state_dict round trips, bad actions, and a Warp debug-mode (bounds-checked) run in a subprocess."""
 
 from __future__ import annotations
 
@@ -173,34 +173,149 @@ def test_reset_restarts_the_episode_clock():
     assert batch.step(np.zeros(batch.rows, np.int32))[3].all()
 
 
-def test_caller_buffers_are_written_in_place():
+def test_out_buffers_give_exactly_what_the_own_buffers_give():
+    """Stepping into a rollout-style memory (a different slice each step) == stepping into the
+    batch's own buffers, across auto-resets; the returned obs / reward are the given slices."""
+    cfg = cfg_for("col", episode_length=7)
+    T, rows = 4, 2 * cfg.robot_count
+    obs_mem = np.full((T, rows, cfg.obs_dim), -9.0, np.float32)
+    rew_mem = np.full((T, rows), -9.0, np.float32)
+    batch, ref = ArenaBatch(cfg, 2, seed=5), ArenaBatch(cfg, 2, seed=5)
+    slot = obs_mem[0]
+    first = batch.reset(obs_out=slot)
+    assert first is slot
+    np.testing.assert_array_equal(first, ref.reset())
+    own_before = batch.obs_np.copy()
+    acts = actions_for(rows, 20, seed=3)
+    act_slots = np.zeros((T, rows), np.int32)  # actions read in place, from T fixed slots too
+    cached, resets = [], 0
+    for t, act in enumerate(acts):
+        act_slots[t % T] = act
+        act = act_slots[t % T]
+        obs_slot, reward_slot = obs_mem[t % T], rew_mem[t % T]  # new view objects, same memory each cycle
+        o, r, term, trunc, info = batch.step(act, obs_out=obs_slot, reward_out=reward_slot)
+        o2, r2, term2, trunc2, info2 = ref.step(act)
+        assert o is obs_slot and r is reward_slot
+        np.testing.assert_array_equal(o, o2)
+        np.testing.assert_array_equal(r, r2)
+        np.testing.assert_array_equal(trunc, trunc2)
+        assert info.keys() == info2.keys()
+        if "final_obs" in info:
+            np.testing.assert_array_equal(info["final_obs"], info2["final_obs"])
+            assert not np.array_equal(info["final_obs"], o)  # the finished episode's, not the new one's
+            resets += 1
+        cached.append(len(batch._wrappers))
+    assert resets == 2  # after steps 7 and 14
+    metrics_equal(batch.metrics(), ref.metrics())
+    np.testing.assert_array_equal(batch.obs_np, own_before)  # the own buffer was not written
+    # A fixed set of slices: one Warp view each (obs, reward, action slots + the final-obs buffer), no more.
+    assert set(cached[7:]) == {3 * T + 1}
+
+
+def test_actions_of_any_integer_dtype_and_layout_give_the_same_step():
     cfg = cfg_for()
     rows = 2 * cfg.robot_count
-    obs = np.zeros((rows, cfg.obs_dim), np.float32)
-    rew = np.zeros(rows, np.float32)
-    act = np.zeros(rows, np.int32)
-    batch = ArenaBatch(cfg, 2, seed=5, obs_buffer=obs, reward_buffer=rew, action_buffer=act)
-    ref = ArenaBatch(cfg, 2, seed=5)
-    o = batch.reset()
-    np.testing.assert_array_equal(obs, ref.reset())
-    assert np.shares_memory(o, obs)
-    rng = np.random.default_rng(0)
-    for _ in range(10):
-        act[:] = greedy_actions(batch, rng)
-        o, r, *_ = batch.step()  # actions read from the caller's buffer
-        o2, r2, *_ = ref.step(act.copy())
-        assert np.shares_memory(o, obs) and np.shares_memory(r, rew)
-        np.testing.assert_array_equal(obs, o2)
-        np.testing.assert_array_equal(rew, r2)
-    act[3] = 5
-    with pytest.raises(ValueError, match=r"actions must be in \{0, 1, 2\}"):
-        batch.step()
-    with pytest.raises(ValueError, match="obs_buffer"):
-        ArenaBatch(cfg, 2, obs_buffer=np.zeros((rows, cfg.obs_dim + 1), np.float32))
-    with pytest.raises(ValueError, match="reward_buffer"):
-        ArenaBatch(cfg, 2, reward_buffer=np.zeros(rows, np.float64))
-    with pytest.raises(ValueError, match="action_buffer"):
-        ArenaBatch(cfg, 2, action_buffer=np.zeros(rows + 1, np.int32))
+    acts = actions_for(rows, 6, seed=1)
+    outs = []
+    for convert in (lambda a: a, lambda a: a.astype(np.int64), lambda a: np.repeat(a, 2)[::2],
+                    lambda a: [int(x) for x in a]):
+        batch = ArenaBatch(cfg, 2, seed=2)
+        batch.reset()
+        outs.append([batch.step(convert(a))[0].copy() for a in acts])
+    for other in outs[1:]:
+        np.testing.assert_array_equal(np.stack(outs[0]), np.stack(other))
+
+
+@pytest.mark.parametrize("field,make,expected", [
+    ("obs_out", lambda rows, dim: np.zeros((rows, dim + 1), np.float32), r"\(12, 83\), got float32 \(12, 84\)"),
+    ("obs_out", lambda rows, dim: np.zeros((rows, dim), np.float64), r"\(12, 83\), got float64 \(12, 83\)"),
+    ("obs_out", lambda rows, dim: np.zeros((rows, 2 * dim), np.float32)[:, ::2],
+     r"\(12, 83\), got float32 \(12, 83\) not C-contiguous"),
+    ("reward_out", lambda rows, dim: np.zeros(rows + 1, np.float32), r"\(12,\), got float32 \(13,\)"),
+    ("reward_out", lambda rows, dim: np.zeros(rows, np.float32).tolist(), r"\(12,\), got list"),
+    ("reward_out", lambda rows, dim: np.broadcast_to(np.float32(0), (rows,)),
+     r"\(12,\), got float32 \(12,\)( not C-contiguous)? read-only"),
+])
+def test_bad_out_buffers_name_the_field_and_the_shape(field, make, expected):
+    batch = ArenaBatch(cfg_for(), 2, seed=0)
+    batch.reset()
+    before = batch.state()["robot_pos"].copy()
+    assert (batch.rows, batch.obs_dim) == (12, 83)
+    with pytest.raises(ValueError, match=f"{field} must be a writeable C-contiguous float32 numpy array of shape "
+                                         + expected):
+        batch.step(np.zeros(batch.rows, np.int32), **{field: make(batch.rows, batch.obs_dim)})
+    np.testing.assert_array_equal(batch.state()["robot_pos"], before)  # nothing half-done
+
+
+def _continue(batch: ArenaBatch, acts: np.ndarray) -> tuple:
+    obs, rewards, finals = [], [], []
+    for act in acts:
+        o, r, _, trunc, info = batch.step(act)
+        obs.append(o.copy())
+        rewards.append(r.copy())
+        finals.append(info["final_obs"].copy() if "final_obs" in info else None)
+    return np.stack(obs), np.stack(rewards), finals, batch.metrics()
+
+
+@pytest.mark.parametrize("mode", ["seq", "col"])
+def test_state_dict_round_trip_continues_exactly(mode):
+    """step, save, step k more, load, step k more: identical obs / rewards / final obs / metrics,
+    also in a fresh batch (of another seed) loading the same state; the k steps cross a reset."""
+    cfg = cfg_for(mode, episode_length=9)
+    rows, k = 3 * cfg.robot_count, 12
+    batch = ArenaBatch(cfg, 3, seed=4, first_arena=2)
+    batch.reset()
+    for act in actions_for(rows, 5, seed=8):
+        batch.step(act)
+    saved = batch.state_dict()
+    obs_at_save = batch.obs_np.copy()
+    assert saved["episode_step"] == 5 and saved["episode_step"].dtype == np.int64
+    assert "state.rng" in saved and "metrics.right" in saved and "state.robot_contact" in saved
+    acts = actions_for(rows, k, seed=9)
+    first = _continue(batch, acts)
+    for target in (batch, ArenaBatch(cfg, 3, seed=99)):
+        target.load_state_dict(saved)
+        np.testing.assert_array_equal(target.obs_np, obs_at_save)  # the current observation, recomputed
+        again = _continue(target, acts)
+        np.testing.assert_array_equal(first[0], again[0])
+        np.testing.assert_array_equal(first[1], again[1])
+        assert [f is None for f in first[2]] == [f is None for f in again[2]] and first[2][3] is not None
+        for f1, f2 in zip(first[2], again[2]):
+            if f1 is not None:
+                np.testing.assert_array_equal(f1, f2)
+        metrics_equal(first[3], again[3])
+    # Copies, not views: stepping never changes a saved dict.
+    assert saved["episode_step"] == 5 and not np.array_equal(saved["state.robot_pos"], batch.state()["robot_pos"])
+
+
+def test_load_state_dict_names_what_is_wrong_and_changes_nothing():
+    cfg = cfg_for()
+    batch = ArenaBatch(cfg, 2, seed=0)
+    batch.reset()
+    good = batch.state_dict()
+    other = ArenaBatch(cfg, 3, seed=0)
+    other.reset()
+    before = other.state_dict()
+    cases = [
+        ({k: v for k, v in good.items() if k != "state.rng"}, r"missing \['state.rng'\], unexpected \[\]"),
+        ({**good, "robot_pos": good["state.robot_pos"]}, r"missing \[\], unexpected \['robot_pos'\]"),
+        ({k: v for k, v in good.items() if k != "episode_step"}, r"missing \['episode_step'\]"),
+        (good, r"state_dict\['state.rng'\] must be uint32 of shape \(3,\), got uint32 of shape \(2,\)"),
+        (before | {"metrics.right": before["metrics.right"].astype(np.int64)},
+         r"state_dict\['metrics.right'\] must be int32 of shape \(3, 3\), got int64 of shape \(3, 3\)"),
+        (before | {"episode_step": np.array(25)}, r"state_dict\['episode_step'\] must be one int in \[0, 25\)"),
+        (before | {"episode_step": 2.0}, r"state_dict\['episode_step'\] must be one int"),
+    ]
+    for bad, match in cases:
+        with pytest.raises(ValueError, match=match):
+            other.load_state_dict(bad)
+    with pytest.raises(ValueError, match="state_dict must be a dict, got list"):
+        other.load_state_dict([])
+    after = other.state_dict()
+    for name in before:
+        np.testing.assert_array_equal(after[name], before[name], err_msg=name)
+    other.load_state_dict(before | {"episode_step": np.array([3])})  # a packed one-element array is fine
+    assert other.episode_step == 3
 
 
 @pytest.mark.parametrize("bad,match", [

@@ -7,7 +7,7 @@ import math
 
 import numpy as np
 
-from sim_reference import M32, ArenaRef, Rng, cast_rays_ref, collision_ref, pcg, rand_init
+from sim_reference import M32, Rng, cast_rays_ref, collision_ref, pcg, rand_init
 from warp_het.sim.config import TAG_OBSTACLE, TAG_TASK, TAG_WALL, ArenaConfig
 
 
@@ -47,31 +47,3 @@ def test_ray_ref_simple_cases():
     d, t, amb = cast_rays_ref(cfg, state, 0)
     assert np.allclose(d[0], [2.3, 1.4, 4.8, 4.8]) and list(t[0]) == [TAG_OBSTACLE, TAG_TASK, TAG_WALL, TAG_WALL]
     assert not amb.any()
-
-
-class Shadow:
-    """Float64 mirror of an ArenaBatch: one ArenaRef per arena, random streams keyed like the batch's."""
-
-    def __init__(self, cfg: ArenaConfig, arena_count: int, seed: int = 0, first_arena: int = 0):
-        self.cfg = cfg
-        self.arenas = [ArenaRef(cfg, seed, first_arena + a) for a in range(arena_count)]
-
-    def reset(self):
-        for ar in self.arenas:
-            ar.spawn()
-
-    def load(self, state: dict):
-        for a, ar in enumerate(self.arenas):
-            ar.load(state, a)
-
-    def step(self, actions):
-        """Returns (reward [rows], respawned task slots per arena, truncated)."""
-        R = self.cfg.robot_count
-        rewards, respawned, reset = [], [], False
-        for a, ar in enumerate(self.arenas):
-            rew, resp, reset = ar.step(np.asarray(actions)[a * R:(a + 1) * R])
-            rewards.append(rew)
-            respawned.append(resp)
-        if reset:
-            self.reset()
-        return np.concatenate(rewards), respawned, reset

@@ -1,298 +1,272 @@
 """ArenaBatch: many independent arenas stepped together by the Warp kernels in `kernels/`.
 
 One step is five launches over all arenas: actions -> requested moves (A x R), collisions (A),
-task logic + counters + respawns (A), own-motion features (A x R), rays (A x R). Episodes
-of every arena of a batch run in lock-step, so truncation and auto-reset happen for the whole
-batch at once, inside `step`.
+task logic + counters + respawns (A), own-motion features (A x R), rays (A x R). Each launch
+takes the batch's `ArenaModel` (static), `ArenaState` (changing) and / or `ArenaMetrics`
+(counters) plus that step's inputs and outputs. Episodes of every arena of a batch run in
+lock-step, so truncation and auto-reset happen for the whole batch at once, inside `step`.
 """
 
 from __future__ import annotations
 
-import math
-
 import numpy as np
 import warp as wp
 
-wp.config.log_level = wp.LOG_WARNING  # before the kernels import: no init banner or per-module load lines
-
-from kernels import collision, motion, rays, spawn, tasks  # noqa: E402
-
+from warp_het.sim import model as sim_model  # first: it quiets Warp's log before the kernels load
 from warp_het.sim.config import ArenaConfig
-from warp_het.sim.encoding import encoding_table
 
-_MODE_INDEX = {"het": 0, "seq": 1, "col": 2}
+from kernels import collision, motion, rays, spawn, tasks
+
+# Warp views of output / action buffers, kept per data pointer; past this many the cache restarts.
+_WRAPPER_CACHE_SIZE = 4096
 
 
-def _view(array: wp.array) -> np.ndarray:
-    """A numpy view (no copy) of a CPU Warp array."""
-    return array.numpy()
+def _check_int(name: str, value, low: int, high: int | None = None, what: str = "") -> int:
+    ok = not isinstance(value, bool) and isinstance(value, (int, np.integer)) and value >= low
+    if not ok or (high is not None and value >= high):
+        raise ValueError(f"{name} must be {what}, got {value!r}")
+    return int(value)
 
 
 class ArenaBatch:
-    """`arena_count` arenas of one `ArenaConfig`.
+    """`arena_count` arenas of one `ArenaConfig`, on the CPU (Warp's CPU backend).
 
     Observations are float32 [arena_count * robot_count, obs_dim], row `a * robot_count + r`
     is robot r of arena a; actions are integers of the same row order. Arena a's random stream
     is keyed by (seed, first_arena + a), so a batch holding arenas 8..15 of a run reproduces
     exactly those arenas of a batch holding 0..15.
 
-    `obs_buffer`, `reward_buffer` (float32 [rows]) and `action_buffer` (int32 [rows]) may be
-    given by the caller (e.g. shared-memory slices of a rollout worker): the kernels then write
-    observations and rewards straight into them and read actions from them.
+    Outputs: `step`, `reset` and `observe` write observations (and `step` rewards) into the
+    arrays given as `obs_out` / `reward_out` (e.g. this step's slice of a shared rollout
+    memory), or, when none is given, into the batch's own buffers `obs_np` (float32
+    [rows, obs_dim]) and `reward_np` (float32 [rows]), which later calls overwrite.
+
+    Data: `model` (ArenaModel), `sim_state` (ArenaState) and `sim_metrics` (ArenaMetrics) are
+    the Warp structs the kernels take; `state_dict()` / `load_state_dict()` save and restore
+    the changing part.
     """
 
-    def __init__(
-        self,
-        config: ArenaConfig,
-        arena_count: int,
-        seed: int = 0,
-        device: str = "cpu",
-        first_arena: int = 0,
-        obs_buffer: np.ndarray | None = None,
-        reward_buffer: np.ndarray | None = None,
-        action_buffer: np.ndarray | None = None,
-    ):
+    def __init__(self, config: ArenaConfig, arena_count: int, seed: int = 0, first_arena: int = 0):
         if not isinstance(config, ArenaConfig):
             raise ValueError(f"config must be an ArenaConfig, got {type(config).__name__}")
-        if isinstance(arena_count, bool) or not isinstance(arena_count, (int, np.integer)) or arena_count < 1:
-            raise ValueError(f"arena_count must be a positive int, got {arena_count!r}")
-        if isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed < 2**31:
-            raise ValueError(f"seed must be an int in [0, 2**31), got {seed!r}")
-        if isinstance(first_arena, bool) or not isinstance(first_arena, (int, np.integer)) or first_arena < 0:
-            raise ValueError(f"first_arena must be a non-negative int, got {first_arena!r}")
         self.config = config
-        self.arena_count = int(arena_count)
+        self.arena_count = _check_int("arena_count", arena_count, 1, what="a positive int")
+        self.seed = _check_int("seed", seed, 0, 2**31, what="an int in [0, 2**31)")
+        self.first_arena = _check_int("first_arena", first_arena, 0, what="a non-negative int")
         self.robot_count = config.robot_count
         self.task_count = config.task_count
         self.type_count = config.type_count
-        self.seed = int(seed)
-        self.first_arena = int(first_arena)
-        self.device = wp.get_device(device)
         self.rows = self.arena_count * self.robot_count
         self.obs_dim = config.obs_dim
         self.episode_step = 0
         half = config.arena_size / 2.0
         self.bounds = (-half, -half, half, half)
-        self._bounds = wp.vec4(*self.bounds)
-        self._mode = _MODE_INDEX[config.mode]
-        self._alloc(obs_buffer, reward_buffer, action_buffer)
+        self.ray_angles = sim_model.ray_angles(config)
+        """float64 [K] ray angles [rad] relative to the heading."""
+        self.model = sim_model.build_model(config, self.arena_count)
+        self.sim_state = sim_model.build_state(config, self.arena_count)
+        self.sim_metrics = sim_model.build_metrics(config, self.arena_count)
+        self._cast_rays = rays.cast_rays_kernel(config.ray_count)
+        self.obs_np = np.zeros((self.rows, self.obs_dim), np.float32)
+        self.reward_np = np.zeros(self.rows, np.float32)
+        self._actions = np.zeros(self.rows, np.int32)
         self._final_obs = np.zeros((self.rows, self.obs_dim), np.float32)
         self._truncated = np.zeros(self.rows, bool)
         self._terminated = np.zeros(self.rows, bool)
-        wp.launch(spawn.seed_arenas, dim=self.arena_count, inputs=[self.seed, self.first_arena, self.arena_rng],
-                  device=self.device)
+        self._wrappers: dict[tuple, wp.array] = {}
+        self._launch(spawn.seed_arenas, self.arena_count, self.seed, self.first_arena, self.sim_state)
 
-    # Allocation ----------------------------------------------------------------------------
-    def _alloc(self, obs_buffer, reward_buffer, action_buffer) -> None:
-        c, A, R, T, O, K = self.config, self.arena_count, self.robot_count, self.task_count, self.config.obstacle_count, self.config.ray_count
-        dev = self.device
+    # Buffers -------------------------------------------------------------------------------
+    def _wrap(self, array: np.ndarray) -> wp.array:
+        """A Warp view of a checked C-contiguous numpy array, cached by (pointer, shape, dtype).
 
-        def zeros(shape, dtype):
-            return wp.zeros(shape, dtype=dtype, device=dev)
+        The view does not own or keep alive the memory: it is only launched while `array`
+        (or a later array with the same pointer, shape and dtype, i.e. the same memory) is
+        held by the caller, so a fixed set of buffers costs one dict lookup per step.
+        """
+        key = (array.ctypes.data, array.shape, array.dtype.str)
+        wrapped = self._wrappers.get(key)
+        if wrapped is None:
+            if len(self._wrappers) >= _WRAPPER_CACHE_SIZE:
+                self._wrappers.clear()
+            wrapped = wp.array(ptr=array.ctypes.data, dtype=wp.dtype_from_numpy(array.dtype), shape=array.shape,
+                               device=sim_model.DEVICE)
+            self._wrappers[key] = wrapped
+        return wrapped
 
-        def const(values, dtype):
-            return wp.array(np.asarray(values), dtype=dtype, device=dev)
+    def _out(self, array, name: str, shape: tuple[int, ...], default: np.ndarray) -> np.ndarray:
+        if array is None:
+            return default
+        if (not isinstance(array, np.ndarray) or array.shape != shape or array.dtype != np.float32
+                or not array.flags.c_contiguous or not array.flags.writeable):
+            got = (f"{type(array).__name__}" if not isinstance(array, np.ndarray) else
+                   f"{array.dtype} {array.shape}" + ("" if array.flags.c_contiguous else " not C-contiguous")
+                   + ("" if array.flags.writeable else " read-only"))
+            raise ValueError(f"{name} must be a writeable C-contiguous float32 numpy array of shape {shape}, "
+                             f"got {got}")
+        return array
 
-        # Static model: per-type parameters and tables.
-        self.type_speed = const(np.array(c.robot_speed, np.float32), float)
-        self.type_turn_rate = const(np.radians(np.array(c.robot_turn_rate, np.float64)).astype(np.float32), float)
-        self.col_reward = const(np.array(c.col_reward, np.float32), float)
-        self.encoding = wp.array(encoding_table(c.encoding, c.type_count), dtype=float, device=dev)
-        self.initial_task_label = const(np.array(c.initial_task_labels(), np.int32), wp.int32)
-        full = c.ray_fov_deg >= 360.0
-        if full:
-            self.ray_first, self.ray_spacing = 0.0, 2.0 * math.pi / K
-        elif K == 1:
-            self.ray_first, self.ray_spacing = 0.0, 0.0
-        else:
-            fov = math.radians(c.ray_fov_deg)
-            self.ray_first, self.ray_spacing = -fov / 2.0, fov / (K - 1)
-        self._cast_rays = rays.cast_rays_kernel(K)
-        self.ray_angles = (self.ray_first + self.ray_spacing * np.arange(K)).astype(np.float64)
-        self.ray_cos = const(np.cos(self.ray_angles).astype(np.float32), float)
-        self.ray_sin = const(np.sin(self.ray_angles).astype(np.float32), float)
-        types = np.array(c.robot_types(), np.int32)
-        self.robot_type = const(np.tile(types, (A, 1)), wp.int32)
-        self.robot_radius = const(np.tile(np.array(c.robot_radius, np.float32)[types], (A, 1)), float)
-        self.task_radius = const(np.full((A, T), c.task_radius, np.float32), float)
-        # Changing state.
-        self.arena_rng = zeros(A, wp.uint32)
-        self.robot_pos = zeros((A, R), wp.vec2)
-        self.robot_heading = zeros((A, R), float)
-        self.robot_move = zeros((A, R), wp.vec2)
-        self.robot_forward = zeros((A, R), float)
-        self.robot_turn = zeros((A, R), float)
-        self.robot_engaged = zeros((A, R), wp.int32)
-        self.robot_engaged_since = zeros((A, R), wp.int32)
-        self.robot_contact = zeros((A, R, T), wp.uint8)
-        self.task_pos = zeros((A, T), wp.vec2)
-        self.task_label = zeros((A, T), wp.int32)
-        self.task_stage_start = zeros((A, T), wp.int32)
-        self.obstacle_pos = zeros((A, O), wp.vec2)
-        self.obstacle_radius = zeros((A, O), float)
-        self.ray_dist = zeros((A, R, K), float)
-        self.ray_tag = zeros((A, R, K), wp.int32)
-        # Buffers shared with the caller.
-        self.obs = self._wrap(obs_buffer, (self.rows, self.obs_dim), np.float32, "obs_buffer")
-        self.reward = self._wrap(reward_buffer, (self.rows,), np.float32, "reward_buffer")
-        self.actions = self._wrap(action_buffer, (self.rows,), np.int32, "action_buffer")
-        self.obs_np, self.reward_np, self.actions_np = _view(self.obs), _view(self.reward), _view(self.actions)
-        # Metric counters, accumulated across episodes.
-        N = self.type_count
-        self.m_reward = zeros(A, wp.float64)
-        self.m_right = zeros((A, N), wp.int32)
-        self.m_wrong = zeros((A, N), wp.int32)
-        self.m_full = zeros(A, wp.int32)
-        self.m_delay_sum = zeros((A, N), wp.float64)
-        self.m_delay_count = zeros((A, N), wp.int32)
-        self.m_wait_sum = zeros((A, N), wp.float64)
-        self.m_wait_count = zeros((A, N), wp.int32)
-        self.m_steps = zeros(A, wp.int32)
-        self.spawn_failures = zeros(A, wp.int32)
-
-    def _wrap(self, buffer, shape, dtype, name) -> wp.array:
-        if buffer is None:
-            return wp.zeros(shape, dtype=wp.dtype_from_numpy(np.dtype(dtype)), device=self.device)
-        if not isinstance(buffer, np.ndarray) or buffer.shape != shape or buffer.dtype != dtype:
-            got = (getattr(buffer, "shape", None), getattr(buffer, "dtype", type(buffer).__name__))
-            raise ValueError(f"{name} must be a numpy {np.dtype(dtype).name} array of shape {shape}, got {got}")
-        if not buffer.flags.c_contiguous:
-            raise ValueError(f"{name} must be C-contiguous")
-        if self.device.is_cpu:
-            return wp.array(buffer, dtype=wp.dtype_from_numpy(np.dtype(dtype)), device=self.device, copy=False)
-        raise ValueError(f"{name} can only be given for the cpu device, not {self.device}")
+    @staticmethod
+    def _launch(kernel, dim, *inputs) -> None:
+        wp.launch(kernel, dim=dim, inputs=list(inputs), device=sim_model.DEVICE)
 
     # Episode control -----------------------------------------------------------------------
-    def reset(self) -> np.ndarray:
-        """Starts a new episode in every arena; returns the observations (a view, overwritten by `step`)."""
+    def reset(self, obs_out: np.ndarray | None = None) -> np.ndarray:
+        """Starts a new episode in every arena; returns its first observation (`obs_out`, or
+        the batch's own `obs_np`)."""
+        obs = self._out(obs_out, "obs_out", (self.rows, self.obs_dim), self.obs_np)
         self._spawn()
-        self._observe()
-        return self.obs_np
+        self._observe(obs)
+        return obs
+
+    def observe(self, obs_out: np.ndarray | None = None) -> np.ndarray:
+        """Writes the observation of the current state (e.g. after `load_state_dict`) into
+        `obs_out` or `obs_np` and returns it; recomputes the rays, changes nothing else."""
+        obs = self._out(obs_out, "obs_out", (self.rows, self.obs_dim), self.obs_np)
+        self._observe(obs)
+        return obs
 
     def _spawn(self) -> None:
         self.episode_step = 0
-        c = self.config
-        wp.launch(spawn.spawn_arenas, dim=self.arena_count, device=self.device, inputs=[
-            self._bounds, c.spawn_margin, c.obstacle_radius_range[0], c.obstacle_radius_range[1],
-            self.initial_task_label, 0, self.arena_rng, self.obstacle_pos, self.obstacle_radius,
-            self.task_pos, self.task_radius, self.task_label, self.task_stage_start, self.robot_pos,
-            self.robot_heading, self.robot_radius, self.robot_engaged, self.robot_engaged_since,
-            self.robot_forward, self.robot_turn, self.robot_contact, self.spawn_failures])
+        self._launch(spawn.spawn_arenas, self.arena_count, self.model, 0, self.sim_state, self.sim_metrics)
 
-    def _observe(self) -> None:
-        c, dim2 = self.config, (self.arena_count, self.robot_count)
-        wp.launch(motion.write_self_obs, dim=dim2, device=self.device, inputs=[
-            self.robot_type, self.robot_heading, self.robot_forward, self.robot_turn, self.encoding, self.obs])
-        wp.launch(self._cast_rays, dim=dim2, device=self.device, inputs=[
-            self._bounds, self.ray_cos, self.ray_sin, c.ray_length, c.ray_cast_radius, self.robot_pos, self.robot_heading, self.robot_radius,
-            self.robot_engaged, self.obstacle_pos, self.obstacle_radius, self.task_pos, self.task_radius,
-            self.task_label, c.encoding_width + c.motion_width, c.tag_count, self.ray_dist, self.ray_tag,
-            self.obs])
+    def _observe(self, obs: np.ndarray) -> None:
+        dim2, obs_wp = (self.arena_count, self.robot_count), self._wrap(obs)
+        self._launch(motion.write_self_obs, dim2, self.model, self.sim_state, obs_wp)
+        self._launch(self._cast_rays, dim2, self.model, self.sim_state, obs_wp)
 
-    def step(self, actions=None):
+    def step(self, actions, obs_out: np.ndarray | None = None, reward_out: np.ndarray | None = None):
         """Advances every arena by one step.
 
-        actions: integer array [rows] with values in {0, 1, 2} (forward, left, right), or None
-        when the caller already wrote them into `action_buffer`. Returns (obs, reward,
-        terminated, truncated, info); obs and reward are views of the batch's buffers. After the
-        last step of an episode `truncated` is True for every row, obs is the first
-        observation of the next episode and info["final_obs"] holds the last one.
+        actions: integers [rows] in {0, 1, 2} (forward, left, right); a C-contiguous int32
+        array is read in place, anything else is copied. obs_out (float32 [rows, obs_dim]) and
+        reward_out (float32 [rows]): C-contiguous arrays the step writes into, or None for the
+        batch's own `obs_np` / `reward_np`. Returns (obs, reward, terminated, truncated, info)
+        with obs and reward those arrays. After the last step of an episode `truncated` is
+        True for every row, obs is the first observation of the next episode and
+        info["final_obs"] (a batch-owned array, overwritten at the next episode end) the last
+        one of the finished episode.
         """
-        if actions is not None:
-            self._set_actions(actions)
-        elif not self._actions_valid(self.actions_np):
-            self._set_actions(self.actions_np)
-        c, dim2 = self.config, (self.arena_count, self.robot_count)
-        wp.launch(motion.apply_actions, dim=dim2, device=self.device, inputs=[
-            self.actions, self.robot_type, self.robot_engaged, self.type_speed, self.type_turn_rate, c.dt,
-            self.robot_heading, self.robot_move, self.robot_turn])
-        wp.launch(collision.resolve_collisions, dim=self.arena_count, device=self.device, inputs=[
-            self._bounds, self.robot_move, self.robot_radius, self.obstacle_pos, self.obstacle_radius,
-            self.task_pos, self.task_radius, self.robot_pos, self.robot_forward])
-        wp.launch(tasks.update_tasks, dim=self.arena_count, device=self.device, inputs=[
-            self._mode, c.reward_right, c.reward_wrong, self.col_reward, c.col_reward_wrong,
-            c.contact_tolerance, c.spawn_margin, self._bounds, self.episode_step, self.initial_task_label,
-            self.robot_type, self.robot_pos, self.robot_radius, self.obstacle_pos, self.obstacle_radius,
-            self.task_radius, self.arena_rng, self.task_pos, self.task_label, self.task_stage_start,
-            self.robot_engaged, self.robot_engaged_since, self.robot_contact, self.reward, self.m_reward,
-            self.m_right, self.m_wrong, self.m_full, self.m_delay_sum, self.m_delay_count, self.m_wait_sum,
-            self.m_wait_count, self.m_steps, self.spawn_failures])
+        action_array = self._check_actions(actions)
+        obs = self._out(obs_out, "obs_out", (self.rows, self.obs_dim), self.obs_np)
+        reward = self._out(reward_out, "reward_out", (self.rows,), self.reward_np)
+        dim2 = (self.arena_count, self.robot_count)
+        self._launch(motion.apply_actions, dim2, self.model, self._wrap(action_array), self.sim_state)
+        self._launch(collision.resolve_collisions, self.arena_count, self.model, self.sim_state)
+        self._launch(tasks.update_tasks, self.arena_count, self.model, self.episode_step, self.sim_state,
+                     self.sim_metrics, self._wrap(reward))
         self.episode_step += 1
-        self._observe()
-        info = {}
-        truncated = self.episode_step >= c.episode_length
+        truncated = self.episode_step >= self.config.episode_length
         self._truncated[:] = truncated
+        info = {}
         if truncated:
-            np.copyto(self._final_obs, self.obs_np)
+            self._observe(self._final_obs)
             info["final_obs"] = self._final_obs
             self._spawn()
-            self._observe()
-        return self.obs_np, self.reward_np, self._terminated, self._truncated, info
+        self._observe(obs)
+        return obs, reward, self._terminated, self._truncated, info
 
-    def _actions_valid(self, actions: np.ndarray) -> bool:
-        return actions.size == 0 or (int(actions.min()) >= 0 and int(actions.max()) <= 2)
-
-    def _set_actions(self, actions) -> None:
+    def _check_actions(self, actions) -> np.ndarray:
+        """The actions as a C-contiguous int32 [rows] array (the caller's, or a copy), validated."""
         actions = np.asarray(actions)
         if actions.shape != (self.rows,):
             raise ValueError(f"actions must have shape ({self.rows},) = arena_count * robot_count, got {actions.shape}")
         if not np.issubdtype(actions.dtype, np.integer):
             raise ValueError(f"actions must have an integer dtype, got {actions.dtype}")
-        if not self._actions_valid(actions):
+        if actions.size and (int(actions.min()) < 0 or int(actions.max()) > 2):
             bad = actions[(actions < 0) | (actions > 2)][0]
             raise ValueError(f"actions must be in {{0, 1, 2}} (forward, left, right), got {bad}")
-        if actions is not self.actions_np:
-            np.copyto(self.actions_np, actions, casting="unsafe")
+        if actions.dtype == np.int32 and actions.flags.c_contiguous:
+            return actions
+        np.copyto(self._actions, actions, casting="unsafe")
+        return self._actions
+
+    # Checkpoints ---------------------------------------------------------------------------
+    def state_dict(self) -> dict[str, np.ndarray]:
+        """Copies of everything that changes while stepping: every `state.<member>` of the
+        ArenaState, every `metrics.<member>` counter and `episode_step` (int64, shape ()).
+
+        The static model is not included (it follows from the config); observations are not
+        included (they are a function of the state: `observe()`).
+        """
+        out = sim_model.save_arrays(sim_model.checkpoint_arrays(self.sim_state, self.sim_metrics))
+        out["episode_step"] = np.array(self.episode_step, np.int64)
+        return out
+
+    def load_state_dict(self, state: dict) -> None:
+        """Restores a `state_dict()` of a batch with the same config and arena count.
+
+        Raises ValueError naming any missing or unexpected entry, or one of the wrong shape or
+        dtype, before anything is changed. Then recomputes the current observation into `obs_np`
+        (the next `step` continues exactly as the saved batch would have).
+        """
+        if not isinstance(state, dict):
+            raise ValueError(f"state_dict must be a dict, got {type(state).__name__}")
+        arrays = sim_model.checkpoint_arrays(self.sim_state, self.sim_metrics)
+        missing = sorted(set(arrays) - set(state) | ({"episode_step"} - set(state)))
+        unexpected = sorted(set(state) - set(arrays) - {"episode_step"})
+        if missing or unexpected:
+            raise ValueError(f"state_dict does not match this batch: missing {missing}, unexpected {unexpected}")
+        step = np.asarray(state["episode_step"])
+        if (step.size != 1 or not np.issubdtype(step.dtype, np.integer)
+                or not 0 <= int(step.reshape(-1)[0]) < self.config.episode_length):
+            raise ValueError(f"state_dict['episode_step'] must be one int in [0, {self.config.episode_length}), "
+                             f"got {state['episode_step']!r}")
+        sim_model.load_arrays(arrays, {name: state[name] for name in arrays}, "state_dict")
+        self.episode_step = int(step.reshape(-1)[0])
+        self.observe()
 
     # Read-outs -----------------------------------------------------------------------------
     def state(self) -> dict[str, np.ndarray]:
-        """Views (no copies) of the current state; positions in metres, headings in radians."""
+        """numpy views (no copies) of the current state's CPU arrays: writing into them changes
+        the state the next launch sees. Positions [m] (vec2 as [..., 2]), headings [rad]."""
+        s, m = self.sim_state, self.model
         return {
-            "robot_pos": _view(self.robot_pos),
-            "robot_heading": _view(self.robot_heading),
-            "robot_type": _view(self.robot_type),
-            "robot_engaged": _view(self.robot_engaged),
-            "robot_radius": _view(self.robot_radius),
-            "task_pos": _view(self.task_pos),
-            "task_label": _view(self.task_label),
-            "task_radius": _view(self.task_radius),
-            "obstacle_pos": _view(self.obstacle_pos),
-            "obstacle_radius": _view(self.obstacle_radius),
-            "ray_dist": _view(self.ray_dist),
-            "ray_tag": _view(self.ray_tag),
+            "robot_pos": s.robot_pos.numpy(),
+            "robot_heading": s.robot_heading.numpy(),
+            "robot_type": m.robot_type.numpy(),
+            "robot_engaged": s.robot_engaged.numpy(),
+            "robot_radius": m.robot_radius.numpy(),
+            "task_pos": s.task_pos.numpy(),
+            "task_label": s.task_label.numpy(),
+            "task_radius": m.task_radius.numpy(),
+            "obstacle_pos": s.obstacle_pos.numpy(),
+            "obstacle_radius": s.obstacle_radius.numpy(),
+            "ray_dist": s.ray_dist.numpy(),
+            "ray_tag": s.ray_tag.numpy(),
             "arena_bounds": np.array(self.bounds, np.float32),
         }
 
     def metrics(self, reset: bool = False) -> dict[str, np.ndarray]:
-        """Per-arena counters since construction or the last `metrics(reset=True)`.
+        """Per-arena counters since construction or the last `metrics(reset=True)` (copies).
 
         cum_reward [A]; right, wrong [A, N] interactions by task label; task_completion [A]
         (= sum of right, the paper's arithmetic); full_completions [A] (whole het tasks, seq
         chains, col tasks); interaction_delay [A, N] mean steps from a stage becoming active to
         its completion (NaN where none completed); waiting [A, N] mean steps an engaged robot
-        of each type waited in col (NaN where none); steps [A].
+        of each type waited in col (NaN where none); steps [A]; spawn_failures [A] (never reset).
         """
-        right = _view(self.m_right).astype(np.int64)
-        delay_count = _view(self.m_delay_count)
-        wait_count = _view(self.m_wait_count)
+        m = self.sim_metrics
+        right = m.right.numpy().astype(np.int64)
+        delay_count = m.delay_count.numpy()
+        wait_count = m.wait_count.numpy()
         with np.errstate(invalid="ignore", divide="ignore"):
-            delay = np.where(delay_count > 0, _view(self.m_delay_sum) / np.maximum(delay_count, 1), np.nan)
-            waiting = np.where(wait_count > 0, _view(self.m_wait_sum) / np.maximum(wait_count, 1), np.nan)
+            delay = np.where(delay_count > 0, m.delay_sum.numpy() / np.maximum(delay_count, 1), np.nan)
+            waiting = np.where(wait_count > 0, m.wait_sum.numpy() / np.maximum(wait_count, 1), np.nan)
         out = {
-            "cum_reward": _view(self.m_reward).copy(),
+            "cum_reward": m.cum_reward.numpy().copy(),
             "right": right,
-            "wrong": _view(self.m_wrong).astype(np.int64),
+            "wrong": m.wrong.numpy().astype(np.int64),
             "task_completion": right.sum(axis=1),
-            "full_completions": _view(self.m_full).astype(np.int64),
+            "full_completions": m.full_completions.numpy().astype(np.int64),
             "interaction_delay": delay,
             "interaction_count": delay_count.astype(np.int64),
             "waiting": waiting,
             "waiting_count": wait_count.astype(np.int64),
-            "steps": _view(self.m_steps).astype(np.int64),
-            "spawn_failures": _view(self.spawn_failures).astype(np.int64),
+            "steps": m.steps.numpy().astype(np.int64),
+            "spawn_failures": m.spawn_failures.numpy().astype(np.int64),
         }
         if reset:
-            for array in (self.m_reward, self.m_right, self.m_wrong, self.m_full, self.m_delay_sum,
-                          self.m_delay_count, self.m_wait_sum, self.m_wait_count, self.m_steps):
-                array.zero_()
+            for name in sim_model.RESETTABLE_METRICS:
+                getattr(m, name).zero_()
         return out

@@ -1,0 +1,174 @@
+"""Builds the Warp structs of a batch (model, state, counters) from an ArenaConfig; owns the checkpoint format.
+
+The structs are defined in `kernels/structs.py` (the kernels take them as arguments); this
+module allocates their arrays on the CPU, the only backend this project runs, and converts the
+changing part to and from numpy (`state_arrays`, `load_state_arrays`).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import warp as wp
+
+wp.config.log_level = wp.LOG_WARNING  # before the kernels import: no init banner or per-module load lines
+
+from kernels import tasks  # noqa: E402
+from kernels.structs import ArenaMetrics, ArenaModel, ArenaState  # noqa: E402
+
+from warp_het.sim.config import ArenaConfig  # noqa: E402
+from warp_het.sim.encoding import encoding_table  # noqa: E402
+
+DEVICE = "cpu"
+"""Every array lives on the CPU: numpy views of them share memory, and launches run there."""
+
+MODE_INDEX = {"het": int(tasks.MODE_HET), "seq": int(tasks.MODE_SEQ), "col": int(tasks.MODE_COL)}
+
+# Counters zeroed by `ArenaBatch.metrics(reset=True)`; spawn_failures is kept for the batch's life.
+RESETTABLE_METRICS = ("cum_reward", "right", "wrong", "full_completions", "delay_sum", "delay_count",
+                      "wait_sum", "wait_count", "steps")
+
+
+def _const(values, dtype) -> wp.array:
+    return wp.array(np.asarray(values), dtype=dtype, device=DEVICE)
+
+
+def _zeros(shape, dtype) -> wp.array:
+    return wp.zeros(shape, dtype=dtype, device=DEVICE)
+
+
+def ray_angles(config: ArenaConfig) -> np.ndarray:
+    """float64 [K]: each ray's angle [rad] relative to the heading (evenly spaced over 360
+    degrees, or from -fov/2 to +fov/2 for a partial fan)."""
+    K = config.ray_count
+    if config.ray_fov_deg >= 360.0:
+        first, spacing = 0.0, 2.0 * math.pi / K
+    elif K == 1:
+        first, spacing = 0.0, 0.0
+    else:
+        fov = math.radians(config.ray_fov_deg)
+        first, spacing = -fov / 2.0, fov / (K - 1)
+    return (first + spacing * np.arange(K)).astype(np.float64)
+
+
+def build_model(config: ArenaConfig, arena_count: int) -> ArenaModel:
+    """The static parameters of `arena_count` arenas of `config` (angles converted to radians)."""
+    c, A = config, arena_count
+    half = c.arena_size / 2.0
+    types = np.array(c.robot_types(), np.int32)
+    angles = ray_angles(c)
+    model = ArenaModel()
+    model.bounds = wp.vec4(-half, -half, half, half)
+    model.dt = c.dt
+    model.mode = MODE_INDEX[c.mode]
+    model.type_speed = _const(np.array(c.robot_speed, np.float32), float)
+    model.type_turn_rate = _const(np.radians(np.array(c.robot_turn_rate, np.float64)).astype(np.float32), float)
+    model.robot_type = _const(np.tile(types, (A, 1)), wp.int32)
+    model.robot_radius = _const(np.tile(np.array(c.robot_radius, np.float32)[types], (A, 1)), float)
+    model.task_radius = _const(np.full((A, c.task_count), c.task_radius, np.float32), float)
+    model.initial_task_label = _const(np.array(c.initial_task_labels(), np.int32), wp.int32)
+    model.reward_right = c.reward_right
+    model.reward_wrong = c.reward_wrong
+    model.col_reward = _const(np.array(c.col_reward, np.float32), float)
+    model.col_reward_wrong = c.col_reward_wrong
+    model.contact_tolerance = c.contact_tolerance
+    model.spawn_margin = c.spawn_margin
+    model.obstacle_radius_lo = c.obstacle_radius_range[0]
+    model.obstacle_radius_hi = c.obstacle_radius_range[1]
+    model.encoding_table = _const(encoding_table(c.encoding, c.type_count), float)
+    model.ray_cos = _const(np.cos(angles).astype(np.float32), float)
+    model.ray_sin = _const(np.sin(angles).astype(np.float32), float)
+    model.ray_length = c.ray_length
+    model.ray_cast_radius = c.ray_cast_radius
+    model.ray_obs_offset = c.encoding_width + c.motion_width
+    model.tag_count = c.tag_count
+    return model
+
+
+def _state_shapes(config: ArenaConfig, A: int) -> dict[str, tuple[tuple[int, ...], type]]:
+    R, T, O, K = config.robot_count, config.task_count, config.obstacle_count, config.ray_count
+    return {
+        "rng": ((A,), wp.uint32),
+        "robot_pos": ((A, R), wp.vec2),
+        "robot_heading": ((A, R), float),
+        "robot_move": ((A, R), wp.vec2),
+        "robot_forward": ((A, R), float),
+        "robot_turn": ((A, R), float),
+        "robot_engaged": ((A, R), wp.int32),
+        "robot_engaged_since": ((A, R), wp.int32),
+        "robot_contact": ((A, R, T), wp.uint8),
+        "task_pos": ((A, T), wp.vec2),
+        "task_label": ((A, T), wp.int32),
+        "task_stage_start": ((A, T), wp.int32),
+        "obstacle_pos": ((A, O), wp.vec2),
+        "obstacle_radius": ((A, O), float),
+        "ray_dist": ((A, R, K), float),
+        "ray_tag": ((A, R, K), wp.int32),
+    }
+
+
+def _metric_shapes(config: ArenaConfig, A: int) -> dict[str, tuple[tuple[int, ...], type]]:
+    N = config.type_count
+    return {
+        "cum_reward": ((A,), wp.float64),
+        "right": ((A, N), wp.int32),
+        "wrong": ((A, N), wp.int32),
+        "full_completions": ((A,), wp.int32),
+        "delay_sum": ((A, N), wp.float64),
+        "delay_count": ((A, N), wp.int32),
+        "wait_sum": ((A, N), wp.float64),
+        "wait_count": ((A, N), wp.int32),
+        "steps": ((A,), wp.int32),
+        "spawn_failures": ((A,), wp.int32),
+    }
+
+
+def _allocate(struct, shapes: dict):
+    for name, (shape, dtype) in shapes.items():
+        setattr(struct, name, _zeros(shape, dtype))
+    return struct
+
+
+def build_state(config: ArenaConfig, arena_count: int) -> ArenaState:
+    """Zeroed changing state of `arena_count` arenas (seed and spawn it before stepping)."""
+    return _allocate(ArenaState(), _state_shapes(config, arena_count))
+
+
+def build_metrics(config: ArenaConfig, arena_count: int) -> ArenaMetrics:
+    """Zeroed per-arena counters."""
+    return _allocate(ArenaMetrics(), _metric_shapes(config, arena_count))
+
+
+def checkpoint_arrays(state: ArenaState, metrics: ArenaMetrics) -> dict[str, wp.array]:
+    """Every array of the state and counters, named `state.<member>` / `metrics.<member>`."""
+    out = {f"state.{name}": getattr(state, name) for name in ArenaState.vars}
+    out.update({f"metrics.{name}": getattr(metrics, name) for name in ArenaMetrics.vars})
+    return out
+
+
+def save_arrays(arrays: dict[str, wp.array]) -> dict[str, np.ndarray]:
+    """numpy copies of `checkpoint_arrays` (vec2 members as float32 [..., 2])."""
+    return {name: array.numpy().copy() for name, array in arrays.items()}
+
+
+def load_arrays(arrays: dict[str, wp.array], values: dict, what: str = "state_dict") -> None:
+    """Copies `values` (as made by `save_arrays`) into `arrays`, after checking every name,
+    shape and dtype; a ValueError names what is missing, unexpected or of the wrong shape/dtype,
+    and nothing is written unless everything matches."""
+    missing = sorted(set(arrays) - set(values))
+    unexpected = sorted(set(values) - set(arrays))
+    if missing or unexpected:
+        raise ValueError(f"{what} does not match this batch: missing {missing}, unexpected {unexpected}")
+    targets = {}
+    for name, array in arrays.items():
+        target = array.numpy()
+        value = values[name]
+        if not isinstance(value, np.ndarray):
+            raise ValueError(f"{what}[{name!r}] must be a numpy array, got {type(value).__name__}")
+        if value.shape != target.shape or value.dtype != target.dtype:
+            raise ValueError(f"{what}[{name!r}] must be {target.dtype} of shape {target.shape}, "
+                             f"got {value.dtype} of shape {value.shape}")
+        targets[name] = target
+    for name, target in targets.items():
+        np.copyto(target, values[name])
