@@ -16,7 +16,6 @@ from warp_het.sim import presets
 from warp_het.sim.arena import ArenaBatch
 from warp_het.envs import (
     ENV_ID,
-    FORWARD_LIMIT,
     HetArenaParallelEnv,
     HetArenaVectorEnv,
     make_vector_env,
@@ -92,7 +91,7 @@ def test_observation_bounds_layout():
         E = cfg.encoding_width
         assert low.shape == high.shape == (cfg.obs_dim,) and low.dtype == np.float32
         assert np.all(low[:E] == -1) and np.all(high[:E] == 1)
-        assert (low[E], high[E]) == (-FORWARD_LIMIT, FORWARD_LIMIT)
+        assert (low[E], high[E]) == (0, 1)  # the achieved forward fraction, clamped by the collision kernel
         assert np.all(low[E + 1:E + 4] == -1) and np.all(high[E + 1:E + 4] == 1)
         assert np.all(low[E + 4:] == 0) and np.all(high[E + 4:] == 1)
         assert np.all(low < high)
