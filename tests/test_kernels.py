@@ -549,3 +549,28 @@ def test_ray_partial_fan_directions():
     assert tag.tolist() == [TAG_TASK, TAG_WALL, TAG_OBSTACLE]
     assert dist[0] == pytest.approx(3.0 - 0.6, abs=1e-5) and dist[2] == pytest.approx(2.3, abs=1e-5)
     assert dist[1] == pytest.approx(4.8, abs=1e-5)
+
+
+def test_kernels_take_the_structs_and_few_arguments():
+    """Every launch passes the named structs plus its per-step inputs/outputs (no long lists of
+    positional arrays that could be swapped silently), and every struct member is allocated."""
+    import warp as wp
+
+    from kernels import collision, motion, rays, spawn, tasks
+    from kernels.structs import ArenaMetrics, ArenaModel, ArenaState
+
+    kernels = [obj for mod in (collision, motion, spawn, tasks) for obj in vars(mod).values()
+               if isinstance(obj, wp.Kernel)] + [rays.cast_rays_kernel(8)]
+    assert len(kernels) == 7
+    for kernel in kernels:
+        args = [(a.label, a.type) for a in kernel.adj.args]
+        assert len(args) <= 5, (kernel.key, args)
+        assert any(t in (ArenaModel, ArenaState) for _, t in args), kernel.key
+    batch = ArenaBatch(small(), 2, seed=0)
+    for struct, cls in ((batch.model, ArenaModel), (batch.sim_state, ArenaState), (batch.sim_metrics, ArenaMetrics)):
+        for name, var in cls.vars.items():
+            value = getattr(struct, name)
+            if isinstance(var.type, wp.array):  # an array member (the annotation is a typed empty array)
+                assert isinstance(value, wp.array) and value.device.is_cpu, name
+                if cls is not ArenaModel:
+                    assert value.shape[0] == 2, name  # leading arena axis
