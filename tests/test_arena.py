@@ -372,9 +372,13 @@ DEBUG_SCRIPT = textwrap.dedent("""
         batch = ArenaBatch(cfg, 2, seed=0, first_arena=5)
         batch.reset()
         rng = np.random.default_rng(0)
-        for _ in range(4):  # crosses an auto-reset
+        obs = np.zeros((batch.rows, batch.obs_dim), np.float32)
+        reward = np.zeros(batch.rows, np.float32)
+        for _ in range(4):  # crosses an auto-reset; caller buffers too
             batch.step(rng.integers(0, 3, batch.rows).astype(np.int32))
-        assert np.isfinite(batch.obs_np).all()
+            batch.step(rng.integers(0, 3, batch.rows).astype(np.int32), obs_out=obs, reward_out=reward)
+        batch.load_state_dict(batch.state_dict())
+        assert np.isfinite(batch.obs_np).all() and np.isfinite(obs).all()
     print("debug ok")
 """)
 
