@@ -172,3 +172,27 @@ def load_arrays(arrays: dict[str, wp.array], values: dict, what: str = "state_di
         targets[name] = target
     for name, target in targets.items():
         np.copyto(target, values[name])
+
+
+# Names under which checkpoints written before the structs (EnvRunner.get_state serialised every
+# Warp array attribute of the batch) hold the same state; their other arrays are static or
+# per-step buffers and are dropped.
+_LEGACY_NAMES = {
+    "arena_rng": "state.rng",
+    **{name: f"state.{name}" for name in ArenaState.vars if name != "rng"},
+    "m_reward": "metrics.cum_reward", "m_right": "metrics.right", "m_wrong": "metrics.wrong",
+    "m_full": "metrics.full_completions", "m_delay_sum": "metrics.delay_sum",
+    "m_delay_count": "metrics.delay_count", "m_wait_sum": "metrics.wait_sum",
+    "m_wait_count": "metrics.wait_count", "m_steps": "metrics.steps", "spawn_failures": "metrics.spawn_failures",
+}
+
+
+def from_legacy_arrays(arrays: dict, episode_step: int) -> dict[str, np.ndarray]:
+    """An `ArenaBatch.state_dict()` from the arrays and episode step of a pre-struct runner
+    checkpoint; raises ValueError naming the state arrays it lacks."""
+    missing = sorted(name for name in _LEGACY_NAMES if name not in arrays)
+    if missing:
+        raise ValueError(f"legacy arena arrays are missing {missing}")
+    out = {new: np.asarray(arrays[old]) for old, new in _LEGACY_NAMES.items()}
+    out["episode_step"] = np.array(int(episode_step), np.int64)
+    return out
