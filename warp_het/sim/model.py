@@ -2,7 +2,8 @@
 
 The structs are defined in `kernels/structs.py` (the kernels take them as arguments); this
 module allocates their arrays on the CPU, the only backend this project runs, and converts the
-changing part to and from numpy (`state_arrays`, `load_state_arrays`).
+changing part to and from numpy (`checkpoint_arrays`, `save_arrays`, `load_arrays`; checkpoints of
+the previous, pre-struct format through `from_legacy_arrays`).
 """
 
 from __future__ import annotations
