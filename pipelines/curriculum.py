@@ -9,11 +9,11 @@ import argparse
 import re
 import sys
 
+from warp_het import options
+from warp_het.cli import StopSignals, exit_code, is_operator_fault, report_fault, run_main
 from warp_het.curriculum import stages as stage_lib
-from warp_het.cli import (EXIT_CODES_HELP, StopSignals, add_fault_args, exit_code, is_operator_fault, report_fault,
-                          run_main)
-from warp_het.curriculum.pipeline import BACKENDS, CurriculumPipeline, NothingToResume, PipelineSettings
-from warp_het.curriculum.tracking import DEFAULT_EXPERIMENT, DEFAULT_TRACKING_URI, TrackingUnreachable
+from warp_het.curriculum.pipeline import PRESETS, CurriculumPipeline, NothingToResume, PipelineSettings
+from warp_het.curriculum.tracking import DEFAULT_TRACKING_URI, TrackingUnreachable
 
 _SUFFIX = {"": 1, "k": 1_000, "K": 1_000, "m": 1_000_000, "M": 1_000_000}
 
@@ -39,42 +39,36 @@ def parse_steps(items: list[str]) -> tuple[tuple[str, int], ...]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m pipelines.curriculum",
-        description="Train one shared policy through the paper's curriculum: het from scratch, then seq and col "
-                    "fine-tuned from it (Algorithm 2). Each stage ends with a 1000-step evaluation on fresh arenas "
-                    "(Table VI rows). Everything is tracked in MLflow: view it with "
-                    f"`mlflow ui --backend-store-uri {DEFAULT_TRACKING_URI}`.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--stages", default="het,seq,col",
+    p = options.new_parser(
+        "pipelines.curriculum",
+        "Train one shared policy through the paper's curriculum: het from scratch, then seq and col fine-tuned from "
+        "it (Algorithm 2). Each stage ends with a 1000-step evaluation on fresh arenas (Table VI rows). Everything "
+        f"is tracked in MLflow: view it with `mlflow ui --backend-store-uri {DEFAULT_TRACKING_URI}`.")
+    p.add_argument("--stages", default=",".join(stage_lib.STAGES),
                    help="comma-separated stages, any of het,seq,col in that order")
-    p.add_argument("--types", type=int, default=3, help="robot types N (Table I presets for 1-3; 4 robots and 20 tasks per type beyond)")
-    p.add_argument("--encoding", default="ste", choices=("ste", "ohe", "none"), help="type encoding in the observation (Eq. 2-4)")
-    p.add_argument("--seed", type=int, default=0, help="random seed (arena streams, policy init, sampling)")
+    p.add_argument("--types", type=int, default=PipelineSettings.types,
+                   help="robot types N (Table I presets for 1-3; 4 robots and 20 tasks per type beyond)")
+    p.add_argument("--encoding", default=PipelineSettings.encoding, choices=options.ENCODINGS,
+                   help="type encoding in the observation (Eq. 2-4)")
+    p.add_argument("--seed", type=int, default=PipelineSettings.seed, help="random seed (arena streams, policy init, sampling)")
     p.add_argument("--steps", action="append", default=[], metavar="STAGE=N",
                    help="agent-step budget of a stage, e.g. --steps het=20M --steps col=5M (repeatable); "
                         "default: the paper's, 2-type het 10M, 3-type het 20M, then 10M each for seq and col")
-    p.add_argument("--init-from", default="het", choices=stage_lib.INIT_MODES,
+    p.add_argument("--init-from", default=PipelineSettings.init_from, choices=stage_lib.INIT_MODES,
                    help="het: seq and col both start from the trained het policy (the paper); chain: het->seq->col; "
                         "scratch: every stage from scratch")
-    p.add_argument("--runners", type=int, default=2, help="EnvRunners sampling in parallel")
-    p.add_argument("--backend", default="process", choices=BACKENDS, help="where EnvRunners run")
+    options.add_runner_args(p, "EnvRunners sampling in parallel")
     p.add_argument("--arenas", type=int, default=None, help="training arenas over all runners (default: the algorithm's)")
-    p.add_argument("--eval-arenas", type=int, default=64, help="fresh arenas for each stage's 1000-step evaluation")
-    p.add_argument("--preset", default="paper", choices=("paper", "smoke"),
+    p.add_argument("--eval-arenas", type=int, default=PipelineSettings.eval_arenas,
+                   help="fresh arenas for each stage's 1000-step evaluation")
+    p.add_argument("--preset", default=PipelineSettings.preset, choices=PRESETS,
                    help="smoke: a run of a minute or two (small budgets and arenas) to check the set-up")
     p.add_argument("--resume", action="store_true",
                    help="continue the latest unfinished pipeline with the same settings: finished stages are reused, "
                         "an interrupted stage continues from its last checkpoint")
-    p.add_argument("--tracking-uri", default=None,
-                   help=f"MLflow tracking URI (default: $MLFLOW_TRACKING_URI or {DEFAULT_TRACKING_URI})")
-    p.add_argument("--experiment", default=DEFAULT_EXPERIMENT, help="MLflow experiment name")
-    p.add_argument("--checkpoint-dir", default="mlruns/checkpoints", help="where stage checkpoints are kept")
-    p.add_argument("--checkpoint-every", type=float, default=120.0, metavar="SECONDS",
-                   help="save a checkpoint during a stage at most this often")
-    add_fault_args(p)
-    p.add_argument("--no-progress", action="store_true", help="no progress bars")
-    p.epilog = EXIT_CODES_HELP
+    options.add_tracking_uri(p)
+    options.add_experiment(p)
+    options.add_run_tail(p)
     return p
 
 
@@ -99,10 +93,7 @@ def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
-    try:
-        settings = settings_from_args(args)
-    except ValueError as error:
-        parser.error(str(error))  # exit code 2
+    settings = options.parse_or_exit(parser, lambda: settings_from_args(args))
     pipeline = None
     with StopSignals() as stops:
         try:

@@ -8,26 +8,23 @@ task mode of --mode if given. Prints the table as markdown; --json also writes i
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import re
 import sys
 from pathlib import Path
 
-from warp_het.curriculum.tracking import DEFAULT_TRACKING_URI
+from warp_het import options
+from warp_het.cli import run_main
+from warp_het.options import MODES
 
-MODES = ("het", "seq", "col")
 
-
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m pipelines.evaluate",
-        description="Evaluate a trained shared policy for --steps steps on --arenas fresh arenas and print the "
-                    "paper's metrics per arena per 1000 steps: right and wrong interactions per task type, "
-                    "interaction delay, waiting per robot type (col), task completion, full completions, "
-                    "cumulative reward (mean and std over arenas).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+def build_parser():
+    p = options.new_parser(
+        "pipelines.evaluate",
+        "Evaluate a trained shared policy for --steps steps on --arenas fresh arenas and print the paper's metrics "
+        "per arena per 1000 steps: right and wrong interactions per task type, interaction delay, waiting per robot "
+        "type (col), task completion, full completions, cumulative reward (mean and std over arenas).")
     p.add_argument("source", help="checkpoint file (Algorithm.save) or MLflow run id (stage or pipeline run)")
     p.add_argument("--stage", default=None, choices=MODES, help="stage of a pipeline run id (default: its last stage)")
     p.add_argument("--mode", default=None, choices=MODES,
@@ -37,8 +34,7 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--seed", type=int, default=0, help="seed of the evaluation arenas and of action sampling")
     p.add_argument("--greedy", action="store_true", help="most likely action instead of sampling (ML-Agents samples)")
     p.add_argument("--json", default=None, metavar="PATH", help="also write the table as JSON here")
-    p.add_argument("--tracking-uri", default=None,
-                   help=f"MLflow tracking URI for a run id (default: $MLFLOW_TRACKING_URI or {DEFAULT_TRACKING_URI})")
+    options.add_tracking_uri(p, "MLflow tracking URI for a run id")
     return p
 
 
@@ -102,12 +98,7 @@ def load_checkpoint(path: str, mode: str | None):
 def main(argv: list[str] | None = None, out=sys.stdout) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
-    if args.arenas < 1:
-        parser.error(f"--arenas must be >= 1, got {args.arenas}")
-    if args.steps < 1:
-        parser.error(f"--steps must be >= 1, got {args.steps}")
-    if args.seed < 0:
-        parser.error(f"--seed must be >= 0, got {args.seed}")
+    options.require_minimum(parser, args, arenas=1, steps=1, seed=0)
     try:
         if os.path.isfile(args.source):
             path, what = args.source, args.source
@@ -133,6 +124,4 @@ def main(argv: list[str] | None = None, out=sys.stdout) -> int:
 
 
 if __name__ == "__main__":
-    from warp_het.cli import run_main
-
     run_main(main)

@@ -6,23 +6,22 @@ numbers, p-values, the paper's numbers and each study's wall time. Trains nothin
 
 from __future__ import annotations
 
-import argparse
 import sys
 from pathlib import Path
 
-from warp_het.studies.paper import reproduction_markdown
-from warp_het.studies.engine import atomic_write
+from warp_het import options
+from warp_het.cli import run_main
+from warp_het.studies.claims import reproduction_markdown
+from warp_het.studies.summaries import RESULTS_DIR, atomic_write
 
 
-def build_parser() -> argparse.ArgumentParser:
-    p = argparse.ArgumentParser(
-        prog="python -m pipelines.reproduction",
-        description="Write REPRODUCTION.md: the paper's claims (STE beats no encoding; STE beats one-hot; seq "
-                    "fine-tuning raises completion; col is learned with the curriculum and earlier robots wait; col "
-                    "from scratch fails) judged from the reports of compare_encodings, curriculum_study and "
-                    "scratch_vs_curriculum.",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
-    p.add_argument("--results-dir", default="results", help="folder holding <study>/report.json")
+def build_parser():
+    p = options.new_parser(
+        "pipelines.reproduction",
+        "Write REPRODUCTION.md: the paper's claims (STE beats no encoding; STE beats one-hot; seq fine-tuning raises "
+        "completion; col is learned with the curriculum and earlier robots wait; col from scratch fails) judged from "
+        "the reports of compare_encodings, curriculum_study and scratch_vs_curriculum.")
+    p.add_argument("--results-dir", default=RESULTS_DIR, help="folder holding <study>/report.json")
     p.add_argument("--out", default="REPRODUCTION.md", help="markdown file to write")
     return p
 
@@ -38,6 +37,4 @@ def main(argv: list[str] | None = None, out=sys.stdout) -> int:
 
 
 if __name__ == "__main__":
-    from warp_het.cli import run_main
-
     run_main(main)

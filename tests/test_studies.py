@@ -24,7 +24,10 @@ import numpy as np
 import pytest
 
 from pipelines import compare_encodings, curriculum_study, evaluate, reproduction, scratch_vs_curriculum
-from warp_het.studies import engine as studies
+from warp_het.faults import FAIL_ENV
+from warp_het.studies import report as study_report
+from warp_het.studies import summaries as study_summaries
+from warp_het.studies.options import StudyOptions
 
 ROOT = Path(__file__).resolve().parent.parent
 RUN_FLAGS = ["--types", "2", "--seeds", "2", "--preset", "smoke", "--steps-scale", "0.001", "--arenas", "8",
@@ -132,7 +135,7 @@ def test_encoding_study_report_has_every_table(env, encoding_done):
     for s in runs.values():
         het = s["stages"]["het"]
         assert s["source"] == "trained" and s["wall_s"] > 0
-        assert 2 <= len(het["curve"]) <= studies.CURVE_POINTS
+        assert 2 <= len(het["curve"]) <= study_summaries.CURVE_POINTS
         assert all(math.isfinite(p["cum_reward_per_1000"]) for p in het["curve"])
         assert math.isfinite(het["summary"]["cum_reward"]) and het["rows"]
         assert s["settings"]["steps"] == {"het": 10_000}
@@ -180,7 +183,7 @@ def test_reuse_from_the_store_when_summaries_are_gone(env, encoding_done, tmp_pa
 def test_failing_cell_is_isolated(env, encoding_done, tmp_path, monkeypatch):
     results = tmp_path / "results"
     shutil.copytree(env["results"], results)
-    monkeypatch.setenv(studies.FAIL_ENV, "het-2type-ohe-seed1")
+    monkeypatch.setenv(FAIL_ENV, "het-2type-ohe-seed1")
     flags = [f if f != str(env["results"]) else str(results) for f in env["flags"]]
     code, out = run(compare_encodings, flags)
     assert code == 1
@@ -195,7 +198,7 @@ def test_failing_cell_is_isolated(env, encoding_done, tmp_path, monkeypatch):
     assert tests["Stat. significance — ours"][1].startswith("n/a")
     study = [r for r in all_runs(env["uri"]) if r.data.tags.get("study") == "compare_encodings"][0]
     assert client(env["uri"]).get_run(study.info.run_id).info.status == "FAILED"
-    monkeypatch.delenv(studies.FAIL_ENV)
+    monkeypatch.delenv(FAIL_ENV)
 
 
 @pytest.mark.parametrize("module, argv, flag", [
@@ -221,7 +224,7 @@ def test_bad_input_exits_2_naming_the_flag(module, argv, flag, capsys):
 
 def test_failed_dependency_skips_its_dependants(env, encoding_done, tmp_path, monkeypatch):
     """het fails -> the fine-tuning cells that need it are skipped (named), nothing is trained."""
-    monkeypatch.setenv(studies.FAIL_ENV, "het-2type-ste-seed*")
+    monkeypatch.setenv(FAIL_ENV, "het-2type-ste-seed*")
     flags = [f if f != str(env["results"]) else str(tmp_path / "results") for f in env["flags"]]
     code, out = run(curriculum_study, flags + ["--fine-tune", "seq", "--no-reuse"])
     assert code == 1
@@ -359,17 +362,17 @@ def test_interrupted_study_resumes(env, tmp_path):
 # ------------------------------------------------------------------------------- helpers
 def test_subsample_and_ci_band():
     points = [{"agent_steps": i} for i in range(1000)]
-    sub = studies.subsample(points, 200)
+    sub = study_summaries.subsample(points, 200)
     assert len(sub) <= 200 and sub[0] == points[0] and sub[-1] == points[-1]
-    assert studies.subsample(points[:5], 200) == points[:5]
+    assert study_summaries.subsample(points[:5], 200) == points[:5]
     x = np.array([0.0, 10.0])
-    grid, mean, low, high = studies.mean_ci_band([(x, np.array([0.0, 10.0])), (x, np.array([2.0, 14.0]))], points=3)
+    grid, mean, low, high = study_report.mean_ci_band([(x, np.array([0.0, 10.0])), (x, np.array([2.0, 14.0]))], points=3)
     assert grid.tolist() == [0.0, 5.0, 10.0] and mean.tolist() == [1.0, 6.5, 12.0]
     # n = 2: half width = t_{0.975, 1} * std / sqrt(2) = 12.7062 * |a - b| / 2
     assert high[0] - mean[0] == pytest.approx(12.706205 * 2 / 2, rel=1e-5)
     assert high[2] - mean[2] == pytest.approx(12.706205 * 4 / 2, rel=1e-5)
     # curves over different ranges: only the steps all of them cover
-    grid, *_ = studies.mean_ci_band([(np.array([0.0, 10.0]), np.zeros(2)), (np.array([2.0, 8.0]), np.ones(2))], points=4)
+    grid, *_ = study_report.mean_ci_band([(np.array([0.0, 10.0]), np.zeros(2)), (np.array([2.0, 8.0]), np.ones(2))], points=4)
     assert grid[0] == 2.0 and grid[-1] == 8.0
 
 
@@ -378,17 +381,17 @@ def test_paired_test_against_scipy():
 
     a, b = [3.0, 5.0, 4.0, 8.0], [1.0, 4.0, 4.5, 5.0]
     ref = sps.ttest_rel(a, b)
-    got = studies.paired_test(a + [None], b + [2.0])  # the unpaired fifth value is dropped
+    got = study_report.paired_test(a + [None], b + [2.0])  # the unpaired fifth value is dropped
     assert got["n_pairs"] == 4 and got["t"] == pytest.approx(ref.statistic) and got["p"] == pytest.approx(ref.pvalue)
-    assert studies.paired_test([2.0, 3.0], [1.0, 2.0])["p"] == 0.0  # constant non-zero difference
-    assert math.isnan(studies.paired_test([2.0, 3.0], [2.0, 3.0])["p"])
-    assert studies.paired_test([1.0], [2.0]) is None
+    assert study_report.paired_test([2.0, 3.0], [1.0, 2.0])["p"] == 0.0  # constant non-zero difference
+    assert math.isnan(study_report.paired_test([2.0, 3.0], [2.0, 3.0])["p"])
+    assert study_report.paired_test([1.0], [2.0]) is None
 
 
 def test_cells_share_keys_across_studies():
-    from warp_het.studies.paper import curriculum_cells, encoding_cells, scratch_cells
+    from warp_het.studies.cells import curriculum_cells, encoding_cells, scratch_cells
 
-    opts = studies.StudyOptions(seeds=(0, 1), types=(3,), steps_scale=0.5)
+    opts = StudyOptions(seeds=(0, 1), types=(3,), steps_scale=0.5)
     enc = {c.name: c.key for c in encoding_cells(opts, ("none", "ohe", "ste"))}
     cur = {c.name: c.key for c in curriculum_cells(opts)}
     scr = {c.name: c for c in scratch_cells(opts)}
@@ -397,15 +400,15 @@ def test_cells_share_keys_across_studies():
         assert scr[f"col-3type-ste-seed{seed}"].key == cur[f"col-3type-ste-seed{seed}"]
     scratch = scr["colscratch-3type-ste-seed0"].settings
     assert scratch.stages == ("col",) and dict(scratch.steps) == {"col": 15_000_000}
-    full = studies.StudyOptions()
+    full = StudyOptions()
     assert [dict(c.settings.steps) for c in encoding_cells(full, ("ste",))][:2] == [{"het": 10_000_000}, {"het": 20_000_000}]
 
 
 def test_summary_index_latest_wins(tmp_path):
-    index = studies.SummaryIndex(tmp_path)
-    base = {"format": studies.SUMMARY_FORMAT, "key": "k1", "cell": "c"}
+    index = study_summaries.SummaryIndex(tmp_path)
+    base = {"format": study_summaries.SUMMARY_FORMAT, "key": "k1", "cell": "c"}
     index.add(tmp_path / "a" / "runs" / "c-k1.json", {**base, "finished_at": "2026-01-01T00:00:00+00:00", "v": 1})
     index.add(tmp_path / "b" / "runs" / "c-k1.json", {**base, "finished_at": "2026-01-02T00:00:00+00:00", "v": 2})
     (tmp_path / "a" / "runs" / "broken.json").write_text("{")
-    again = studies.SummaryIndex(tmp_path)
+    again = study_summaries.SummaryIndex(tmp_path)
     assert again.get("k1")["v"] == 2 and again.get("nope") is None

@@ -72,13 +72,6 @@ def run_main(main) -> None:
     sys.exit(code)
 
 
-def add_fault_args(parser) -> None:
-    """The fault-handling options every training command line takes."""
-    parser.add_argument("--max-runner-restarts", type=int, default=3, metavar="N",
-                        help="restarts allowed per env runner that dies or hangs (fresh arenas, latest weights); "
-                             "0: a runner failure stops the run")
-
-
 EXIT_CODES_HELP = ("Exit codes: 0 done, 1 failed (a one-line error and how to continue), 2 bad input, "
                    "130/143/129 stopped by SIGINT/SIGTERM/SIGHUP (checkpoint saved, MLflow runs KILLED, "
                    "the command to continue printed).")

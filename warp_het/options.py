@@ -1,0 +1,95 @@
+"""The command-line options the CLIs of `pipelines/` share, each flag with its default defined once.
+
+Defaults come from where the library defines them: `PipelineSettings` (runners, backend,
+checkpoints, evaluation arenas, restarts), `warp_het.curriculum.tracking` (the tracking URI and
+experiment), `warp_het.sim.config` (encodings, modes). This module imports nothing heavy, so
+`--help` stays fast; the pipeline's defaults are read when a parser that needs them is built.
+"""
+
+from __future__ import annotations
+
+import argparse
+from collections.abc import Callable
+from typing import TypeVar
+
+from warp_het.cli import EXIT_CODES_HELP
+from warp_het.curriculum.tracking import DEFAULT_EXPERIMENT, DEFAULT_TRACKING_URI
+from warp_het.sim.config import ENCODINGS, MODES
+
+__all__ = ["ENCODINGS", "MODES", "HelpFormatter", "new_parser", "add_tracking_uri", "add_experiment",
+           "add_runner_args", "add_checkpoint_args", "add_fault_args", "add_run_tail", "require_minimum",
+           "parse_or_exit"]
+
+T = TypeVar("T")
+
+
+class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
+    """Shows defaults, except "(default: None)" where the help already says what None means."""
+
+    def _get_help_string(self, action):
+        if action.default is None and "default" in (action.help or ""):
+            return action.help
+        return super()._get_help_string(action)
+
+
+def new_parser(prog: str, description: str) -> argparse.ArgumentParser:
+    """A parser for `python -m <prog>` with the shared help formatter."""
+    return argparse.ArgumentParser(prog=f"python -m {prog}", description=description, formatter_class=HelpFormatter)
+
+
+def add_tracking_uri(p: argparse.ArgumentParser, what: str = "MLflow tracking URI") -> None:
+    p.add_argument("--tracking-uri", default=None,
+                   help=f"{what} (default: $MLFLOW_TRACKING_URI or {DEFAULT_TRACKING_URI})")
+
+
+def add_experiment(p: argparse.ArgumentParser, help: str = "MLflow experiment name") -> None:
+    p.add_argument("--experiment", default=DEFAULT_EXPERIMENT, help=help)
+
+
+def add_runner_args(p: argparse.ArgumentParser, runners_help: str) -> None:
+    """--runners and --backend, with the pipeline's defaults."""
+    from warp_het.curriculum.pipeline import BACKENDS, PipelineSettings
+
+    p.add_argument("--runners", type=int, default=PipelineSettings.runners, help=runners_help)
+    p.add_argument("--backend", default=PipelineSettings.backend, choices=BACKENDS, help="where EnvRunners run")
+
+
+def add_checkpoint_args(p: argparse.ArgumentParser) -> None:
+    from warp_het.curriculum.pipeline import PipelineSettings
+
+    p.add_argument("--checkpoint-dir", default=PipelineSettings.checkpoint_dir, help="where stage checkpoints are kept")
+    p.add_argument("--checkpoint-every", type=float, default=PipelineSettings.checkpoint_every_s, metavar="SECONDS",
+                   help="save a checkpoint during a stage at most this often")
+
+
+def add_fault_args(p: argparse.ArgumentParser) -> None:
+    """The fault-handling options every training command line takes."""
+    from warp_het.curriculum.pipeline import PipelineSettings
+
+    p.add_argument("--max-runner-restarts", type=int, default=PipelineSettings.max_runner_restarts, metavar="N",
+                   help="restarts allowed per env runner that dies or hangs (fresh arenas, latest weights); "
+                        "0: a runner failure stops the run")
+
+
+def add_run_tail(p: argparse.ArgumentParser) -> None:
+    """What every training command line ends with: checkpoints, fault options, --no-progress, exit codes."""
+    add_checkpoint_args(p)
+    add_fault_args(p)
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    p.epilog = EXIT_CODES_HELP
+
+
+def require_minimum(parser: argparse.ArgumentParser, args: argparse.Namespace, **minimums: int) -> None:
+    """`parser.error` (exit 2) for the first `--name` below its minimum, e.g. `arenas=1, seed=0`."""
+    for name, minimum in minimums.items():
+        value = getattr(args, name)
+        if value < minimum:
+            parser.error(f"--{name.replace('_', '-')} must be >= {minimum}, got {value}")
+
+
+def parse_or_exit(parser: argparse.ArgumentParser, build: Callable[[], T]) -> T:
+    """`build()`, or its ValueError as a one-line usage error (exit 2)."""
+    try:
+        return build()
+    except ValueError as error:
+        parser.error(str(error))

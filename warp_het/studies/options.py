@@ -1,0 +1,155 @@
+"""Study options: `StudyOptions` and the command-line flags every study CLI shares.
+
+`add_study_args` adds the flags, `options_from_args` validates them into `StudyOptions` (a
+ValueError names the flag); `grid_dict()` is the part that changes what a cell trains, hashed
+into the study key.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+from dataclasses import dataclass
+
+from warp_het import options
+from warp_het.curriculum.pipeline import PRESETS, PipelineSettings
+from warp_het.curriculum.tracking import DEFAULT_EXPERIMENT, DEFAULT_TRACKING_URI
+from warp_het.sim.config import ENCODINGS
+from warp_het.studies.summaries import RESULTS_DIR
+
+SMOKE_SCALE = 0.03
+"""--steps-scale of `--preset smoke` when none is given."""
+
+
+@dataclass(frozen=True)
+class StudyOptions:
+    """What every study takes from its command line."""
+
+    seeds: tuple[int, ...] = tuple(range(7))
+    types: tuple[int, ...] = (2, 3)
+    steps_scale: float = 1.0
+    """Multiplies the paper's budgets (0.1: a 10x shorter study)."""
+    runners: int = PipelineSettings.runners
+    backend: str = PipelineSettings.backend
+    arenas: int | None = None
+    eval_arenas: int | None = None
+    preset: str = PipelineSettings.preset
+    gif_frames: int | None = None
+    experiment: str = DEFAULT_EXPERIMENT
+    checkpoint_dir: str = PipelineSettings.checkpoint_dir
+    checkpoint_every_s: float = PipelineSettings.checkpoint_every_s
+    reuse: bool = True
+    results_dir: str = RESULTS_DIR
+    tracking_uri: str | None = None
+    progress: bool = True
+    max_runner_restarts: int = PipelineSettings.max_runner_restarts
+    """Restarts allowed per env runner that dies or hangs (0: a runner failure fails the cell)."""
+
+    def grid_dict(self) -> dict:
+        """The options that change what a cell trains (not seeds, reuse, paths or output)."""
+        return {"types": list(self.types), "steps_scale": self.steps_scale, "runners": self.runners,
+                "backend": self.backend, "arenas": self.arenas, "eval_arenas": self.eval_arenas,
+                "preset": self.preset, "gif_frames": self.gif_frames, "experiment": self.experiment}
+
+
+def _int_list(text: str, flag: str, minimum: int) -> tuple[int, ...]:
+    try:
+        values = tuple(int(v) for v in text.split(",") if v.strip())
+    except ValueError:
+        raise ValueError(f"{flag}: expected comma-separated integers, got {text!r}") from None
+    if not values or any(v < minimum for v in values):
+        raise ValueError(f"{flag}: expected integers >= {minimum}, got {text!r}")
+    if len(set(values)) != len(values):
+        raise ValueError(f"{flag}: repeats a value in {text!r}")
+    return values
+
+
+FINE_TUNE = ("seq", "col")
+"""Stages the curriculum study fine-tunes from het."""
+
+
+def _names(text: str) -> tuple[str, ...]:
+    return tuple(v.strip() for v in text.split(",") if v.strip())
+
+
+def parse_encodings(text: str) -> tuple[str, ...]:
+    """--encodings: any of `ENCODINGS`, returned in that order."""
+    names = _names(text)
+    unknown = [n for n in names if n not in ENCODINGS]
+    if not names or unknown:
+        raise ValueError(f"--encodings: unknown encoding(s) {unknown or [text]}; allowed: {','.join(ENCODINGS)}")
+    if len(set(names)) != len(names):
+        raise ValueError(f"--encodings: repeats an encoding in {text!r}")
+    return tuple(n for n in ENCODINGS if n in names)
+
+
+def parse_fine_tune(text: str) -> tuple[str, ...]:
+    """--fine-tune: any of `FINE_TUNE`, returned in that order."""
+    names = _names(text)
+    if not names or any(n not in FINE_TUNE for n in names) or len(set(names)) != len(names):
+        raise ValueError(f"--fine-tune: expected any of {','.join(FINE_TUNE)} without repeats, got {text!r}")
+    return tuple(n for n in FINE_TUNE if n in names)
+
+
+def add_study_args(p: argparse.ArgumentParser, default_types: str = "2,3") -> None:
+    """The options every study shares (passed through to each cell's PipelineSettings)."""
+    p.add_argument("--seeds", type=int, default=7, help="seeds 0..N-1 per configuration (the paper: 7); at least 2")
+    p.add_argument("--seed-list", default=None, metavar="S,S,...",
+                   help="explicit seeds instead of --seeds (default: 0..N-1), e.g. 7,8 to extend a study seed by seed")
+    p.add_argument("--types", default=default_types, help="robot-type setups, comma-separated (>= 2)")
+    p.add_argument("--steps-scale", type=float, default=None,
+                   help=f"multiplies the paper's budgets (0.1: 10x shorter); default 1 with --preset paper, "
+                        f"{SMOKE_SCALE} with --preset smoke")
+    p.add_argument("--reuse", action=argparse.BooleanOptionalAction, default=True,
+                   help="reuse finished runs (results/*/runs/ summaries, then the MLflow store) and resume "
+                        "interrupted ones; --no-reuse trains every cell anew")
+    p.add_argument("--report-only", action="store_true",
+                   help="train nothing and open no MLflow store: rebuild report.md from results/*/runs/*.json")
+    p.add_argument("--results-dir", default=StudyOptions.results_dir, help="where results/<study>/ (report, plots, runs/) is written")
+    options.add_tracking_uri(p)
+    options.add_experiment(p, "MLflow experiment (keep one for all studies)")
+    options.add_runner_args(p, "EnvRunners per run (runs are sequential)")
+    p.add_argument("--arenas", type=int, default=None,
+                   help="training arenas per run (default: the algorithm's; 32 with --preset smoke)")
+    p.add_argument("--eval-arenas", type=int, default=None,
+                   help="fresh arenas of each stage's 1000-step evaluation (default 64; 8 with --preset smoke)")
+    p.add_argument("--gif-frames", type=int, default=None, help="frames of each stage's GIF (default 150; 60 smoke; 0: none)")
+    p.add_argument("--preset", default=PipelineSettings.preset, choices=PRESETS,
+                   help="smoke: small arenas and budgets, same code path, to check the set-up")
+    options.add_run_tail(p)
+
+
+def options_from_args(args: argparse.Namespace) -> StudyOptions:
+    """Validated StudyOptions; ValueError naming the flag on bad input."""
+    if args.seed_list is not None:
+        seeds = _int_list(args.seed_list, "--seed-list", 0)
+        if len(seeds) < 2:
+            raise ValueError(f"--seed-list: the t-tests need at least 2 seeds per configuration, got {args.seed_list!r}")
+    else:
+        if args.seeds < 2:
+            raise ValueError(f"--seeds: the t-tests need at least 2 seeds per configuration, got {args.seeds}")
+        seeds = tuple(range(args.seeds))
+    types = _int_list(args.types, "--types", 2)
+    scale = args.steps_scale if args.steps_scale is not None else (SMOKE_SCALE if args.preset == "smoke" else 1.0)
+    if not (math.isfinite(scale) and scale > 0):
+        raise ValueError(f"--steps-scale must be a positive number, got {args.steps_scale}")
+    if args.runners < 1:
+        raise ValueError(f"--runners must be >= 1, got {args.runners}")
+    if args.arenas is not None and args.arenas < args.runners:
+        raise ValueError(f"--arenas must be >= --runners ({args.runners}), got {args.arenas}")
+    if args.eval_arenas is not None and args.eval_arenas < 1:
+        raise ValueError(f"--eval-arenas must be >= 1, got {args.eval_arenas}")
+    if args.tracking_uri is not None and "://" not in args.tracking_uri:
+        raise ValueError(f"--tracking-uri must be a URI such as {DEFAULT_TRACKING_URI} or http://host:port, "
+                         f"got {args.tracking_uri!r}")
+    if args.gif_frames is not None and args.gif_frames < 0:
+        raise ValueError(f"--gif-frames must be >= 0, got {args.gif_frames}")
+    if args.max_runner_restarts < 0:
+        raise ValueError(f"--max-runner-restarts must be >= 0, got {args.max_runner_restarts}")
+    return StudyOptions(seeds=seeds, types=types, steps_scale=float(scale), runners=args.runners, backend=args.backend,
+                        arenas=args.arenas, eval_arenas=args.eval_arenas, preset=args.preset, gif_frames=args.gif_frames,
+                        experiment=args.experiment, checkpoint_dir=args.checkpoint_dir,
+                        checkpoint_every_s=args.checkpoint_every, reuse=args.reuse, results_dir=args.results_dir,
+                        tracking_uri=args.tracking_uri, progress=not args.no_progress,
+                        max_runner_restarts=args.max_runner_restarts)
+

@@ -1,0 +1,111 @@
+"""Parts the paper's study reports share: the quantities compared, per-seed values, best runs, table cells."""
+
+from __future__ import annotations
+
+import math
+
+from warp_het.studies.engine import Cell, StudyContext
+from warp_het.studies.paper_numbers import DEFINITIONS
+from warp_het.studies.report import fmt, fmt_p, stage_value
+
+PRIMARY = "eval:cum_reward"
+
+
+SECONDARY = "train:cum_reward_per_1000"
+
+
+ALPHA = 0.05
+
+
+def values_of(ctx: StudyContext, stage: str, metric: str, **labels) -> list[float | None]:
+    """Per-seed values (in seed order, None where missing) of the cells matching `labels`."""
+    out = []
+    for seed in ctx.options.seeds:
+        cell = next((c for c in ctx.cells if c.labels.get("seed") == seed and c.labels.get("stage") == stage
+                     and all(c.labels.get(k) == v for k, v in labels.items())
+                     and ("arm" in labels or "arm" not in c.labels)), None)
+        out.append(stage_value(ctx.summaries.get(cell.name), stage, metric) if cell else None)
+    return out
+
+
+def cells_of(ctx: StudyContext, stage: str, **labels) -> list[Cell]:
+    return [c for c in ctx.cells if c.labels.get("stage") == stage and all(c.labels.get(k) == v for k, v in labels.items())
+            and ("arm" in labels or "arm" not in c.labels)]
+
+
+def best_run(ctx: StudyContext, cells: list[Cell], stage: str) -> tuple[Cell, dict] | None:
+    scored = [(stage_value(ctx.summaries.get(c.name), stage, PRIMARY), c) for c in cells]
+    scored = [(v, c) for v, c in scored if v is not None]
+    if not scored:
+        return None
+    _, cell = max(scored, key=lambda vc: vc[0])
+    return cell, ctx.summaries[cell.name]
+
+
+def het_end(summary: dict) -> float:
+    """Agent-steps het actually trained (its last iteration may overshoot the budget): where the
+    fine-tuning curves start in the plots."""
+    het = summary["stages"]["het"]
+    return float(het["curve"][-1]["agent_steps"]) if het.get("curve") else float(het["steps"])
+
+
+def our_row(summary: dict, stage: str) -> dict:
+    """A best run's evaluation in the paper's row keys (delay and waiting in seconds)."""
+    st = summary["stages"][stage]
+    rows = {r["metric"]: r["mean"] for r in st["rows"]}
+    dt = st.get("dt") or 0.1
+    out = {}
+    for letter in "ABC":
+        out[f"right {letter}"] = rows.get(f"right {letter}")
+        out[f"wrong {letter}"] = rows.get(f"wrong {letter}")
+        out[f"delay {letter}"] = rows.get(f"interaction delay {letter} (s)")
+        w = rows.get(f"waiting {letter}")
+        out[f"waiting {letter}"] = w * dt if w is not None else None
+    out["task completion"] = rows.get("task completion")
+    out["cumulative reward"] = rows.get("cumulative reward")
+    return out
+
+
+def row_cells(row: dict, keys: tuple[str, ...], paper: bool = False) -> str:
+    def one(v):
+        if paper and v is not None and abs(v * 10 - round(v * 10)) > 1e-6:
+            return fmt(v, ".2f")  # keep the paper's two decimals (e.g. 2.18, 50.57)
+        return fmt(v)
+    return " | ".join(one(row.get(k)) for k in keys)
+
+
+def stats_cell(g: dict, spec: str = ".1f") -> str:
+    if not g.get("n"):
+        return "–"
+    if g["n"] < 2:
+        return f"{fmt(g['mean'], spec)} (n=1)"
+    return f"{fmt(g['mean'], spec)} ± {fmt(g['std'], spec)}"
+
+
+def significance(test: dict | None, better: bool = True) -> str:
+    if test is None:
+        return "n/a (needs ≥ 2 seeds each)"
+    sig = test["welch_p"] is not None and math.isfinite(test["welch_p"]) and test["welch_p"] < ALPHA
+    direction = test["mean_diff"] > 0 if better else test["mean_diff"] < 0
+    return "yes" if sig and direction else "no"
+
+
+def header(ctx: StudyContext, title: str, what: str) -> list[str]:
+    o = ctx.options
+    done = sum(1 for c in ctx.cells if ctx.summaries.get(c.name) is not None)
+    return [f"# {title}", "", what, "",
+            f"Seeds {', '.join(map(str, o.seeds))}; type setups {', '.join(map(str, o.types))}; budgets = the paper's × "
+            f"{o.steps_scale:g}; preset `{o.preset}`; {done}/{len(ctx.cells)} runs available. Regenerate with "
+            f"`--report-only` (from `runs/*.json` alone).", "", DEFINITIONS, ""]
+
+
+def img(name: str, alt: str) -> str:
+    return f"![{alt}]({name})"
+
+
+SETTING = {"het": "Heterogeneous", "seq": "Sequential", "col": "Collaborative"}
+
+
+def tp(r: dict | None, kind: str) -> str:
+    return f"{fmt(r[kind + '_t'], '.2f')} / {fmt_p(r[kind + '_p'])}" if r else "–"
+
