@@ -1,1 +1,1 @@
-"""The simulator: arena configuration and presets (Table I), type encodings, the Warp-stepped ArenaBatch."""
+"""The simulator: arena configuration and presets (Table I), type encodings, the Warp data model and the Warp-stepped ArenaBatch."""
