@@ -13,7 +13,7 @@ from warp_het.sim import presets
 from warp_het.sim.arena import ArenaBatch
 from warp_het.rl.policy import PolicyConfig, SharedPolicy
 from warp_het.shm import SEGMENT_PREFIX
-from warp_het.rl.runners.rollout import (
+from warp_het.rl.runners import (
     BufferLayout,
     EnvRunner,
     RolloutBuffers,

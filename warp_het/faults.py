@@ -22,6 +22,8 @@ import os
 import time
 from pathlib import Path
 
+from warp_het.files import atomic_write_text
+
 HOLD_ENV = "WARP_HET_HOLD"
 HOLD_DIR_ENV = "WARP_HET_HOLD_DIR"
 FAIL_ENV = "WARP_HET_STUDY_FAIL"
@@ -40,9 +42,7 @@ def hold(stage: str, iteration: int, info: dict | None = None, poll_s: float = 0
     directory = Path(os.environ.get(HOLD_DIR_ENV) or ".")
     directory.mkdir(parents=True, exist_ok=True)
     marker = directory / f"hold-{stage}-{iteration}.json"
-    tmp = marker.with_name(marker.name + ".tmp")
-    tmp.write_text(json.dumps({"pid": os.getpid(), **(info or {})}))
-    os.replace(tmp, marker)
+    atomic_write_text(marker, json.dumps({"pid": os.getpid(), **(info or {})}))
     while marker.exists():
         time.sleep(poll_s)
     return True

@@ -21,7 +21,8 @@ import tempfile
 import time
 from pathlib import Path
 
-ROOT = Path(__file__).resolve().parent.parent
+from warp_het.bench.common import BENCHMARKS_FILE, ROOT, append_benchmarks, machine_load
+
 
 
 def _history(workdir: Path) -> list[dict]:
@@ -95,9 +96,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def main(argv: list[str] | None = None) -> int:
-    from warp_het.bench.simulator import BENCHMARKS_FILE, append_benchmarks
-    from warp_het.bench.training import _load
-
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)
@@ -109,7 +107,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--steps expects STAGE=N,..., got {args.steps!r}")
         stage_args += ["--steps", item.strip()]
     stage_args += ["--stages", ",".join(item.split("=")[0].strip() for item in args.steps.split(","))]
-    load_start = _load()
+    load_start = machine_load()
     alone, together, walls = [], [], []
     for repeat in range(args.repeats):
         solo = run_jobs(1, stage_args)
@@ -130,7 +128,7 @@ def main(argv: list[str] | None = None) -> int:
             f"training iterations only, alone over the job's span, together inside the window where all jobs "
             f"trained; median of {args.repeats} repeats (each: one alone, then {args.jobs} at once). Per repeat "
             f"(alone / together): {', '.join(f'{a:,.0f} / {t:,.0f}' for a, t in zip(alone, together))}. "
-            f"Machine load at start / end: {load_start} / {_load()}.")
+            f"Machine load at start / end: {load_start} / {machine_load()}.")
     print(body)
     if not args.no_write:
         output = args.output or BENCHMARKS_FILE

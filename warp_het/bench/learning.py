@@ -1,5 +1,5 @@
 """Learning per agent-step and per second for sampling modes and matmul dtypes:
-`python -m warp_het.bench.learning`.
+`python -m warp_het.bench --learning`.
 
 Each mode trains het from scratch (default PPO settings, Table I preset) for `--steps`
 agent-steps per seed, records the training curve (cumulative reward per arena per 1000 steps
@@ -18,6 +18,8 @@ import statistics
 import sys
 import time
 from pathlib import Path
+
+from warp_het.bench.common import BENCHMARKS_FILE, append_benchmarks, machine_load
 
 DEFAULT_MODES = "sync:2:float32,sync:2:bfloat16,async:1:bfloat16"
 
@@ -108,9 +110,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--seeds must be >= 1, got {args.seeds}")
     if args.steps < 1:
         parser.error(f"--steps must be >= 1, got {args.steps:g}")
-    from warp_het.bench.training import _load
-
-    load_start = _load()
+    load_start = machine_load()
     runs = []
     for seed in range(args.seeds):
         for mode in args.modes:
@@ -125,12 +125,10 @@ def main(argv: list[str] | None = None) -> int:
              f"per run; train reward: cumulative reward per arena per 1000 steps of the rollout, mean over seeds; "
              f"eval: 1000 steps on 64 fresh arenas. Per agent-step figures are load-independent; agent-steps/s "
              f"(whole run incl. start-up) and the per-second columns are not. Machine load at start / end: "
-             f"{load_start} / {_load()}.")
+             f"{load_start} / {machine_load()}.")
     print(body)
     if not args.no_write:
-        from warp_het.bench.simulator import BENCHMARKS_FILE, append_benchmarks
-
-        command = ("python -m warp_het.bench.learning " + " ".join(argv)).strip()
+        command = ("python -m warp_het.bench --learning " + " ".join(argv)).strip()
         append_benchmarks("Learning by sampling mode", command, body, BENCHMARKS_FILE)
         print(f"\nappended to {BENCHMARKS_FILE}")
     return 0

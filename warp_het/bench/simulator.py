@@ -12,10 +12,8 @@ description of the machine.
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
 import multiprocessing as mp
 import os
-import platform
 import statistics
 import sys
 import time
@@ -24,39 +22,9 @@ from pathlib import Path
 import numpy as np
 
 from warp_het import faults
+from warp_het.bench.common import BENCHMARKS_FILE, append_benchmarks, load_note
 
 DEFAULT_ARENAS = (1, 64, 1024, 4096)
-BENCHMARKS_FILE = Path(__file__).resolve().parent.parent / "BENCHMARKS.md"
-
-
-def machine_description() -> str:
-    """CPU model, logical cores, memory, OS, Python and library versions."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
-    memory = ""
-    try:
-        for line in Path("/proc/meminfo").read_text().splitlines():
-            if line.startswith("MemTotal"):
-                memory = f", {int(line.split()[1]) / 2**20:.0f} GiB RAM"
-                break
-    except OSError:
-        pass
-    import warp as wp
-
-    versions = [f"Python {platform.python_version()}", f"warp {wp.config.version}", f"numpy {np.__version__}"]
-    try:
-        import torch
-
-        versions.append(f"torch {torch.__version__}")
-    except ImportError:
-        pass
-    return f"{cpu}, {os.cpu_count()} logical cores{memory}, {platform.system()} {platform.release()}; " + ", ".join(versions)
 
 
 def _make_batch(arena_count: int, first_arena: int, seed: int):
@@ -151,14 +119,6 @@ def kernel_profile(arena_count: int, steps: int = 50, seed: int = 0) -> dict[str
     return {name: 1e3 * total / steps for name, total in sorted(totals.items(), key=lambda kv: -kv[1])}
 
 
-def load_note(start: float, end: float) -> str:
-    """The 1-minute load average around a measurement: figures taken beside other work are low."""
-    note = f"1-minute load average at start / end: {start:.2f} / {end:.2f} (the end value includes this benchmark)"
-    if start > 1.0:
-        note += "; other processes were using the cores at the start: figures are lower than on an idle machine"
-    return note + "."
-
-
 def format_table(rows: list[dict]) -> str:
     lines = ["| arenas | agents | 1 process (agent-steps/s) | 2 processes (agent-steps/s) | 2-process speed-up |",
              "| ---: | ---: | ---: | ---: | ---: |"]
@@ -168,16 +128,6 @@ def format_table(rows: list[dict]) -> str:
         speedup = f"{two / row['one']:.2f}x" if two is not None else "—"
         lines.append(f"| {row['arenas']} | {12 * row['arenas']} | {row['one']:,.0f} | {two_s} | {speedup} |")
     return "\n".join(lines)
-
-
-def append_benchmarks(title: str, command: str, body: str, path: Path = BENCHMARKS_FILE) -> None:
-    """Appends one dated section to BENCHMARKS.md (written to a temp file, then renamed)."""
-    old = path.read_text() if path.exists() else "# Benchmarks\n\nFigures measured by the benchmark scripts; newest last.\n"
-    stamp = _dt.datetime.now().strftime("%Y-%m-%d %H:%M")
-    section = (f"\n## {title} — {stamp}\n\nMachine: {machine_description()}\n\nCommand: `{command}`\n\n{body}\n")
-    tmp = path.with_suffix(".md.tmp")
-    tmp.write_text(old.rstrip("\n") + "\n" + section)
-    os.replace(tmp, path)
 
 
 def _positive_ints(text: str) -> tuple[int, ...]:
@@ -221,6 +171,11 @@ def main(argv: list[str] | None = None) -> int:
         from warp_het.bench import concurrent as bench_concurrent
 
         return bench_concurrent.main(argv)
+    if "--learning" in argv:
+        argv.remove("--learning")
+        from warp_het.bench import learning
+
+        return learning.main(argv)
     if "--train" in argv:
         argv.remove("--train")
         from warp_het.bench import training as bench_train

@@ -176,3 +176,19 @@ def _fsync_dir(path: Path) -> None:
         pass
     finally:
         os.close(fd)
+
+
+def load_policy_weights(path: str) -> dict:
+    """The policy state dict of an `Algorithm.save` checkpoint (checked against its set's
+    manifest; FileNotFoundError / DamagedCheckpoint name the file)."""
+    import torch
+
+    verify_file(path)
+    try:
+        state = torch.load(path, map_location="cpu", weights_only=True)
+    except (RuntimeError, EOFError, OSError) as error:
+        raise DamagedCheckpoint(f"{path}: not a readable torch checkpoint ({str(error).splitlines()[0][:200]})") from None
+    try:
+        return state["learner"]["policy"]
+    except (KeyError, TypeError):
+        raise ValueError(f"{path} is not a warp-het checkpoint (no learner.policy weights)") from None

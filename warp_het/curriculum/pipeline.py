@@ -22,15 +22,12 @@ Faults (docs/faults.md):
 
 from __future__ import annotations
 
-import dataclasses
-import hashlib
 import json
 import os
 import shlex
 import sys
 import tempfile
 import time
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
@@ -38,152 +35,13 @@ import numpy as np
 from warp_het import faults
 from warp_het.curriculum import stages as stage_lib
 from warp_het.curriculum import tracking
-from warp_het.curriculum.checkpoints import CheckpointStore, DamagedCheckpoint, verify_file
+from warp_het.curriculum.artifacts import make_gif, plot_curves
+from warp_het.curriculum.checkpoints import CheckpointStore, DamagedCheckpoint, load_policy_weights, verify_file
+from warp_het.curriculum.settings import BACKENDS, PRESETS, NothingToResume, PipelineSettings, build_algorithm
+
+__all__ = ["BACKENDS", "PRESETS", "CurriculumPipeline", "NothingToResume", "PipelineSettings", "build_algorithm",
+           "load_policy_weights"]
 from warp_het.signals import shielded, signal_name
-
-PRESETS = ("paper", "smoke")
-BACKENDS = ("inline", "process", "ray")
-
-
-@dataclass(frozen=True)
-class PipelineSettings:
-    """Everything a curriculum run depends on (its params in MLflow)."""
-
-    stages: tuple[str, ...] = stage_lib.STAGES
-    types: int = 3
-    encoding: str = "ste"
-    seed: int = 0
-    steps: tuple[tuple[str, int], ...] = ()
-    """Per-stage budgets in agent-steps; stages not named get the paper's."""
-    init_from: str = "het"
-    runners: int = 2
-    backend: str = "process"
-    arenas: int | None = None
-    """Training arenas over all runners; None: the algorithm's default."""
-    eval_arenas: int = 64
-    eval_steps: int = stage_lib.EVAL_STEPS
-    gif_frames: int = 150
-    preset: str = "paper"
-    experiment: str = tracking.DEFAULT_EXPERIMENT
-    checkpoint_dir: str = "mlruns/checkpoints"
-    checkpoint_every_s: float = 120.0
-    training: tuple[tuple[str, object], ...] = ()
-    """Extra PPO settings (name, value) passed to `PPOConfig.training`."""
-    max_runner_restarts: int = 3
-    """Restarts allowed per runner when one dies or hangs (0: a runner failure stops the run)."""
-
-    def __post_init__(self) -> None:
-        if self.preset not in PRESETS:
-            raise ValueError(f"--preset must be one of {PRESETS}, got {self.preset!r}")
-        if self.backend not in BACKENDS:
-            raise ValueError(f"--backend must be one of {BACKENDS}, got {self.backend!r}")
-        if self.encoding not in ("none", "ohe", "ste"):
-            raise ValueError(f"--encoding must be one of ('ste', 'ohe', 'none'), got {self.encoding!r}")
-        if isinstance(self.types, bool) or not isinstance(self.types, int) or self.types < 1:
-            raise ValueError(f"--types must be an integer >= 1, got {self.types!r}")
-        if self.runners < 1:
-            raise ValueError(f"--runners must be >= 1, got {self.runners}")
-        if isinstance(self.max_runner_restarts, bool) or not isinstance(self.max_runner_restarts, int) \
-                or self.max_runner_restarts < 0:
-            raise ValueError(f"--max-runner-restarts must be an integer >= 0, got {self.max_runner_restarts!r}")
-        if self.arenas is not None and self.arenas < self.runners:
-            raise ValueError(f"--arenas must be >= --runners ({self.runners}), got {self.arenas}")
-        if self.eval_arenas < 1 or self.eval_steps < 1:
-            raise ValueError("--eval-arenas and eval steps must be >= 1")
-        stage_lib.plan(self.stages, self.types, self.init_from, dict(self.steps))  # validates
-
-    @classmethod
-    def smoke(cls, **changes) -> "PipelineSettings":
-        """A run of a minute or two: small budgets and arenas, same code path."""
-        stages = changes.get("stages", stage_lib.STAGES)
-        base = dict(steps=tuple((s, 300_000 if s == "het" else 150_000) for s in stages), arenas=32,
-                    eval_arenas=8, gif_frames=60, preset="smoke", checkpoint_every_s=30.0)
-        base.update(changes)
-        return cls(**base)
-
-    def plan(self) -> list[stage_lib.StageSpec]:
-        return stage_lib.plan(self.stages, self.types, self.init_from, dict(self.steps))
-
-    def to_dict(self) -> dict:
-        out = dataclasses.asdict(self)
-        out["stages"] = ",".join(self.stages)
-        out["steps"] = {s.name: s.steps for s in self.plan()}
-        out["training"] = dict(self.training)
-        return out
-
-    def key(self) -> str:
-        """Identifies 'the same pipeline' for --resume (everything that changes the result)."""
-        d = self.to_dict()
-        for name in ("checkpoint_every_s", "experiment", "checkpoint_dir", "max_runner_restarts"):
-            d.pop(name, None)
-        return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
-
-
-class NothingToResume(ValueError):
-    pass
-
-
-def _training_kwargs(settings: PipelineSettings) -> dict:
-    return dict(settings.training)
-
-
-def build_algorithm(settings: PipelineSettings, stage: str, seed_offset: int = 0):
-    """The PPO algorithm of one stage (arena config of that stage's mode)."""
-    from warp_het.rl.algorithm import PPOConfig
-
-    arena = stage_lib.stage_config(settings.types, stage, settings.encoding)
-    env_kwargs = {"config": arena, "seed": settings.seed + seed_offset}
-    if settings.arenas is not None:
-        env_kwargs["arena_count"] = settings.arenas
-    config = (PPOConfig()
-              .environment(**env_kwargs)
-              .env_runners(num_env_runners=settings.runners, backend=settings.backend,
-                           restart_failed=settings.max_runner_restarts > 0,
-                           max_restarts=settings.max_runner_restarts)
-              .training(**_training_kwargs(settings)))
-    return config, config.build()
-
-
-def plot_curves(history: list[dict], path: Path, title: str) -> None:
-    """Training curves: cumulative reward, task completion and right/wrong per 1000 steps."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    steps = np.array([h.get("agent_steps", i) for i, h in enumerate(history)], float) / 1e6
-    fig, axes = plt.subplots(1, 3, figsize=(13, 3.6))
-    for ax, key, label in ((axes[0], "cum_reward_per_1000", "cumulative reward / 1000 steps"),
-                           (axes[1], "task_completion_per_1000", "task completion / 1000 steps")):
-        ax.plot(steps, [h.get(key, np.nan) for h in history])
-        ax.set_xlabel("agent-steps [M]")
-        ax.set_title(label)
-        ax.grid(alpha=0.3)
-    keys = sorted({k for h in history for k in h if k.startswith(("right_per_1000_", "wrong_per_1000_"))})
-    for key in keys:
-        axes[2].plot(steps, [h.get(key, np.nan) for h in history], label=key.replace("_per_1000_", " "),
-                     linestyle="-" if key.startswith("right") else "--")
-    axes[2].set_title("interactions / 1000 steps")
-    axes[2].set_xlabel("agent-steps [M]")
-    axes[2].grid(alpha=0.3)
-    if keys:
-        axes[2].legend(fontsize=7)
-    fig.suptitle(title)
-    fig.tight_layout()
-    tmp = path.with_name(path.stem + ".tmp.png")
-    fig.savefig(tmp, dpi=90)
-    plt.close(fig)
-    os.replace(tmp, path)
-
-
-def make_gif(frames: list[dict], config, path: Path, title: str) -> None:
-    from warp_het.sim.render import render_arena, write_gif
-
-    pictures = [render_arena(f["state"], 0, size=400, labels=config.type_names,
-                             title=f"{title}  step {f['step']}  reward {f['reward']:.1f}") for f in frames]
-    if pictures:
-        write_gif(pictures, path, fps=12)
-
 
 class CurriculumPipeline:
     """Runs the stages of `settings`, logging to the MLflow store at `tracking_uri`."""
@@ -504,17 +362,3 @@ class CurriculumPipeline:
                 "table": str(final.evaluation.resolve())}
 
 
-def load_policy_weights(path: str) -> dict:
-    """The policy state dict of an `Algorithm.save` checkpoint (checked against its set's
-    manifest; FileNotFoundError / DamagedCheckpoint name the file)."""
-    import torch
-
-    verify_file(path)
-    try:
-        state = torch.load(path, map_location="cpu", weights_only=True)
-    except (RuntimeError, EOFError, OSError) as error:
-        raise DamagedCheckpoint(f"{path}: not a readable torch checkpoint ({str(error).splitlines()[0][:200]})") from None
-    try:
-        return state["learner"]["policy"]
-    except (KeyError, TypeError):
-        raise ValueError(f"{path} is not a warp-het checkpoint (no learner.policy weights)") from None

@@ -1,0 +1,77 @@
+"""What every benchmark shares: the machine's description and load, and appending a section to BENCHMARKS.md."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import os
+import platform
+from pathlib import Path
+
+import numpy as np
+
+from warp_het.files import atomic_write_text
+
+__all__ = ["BENCHMARKS_FILE", "ROOT", "append_benchmarks", "load_note", "machine_description", "machine_load"]
+
+ROOT = Path(__file__).resolve().parents[2]
+"""The repository (benchmarks write BENCHMARKS.md here and run the CLIs from here)."""
+BENCHMARKS_FILE = ROOT / "BENCHMARKS.md"
+
+
+def machine_description() -> str:
+    """CPU model, logical cores, memory, OS, Python and library versions."""
+    cpu = platform.processor() or platform.machine()
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                cpu = line.split(":", 1)[1].strip()
+                break
+    except OSError:
+        pass
+    memory = ""
+    try:
+        for line in Path("/proc/meminfo").read_text().splitlines():
+            if line.startswith("MemTotal"):
+                memory = f", {int(line.split()[1]) / 2**20:.0f} GiB RAM"
+                break
+    except OSError:
+        pass
+    import warp as wp
+
+    versions = [f"Python {platform.python_version()}", f"warp {wp.config.version}", f"numpy {np.__version__}"]
+    try:
+        import torch
+
+        versions.append(f"torch {torch.__version__}")
+    except ImportError:
+        pass
+    return f"{cpu}, {os.cpu_count()} logical cores{memory}, {platform.system()} {platform.release()}; " + ", ".join(versions)
+
+
+def load_note(start: float, end: float) -> str:
+    """The 1-minute load average around a measurement: figures taken beside other work are low."""
+    note = f"1-minute load average at start / end: {start:.2f} / {end:.2f} (the end value includes this benchmark)"
+    if start > 1.0:
+        note += "; other processes were using the cores at the start: figures are lower than on an idle machine"
+    return note + "."
+
+
+def machine_load() -> str:
+    """1-minute load average and 10 s CPU pressure, e.g. "load 0.91, cpu pressure 3%"."""
+    try:
+        load = Path("/proc/loadavg").read_text().split()[0]
+    except OSError:
+        return "n/a"
+    try:
+        pressure = Path("/proc/pressure/cpu").read_text().splitlines()[0].split()[1].split("=")[1]
+        return f"load {load}, cpu pressure {float(pressure):.0f}%"
+    except (OSError, IndexError, ValueError):
+        return f"load {load}"
+
+
+def append_benchmarks(title: str, command: str, body: str, path: Path = BENCHMARKS_FILE) -> None:
+    """Appends one dated section to BENCHMARKS.md (atomically)."""
+    old = path.read_text() if path.exists() else "# Benchmarks\n\nFigures measured by the benchmark scripts; newest last.\n"
+    stamp = _dt.datetime.now().strftime("%Y-%m-%d %H:%M")
+    section = (f"\n## {title} — {stamp}\n\nMachine: {machine_description()}\n\nCommand: `{command}`\n\n{body}\n")
+    atomic_write_text(path, old.rstrip("\n") + "\n" + section)

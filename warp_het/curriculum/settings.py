@@ -1,0 +1,116 @@
+"""PipelineSettings: everything a curriculum run depends on, and the PPO algorithm of one stage."""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+from dataclasses import dataclass
+
+from warp_het.curriculum import stages as stage_lib
+from warp_het.curriculum import tracking
+from warp_het.rl.runners.group import BACKENDS
+from warp_het.sim.config import ENCODINGS
+
+__all__ = ["BACKENDS", "PRESETS", "NothingToResume", "PipelineSettings", "build_algorithm"]
+
+PRESETS = ("paper", "smoke")
+
+
+@dataclass(frozen=True)
+class PipelineSettings:
+    """Everything a curriculum run depends on (its params in MLflow)."""
+
+    stages: tuple[str, ...] = stage_lib.STAGES
+    types: int = 3
+    encoding: str = "ste"
+    seed: int = 0
+    steps: tuple[tuple[str, int], ...] = ()
+    """Per-stage budgets in agent-steps; stages not named get the paper's."""
+    init_from: str = "het"
+    runners: int = 2
+    backend: str = "process"
+    arenas: int | None = None
+    """Training arenas over all runners; None: the algorithm's default."""
+    eval_arenas: int = 64
+    eval_steps: int = stage_lib.EVAL_STEPS
+    gif_frames: int = 150
+    preset: str = "paper"
+    experiment: str = tracking.DEFAULT_EXPERIMENT
+    checkpoint_dir: str = "mlruns/checkpoints"
+    checkpoint_every_s: float = 120.0
+    training: tuple[tuple[str, object], ...] = ()
+    """Extra PPO settings (name, value) passed to `PPOConfig.training`."""
+    max_runner_restarts: int = 3
+    """Restarts allowed per runner when one dies or hangs (0: a runner failure stops the run)."""
+
+    def __post_init__(self) -> None:
+        if self.preset not in PRESETS:
+            raise ValueError(f"--preset must be one of {PRESETS}, got {self.preset!r}")
+        if self.backend not in BACKENDS:
+            raise ValueError(f"--backend must be one of {BACKENDS}, got {self.backend!r}")
+        if self.encoding not in ENCODINGS:
+            raise ValueError(f"--encoding must be one of {ENCODINGS}, got {self.encoding!r}")
+        if isinstance(self.types, bool) or not isinstance(self.types, int) or self.types < 1:
+            raise ValueError(f"--types must be an integer >= 1, got {self.types!r}")
+        if self.runners < 1:
+            raise ValueError(f"--runners must be >= 1, got {self.runners}")
+        if isinstance(self.max_runner_restarts, bool) or not isinstance(self.max_runner_restarts, int) \
+                or self.max_runner_restarts < 0:
+            raise ValueError(f"--max-runner-restarts must be an integer >= 0, got {self.max_runner_restarts!r}")
+        if self.arenas is not None and self.arenas < self.runners:
+            raise ValueError(f"--arenas must be >= --runners ({self.runners}), got {self.arenas}")
+        if self.eval_arenas < 1 or self.eval_steps < 1:
+            raise ValueError("--eval-arenas and eval steps must be >= 1")
+        stage_lib.plan(self.stages, self.types, self.init_from, dict(self.steps))  # validates
+
+    @classmethod
+    def smoke(cls, **changes) -> "PipelineSettings":
+        """A run of a minute or two: small budgets and arenas, same code path."""
+        stages = changes.get("stages", stage_lib.STAGES)
+        base = dict(steps=tuple((s, 300_000 if s == "het" else 150_000) for s in stages), arenas=32,
+                    eval_arenas=8, gif_frames=60, preset="smoke", checkpoint_every_s=30.0)
+        base.update(changes)
+        return cls(**base)
+
+    def plan(self) -> list[stage_lib.StageSpec]:
+        return stage_lib.plan(self.stages, self.types, self.init_from, dict(self.steps))
+
+    def to_dict(self) -> dict:
+        out = dataclasses.asdict(self)
+        out["stages"] = ",".join(self.stages)
+        out["steps"] = {s.name: s.steps for s in self.plan()}
+        out["training"] = dict(self.training)
+        return out
+
+    def key(self) -> str:
+        """Identifies 'the same pipeline' for --resume (everything that changes the result)."""
+        d = self.to_dict()
+        for name in ("checkpoint_every_s", "experiment", "checkpoint_dir", "max_runner_restarts"):
+            d.pop(name, None)
+        return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+class NothingToResume(ValueError):
+    pass
+
+
+def _training_kwargs(settings: PipelineSettings) -> dict:
+    return dict(settings.training)
+
+
+def build_algorithm(settings: PipelineSettings, stage: str, seed_offset: int = 0):
+    """The PPO algorithm of one stage (arena config of that stage's mode)."""
+    from warp_het.rl.algorithm import PPOConfig
+
+    arena = stage_lib.stage_config(settings.types, stage, settings.encoding)
+    env_kwargs = {"config": arena, "seed": settings.seed + seed_offset}
+    if settings.arenas is not None:
+        env_kwargs["arena_count"] = settings.arenas
+    config = (PPOConfig()
+              .environment(**env_kwargs)
+              .env_runners(num_env_runners=settings.runners, backend=settings.backend,
+                           restart_failed=settings.max_runner_restarts > 0,
+                           max_restarts=settings.max_runner_restarts)
+              .training(**_training_kwargs(settings)))
+    return config, config.build()

@@ -1,0 +1,233 @@
+"""The EnvRunner: one ArenaBatch of many arenas and a policy copy, sampling rollouts into buffers.
+
+Arena a of a runner is global arena `first_arena + a`; its random stream is keyed by (seed,
+global arena id), so dynamics do not depend on how arenas are split among runners. Actions are
+sampled with one seeded torch.Generator per runner, keyed by (seed, first_arena): samples are
+reproducible for a given layout, and identical across backends for the same layout.
+Evaluation does not use that generator: it is `warp_het.rl.evaluation.evaluate_policy`.
+"""
+
+from __future__ import annotations
+
+import time
+
+import numpy as np
+import torch
+
+from warp_het.rl.policy import PolicyConfig, SharedPolicy
+from warp_het.rl.runners.buffers import BufferLayout, RolloutBuffers, SharedBufferSpec
+from warp_het.sim.config import ArenaConfig
+
+__all__ = ["EnvRunner", "flatten_weights", "runner_seed"]
+
+
+def runner_seed(seed: int, first_arena: int, purpose: int = 0) -> int:
+    """Seed of a runner's action generator, keyed by (seed, first_arena, purpose)."""
+    return int(np.random.SeedSequence([int(seed), int(first_arena), int(purpose)]).generate_state(1, np.uint64)[0] >> 1)
+
+
+def flatten_weights(weights) -> np.ndarray:
+    """A policy's parameters (module, state dict, tensor or array) as one flat float32 array."""
+    if isinstance(weights, torch.nn.Module):
+        weights = [p.detach() for p in weights.parameters()]
+    elif isinstance(weights, dict):
+        weights = list(weights.values())
+    if isinstance(weights, (list, tuple)):
+        return torch.cat([torch.as_tensor(w).reshape(-1).float() for w in weights]).numpy()
+    return np.asarray(weights, np.float32).reshape(-1)
+
+
+class EnvRunner:
+    """One ArenaBatch of `arena_count` arenas (global ids first_arena...) and a policy copy.
+
+    buffers: None (allocate locally), a `RolloutBuffers` of matching layout (e.g. a row view of
+    a group's buffers) or a `SharedBufferSpec` naming a shared segment (process backend).
+    torch_threads: if given, `torch.set_num_threads` for this process (1 in runner processes).
+    """
+
+    def __init__(
+        self,
+        arena_config: ArenaConfig,
+        arena_count: int,
+        first_arena: int = 0,
+        seed: int = 0,
+        policy_config: PolicyConfig = PolicyConfig(),
+        rollout_length: int = 64,
+        buffers: RolloutBuffers | SharedBufferSpec | None = None,
+        runner_id: int = 0,
+        torch_threads: int | None = None,
+    ):
+        from warp_het.sim.arena import ArenaBatch  # warp stays out of the learner's imports until needed
+
+        if isinstance(rollout_length, bool) or not isinstance(rollout_length, int) or rollout_length < 1:
+            raise ValueError(f"rollout_length must be a positive int, got {rollout_length!r}")
+        if torch_threads is not None:
+            torch.set_num_threads(torch_threads)
+        self.runner_id = runner_id
+        self.arena_config = arena_config
+        self.seed = seed
+        self.first_arena = first_arena
+        self.rollout_length = rollout_length
+        self.batch = ArenaBatch(arena_config, arena_count, seed=seed, first_arena=first_arena)
+        self.rows = self.batch.rows
+        self.obs_dim = self.batch.obs_dim
+        self.layout = BufferLayout(rollout_length, self.rows, self.obs_dim)
+        self._own_buffers = None
+        if buffers is None:
+            self.buffers = RolloutBuffers.allocate(self.layout)
+        elif isinstance(buffers, SharedBufferSpec):
+            self._own_buffers = RolloutBuffers.attach(buffers.name, buffers.layout)
+            self.buffers = self._own_buffers.row_view(buffers.row_start, buffers.row_stop)
+        elif isinstance(buffers, RolloutBuffers):
+            self.buffers = buffers
+        else:
+            raise ValueError(f"buffers must be None, RolloutBuffers or SharedBufferSpec, got {type(buffers).__name__}")
+        if self.buffers.layout != self.layout:
+            raise ValueError(f"buffers have layout {self.buffers.layout}, this runner needs {self.layout}")
+        with torch.random.fork_rng(devices=[]):
+            torch.manual_seed(runner_seed(seed, first_arena, 1))
+            self.policy = SharedPolicy(self.obs_dim, policy_config)
+        self.policy.requires_grad_(False)
+        self._params = list(self.policy.parameters())
+        self.weights_version = -1
+        self.generator = torch.Generator().manual_seed(runner_seed(seed, first_arena, 0))
+        self._t = {name: torch.from_numpy(array) for name, array in self.buffers.arrays().items()}
+        self.batch.reset()
+
+    # Weights -------------------------------------------------------------------------------
+    def set_weights(self, weights, version: int) -> int:
+        """Loads a state dict, or a flat array/tensor of all parameters; returns `version`."""
+        with torch.no_grad():
+            if isinstance(weights, dict):
+                self.policy.load_state_dict(weights)
+            else:
+                if isinstance(weights, torch.Tensor):
+                    flat = weights.detach().float().reshape(-1)
+                else:
+                    flat = torch.as_tensor(np.asarray(weights, np.float32)).reshape(-1)
+                expected = sum(p.numel() for p in self._params)
+                if flat.numel() != expected:
+                    raise ValueError(f"flat weights must have {expected} entries, got {flat.numel()}")
+                offset = 0
+                for param in self._params:  # copy: never alias the sender's (shared) memory
+                    param.copy_(flat[offset:offset + param.numel()].view_as(param))
+                    offset += param.numel()
+        self.weights_version = int(version)
+        return self.weights_version
+
+    # Sampling ------------------------------------------------------------------------------
+    def _act(self, obs: torch.Tensor, generator: torch.Generator):
+        """Actions (int64), log-probs and values for obs [rows, obs_dim] (inverse-CDF sampling)."""
+        logits, value = self.policy(obs)
+        log_probs = torch.log_softmax(logits, dim=-1)
+        cdf = log_probs.exp().cumsum_(-1)
+        draw = torch.rand(obs.shape[0], 1, generator=generator)
+        actions = (cdf < draw).sum(-1).clamp_(max=logits.shape[-1] - 1)
+        return actions, log_probs.gather(-1, actions.unsqueeze(-1)).squeeze(-1), value
+
+    def sample(self, return_buffers: bool = False) -> dict:
+        """Steps the batch `rollout_length` times into the buffers; returns an info dict.
+
+        info: runner_id, weights_version, agent_steps, time_sample_s, time_inference_s (policy
+        forward + action sampling), time_sim_s (ArenaBatch.step), metrics (per-arena counters
+        of these steps, `ArenaBatch.metrics(reset=True)`), first_arena, arena_count and, with
+        `return_buffers`, buffers (dict of the arrays, for backends without shared memory).
+        """
+        buf, t_ = self.buffers, self._t
+        batch, gen = self.batch, self.generator
+        obs_now = batch.obs_np
+        time_inference = time_sim = 0.0
+        start = time.perf_counter()
+        with torch.inference_mode():
+            for t in range(self.rollout_length):
+                np.copyto(buf.obs[t], obs_now)
+                tick = time.perf_counter()
+                actions, logprob, value = self._act(t_["obs"][t], gen)
+                t_["actions"][t].copy_(actions)
+                t_["logprobs"][t].copy_(logprob)
+                t_["values"][t].copy_(value)
+                tock = time.perf_counter()
+                time_inference += tock - tick
+                obs_now, reward, _, truncated, info = batch.step(buf.actions[t])
+                time_sim += time.perf_counter() - tock
+                np.copyto(buf.rewards[t], reward)
+                buf.truncated[t] = truncated
+                if "final_obs" in info:
+                    tick = time.perf_counter()
+                    t_["bootstrap_values"][t].copy_(self.policy(torch.from_numpy(info["final_obs"]))[1])
+                    time_inference += time.perf_counter() - tick
+                else:
+                    buf.bootstrap_values[t] = 0.0
+            tick = time.perf_counter()
+            t_["last_value"].copy_(self.policy(torch.from_numpy(obs_now))[1])
+            time_inference += time.perf_counter() - tick
+        out = {
+            "runner_id": self.runner_id,
+            "weights_version": self.weights_version,
+            "first_arena": self.first_arena,
+            "arena_count": self.batch.arena_count,
+            "agent_steps": self.rollout_length * self.rows,
+            "time_sample_s": time.perf_counter() - start,
+            "time_inference_s": time_inference,
+            "time_sim_s": time_sim,
+            "metrics": self.batch.metrics(reset=True),
+        }
+        if return_buffers:
+            out["buffers"] = {name: array.copy() for name, array in buf.arrays().items()}
+        return out
+
+    def evaluate(self, steps: int = 1000, arena_count: int | None = None, first_arena: int | None = None,
+                 seed: int | None = None, greedy: bool = False) -> dict:
+        """`warp_het.rl.evaluation.evaluate_policy` of the current policy on arenas first_arena ...
+        (default: this runner's arena count and ids) of evaluation seed `seed` (default: the
+        training seed); returns their per-arena metrics. The training batch is not touched."""
+        from warp_het.rl.evaluation import evaluate_policy
+
+        metrics, _ = evaluate_policy(self.policy, self.arena_config,
+                                     arena_count=self.batch.arena_count if arena_count is None else arena_count,
+                                     steps=steps, seed=self.seed if seed is None else seed, greedy=greedy,
+                                     first_arena=self.first_arena if first_arena is None else first_arena)
+        return metrics
+
+    # State for checkpoints -----------------------------------------------------------------
+    def get_state(self) -> dict:
+        """Everything needed to continue exactly: generator state, weights version and the
+        ArenaBatch's full state (every Warp array, incl. arena_rng, counters and the current obs)."""
+        import warp as wp
+
+        arrays = {name: value.numpy().copy() for name, value in vars(self.batch).items()
+                  if isinstance(value, wp.array)}
+        return {
+            "generator": self.generator.get_state().numpy().copy(),
+            "weights_version": self.weights_version,
+            "episode_step": self.batch.episode_step,
+            "arrays": arrays,
+        }
+
+    def set_state(self, state: dict) -> None:
+        """Restores a `get_state()` of a runner with the same config and arena range."""
+        import warp as wp
+
+        current = {name: value for name, value in vars(self.batch).items() if isinstance(value, wp.array)}
+        arrays = state["arrays"]
+        if set(arrays) != set(current):
+            raise ValueError(f"runner state holds arrays {sorted(arrays)}, this ArenaBatch has {sorted(current)}")
+        for name, value in arrays.items():
+            target = current[name].numpy()
+            value = np.asarray(value)
+            if value.shape != target.shape:
+                raise ValueError(f"runner state array {name} has shape {value.shape}, expected {target.shape}")
+            np.copyto(target, value.view(target.dtype) if value.dtype != target.dtype else value)
+        self.batch.episode_step = int(state["episode_step"])
+        self.generator.set_state(torch.as_tensor(np.asarray(state["generator"], np.uint8)))
+        self.weights_version = int(state["weights_version"])
+
+    def ping(self) -> int:
+        return self.runner_id
+
+    def close(self) -> None:
+        self._t = {}
+        if self._own_buffers is not None:
+            self.buffers = None
+            self._own_buffers.close()
+            self._own_buffers = None
