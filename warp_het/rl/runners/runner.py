@@ -135,12 +135,12 @@ class EnvRunner:
         """
         buf, t_ = self.buffers, self._t
         batch, gen = self.batch, self.generator
-        obs_now = batch.obs_np
+        steps = self.rollout_length
+        np.copyto(buf.obs[0], batch.obs_np)  # the current observation: one copy per rollout
         time_inference = time_sim = 0.0
         start = time.perf_counter()
         with torch.inference_mode():
-            for t in range(self.rollout_length):
-                np.copyto(buf.obs[t], obs_now)
+            for t in range(steps):
                 tick = time.perf_counter()
                 actions, logprob, value = self._act(t_["obs"][t], gen)
                 t_["actions"][t].copy_(actions)
@@ -148,9 +148,12 @@ class EnvRunner:
                 t_["values"][t].copy_(value)
                 tock = time.perf_counter()
                 time_inference += tock - tick
-                obs_now, reward, _, truncated, info = batch.step(buf.actions[t])
+                # The kernels write the next observation straight into the next slot of the
+                # (shared) rollout — after the last step into the batch's own obs_np, which
+                # starts the next rollout — and the rewards into rewards[t]: no per-step copies.
+                obs_now, _, _, truncated, info = batch.step(
+                    buf.actions[t], obs_out=buf.obs[t + 1] if t + 1 < steps else None, reward_out=buf.rewards[t])
                 time_sim += time.perf_counter() - tock
-                np.copyto(buf.rewards[t], reward)
                 buf.truncated[t] = truncated
                 if "final_obs" in info:
                     tick = time.perf_counter()
@@ -192,33 +195,23 @@ class EnvRunner:
     # State for checkpoints -----------------------------------------------------------------
     def get_state(self) -> dict:
         """Everything needed to continue exactly: generator state, weights version and the
-        ArenaBatch's full state (every Warp array, incl. arena_rng, counters and the current obs)."""
-        import warp as wp
-
-        arrays = {name: value.numpy().copy() for name, value in vars(self.batch).items()
-                  if isinstance(value, wp.array)}
+        arena batch's `state_dict()` (state arrays, counters, episode_step)."""
         return {
             "generator": self.generator.get_state().numpy().copy(),
             "weights_version": self.weights_version,
             "episode_step": self.batch.episode_step,
-            "arrays": arrays,
+            "arrays": self.batch.state_dict(),
         }
 
     def set_state(self, state: dict) -> None:
-        """Restores a `get_state()` of a runner with the same config and arena range."""
-        import warp as wp
+        """Restores a `get_state()` of a runner with the same config and arena range (also one
+        written before the arena's Warp structs, whose arrays had the batch's attribute names)."""
+        from warp_het.sim.model import from_legacy_arrays
 
-        current = {name: value for name, value in vars(self.batch).items() if isinstance(value, wp.array)}
-        arrays = state["arrays"]
-        if set(arrays) != set(current):
-            raise ValueError(f"runner state holds arrays {sorted(arrays)}, this ArenaBatch has {sorted(current)}")
-        for name, value in arrays.items():
-            target = current[name].numpy()
-            value = np.asarray(value)
-            if value.shape != target.shape:
-                raise ValueError(f"runner state array {name} has shape {value.shape}, expected {target.shape}")
-            np.copyto(target, value.view(target.dtype) if value.dtype != target.dtype else value)
-        self.batch.episode_step = int(state["episode_step"])
+        arrays = dict(state["arrays"])
+        if "state.rng" not in arrays:
+            arrays = from_legacy_arrays(arrays, state["episode_step"])
+        self.batch.load_state_dict(arrays)  # checks names, shapes and dtypes; recomputes the observation
         self.generator.set_state(torch.as_tensor(np.asarray(state["generator"], np.uint8)))
         self.weights_version = int(state["weights_version"])
 
