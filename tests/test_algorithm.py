@@ -16,7 +16,7 @@ ARENA = presets.two_type(ray_count=8, episode_length=20)
 
 def small(backend="inline", runners=2, arenas=4, seed=0, async_sampling=False, **training):
     """A config that trains in well under a second per iteration (batch 8 x 4 x 12 = 384)."""
-    training = {"minibatch_count": 2, "hidden_sizes": (32,), "learner_workers": 1, **training}
+    training = {"minibatch_count": 2, "hidden_sizes": (32,), **training}
     return (PPOConfig()
             .environment(config=ARENA, arena_count=arenas, seed=seed)
             .env_runners(num_env_runners=runners, backend=backend, rollout_length=8,
@@ -77,6 +77,7 @@ def test_builder_changes_only_what_is_asked():
     (lambda c: c.env_runners(async_sampling=True), r"async_sampling=True needs backend 'process' or 'ray'"),
     (lambda c: c.env_runners(async_sampling="yes"), r"async_sampling must be a bool, got 'yes'"),
     (lambda c: c.training(compute_dtype="half"), r"compute_dtype must be one of"),
+    (lambda c: c.training(implementation="jax"), r"implementation must be one of \['autograd', 'fused'\], got 'jax'"),
 ])
 def test_bad_input_fails_at_build_naming_the_setting(change, message):
     with pytest.raises(ValueError, match=message):
@@ -136,14 +137,14 @@ def test_lr_annealing():
 
 
 # ----------------------------------------------------------------------------- checkpoints
-@pytest.mark.parametrize("learner_workers", [1, 2])
-def test_resume_continues_exactly(tmp_path, learner_workers):
+@pytest.mark.parametrize("implementation", ["autograd", "fused"])
+def test_resume_continues_exactly(tmp_path, implementation):
     """K iterations + save + restore in a new Algorithm + K == 2K uninterrupted (bit for bit)."""
     K = 3
     path = tmp_path / "ckpt.pt"
 
     def small(**kwargs):
-        return globals()["small"](learner_workers=learner_workers, **kwargs)
+        return globals()["small"](implementation=implementation, **kwargs)
 
     with small(seed=4).build() as algo:
         for _ in range(K):
@@ -258,19 +259,24 @@ def test_process_backend_trains_like_inline_and_cleans_up():
     assert_gone(pids)
 
 
-def test_gradient_workers_read_the_shared_rollout_in_place():
-    """learner_workers=2 with process runners (helper reads obs etc. from the runners' shared
-    segment) == learner_workers=2 inline (helper gets copies), bit for bit."""
-    results = []
-    for backend in ("inline", "process"):
-        with small(backend=backend, learner_workers=2, async_sampling=False).build() as algo:
-            assert algo.learner.workers == 2
-            if backend == "process":
-                assert algo._shared_fields() is not None
-            losses = [algo.train()["policy_loss"] for _ in range(2)]
-            results.append((losses, params(algo)))
-    assert results[0][0] == results[1][0]
-    assert_same_params(results[0][1], results[1][1])
+def test_retired_learner_workers_setting_still_builds_and_restores(tmp_path):
+    """`learner_workers` (the removed gradient worker processes) in saved pipeline settings or in
+    a checkpoint's config is accepted and ignored."""
+    config = small().training(learner_workers=2)
+    assert "training.learner_workers" not in config.to_dict()
+    assert config.validate() == small().validate()
+    path = tmp_path / "old.pt"
+    with small().build() as algo:
+        algo.train()
+        algo.save(path)
+        expected = params(algo)
+    state = torch.load(path, weights_only=True)
+    state["config"]["training.learner_workers"] = 2  # as checkpoints written with the setting hold it
+    torch.save(state, path)
+    with config.build() as algo:
+        algo.restore(path)
+        assert algo.iteration == 1
+        assert_same_params(params(algo), expected)
 
 
 def test_overlapped_sampling_trains_on_rollouts_one_update_old(tmp_path):

@@ -1,10 +1,12 @@
-"""Tests for warp_het.rl.policy: Table II shapes, init, sampling and scoring."""
+"""Tests for warp_het.rl.policy (Table II shapes, init, sampling and scoring) and the fused
+network of warp_het.rl.fused against it."""
 
 import math
 
 import pytest
 import torch
 
+from warp_het.rl import fused
 from warp_het.rl.policy import PolicyConfig, SharedPolicy
 
 OBS_DIM = 10
@@ -154,9 +156,11 @@ def reference_heads(policy: SharedPolicy, obs: torch.Tensor) -> torch.Tensor:
 # bfloat16: besides operand rounding, pre-activations near 0 may flip sign (measured up to 5%
 # for the first layer of a 2-layer ReLU trunk, 3.4% for Table II's network).
 @pytest.mark.parametrize("dtype, tol", [("float32", 1e-5), ("bfloat16", 0.1)])
-def test_fused_forward_and_backward_match_float64_autograd(hidden, activation, dtype, tol):
-    """The hand-written backward of the fused network against autograd in float64: to float32
-    rounding in float32, and within bfloat16's ~0.4% rounding per operand in bfloat16."""
+@pytest.mark.parametrize("network", ["autograd", "fused"])
+def test_network_forward_and_backward_match_float64_autograd(hidden, activation, dtype, tol, network):
+    """`SharedPolicy.heads` (autograd) and `fused.mlp_heads` (hand-written backward) against
+    autograd in float64: to float32 rounding in float32, and within bfloat16's ~0.4% rounding
+    per operand in bfloat16."""
     policy = make_policy(hidden_sizes=hidden, activation=activation, compute_dtype=dtype)
     with torch.no_grad():  # heads large enough that every term of the gradient matters
         policy.policy_head.weight.normal_(0, 0.3)
@@ -166,7 +170,7 @@ def test_fused_forward_and_backward_match_float64_autograd(hidden, activation, d
     gen = torch.Generator().manual_seed(5)
     obs = torch.rand(512, OBS_DIM, generator=gen)
     grad_out = torch.randn(512, 4, generator=gen)
-    out = policy.heads(obs)
+    out = policy.heads(obs) if network == "autograd" else fused.mlp_heads(policy, obs)
     assert out.dtype == torch.float32
     out.backward(grad_out)
     ref_policy = make_policy(hidden_sizes=hidden, activation=activation, compute_dtype="float32")
@@ -183,6 +187,32 @@ def test_fused_forward_and_backward_match_float64_autograd(hidden, activation, d
     for name, param in policy.named_parameters():
         assert param.grad.dtype == torch.float32, name
         assert rel(param.grad, params[name].grad) < tol, name
+
+
+@pytest.mark.parametrize("dtype", ["float32", "bfloat16"])
+def test_fused_network_is_the_autograd_network(dtype):
+    """fused.mlp_heads (also what `heads` runs without gradients: sampling, evaluation) against
+    the autograd network of the same dtype: the same outputs and gradients to float32 rounding
+    (the matmul operands are rounded alike in bfloat16)."""
+    policy = make_policy(hidden_sizes=(64, 32), compute_dtype=dtype)
+    with torch.no_grad():
+        policy.policy_head.weight.normal_(0, 0.3)
+    gen = torch.Generator().manual_seed(8)
+    obs = torch.rand(1000, OBS_DIM, generator=gen)
+    grad_out = torch.randn(1000, 4, generator=gen)
+    outputs, grads = [], []
+    for heads in (policy.heads, lambda x: fused.mlp_heads(policy, x)):
+        policy.zero_grad(set_to_none=True)
+        out = heads(obs)
+        out.backward(grad_out)
+        outputs.append(out.detach())
+        grads.append([p.grad.clone() for p in policy.parameters()])
+    with torch.no_grad():
+        inference = policy.heads(obs)
+    torch.testing.assert_close(outputs[1], outputs[0], rtol=1e-5, atol=1e-6)
+    torch.testing.assert_close(inference, outputs[1], rtol=0, atol=0)
+    for got, expected in zip(grads[1], grads[0]):
+        torch.testing.assert_close(got, expected, rtol=1e-4, atol=1e-6)
 
 
 def test_auto_dtype_is_bfloat16_only_with_bfloat16_matrix_instructions():

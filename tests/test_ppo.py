@@ -1,4 +1,5 @@
-"""Tests for warp_het.rl.ppo: GAE, losses, the Learner update and its NaN safety."""
+"""Tests for warp_het.rl.ppo (GAE, losses, the Learner update and its NaN safety) and for
+warp_het.rl.fused against it (the same loss terms and gradients)."""
 
 import copy
 import math
@@ -10,12 +11,14 @@ from hypothesis import given, settings, strategies as st
 from hypothesis.extra import numpy as hnp
 
 from warp_het.rl.policy import PolicyConfig, SharedPolicy
+from warp_het.rl import fused
 from warp_het.rl.ppo import (
     Learner,
     PPOSettings,
     clipped_policy_loss,
     compute_gae,
     explained_variance,
+    ppo_loss,
     value_loss,
 )
 
@@ -195,6 +198,7 @@ def test_explained_variance():
         ("adam_eps", 0.0, r"adam_eps must be a finite float > 0, got 0.0"),
         ("normalize_advantages", 1, r"normalize_advantages must be a bool, got 1"),
         ("clip_value_loss", "yes", r"clip_value_loss must be a bool, got 'yes'"),
+        ("implementation", "numpy", r"implementation must be one of \['autograd', 'fused'\], got 'numpy'"),
     ],
 )
 def test_bad_settings_raise(field, value, message):
@@ -207,6 +211,7 @@ def test_default_settings():
     assert (s.lr, s.gamma, s.gae_lambda, s.clip, s.epochs, s.minibatch_count) == (3e-4, 0.99, 0.95, 0.2, 3, 4)
     assert (s.entropy_coef, s.value_coef, s.max_grad_norm, s.adam_eps) == (5e-3, 0.5, 0.5, 1e-5)
     assert s.normalize_advantages and not s.clip_value_loss
+    assert s.implementation == "fused"  # the faster one here (BENCHMARKS.md)
     PPOSettings(max_grad_norm=math.inf)  # inf disables clipping
 
 
@@ -251,8 +256,9 @@ def assert_same_state(before: dict[str, torch.Tensor], learner: Learner) -> None
     assert all(p.grad is None for p in learner.policy.parameters())
 
 
-def test_update_returns_finite_metrics_and_changes_parameters():
-    learner = make_learner()
+@pytest.mark.parametrize("implementation", ["autograd", "fused"])
+def test_update_returns_finite_metrics_and_changes_parameters(implementation):
+    learner = make_learner(implementation=implementation)
     before = {k: v.clone() for k, v in learner.policy.state_dict().items()}
     metrics = learner.update(rollout_batch(learner.policy))
     assert set(metrics) == {"policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction",
@@ -267,8 +273,9 @@ def test_update_returns_finite_metrics_and_changes_parameters():
     assert steps == {3 * 4}  # epochs x minibatch_count Adam steps
 
 
-def test_positive_advantage_increases_action_probability():
-    learner = make_learner(lr=1e-3)
+@pytest.mark.parametrize("implementation", ["autograd", "fused"])
+def test_positive_advantage_increases_action_probability(implementation):
+    learner = make_learner(lr=1e-3, implementation=implementation)
     gen = torch.Generator().manual_seed(0)
     obs = torch.randn(128, OBS_DIM, generator=gen)
     actions, logprobs, values = learner.policy.act(obs, generator=gen)
@@ -330,8 +337,9 @@ def test_non_finite_batch_raises_and_leaves_state_unchanged(key, bad):
     assert_same_state(before, learner)
 
 
-def test_non_finite_loss_from_huge_obs_rolls_back():
-    learner = make_learner()
+@pytest.mark.parametrize("implementation", ["autograd", "fused"])
+def test_non_finite_loss_from_huge_obs_rolls_back(implementation):
+    learner = make_learner(implementation=implementation)
     learner.update(rollout_batch(learner.policy, seed=7))
     before = learner_tensors(learner)
     batch = rollout_batch(learner.policy)
@@ -341,8 +349,9 @@ def test_non_finite_loss_from_huge_obs_rolls_back():
     assert_same_state(before, learner)
 
 
-def test_non_finite_gradient_mid_update_rolls_back_everything():
-    learner = make_learner()
+@pytest.mark.parametrize("implementation", ["autograd", "fused"])
+def test_non_finite_gradient_mid_update_rolls_back_everything(implementation):
+    learner = make_learner(implementation=implementation)
     learner.update(rollout_batch(learner.policy, seed=7))
     before = learner_tensors(learner)
     calls = []
@@ -362,7 +371,7 @@ def test_non_finite_gradient_mid_update_rolls_back_everything():
     assert len(calls) == 6  # five optimizer steps really happened and were undone
     assert_same_state(before, learner)
     # the learner is still usable and behaves exactly like a twin that never failed
-    twin = make_learner()
+    twin = make_learner(implementation=implementation)
     twin.update(rollout_batch(twin.policy, seed=7))
     m1 = learner.update(rollout_batch(learner.policy))
     m2 = twin.update(rollout_batch(twin.policy))
@@ -395,11 +404,12 @@ def test_load_state_dict_does_not_alias_source_optimizer():
     assert_same_state(snapshot, source)
 
 
-def test_contextual_bandit_is_solved():
+@pytest.mark.parametrize("implementation", ["autograd", "fused"])
+def test_contextual_bandit_is_solved(implementation):
     """Two contexts (one-hot obs); the rewarded action is 0 in context 0 and 2 in context 1."""
     torch.manual_seed(0)
     policy = SharedPolicy(2, PolicyConfig())
-    learner = Learner(policy, PPOSettings(), seed=0)
+    learner = Learner(policy, PPOSettings(implementation=implementation), seed=0)
     gen = torch.Generator().manual_seed(0)
     correct = torch.tensor([0, 2])
     agents = 64
@@ -425,67 +435,17 @@ def test_learner_modules_never_import_warp():
     import subprocess
     import sys
 
-    code = "import sys, warp_het.rl.policy, warp_het.rl.ppo; sys.exit('warp' in sys.modules)"
+    code = "import sys, warp_het.rl.policy, warp_het.rl.ppo, warp_het.rl.fused; sys.exit('warp' in sys.modules)"
     result = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True)
     assert result.returncode == 0, result.stderr or "importing warp_het.rl.ppo pulled in warp"
 
 
-# ----------------------------------------------------------------------------- gradient workers
-
-
-def test_gradient_workers_match_the_single_process_update():
-    """workers=2 splits every minibatch between this process and a helper: same update up to
-    float summation order, deterministic, and the helper is gone after close()."""
-    import os
-
-    exact = PolicyConfig(compute_dtype="float32")  # bfloat16 rounds each part's sum: not comparable
-    batch = rollout_batch(make_learner().policy, size=256, seed=3)
-    single = make_learner(seed=1, policy=exact)
-    expected = single.update(batch)
-    runs = []
-    for _ in range(2):
-        torch.manual_seed(1)
-        learner = Learner(SharedPolicy(OBS_DIM, exact), PPOSettings(), seed=1, workers=2)
-        pids = learner._workers.pids
-        metrics = learner.update(batch)
-        runs.append([p.detach().clone() for p in learner.policy.parameters()])
-        learner.close()
-        for pid in pids:
-            with pytest.raises(ProcessLookupError):
-                os.kill(pid, 0)
-        for key, value in expected.items():
-            assert metrics[key] == pytest.approx(value, rel=1e-4, abs=1e-6), key
-    for a, b, c in zip(runs[0], runs[1], single.policy.parameters()):
-        assert torch.equal(a, b)
-        torch.testing.assert_close(a, c.detach(), rtol=1e-4, atol=1e-6)
-
-
-def test_gradient_worker_nan_rolls_back_and_a_dead_worker_is_reported():
-    import os
-    import signal
-
-    learner = Learner(make_learner().policy, PPOSettings(), seed=0, workers=2)
-    try:
-        learner.update(rollout_batch(learner.policy, seed=7))
-        before = learner_tensors(learner)
-        batch = rollout_batch(learner.policy)
-        batch["obs"] = batch["obs"] * 1e30
-        with pytest.raises(FloatingPointError, match="non-finite loss"):
-            learner.update(batch)
-        assert_same_state(before, learner)
-        os.kill(learner._workers.pids[0], signal.SIGKILL)
-        with pytest.raises(RuntimeError, match=r"gradient worker 1 \(pid \d+\) died"):
-            learner.update(rollout_batch(learner.policy))
-        assert_same_state(before, learner)
-        learner.update(rollout_batch(learner.policy))  # reported once; the next update starts a new worker
-        assert not learner._workers.closed
-    finally:
-        learner.close()
+# ----------------------------------------------------------------------------- fused = specification
 
 
 @pytest.mark.parametrize("clip_value", [False, True])
 def test_hand_written_loss_gradient_matches_autograd(clip_value):
-    from warp_het.rl.ppo import ppo_loss_grad
+    from warp_het.rl.fused import ppo_loss_grad
 
     gen = torch.Generator().manual_seed(4)
     n = 512
@@ -516,13 +476,105 @@ def test_hand_written_loss_gradient_matches_autograd(clip_value):
     assert terms["entropy"] == pytest.approx(entropy.mean().item(), rel=1e-12)
 
 
+def random_minibatch(size: int, seed: int, compute_dtype: str = "float32"):
+    """A policy with non-trivial heads and a batch far from it (many ratios clipped)."""
+    torch.manual_seed(seed)
+    policy = SharedPolicy(OBS_DIM, PolicyConfig(hidden_sizes=(64, 32), compute_dtype=compute_dtype))
+    with torch.no_grad():
+        policy.policy_head.weight.normal_(0, 0.3)
+        policy.value_head.bias.fill_(0.5)
+    gen = torch.Generator().manual_seed(seed)
+    batch = rollout_batch(policy, size=size, seed=seed)
+    batch["logprobs"] = batch["logprobs"] + 0.3 * torch.randn(size, generator=gen)
+    batch["values"] = batch["values"] + 0.3 * torch.randn(size, generator=gen)
+    return policy, batch
+
+
+def gradients(policy, batch, settings, implementation):
+    """(terms, {name: grad}) of one minibatch = the whole batch, by either implementation."""
+    policy.zero_grad(set_to_none=True)
+    rows = torch.arange(batch["obs"].shape[0])
+    advantages = batch["advantages"]
+    if implementation == "fused":
+        terms = fused.backward_minibatch(policy, batch, rows, advantages, settings)
+    else:
+        minibatch = {key: value for key, value in batch.items() if key != "advantages"}
+        loss, terms = ppo_loss(policy, minibatch, advantages, settings)
+        loss.backward()
+    grads = {name: param.grad.detach().clone() for name, param in policy.named_parameters()}
+    policy.zero_grad(set_to_none=True)
+    return terms, grads
+
+
+def relative_error(a: torch.Tensor, b: torch.Tensor) -> float:
+    return float((a.double() - b.double()).norm() / b.double().norm())
+
+
+@pytest.mark.parametrize("clip_value", [False, True])
+@pytest.mark.parametrize("size", [1000, 9000])  # 9000 rows: 3 chunks of 3000 in the fused pass
+def test_fused_gradient_is_the_autograd_specification_in_float32(size, clip_value):
+    """fused.backward_minibatch == ppo_loss + loss.backward(): every loss term and every
+    parameter's gradient to float32 rounding, on random batches."""
+    settings = PPOSettings(clip_value_loss=clip_value, entropy_coef=0.05)
+    for seed in (0, 1):
+        policy, batch = random_minibatch(size, seed)
+        spec_terms, spec_grads = gradients(policy, batch, settings, "autograd")
+        fused_terms, fused_grads = gradients(policy, batch, settings, "fused")
+        assert spec_terms["clip_fraction"] > 0.05  # the clipped branch is exercised
+        for key in ("policy_loss", "value_loss", "entropy", "approx_kl", "clip_fraction"):
+            assert fused_terms[key] == pytest.approx(spec_terms[key], rel=1e-5, abs=1e-7), key
+        for name, grad in spec_grads.items():
+            assert relative_error(fused_grads[name], grad) < 1e-5, name
+
+
+def test_fused_gradient_in_bfloat16_is_the_specification_within_bfloat16_rounding():
+    """In bfloat16 both implementations round the same matmul operands, so they agree to 1e-4
+    (measured: 1e-7); each is within 10% of the float32 gradient, the policy test's bound for
+    bfloat16 (measured here: 2.0%; ReLU pre-activations near 0 flip sign under the rounding),
+    and the loss terms within 1% (measured: 0.04%)."""
+    settings = PPOSettings(entropy_coef=0.05)
+    policy, batch = random_minibatch(4000, 3, compute_dtype="bfloat16")
+    exact = SharedPolicy(OBS_DIM, PolicyConfig(hidden_sizes=(64, 32), compute_dtype="float32"))
+    exact.load_state_dict(policy.state_dict())
+    spec_terms, spec_grads = gradients(policy, batch, settings, "autograd")
+    fused_terms, fused_grads = gradients(policy, batch, settings, "fused")
+    exact_terms, exact_grads = gradients(exact, batch, settings, "autograd")
+    for key in ("policy_loss", "value_loss", "entropy"):
+        assert fused_terms[key] == pytest.approx(spec_terms[key], rel=1e-5), key
+        assert spec_terms[key] == pytest.approx(exact_terms[key], rel=1e-2), key
+    for name, grad in exact_grads.items():
+        assert relative_error(fused_grads[name], spec_grads[name]) < 1e-4, name
+        assert relative_error(spec_grads[name], grad) < 0.1, name
+
+
+@pytest.mark.parametrize("proximal", [False, True])
+def test_fused_and_autograd_updates_agree(proximal):
+    """A whole update (3 epochs x 4 minibatches, advantage normalisation, clipping, Adam) by
+    each implementation, float32: the same parameters and metrics to float rounding."""
+    exact = PolicyConfig(compute_dtype="float32")
+    runs = []
+    for implementation in ("autograd", "fused"):
+        learner = make_learner(seed=5, policy=exact, implementation=implementation)
+        batch = rollout_batch(learner.policy, size=512, seed=6)
+        if proximal:
+            batch["logprobs"] = batch["logprobs"] - 0.2
+        runs.append((learner.update(batch, proximal=proximal), list(learner.policy.parameters())))
+    (spec, spec_params), (got, got_params) = runs
+    assert sorted(got) == sorted(spec)
+    for key, value in spec.items():
+        assert got[key] == pytest.approx(value, rel=1e-4, abs=1e-6), key
+    for a, b in zip(got_params, spec_params):
+        torch.testing.assert_close(a, b, rtol=1e-4, atol=1e-6)
+
+
 # ----------------------------------------------------------------------------- proximal (policy lag)
 
 
-def test_proximal_update_on_fresh_samples_is_the_plain_update():
+@pytest.mark.parametrize("implementation", ["autograd", "fused"])
+def test_proximal_update_on_fresh_samples_is_the_plain_update(implementation):
     """proximal=True clips around the policy at the start of the update and weights samples by
     pi_start / pi_sampling: for samples of the current policy that weight is 1, the same update."""
-    plain, prox = make_learner(seed=2), make_learner(seed=2)
+    plain, prox = make_learner(seed=2, implementation=implementation), make_learner(seed=2, implementation=implementation)
     batch = rollout_batch(plain.policy, size=256, seed=5)
     batch["logprobs"] = plain.logprobs(batch["obs"], batch["actions"])
     expected = plain.update(batch)

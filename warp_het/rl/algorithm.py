@@ -1,4 +1,4 @@
-"""The PPO algorithm loop in RLlib's shape: collect -> update -> push weights.
+"""The PPO training loop in RLlib's shape — collect, GAE, update, push weights — with evaluation and checkpoints.
 
     config = (PPOConfig()
               .environment(config=presets.two_type(), arena_count=512, seed=0)
@@ -11,15 +11,13 @@
         table = algo.evaluate(steps=1000)     # per-arena metrics on fresh arenas
 
 `PPOConfig` is a builder over three frozen dataclasses (EnvironmentSettings, RunnerSettings,
-TrainingSettings) gathered in a frozen `AlgorithmConfig`; `config.to_dict()` flattens them for
-MLflow params.
+TrainingSettings) gathered in a frozen `AlgorithmConfig`.
 
 By default PPO is synchronous: the runners sample while the learner waits, then the learner
 updates while the runners wait. With `env_runners(async_sampling=True)` (process and ray
 backends) the runners sample rollout k+1 while the learner updates on rollout k, which was
 sampled with the weights from before update k-1 (a policy lag of one update, corrected by the
-decoupled PPO objective): on 2 cores this keeps both busy, 1.1-1.35x the agent-steps/s
-(BENCHMARKS.md).
+decoupled PPO objective), so sampling and learning keep both cores busy.
 """
 
 from __future__ import annotations
@@ -31,12 +29,12 @@ from dataclasses import dataclass, field, fields, replace
 import numpy as np
 import torch
 
-from warp_het.sim.config import ArenaConfig
-from warp_het.rl.policy import PolicyConfig, SharedPolicy
 from warp_het.rl.metrics import summarize_metrics
+from warp_het.rl.policy import PolicyConfig, SharedPolicy
 from warp_het.rl.ppo import Learner, PPOSettings, compute_gae
-from warp_het.sim.presets import three_type
 from warp_het.rl.runners.rollout import BACKENDS, RolloutBuffers, make_runners, runner_seed
+from warp_het.sim.config import ArenaConfig
+from warp_het.sim.presets import three_type
 
 __all__ = ["Algorithm", "AlgorithmConfig", "EnvironmentSettings", "PPOConfig", "RunnerSettings",
            "TrainingSettings", "summarize_metrics", "CHECKPOINT_FORMAT"]
@@ -44,7 +42,6 @@ __all__ = ["Algorithm", "AlgorithmConfig", "EnvironmentSettings", "PPOConfig", "
 CHECKPOINT_FORMAT = 1
 
 
-# ------------------------------------------------------------------------------- settings
 @dataclass(frozen=True)
 class EnvironmentSettings:
     """What is simulated."""
@@ -84,13 +81,11 @@ class RunnerSettings:
     """Restarts allowed per runner when `restart_failed`."""
     async_sampling: bool = False
     """Sample the next rollout while the learner updates on this one (process and ray
-    backends only). The runners' cores then never idle during the update (on this 2-core
-    machine with 1 runner: 1.1-1.35x the agent-steps/s of the synchronous default), at the price
-    of a policy lag of one update: a rollout is sampled with the weights from before the latest
-    update, and the learner uses the decoupled PPO objective (`Learner.update(proximal=True)`).
-    Measured (BENCHMARKS.md, "Learning by sampling mode"; 3-type het, 10M agent-steps): the
-    lag slows learning per sample early on (train reward at 2M: 371 vs 551), is ahead per
-    wall-clock second from ~20 s to ~35 s, and ends a little lower (eval 768 vs 786)."""
+    backends only), so the runners' cores never idle during the update. The price is a policy
+    lag of one update: a rollout is sampled with the weights from before the latest update,
+    and the learner uses the decoupled PPO objective (`Learner.update(proximal=True)`). More
+    agent-steps/s, a little less learning per sample (BENCHMARKS.md, "Learning by sampling
+    mode")."""
 
     def __post_init__(self):
         _check_int("num_env_runners", self.num_env_runners, 1)
@@ -119,12 +114,6 @@ class TrainingSettings:
     small Adam steps learn faster per sample, and chunked backward keeps them cheap on CPU."""
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     """Network architecture (`.training(hidden_sizes=...)`)."""
-    learner_workers: int | None = None
-    """Processes computing each minibatch's gradient in parallel (this one + helpers, one torch
-    thread each; see warp_het.rl.grad_workers); 1: this process alone on torch's threads. None: 1.
-    (With bfloat16 matmuls a 3072-sample minibatch takes ~4 ms, and splitting it over two
-    processes costs more in synchronisation than it gains: measured 0.51 s vs 0.41 s per
-    98,304-sample update on this 2-core machine.)"""
     lr_annealing: bool = False
     """Anneal the learning rate linearly to 0 over `anneal_agent_steps`."""
     anneal_agent_steps: int | None = None
@@ -135,8 +124,6 @@ class TrainingSettings:
             raise ValueError(f"ppo must be PPOSettings, got {type(self.ppo).__name__}")
         if not isinstance(self.policy, PolicyConfig):
             raise ValueError(f"policy must be a PolicyConfig, got {type(self.policy).__name__}")
-        if self.learner_workers is not None:
-            _check_int("learner_workers", self.learner_workers, 1)
         if not isinstance(self.lr_annealing, bool):
             raise ValueError(f"lr_annealing must be a bool, got {self.lr_annealing!r}")
         if self.anneal_agent_steps is not None:
@@ -182,15 +169,17 @@ class AlgorithmConfig:
         out.update({f"env_runners.{f.name}": getattr(self.env_runners, f.name) for f in fields(self.env_runners)})
         out.update({f"training.{f.name}": getattr(self.training.ppo, f.name) for f in fields(self.training.ppo)})
         out.update({f"training.{f.name}": getattr(self.training.policy, f.name) for f in fields(self.training.policy)})
-        out["training.learner_workers"] = self.training.learner_workers
         out["training.lr_annealing"] = self.training.lr_annealing
         out["training.anneal_agent_steps"] = self.training.anneal_agent_steps
         out["training.batch_size"] = self.batch_size
         return out
 
 
+# Former training settings: accepted by PPOConfig.training() and ignored.
+_RETIRED = ("learner_workers",)
+
 # Settings a checkpoint must share with the algorithm restoring it (the rest may change).
-_STRUCTURAL = ("environment.", "env_runners.num_env_runners", "env_runners.rollout_length",
+STRUCTURAL_SETTINGS = ("environment.", "env_runners.num_env_runners", "env_runners.rollout_length",
                "training.hidden_sizes", "training.activation", "training.action_count")
 
 
@@ -199,10 +188,6 @@ class PPOConfig:
 
     def __init__(self, settings: AlgorithmConfig | None = None):
         self._settings = settings or AlgorithmConfig()
-
-    @property
-    def settings(self) -> AlgorithmConfig:
-        return self._settings
 
     def environment(self, config: ArenaConfig | None = None, arena_count: int | None = None,
                     seed: int | None = None) -> "PPOConfig":
@@ -217,13 +202,16 @@ class PPOConfig:
         return self._replace(env_runners=replace(self._settings.env_runners, **changes))
 
     def training(self, **changes) -> "PPOConfig":
-        """Any PPOSettings field (lr, epochs, minibatch_count, ...), PolicyConfig field
-        (hidden_sizes, activation, compute_dtype), learner_workers, lr_annealing or
-        anneal_agent_steps."""
+        """Any PPOSettings field (lr, epochs, minibatch_count, implementation, ...), PolicyConfig
+        field (hidden_sizes, activation, compute_dtype), lr_annealing or anneal_agent_steps.
+
+        `learner_workers` (a former setting: gradient worker processes) is accepted and ignored,
+        so saved pipeline settings that name it still build."""
+        changes = {k: v for k, v in changes.items() if k not in _RETIRED}
         tr = self._settings.training
         ppo_names = {f.name for f in fields(PPOSettings)}
         policy_names = {f.name for f in fields(PolicyConfig)}
-        own = {"lr_annealing", "anneal_agent_steps", "learner_workers"}
+        own = {"lr_annealing", "anneal_agent_steps"}
         _check_known("training", changes, ppo_names | policy_names | own)
         ppo = replace(tr.ppo, **{k: v for k, v in changes.items() if k in ppo_names})
         if "hidden_sizes" in changes and isinstance(changes["hidden_sizes"], list):
@@ -247,9 +235,6 @@ class PPOConfig:
 
     def build(self) -> "Algorithm":
         return Algorithm(self.validate())
-
-    def copy(self) -> "PPOConfig":
-        return PPOConfig(self._settings)
 
     def __repr__(self):
         return f"PPOConfig({self._settings!r})"
@@ -275,7 +260,6 @@ def _check_int(name, value, minimum):
         raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
 
 
-# ------------------------------------------------------------------------------- algorithm
 class Algorithm:
     """Owns the learner (policy, Adam, minibatch RNG) and a RunnerGroup; see the module doc."""
 
@@ -289,19 +273,14 @@ class Algorithm:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(runner_seed(env.seed, 0, 3))
             self.policy = SharedPolicy(env.config.obs_dim, tr.policy)
-        workers = 1 if tr.learner_workers is None else tr.learner_workers
-        self.learner = Learner(self.policy, tr.ppo, seed=runner_seed(env.seed, 0, 4), workers=workers)
+        self.learner = Learner(self.policy, tr.ppo, seed=runner_seed(env.seed, 0, 4))
         self.iteration = 0
         self.agent_steps = 0
         self.weights_version = 0
         self.time_total_s = 0.0
-        try:
-            self.runners = make_runners(run.backend, env.config, env.arena_count, run.num_env_runners, env.seed,
-                                        tr.policy, run.rollout_length, run.timeout_s, run.restart_failed,
-                                        run.max_restarts)
-        except BaseException:
-            self.learner.close()
-            raise
+        self.runners = make_runners(run.backend, env.config, env.arena_count, run.num_env_runners, env.seed,
+                                    tr.policy, run.rollout_length, run.timeout_s, run.restart_failed,
+                                    run.max_restarts)
         self._pushed = False
         # async_sampling: rollouts are copied out of the runners' buffers into _local, so the
         # runners can write the next one during the update; _ready holds a rollout that
@@ -326,9 +305,7 @@ class Algorithm:
         rollout per 1000 steps per arena (see `summarize_metrics`).
         """
         threads = torch.get_num_threads()
-        if self.learner.workers > 1:
-            torch.set_num_threads(1)  # the learner's work runs in 1-thread processes (see Learner)
-        elif self._overlapped:
+        if self._overlapped:
             # The runners keep their cores busy during the update: the learner takes the rest
             # (measured on 2 cores, 2 runners: 2 learner threads 122k agent-steps/s, 1 thread 148k+).
             spare = (os.cpu_count() or 1) - self.config.env_runners.num_env_runners
@@ -409,7 +386,7 @@ class Algorithm:
         lr = self._learning_rate()
         for group in self.learner.optimizer.param_groups:
             group["lr"] = lr
-        stats = self.learner.update(batch, shared=self._shared_fields(), proximal=policy_lag > 0)
+        stats = self.learner.update(batch, proximal=policy_lag > 0)
         del batch, rewards, values  # no views of the shared buffers outlive the update
         updated = time.perf_counter()
         steps = sum(i["agent_steps"] for i in infos)
@@ -442,17 +419,6 @@ class Algorithm:
         result.update(stats)
         result.update(summarize_metrics(per_arena, self.type_names))
         return result
-
-    def _shared_fields(self):
-        """Where the rollout's obs/actions/logprobs/values live in shared memory (process backend,
-        synchronous), so the learner's gradient workers read them in place; None otherwise."""
-        buf = self.runners.buffers
-        if self._overlapped or getattr(buf, "shm", None) is None:
-            return None
-        offsets, size = buf.layout.offsets(), buf.layout.rollout_length * buf.layout.rows
-        shapes = {"obs": (size, buf.layout.obs_dim), "actions": (size,), "logprobs": (size,), "values": (size,)}
-        return (buf.shm.name, {key: (offsets[key], shape, getattr(buf, key).dtype.name)
-                               for key, shape in shapes.items()})
 
     def _learning_rate(self) -> float:
         tr = self.config.training
@@ -587,7 +553,7 @@ class Algorithm:
     def check_compatible(self, saved: dict, source: str = "checkpoint") -> None:
         """ValueError naming the structural settings in which `saved` (a to_dict()) differs."""
         current = self.config.to_dict()
-        keys = sorted(k for k in set(saved) | set(current) if k.startswith(_STRUCTURAL))
+        keys = sorted(k for k in set(saved) | set(current) if k.startswith(STRUCTURAL_SETTINGS))
         diff = [f"{k}: checkpoint {_norm(saved.get(k))!r} != current {_norm(current.get(k))!r}"
                 for k in keys if _norm(saved.get(k)) != _norm(current.get(k))]
         if diff:
@@ -595,11 +561,8 @@ class Algorithm:
 
     # Lifetime ------------------------------------------------------------------------------
     def stop(self) -> None:
-        """Shuts the runners and gradient workers down (no process or shared memory is left)."""
-        try:
-            self.runners.close()
-        finally:
-            self.learner.close()
+        """Shuts the runners down (no process or shared memory is left)."""
+        self.runners.close()
 
     def __enter__(self):
         return self

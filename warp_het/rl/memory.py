@@ -1,4 +1,4 @@
-"""Process-wide allocator setting for the training processes (learner, gradient workers, runners)."""
+"""Process-wide allocator setting for the training processes (learner and runners)."""
 
 from __future__ import annotations
 
@@ -14,9 +14,8 @@ def keep_freed_memory() -> None:
 
     Every minibatch (and every rollout step) allocates and frees the same few MB of
     activations; by default glibc serves blocks over 128 KiB-32 MiB with mmap and unmaps them
-    on free, so each one is page-faulted in again. Measured on the learner: a 98,304-sample
-    3-epoch update takes 0.85 s on one thread without this and 0.55 s with it. Idempotent; a
-    no-op where glibc is missing. Memory freed by the process stays reserved by it.
+    on free, so each one would be page-faulted in again. Idempotent; a no-op where glibc is
+    missing. Memory freed by the process stays reserved by it.
     """
     global _done
     if _done:

@@ -15,7 +15,10 @@ import math
 from dataclasses import dataclass
 
 import torch
+import torch.nn.functional as F
 from torch import nn
+
+from warp_het.rl import fused
 
 _ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh}
 
@@ -36,7 +39,7 @@ class PolicyConfig:
     Parameters, optimizer state, logits and values stay float32 either way; "bfloat16" runs
     the matmuls (forward and backward) in bfloat16 with float32 accumulation, like mixed-
     precision training on GPUs. "auto" picks bfloat16 where the CPU has bfloat16 matrix
-    instructions (AMX or AVX512-BF16: ~4x faster matmuls here) and float32 elsewhere.
+    instructions (AMX or AVX512-BF16) and float32 elsewhere.
     """
 
     def __post_init__(self) -> None:
@@ -90,73 +93,6 @@ def _orthogonal(layer: nn.Linear, gain: float) -> nn.Linear:
     return layer
 
 
-_fused_linear_relu = [True]
-
-
-def _linear_activation(x: torch.Tensor, weight: torch.Tensor, bias: torch.Tensor, activation: str) -> torch.Tensor:
-    """activation(x @ weight.T + bias). In bfloat16 the ReLU runs inside oneDNN's matmul
-    (measured: 0.45 ms instead of 0.87 ms for [3072, 155] x [155, 256]); the op is the one
-    torch.compile uses on CPU, with plain addmm + relu as the fallback where it is missing."""
-    if activation == "relu" and x.dtype == torch.bfloat16 and _fused_linear_relu[0]:
-        try:
-            return torch.ops.mkldnn._linear_pointwise(x, weight, bias, "relu", [], "")
-        except (AttributeError, RuntimeError, NotImplementedError):
-            _fused_linear_relu[0] = False
-    out = torch.addmm(bias, x, weight.t())
-    return out.relu_() if activation == "relu" else out.tanh_()
-
-
-class _FusedMLP(torch.autograd.Function):
-    """trunk (Linear + activation per hidden layer) then both heads as one matmul.
-
-    The same function as `nn.Sequential` + two `nn.Linear`, with a hand-written backward: on
-    CPU this is much faster than autograd's per-op graph (fewer passes over the [B, hidden]
-    activations, no gradient for the observations).
-    """
-
-    @staticmethod
-    def forward(ctx, obs, activation, dtype, head_weight, head_bias, *params):
-        # Matmuls in `dtype` (float32 or bfloat16, float32 accumulation); float32 result.
-        cast = (lambda t: t) if dtype == torch.float32 else (lambda t: t.to(dtype))
-        inputs, x = [], cast(obs)
-        weights = [cast(w) for w in params[0::2]]
-        for i, weight in enumerate(weights):
-            inputs.append(x)
-            x = _linear_activation(x, weight, cast(params[2 * i + 1]), activation)
-        head = cast(head_weight)
-        ctx.activation = activation
-        ctx.obs_dtype = obs.dtype
-        ctx.save_for_backward(head, x, *inputs, *weights)
-        if dtype == torch.float32:
-            return torch.addmm(head_bias, x, head.t())
-        return x.mm(head.t()).float().add_(head_bias)  # float32 bias: logits keep its precision
-
-    @staticmethod
-    def backward(ctx, grad_out):
-        head_weight, hidden, *rest = ctx.saved_tensors
-        layers = len(rest) // 2
-        inputs, weights = rest[:layers], rest[layers:]
-        grad_head_bias = grad_out.sum(0)
-        grad_out = grad_out.contiguous().to(hidden.dtype)
-        grad_head_weight = grad_out.t().mm(hidden).float()
-        grad_x = grad_out.mm(head_weight)
-        grads = [None] * (2 * layers)
-        grad_obs = None
-        for i in reversed(range(layers)):
-            out = hidden if i == layers - 1 else inputs[i + 1]
-            if ctx.activation == "relu":
-                grad_z = torch.ops.aten.threshold_backward(grad_x, out, 0.0)
-            else:
-                grad_z = grad_x * (1.0 - out * out)
-            grads[2 * i] = grad_z.t().mm(inputs[i]).float()
-            grads[2 * i + 1] = grad_z.sum(0).float()  # sum(dtype=float32) would copy grad_z first
-            if i > 0 or ctx.needs_input_grad[0]:
-                grad_x = grad_z.mm(weights[i])
-                if i == 0:
-                    grad_obs = grad_x.to(ctx.obs_dtype)
-        return (grad_obs, None, None, grad_head_weight, grad_head_bias, *grads)
-
-
 class SharedPolicy(nn.Module):
     """Actor-critic with a shared trunk, a categorical policy head and a value head.
 
@@ -193,15 +129,28 @@ class SharedPolicy(nn.Module):
         return out[:, :count], out[:, count]
 
     def heads(self, obs: torch.Tensor) -> torch.Tensor:
-        """obs [B, obs_dim] -> [B, action_count + 1]: the logits, then the value (one tensor)."""
+        """obs [B, obs_dim] -> [B, action_count + 1]: the logits, then the value (one tensor).
+
+        Matmuls in `compute_dtype`, logits and value in float32 (float32 head bias). Without
+        gradients (sampling, evaluation) the same function runs as `fused.mlp_heads`, which
+        fuses the bfloat16 ReLU into its matmul.
+        """
         if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
             raise ValueError(
                 f"obs must have shape [B, {self.obs_dim}], got {list(obs.shape)}"
             )
-        params = [p for layer in self.trunk if isinstance(layer, nn.Linear) for p in (layer.weight, layer.bias)]
+        if not torch.is_grad_enabled():
+            return fused.mlp_heads(self, obs)
+        dtype = self.compute_dtype
+        x = obs
+        for layer in self.trunk:
+            if isinstance(layer, nn.Linear):
+                x = F.linear(x.to(dtype), layer.weight.to(dtype), layer.bias.to(dtype))
+            else:
+                x = layer(x)
         head_weight = torch.cat([self.policy_head.weight, self.value_head.weight])
         head_bias = torch.cat([self.policy_head.bias, self.value_head.bias])
-        return _FusedMLP.apply(obs, self.config.activation, self.compute_dtype, head_weight, head_bias, *params)
+        return F.linear(x, head_weight.to(dtype)).float() + head_bias
 
     @torch.no_grad()
     def act(
