@@ -10,8 +10,7 @@
         algo.save("runs/het.pt")              # atomic: new file, then rename
         table = algo.evaluate(steps=1000)     # per-arena metrics on fresh arenas
 
-`PPOConfig` is a builder over three frozen dataclasses (EnvironmentSettings, RunnerSettings,
-TrainingSettings) gathered in a frozen `AlgorithmConfig`.
+The settings and the builder live in `warp_het.rl.config` (re-exported here).
 
 By default PPO is synchronous: the runners sample while the learner waits, then the learner
 updates while the runners wait. With `env_runners(async_sampling=True)` (process and ray
@@ -24,240 +23,21 @@ from __future__ import annotations
 
 import os
 import time
-from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 import torch
 
+from warp_het.rl.config import (STRUCTURAL_SETTINGS, AlgorithmConfig, EnvironmentSettings, PPOConfig,
+                                RunnerSettings, TrainingSettings, _check_int)
 from warp_het.rl.metrics import summarize_metrics
-from warp_het.rl.policy import PolicyConfig, SharedPolicy
-from warp_het.rl.ppo import Learner, PPOSettings, compute_gae
-from warp_het.rl.runners.rollout import BACKENDS, RolloutBuffers, make_runners, runner_seed
-from warp_het.sim.config import ArenaConfig
-from warp_het.sim.presets import three_type
+from warp_het.rl.policy import SharedPolicy
+from warp_het.rl.ppo import Learner, compute_gae
+from warp_het.rl.runners.rollout import RolloutBuffers, make_runners, runner_seed
 
 __all__ = ["Algorithm", "AlgorithmConfig", "EnvironmentSettings", "PPOConfig", "RunnerSettings",
            "TrainingSettings", "summarize_metrics", "CHECKPOINT_FORMAT"]
 
 CHECKPOINT_FORMAT = 1
-
-
-@dataclass(frozen=True)
-class EnvironmentSettings:
-    """What is simulated."""
-
-    config: ArenaConfig = field(default_factory=three_type)
-    """The arena (Table I 3-type het with STE by default)."""
-    arena_count: int = 512
-    """Arenas stepped in parallel, split among the env runners (12 robots each by default)."""
-    seed: int = 0
-    """Seeds arenas (keyed by seed and arena id), action sampling, policy init and minibatches."""
-
-    def __post_init__(self):
-        if not isinstance(self.config, ArenaConfig):
-            raise ValueError(f"environment config must be an ArenaConfig, got {type(self.config).__name__}")
-        _check_int("arena_count", self.arena_count, 1)
-        _check_int("seed", self.seed, 0)
-        if self.seed >= 2**31:
-            raise ValueError(f"seed must be an int in [0, 2**31), got {self.seed!r}")
-
-
-@dataclass(frozen=True)
-class RunnerSettings:
-    """Who steps the arenas."""
-
-    num_env_runners: int = 2
-    """EnvRunners (processes / Ray actors); one core each while sampling."""
-    backend: str = "process"
-    """`inline` (this process), `process` (spawned, shared memory) or `ray` (Ray actors)."""
-    rollout_length: int = 16
-    """Steps per arena per iteration (T); a batch holds T * arena_count * robot_count samples
-    (16 * 512 * 12 = 98,304 by default)."""
-    timeout_s: float = 300.0
-    """A runner that does not answer within this many seconds is an error (or is restarted)."""
-    restart_failed: bool = False
-    """Replace a runner that raises, dies or hangs (fresh arenas) instead of stopping."""
-    max_restarts: int = 3
-    """Restarts allowed per runner when `restart_failed`."""
-    async_sampling: bool = False
-    """Sample the next rollout while the learner updates on this one (process and ray
-    backends only), so the runners' cores never idle during the update. The price is a policy
-    lag of one update: a rollout is sampled with the weights from before the latest update,
-    and the learner uses the decoupled PPO objective (`Learner.update(proximal=True)`). More
-    agent-steps/s, a little less learning per sample (BENCHMARKS.md, "Learning by sampling
-    mode")."""
-
-    def __post_init__(self):
-        _check_int("num_env_runners", self.num_env_runners, 1)
-        if self.backend not in BACKENDS:
-            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
-        _check_int("rollout_length", self.rollout_length, 1)
-        if isinstance(self.timeout_s, bool) or not isinstance(self.timeout_s, (int, float)) or not self.timeout_s > 0:
-            raise ValueError(f"timeout_s must be a positive number, got {self.timeout_s!r}")
-        if not isinstance(self.restart_failed, bool):
-            raise ValueError(f"restart_failed must be a bool, got {self.restart_failed!r}")
-        _check_int("max_restarts", self.max_restarts, 0)
-        if not isinstance(self.async_sampling, bool):
-            raise ValueError(f"async_sampling must be a bool, got {self.async_sampling!r}")
-        if self.async_sampling and self.backend == "inline":
-            raise ValueError("async_sampling=True needs backend 'process' or 'ray' (inline runners "
-                             "sample in the learner's process)")
-
-
-@dataclass(frozen=True)
-class TrainingSettings:
-    """How the policy learns."""
-
-    ppo: PPOSettings = field(default_factory=lambda: PPOSettings(minibatch_count=32))
-    """PPO hyper-parameters (`.training(lr=..., epochs=...)` sets these fields by name). Default:
-    PPOSettings' defaults but 32 minibatches (3072 samples each with the default layout): many
-    small Adam steps learn faster per sample, and chunked backward keeps them cheap on CPU."""
-    policy: PolicyConfig = field(default_factory=PolicyConfig)
-    """Network architecture (`.training(hidden_sizes=...)`)."""
-    lr_annealing: bool = False
-    """Anneal the learning rate linearly to 0 over `anneal_agent_steps`."""
-    anneal_agent_steps: int | None = None
-    """Agent-steps over which the learning rate is annealed (required with `lr_annealing`)."""
-
-    def __post_init__(self):
-        if not isinstance(self.ppo, PPOSettings):
-            raise ValueError(f"ppo must be PPOSettings, got {type(self.ppo).__name__}")
-        if not isinstance(self.policy, PolicyConfig):
-            raise ValueError(f"policy must be a PolicyConfig, got {type(self.policy).__name__}")
-        if not isinstance(self.lr_annealing, bool):
-            raise ValueError(f"lr_annealing must be a bool, got {self.lr_annealing!r}")
-        if self.anneal_agent_steps is not None:
-            _check_int("anneal_agent_steps", self.anneal_agent_steps, 1)
-        elif self.lr_annealing:
-            raise ValueError("lr_annealing=True needs anneal_agent_steps (the agent-steps to anneal over)")
-
-
-@dataclass(frozen=True)
-class AlgorithmConfig:
-    """The whole, validated configuration of a run."""
-
-    environment: EnvironmentSettings = field(default_factory=EnvironmentSettings)
-    env_runners: RunnerSettings = field(default_factory=RunnerSettings)
-    training: TrainingSettings = field(default_factory=TrainingSettings)
-
-    def __post_init__(self):
-        env, run, ppo = self.environment, self.env_runners, self.training.ppo
-        if run.num_env_runners > env.arena_count:
-            raise ValueError(f"num_env_runners ({run.num_env_runners}) must not exceed arena_count "
-                             f"({env.arena_count}): every runner needs at least one arena")
-        size = self.batch_size
-        if size % ppo.minibatch_count:
-            raise ValueError(
-                f"minibatch_count ({ppo.minibatch_count}) must divide the batch size rollout_length "
-                f"({run.rollout_length}) x arena_count ({env.arena_count}) x robots per arena "
-                f"({env.config.robot_count}) = {size}")
-        if ppo.normalize_advantages and size // ppo.minibatch_count < 2:
-            raise ValueError(f"minibatch_count ({ppo.minibatch_count}) leaves minibatches of "
-                             f"{size // ppo.minibatch_count} sample(s); normalize_advantages needs >= 2")
-
-    @property
-    def batch_size(self) -> int:
-        """Samples per iteration: rollout_length x arena_count x robots per arena."""
-        return self.env_runners.rollout_length * self.environment.arena_count * self.environment.config.robot_count
-
-    def to_dict(self) -> dict:
-        """Flat {"section.field": value} of every setting (plus obs_dim and batch_size)."""
-        out = {f"environment.{k}": v for k, v in self.environment.config.to_dict().items()}
-        out["environment.arena_count"] = self.environment.arena_count
-        out["environment.seed"] = self.environment.seed
-        out["environment.obs_dim"] = self.environment.config.obs_dim
-        out.update({f"env_runners.{f.name}": getattr(self.env_runners, f.name) for f in fields(self.env_runners)})
-        out.update({f"training.{f.name}": getattr(self.training.ppo, f.name) for f in fields(self.training.ppo)})
-        out.update({f"training.{f.name}": getattr(self.training.policy, f.name) for f in fields(self.training.policy)})
-        out["training.lr_annealing"] = self.training.lr_annealing
-        out["training.anneal_agent_steps"] = self.training.anneal_agent_steps
-        out["training.batch_size"] = self.batch_size
-        return out
-
-
-# Former training settings: accepted by PPOConfig.training() and ignored.
-_RETIRED = ("learner_workers",)
-
-# Settings a checkpoint must share with the algorithm restoring it (the rest may change).
-STRUCTURAL_SETTINGS = ("environment.", "env_runners.num_env_runners", "env_runners.rollout_length",
-               "training.hidden_sizes", "training.activation", "training.action_count")
-
-
-class PPOConfig:
-    """RLlib-style builder: every method returns the builder; `build()` makes the Algorithm."""
-
-    def __init__(self, settings: AlgorithmConfig | None = None):
-        self._settings = settings or AlgorithmConfig()
-
-    def environment(self, config: ArenaConfig | None = None, arena_count: int | None = None,
-                    seed: int | None = None) -> "PPOConfig":
-        env = self._settings.environment
-        changes = {k: v for k, v in (("config", config), ("arena_count", arena_count), ("seed", seed)) if v is not None}
-        return self._replace(environment=replace(env, **changes))
-
-    def env_runners(self, **changes) -> "PPOConfig":
-        """num_env_runners, backend, rollout_length, timeout_s, restart_failed, max_restarts,
-        async_sampling."""
-        _check_known("env_runners", changes, {f.name for f in fields(RunnerSettings)})
-        return self._replace(env_runners=replace(self._settings.env_runners, **changes))
-
-    def training(self, **changes) -> "PPOConfig":
-        """Any PPOSettings field (lr, epochs, minibatch_count, implementation, ...), PolicyConfig
-        field (hidden_sizes, activation, compute_dtype), lr_annealing or anneal_agent_steps.
-
-        `learner_workers` (a former setting: gradient worker processes) is accepted and ignored,
-        so saved pipeline settings that name it still build."""
-        changes = {k: v for k, v in changes.items() if k not in _RETIRED}
-        tr = self._settings.training
-        ppo_names = {f.name for f in fields(PPOSettings)}
-        policy_names = {f.name for f in fields(PolicyConfig)}
-        own = {"lr_annealing", "anneal_agent_steps"}
-        _check_known("training", changes, ppo_names | policy_names | own)
-        ppo = replace(tr.ppo, **{k: v for k, v in changes.items() if k in ppo_names})
-        if "hidden_sizes" in changes and isinstance(changes["hidden_sizes"], list):
-            changes["hidden_sizes"] = tuple(changes["hidden_sizes"])
-        policy = replace(tr.policy, **{k: v for k, v in changes.items() if k in policy_names})
-        return self._replace(training=replace(tr, ppo=ppo, policy=policy,
-                                              **{k: v for k, v in changes.items() if k in own}))
-
-    def _replace(self, **sections) -> "PPOConfig":
-        # Cross-section checks (runners vs arenas, batch divisibility) run in build(), once all is set.
-        self._settings = _unchecked_replace(self._settings, **sections)
-        return self
-
-    def validate(self) -> AlgorithmConfig:
-        """The settings, checked across sections (raises ValueError naming the setting)."""
-        s = self._settings
-        return AlgorithmConfig(s.environment, s.env_runners, s.training)
-
-    def to_dict(self) -> dict:
-        return self._settings.to_dict()
-
-    def build(self) -> "Algorithm":
-        return Algorithm(self.validate())
-
-    def __repr__(self):
-        return f"PPOConfig({self._settings!r})"
-
-
-def _unchecked_replace(settings: AlgorithmConfig, **sections) -> AlgorithmConfig:
-    """AlgorithmConfig with sections swapped, skipping cross-section checks (the builder may
-    pass through invalid intermediate states, e.g. more runners before more arenas)."""
-    out = object.__new__(AlgorithmConfig)
-    for f in fields(AlgorithmConfig):
-        object.__setattr__(out, f.name, sections.get(f.name, getattr(settings, f.name)))
-    return out
-
-
-def _check_known(section, changes, known):
-    unknown = sorted(set(changes) - known)
-    if unknown:
-        raise ValueError(f"unknown {section} setting(s) {unknown}; allowed: {sorted(known)}")
-
-
-def _check_int(name, value, minimum):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
 
 
 class Algorithm:
