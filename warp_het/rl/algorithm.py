@@ -32,7 +32,7 @@ from warp_het.rl.config import (STRUCTURAL_SETTINGS, AlgorithmConfig, Environmen
 from warp_het.rl.metrics import summarize_metrics
 from warp_het.rl.policy import SharedPolicy
 from warp_het.rl.ppo import Learner, compute_gae
-from warp_het.rl.runners.rollout import RolloutBuffers, make_runners, runner_seed
+from warp_het.rl.runners import RolloutBuffers, make_runners, runner_seed
 
 __all__ = ["Algorithm", "AlgorithmConfig", "EnvironmentSettings", "PPOConfig", "RunnerSettings",
            "TrainingSettings", "summarize_metrics", "CHECKPOINT_FORMAT"]

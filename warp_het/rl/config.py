@@ -15,7 +15,7 @@ import numpy as np
 
 from warp_het.rl.policy import PolicyConfig
 from warp_het.rl.ppo import PPOSettings
-from warp_het.rl.runners.rollout import BACKENDS
+from warp_het.rl.runners import BACKENDS
 from warp_het.sim.config import ArenaConfig
 from warp_het.sim.presets import three_type
 
