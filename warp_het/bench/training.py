@@ -16,6 +16,8 @@ import statistics
 import sys
 from pathlib import Path
 
+from warp_het.bench.common import machine_load
+
 DEFAULT_LAYOUTS = (("inline", 1, False), ("process", 1, False), ("process", 2, False), ("process", 1, True),
                    ("process", 2, True))
 _MODES = {"": False, "sync": False, "async": True}
@@ -133,9 +135,9 @@ def main(argv: list[str] | None = None) -> int:
             make_config(backend, runners, args.arenas, args.types, mode).validate()
     except ValueError as error:
         parser.error(str(error))
-    load_start = _load()
+    load_start = machine_load()
     rows = run(args.layouts, args.iterations, args.repeats, args.arenas, args.types, progress=True)
-    load_end = _load()
+    load_end = machine_load()
     defaults = make_config(arenas=args.arenas, types=args.types).validate()
     ppo = defaults.training.ppo
     body = format_table(rows)
@@ -149,7 +151,7 @@ def main(argv: list[str] | None = None) -> int:
              f"engineers share these 2 cores; CPU pressure is the % of time some task waited for a core).")
     print(body)
     if not args.no_write:
-        from warp_het.bench.simulator import BENCHMARKS_FILE, append_benchmarks
+        from warp_het.bench.common import BENCHMARKS_FILE, append_benchmarks
 
         command = ("python -m warp_het.bench --train " + " ".join(argv)).strip()
         output = args.output or BENCHMARKS_FILE
@@ -157,21 +159,6 @@ def main(argv: list[str] | None = None) -> int:
         print(f"\nappended to {output}")
     return 0
 
-
-def _load() -> str:
-    """1-minute load average and 10 s CPU pressure, e.g. "load 0.91, cpu pressure 3%"."""
-    try:
-        load = open("/proc/loadavg").read().split()[0]
-    except OSError:
-        return "n/a"
-    try:
-        pressure = open("/proc/pressure/cpu").readline().split()[1].split("=")[1]
-        return f"load {load}, cpu pressure {float(pressure):.0f}%"
-    except (OSError, IndexError, ValueError):
-        return f"load {load}"
-
-
-main_train = main
 
 if __name__ == "__main__":
     from warp_het.cli import run_main

@@ -1,0 +1,147 @@
+"""Learner update time by PPO implementation: `python -m warp_het.bench.learner`.
+
+Times one full `Learner.update` (epochs x minibatches of Adam steps, with its batch checks and
+its snapshot for the rollback) on a realistic batch: the 3-type observation width (155 floats),
+98,304 samples (16 steps x 512 arenas x 12 robots), the default 3 epochs x 32 minibatches and
+Table II's network. Observations are uniform in [0, 1], actions, log-probs and values come from
+the policy, advantages and returns are standard normal. The implementations run interleaved
+(A, B, A, B, ...) after one untimed update each, so a change in the load of a shared machine
+hits them alike; the median per implementation is reported. The table is printed and appended
+to BENCHMARKS.md under "Learner update by implementation".
+"""
+
+from __future__ import annotations
+
+import argparse
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import torch
+
+from warp_het.rl.policy import PolicyConfig, SharedPolicy
+from warp_het.rl.ppo import IMPLEMENTATIONS, Learner, PPOSettings
+
+
+def make_batch(policy: SharedPolicy, samples: int, seed: int = 0) -> dict[str, torch.Tensor]:
+    """A flat batch of `samples` rows for `policy` (see the module doc)."""
+    gen = torch.Generator().manual_seed(seed)
+    obs = torch.rand(samples, policy.obs_dim, generator=gen)
+    actions, logprobs, values = policy.act(obs, generator=gen)
+    return {"obs": obs, "actions": actions, "logprobs": logprobs, "values": values,
+            "advantages": torch.randn(samples, generator=gen), "returns": torch.randn(samples, generator=gen)}
+
+
+def measure(implementations=IMPLEMENTATIONS, repeats: int = 5, samples: int = 98_304, obs_dim: int = 155,
+            epochs: int = 3, minibatches: int = 32, hidden: tuple[int, ...] = (256,), compute_dtype: str = "auto",
+            progress: bool = False) -> dict[str, list[float]]:
+    """{implementation: [seconds per update, one per repeat]}, measured interleaved."""
+    learners = {}
+    for implementation in implementations:
+        torch.manual_seed(0)
+        policy = SharedPolicy(obs_dim, PolicyConfig(hidden_sizes=hidden, compute_dtype=compute_dtype))
+        settings = PPOSettings(epochs=epochs, minibatch_count=minibatches, implementation=implementation)
+        learners[implementation] = Learner(policy, settings, seed=0)
+    batch = make_batch(next(iter(learners.values())).policy, samples)
+    for learner in learners.values():
+        learner.update(batch)  # warm-up: allocator, caches, oneDNN kernels
+    times = {implementation: [] for implementation in implementations}
+    for repeat in range(repeats):
+        for implementation, learner in learners.items():
+            start = time.perf_counter()
+            learner.update(batch)
+            times[implementation].append(time.perf_counter() - start)
+            if progress:
+                print(f"  {repeat + 1}/{repeats} {implementation}: {times[implementation][-1]:.3f} s", file=sys.stderr)
+    return times
+
+
+def format_table(times: dict[str, list[float]]) -> str:
+    fastest = min(statistics.median(t) for t in times.values())
+    lines = ["| implementation | median update | vs fastest | every run |", "| --- | ---: | ---: | --- |"]
+    for implementation, runs in times.items():
+        median = statistics.median(runs)
+        lines.append(f"| {implementation} | {median:.3f} s | {median / fastest:.2f}x | "
+                     f"{' / '.join(f'{t:.3f}' for t in runs)} |")
+    return "\n".join(lines)
+
+
+def _uptime() -> str:
+    try:
+        return subprocess.run(["uptime"], capture_output=True, text=True, timeout=5).stdout.strip()
+    except (OSError, subprocess.SubprocessError):
+        return "n/a"
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="python -m warp_het.bench.learner",
+        description="Time a full Learner.update per PPO implementation (autograd specification vs fused "
+                    "hand-written backward) on a realistic batch, interleaved; appends the medians to BENCHMARKS.md.")
+    parser.add_argument("--implementations", default=",".join(IMPLEMENTATIONS),
+                        help=f"comma-separated, of {list(IMPLEMENTATIONS)} (default: all)")
+    parser.add_argument("--repeats", type=int, default=5, help="timed updates per implementation (default: 5)")
+    parser.add_argument("--samples", type=int, default=98_304, help="batch size (default: 98304)")
+    parser.add_argument("--obs-dim", type=int, default=155, help="observation width (default: 155, 3-type)")
+    parser.add_argument("--epochs", type=int, default=3, help="PPO epochs (default: 3)")
+    parser.add_argument("--minibatches", type=int, default=32, help="minibatches per epoch (default: 32)")
+    parser.add_argument("--hidden", default="256", help="comma-separated hidden sizes (default: 256)")
+    parser.add_argument("--compute-dtype", default="auto", choices=("auto", "float32", "bfloat16"),
+                        help="matmul dtype of the policy (default: auto)")
+    parser.add_argument("--threads", type=int, default=None,
+                        help="torch threads the learner may use (default: torch's; the learner still drops to "
+                             "one while the CPUs are busy, see warp_het.cpus)")
+    parser.add_argument("--no-write", action="store_true", help="print only; do not append to BENCHMARKS.md")
+    parser.add_argument("--output", type=Path, default=None, help="file to append to (default: BENCHMARKS.md)")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    implementations = tuple(name.strip() for name in args.implementations.split(","))
+    unknown = [name for name in implementations if name not in IMPLEMENTATIONS]
+    if unknown or not implementations:
+        parser.error(f"--implementations must name some of {list(IMPLEMENTATIONS)}, got {args.implementations!r}")
+    if args.threads is not None and args.threads < 1:
+        parser.error(f"--threads must be >= 1, got {args.threads}")
+    if args.threads is not None:
+        torch.set_num_threads(args.threads)
+    for name in ("repeats", "samples", "obs_dim", "epochs", "minibatches"):
+        if getattr(args, name) < 1:
+            parser.error(f"--{name.replace('_', '-')} must be >= 1, got {getattr(args, name)}")
+    if args.samples % args.minibatches:
+        parser.error(f"--minibatches ({args.minibatches}) must divide --samples ({args.samples})")
+    try:
+        hidden = tuple(int(size) for size in args.hidden.split(","))
+    except ValueError:
+        parser.error(f"--hidden must be comma-separated ints, got {args.hidden!r}")
+    load_start = _uptime()
+    times = measure(implementations, args.repeats, args.samples, args.obs_dim, args.epochs, args.minibatches,
+                    hidden, args.compute_dtype, progress=True)
+    load_end = _uptime()
+    dtype = PolicyConfig(compute_dtype=args.compute_dtype).resolved_dtype()
+    body = format_table(times)
+    body += (f"\n\nOne full `Learner.update` of {args.samples:,} samples x {args.obs_dim} floats, {args.epochs} epochs x "
+             f"{args.minibatches} minibatches, hidden {hidden}, matmuls in {str(dtype).removeprefix('torch.')}, "
+             f"up to {torch.get_num_threads()} torch thread(s); "
+             f"median of {args.repeats} updates per implementation, run interleaved after one warm-up update each. "
+             f"`uptime` at start: {load_start}; at end: {load_end} (other engineers share these cores).")
+    print(body)
+    if not args.no_write:
+        from warp_het.bench.common import BENCHMARKS_FILE, append_benchmarks
+
+        command = ("python -m warp_het.bench.learner " + " ".join(argv)).strip()
+        output = args.output or BENCHMARKS_FILE
+        append_benchmarks("Learner update by implementation", command, body, output)
+        print(f"\nappended to {output}")
+    return 0
+
+
+if __name__ == "__main__":
+    from warp_het.cli import run_main
+
+    run_main(main)
