@@ -87,7 +87,7 @@ class Algorithm:
         threads = torch.get_num_threads()
         if self._overlapped:
             # The runners keep their cores busy during the update: the learner takes the rest
-            # (measured on 2 cores, 2 runners: 2 learner threads 122k agent-steps/s, 1 thread 148k+).
+            # (threads on a core a runner holds would wait at every OpenMP barrier).
             spare = (os.cpu_count() or 1) - self.config.env_runners.num_env_runners
             torch.set_num_threads(max(1, min(threads, spare)))
         try:
