@@ -1,12 +1,11 @@
 """How many CPU threads the learner should use now: all it has, unless other work wants them.
 
-Two training jobs on one machine starved each other (measured, 2 cores, two default curricula:
-9,300 agent-steps/s each against 194,000 alone): each learner's update ran on 2 OpenMP threads,
-and OpenMP threads spin at every barrier waiting for their partner, which the other job's
-runners held. One thread per update removes the spinning (two jobs: 249,000 together) but costs
-~13% alone (168,000). So the update uses its threads only while the CPUs are free, as told by
-the kernel's CPU pressure (PSI: the share of time in which some runnable task waited for a CPU),
-measured over the interval since the previous update: a job alone measures 2-3%, two jobs 60%+.
+An update on several OpenMP threads spins at every barrier while it waits for a partner thread;
+when another job's processes hold the cores, two jobs starve each other (BENCHMARKS.md, "2
+training jobs at once"; docs/faults.md). One thread per update avoids that but is slower alone.
+So the update uses its threads only while the CPUs are free, as told by the kernel's CPU
+pressure (PSI: the share of time in which some runnable task waited for a CPU) over the
+interval since the previous update.
 """
 
 from __future__ import annotations

@@ -17,19 +17,21 @@ __all__ = ["atomic_path", "atomic_write_bytes", "atomic_write_text"]
 
 
 @contextlib.contextmanager
-def atomic_path(path: str | os.PathLike, suffix: str | None = None):
+def atomic_path(path: str | os.PathLike):
     """Yields a temporary path next to `path` to write to; renames it to `path` on success.
 
-    `suffix` (default: `path`'s own) keeps writers that pick the format from the file name
-    (matplotlib's `savefig`, Pillow) working. The new file gets a normal file's mode.
+    The temporary name is hidden and ends in `.tmp` (no reader globbing `*.json` or `*.png`
+    picks it up), so writers that guess the format from the name must be told it (e.g.
+    `savefig(tmp, format="png")`). The new file gets a normal file's mode.
     """
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp" + (path.suffix if suffix is None else suffix),
-                               dir=path.parent)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", suffix=".tmp", dir=path.parent)
     os.close(fd)
     try:
         yield Path(tmp)
+        with open(tmp, "rb+") as handle:  # on disk before the rename makes it the file
+            os.fsync(handle.fileno())
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600

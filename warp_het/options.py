@@ -24,10 +24,13 @@ T = TypeVar("T")
 
 
 class HelpFormatter(argparse.ArgumentDefaultsHelpFormatter):
-    """Shows defaults, except "(default: None)" where the help already says what None means."""
+    """Shows defaults, except "(default: None)" where the help already says what None means
+    and "(default: False)" of on/off flags."""
 
     def _get_help_string(self, action):
         if action.default is None and "default" in (action.help or ""):
+            return action.help
+        if action.default is False and action.nargs == 0:
             return action.help
         return super()._get_help_string(action)
 

@@ -12,8 +12,8 @@ leave nothing to resume); they are reported on stderr. Outside it every signal r
 so a stop can never be lost (an exception raised inside a `__del__` or a weakref finalizer
 is only printed by Python, and the next signal must still stop the run). Once
 the work is finished (`StopSignals.finished()`), a late signal is ignored: there is nothing
-left to save, and the run exits with its own status. Helper processes (runners, gradient
-workers) call `ignore_stop_signals()`: the parent coordinates the stop, a helper exits when its
+left to save, and the run exits with its own status. Helper processes (the env runners)
+call `ignore_stop_signals()`: the parent coordinates the stop, a helper exits when its
 parent closes it or dies.
 """
 

@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
+import argparse
 import datetime as _dt
+import sys
 import os
 import platform
 from pathlib import Path
@@ -10,8 +12,10 @@ from pathlib import Path
 import numpy as np
 
 from warp_het.files import atomic_write_text
+from warp_het.options import new_parser
 
-__all__ = ["BENCHMARKS_FILE", "ROOT", "append_benchmarks", "load_note", "machine_description", "machine_load"]
+__all__ = ["BENCHMARKS_FILE", "ROOT", "append_benchmarks", "bench_parser", "load_note", "machine_description",
+           "machine_load", "publish"]
 
 ROOT = Path(__file__).resolve().parents[2]
 """The repository (benchmarks write BENCHMARKS.md here and run the CLIs from here)."""
@@ -75,3 +79,24 @@ def append_benchmarks(title: str, command: str, body: str, path: Path = BENCHMAR
     stamp = _dt.datetime.now().strftime("%Y-%m-%d %H:%M")
     section = (f"\n## {title} — {stamp}\n\nMachine: {machine_description()}\n\nCommand: `{command}`\n\n{body}\n")
     atomic_write_text(path, old.rstrip("\n") + "\n" + section)
+
+
+def bench_parser(flag: str, description: str) -> argparse.ArgumentParser:
+    """The parser of `python -m warp_het.bench <flag>`, with the options every benchmark has
+    (--no-write, --output); defaults are shown in --help."""
+    parser = new_parser(f"warp_het.bench {flag}".strip(), description)
+    output = parser.add_argument_group("output")
+    output.add_argument("--no-write", action="store_true", help="print only; do not append to BENCHMARKS.md")
+    output.add_argument("--output", type=Path, default=BENCHMARKS_FILE, help="file to append the section to")
+    return parser
+
+
+def publish(args: argparse.Namespace, flag: str, argv: list[str], title: str, body: str) -> None:
+    """Prints a benchmark's section and, unless --no-write, appends it to --output with the
+    command that made it."""
+    print(body)
+    if not args.no_write:
+        command = " ".join(["python -m warp_het.bench", flag, *argv]).replace("  ", " ").strip()
+        append_benchmarks(title, command, body, args.output)
+        print(f"\nappended to {args.output}", file=sys.stdout)
+

@@ -21,7 +21,7 @@ import tempfile
 import time
 from pathlib import Path
 
-from warp_het.bench.common import BENCHMARKS_FILE, ROOT, append_benchmarks, machine_load
+from warp_het.bench.common import ROOT, bench_parser, machine_load, publish
 
 
 
@@ -81,17 +81,12 @@ def combined_rate(histories: list[list[dict]]) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m warp_het.bench --concurrent",
-        description="Throughput of N default curricula running at once on this machine against one alone "
-                    "(appended to BENCHMARKS.md).",
-        formatter_class=argparse.ArgumentDefaultsHelpFormatter)
+    parser = bench_parser("--concurrent", "Throughput of N default curricula running at once on this machine against one alone "
+                    "(appended to BENCHMARKS.md).")
     parser.add_argument("--jobs", type=int, default=2, help="curricula run at the same time")
     parser.add_argument("--steps", default="het=4M,seq=2M,col=2M",
                         help="stage budgets passed to each curriculum (the default curriculum's stages and settings)")
     parser.add_argument("--repeats", type=int, default=3, help="alone + together measurements; medians reported")
-    parser.add_argument("--no-write", action="store_true", help="print only; do not append to BENCHMARKS.md")
-    parser.add_argument("--output", type=Path, default=None, help="file to append to (default: BENCHMARKS.md)")
     return parser
 
 
@@ -129,12 +124,7 @@ def main(argv: list[str] | None = None) -> int:
             f"trained; median of {args.repeats} repeats (each: one alone, then {args.jobs} at once). Per repeat "
             f"(alone / together): {', '.join(f'{a:,.0f} / {t:,.0f}' for a, t in zip(alone, together))}. "
             f"Machine load at start / end: {load_start} / {machine_load()}.")
-    print(body)
-    if not args.no_write:
-        output = args.output or BENCHMARKS_FILE
-        command = ("python -m warp_het.bench --concurrent " + " ".join(argv)).strip()
-        append_benchmarks(f"{args.jobs} training jobs at once", command, body, output)
-        print(f"\nappended to {output}")
+    publish(args, "--concurrent", argv, f"{args.jobs} training jobs at once", body)
     return 0
 
 

@@ -14,13 +14,12 @@ from __future__ import annotations
 
 import argparse
 import statistics
-import subprocess
 import sys
 import time
-from pathlib import Path
 
 import torch
 
+from warp_het.bench.common import bench_parser, machine_load, publish
 from warp_het.rl.policy import PolicyConfig, SharedPolicy
 from warp_het.rl.ppo import IMPLEMENTATIONS, Learner, PPOSettings
 
@@ -68,33 +67,22 @@ def format_table(times: dict[str, list[float]]) -> str:
     return "\n".join(lines)
 
 
-def _uptime() -> str:
-    try:
-        return subprocess.run(["uptime"], capture_output=True, text=True, timeout=5).stdout.strip()
-    except (OSError, subprocess.SubprocessError):
-        return "n/a"
-
-
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m warp_het.bench.learner",
-        description="Time a full Learner.update per PPO implementation (autograd specification vs fused "
+    parser = bench_parser("--learner", "Time a full Learner.update per PPO implementation (autograd specification vs fused "
                     "hand-written backward) on a realistic batch, interleaved; appends the medians to BENCHMARKS.md.")
     parser.add_argument("--implementations", default=",".join(IMPLEMENTATIONS),
-                        help=f"comma-separated, of {list(IMPLEMENTATIONS)} (default: all)")
-    parser.add_argument("--repeats", type=int, default=5, help="timed updates per implementation (default: 5)")
-    parser.add_argument("--samples", type=int, default=98_304, help="batch size (default: 98304)")
-    parser.add_argument("--obs-dim", type=int, default=155, help="observation width (default: 155, 3-type)")
-    parser.add_argument("--epochs", type=int, default=3, help="PPO epochs (default: 3)")
-    parser.add_argument("--minibatches", type=int, default=32, help="minibatches per epoch (default: 32)")
-    parser.add_argument("--hidden", default="256", help="comma-separated hidden sizes (default: 256)")
+                        help=f"comma-separated, of {list(IMPLEMENTATIONS)}")
+    parser.add_argument("--repeats", type=int, default=5, help="timed updates per implementation")
+    parser.add_argument("--samples", type=int, default=98_304, help="batch size")
+    parser.add_argument("--obs-dim", type=int, default=155, help="observation width")
+    parser.add_argument("--epochs", type=int, default=3, help="PPO epochs")
+    parser.add_argument("--minibatches", type=int, default=32, help="minibatches per epoch")
+    parser.add_argument("--hidden", default="256", help="comma-separated hidden sizes")
     parser.add_argument("--compute-dtype", default="auto", choices=("auto", "float32", "bfloat16"),
-                        help="matmul dtype of the policy (default: auto)")
+                        help="matmul dtype of the policy")
     parser.add_argument("--threads", type=int, default=None,
                         help="torch threads the learner may use (default: torch's; the learner still drops to "
                              "one while the CPUs are busy, see warp_het.cpus)")
-    parser.add_argument("--no-write", action="store_true", help="print only; do not append to BENCHMARKS.md")
-    parser.add_argument("--output", type=Path, default=None, help="file to append to (default: BENCHMARKS.md)")
     return parser
 
 
@@ -119,25 +107,18 @@ def main(argv: list[str] | None = None) -> int:
         hidden = tuple(int(size) for size in args.hidden.split(","))
     except ValueError:
         parser.error(f"--hidden must be comma-separated ints, got {args.hidden!r}")
-    load_start = _uptime()
+    load_start = machine_load()
     times = measure(implementations, args.repeats, args.samples, args.obs_dim, args.epochs, args.minibatches,
                     hidden, args.compute_dtype, progress=True)
-    load_end = _uptime()
+    load_end = machine_load()
     dtype = PolicyConfig(compute_dtype=args.compute_dtype).resolved_dtype()
     body = format_table(times)
     body += (f"\n\nOne full `Learner.update` of {args.samples:,} samples x {args.obs_dim} floats, {args.epochs} epochs x "
              f"{args.minibatches} minibatches, hidden {hidden}, matmuls in {str(dtype).removeprefix('torch.')}, "
              f"up to {torch.get_num_threads()} torch thread(s); "
              f"median of {args.repeats} updates per implementation, run interleaved after one warm-up update each. "
-             f"`uptime` at start: {load_start}; at end: {load_end} (other engineers share these cores).")
-    print(body)
-    if not args.no_write:
-        from warp_het.bench.common import BENCHMARKS_FILE, append_benchmarks
-
-        command = ("python -m warp_het.bench.learner " + " ".join(argv)).strip()
-        output = args.output or BENCHMARKS_FILE
-        append_benchmarks("Learner update by implementation", command, body, output)
-        print(f"\nappended to {output}")
+             f"Machine load at start: {load_start}; at end: {load_end} (other engineers share these cores).")
+    publish(args, "--learner", argv, "Learner update by implementation", body)
     return 0
 
 

@@ -19,7 +19,7 @@ import sys
 import time
 from pathlib import Path
 
-from warp_het.bench.common import BENCHMARKS_FILE, append_benchmarks, machine_load
+from warp_het.bench.common import bench_parser, machine_load, publish
 
 DEFAULT_MODES = "sync:2:float32,sync:2:bfloat16,async:1:bfloat16"
 
@@ -87,18 +87,15 @@ def format_table(runs: list[dict], steps: int) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m warp_het.bench.learning",
-        description="Learning per agent-step and per second for sampling modes (sync / async_sampling), "
+    parser = bench_parser("--learning", "Learning per agent-step and per second for sampling modes (sync / async_sampling), "
                     "runner counts and matmul dtypes; appends the table to BENCHMARKS.md.")
-    parser.add_argument("--types", type=int, default=2, choices=(2, 3), help="Table I preset (default: 2)")
-    parser.add_argument("--steps", type=float, default=1.2e6, help="agent-steps per run (default: 1.2e6)")
-    parser.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 per mode (default: 3)")
+    parser.add_argument("--types", type=int, default=2, choices=(2, 3), help="Table I preset")
+    parser.add_argument("--steps", type=float, default=1.2e6, help="agent-steps per run")
+    parser.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 per mode")
     parser.add_argument("--modes", type=lambda t: tuple(_mode(m) for m in t.split(",")),
                         default=tuple(_mode(m) for m in DEFAULT_MODES.split(",")),
-                        help=f"comma-separated sync|async:RUNNERS:DTYPE (default: {DEFAULT_MODES})")
-    parser.add_argument("--json", type=Path, default=None, help="also write every run (with curves) here")
-    parser.add_argument("--no-write", action="store_true", help="print only; do not append to BENCHMARKS.md")
+                        help="comma-separated sync|async:RUNNERS:DTYPE")
+    parser.add_argument("--json", type=Path, default=None, help="also write every run (with curves) here (default: not written)")
     return parser
 
 
@@ -126,11 +123,7 @@ def main(argv: list[str] | None = None) -> int:
              f"eval: 1000 steps on 64 fresh arenas. Per agent-step figures are load-independent; agent-steps/s "
              f"(whole run incl. start-up) and the per-second columns are not. Machine load at start / end: "
              f"{load_start} / {machine_load()}.")
-    print(body)
-    if not args.no_write:
-        command = ("python -m warp_het.bench --learning " + " ".join(argv)).strip()
-        append_benchmarks("Learning by sampling mode", command, body, BENCHMARKS_FILE)
-        print(f"\nappended to {BENCHMARKS_FILE}")
+    publish(args, "--learning", argv, "Learning by sampling mode", body)
     return 0
 
 

@@ -12,19 +12,22 @@ description of the machine.
 from __future__ import annotations
 
 import argparse
+import importlib
 import multiprocessing as mp
 import os
 import statistics
 import sys
 import time
-from pathlib import Path
 
 import numpy as np
 
 from warp_het import faults
-from warp_het.bench.common import BENCHMARKS_FILE, append_benchmarks, load_note
+from warp_het.bench.common import bench_parser, load_note, publish
 
 DEFAULT_ARENAS = (1, 64, 1024, 4096)
+_OTHER_BENCHMARKS = {"--concurrent": "concurrent", "--learner": "learner", "--learning": "learning",
+                     "--train": "training"}
+"""The flags that pick another benchmark, and its module (which gets the remaining arguments)."""
 
 
 def _make_batch(arena_count: int, first_arena: int, seed: int):
@@ -141,46 +144,35 @@ def _positive_ints(text: str) -> tuple[int, ...]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m warp_het.bench",
-        description="Simulator throughput (random actions, 3-type het, 16 rays): agent-steps/s for several "
+    parser = bench_parser("", "Simulator throughput (random actions, 3-type het, 16 rays): agent-steps/s for several "
                     "arena counts in one and two processes; appends the table to BENCHMARKS.md. "
                     "With --train, end-to-end training throughput instead (see --train --help).")
     parser.add_argument("--concurrent", action="store_true",
                         help="benchmark N default curricula at once against one alone instead "
                              "(remaining arguments go to warp_het.bench.concurrent; see --concurrent --help)")
+    parser.add_argument("--learner", action="store_true",
+                        help="benchmark one PPO update per implementation instead (see --learner --help)")
+    parser.add_argument("--learning", action="store_true",
+                        help="benchmark learning by sampling mode and dtype instead (see --learning --help)")
     parser.add_argument("--train", action="store_true",
                         help="benchmark end-to-end PPO training instead (remaining arguments go to warp_het.bench.training)")
     parser.add_argument("--arenas", type=_positive_ints, default=DEFAULT_ARENAS,
-                        help="comma-separated arena counts (default: %(default)s)")
-    parser.add_argument("--repeats", type=int, default=5, help="timed runs per figure; the median is reported (default: 5)")
+                        help="comma-separated arena counts")
+    parser.add_argument("--repeats", type=int, default=5, help="timed runs per figure; the median is reported")
     parser.add_argument("--budget", type=float, default=600_000,
-                        help="agent-steps per timed run, bounded to 20..2000 steps (default: 600000)")
+                        help="agent-steps per timed run, bounded to 20..2000 steps")
     parser.add_argument("--no-two", action="store_true", help="skip the two-process measurement")
     parser.add_argument("--profile", type=int, default=1024, metavar="ARENAS",
-                        help="also print the per-kernel time split at this arena count (0: skip; default: 1024)")
-    parser.add_argument("--no-write", action="store_true", help="print only; do not append to BENCHMARKS.md")
-    parser.add_argument("--output", type=Path, default=BENCHMARKS_FILE, help="file to append to (default: BENCHMARKS.md)")
+                        help="also print the per-kernel time split at this arena count (0: skip)")
     return parser
 
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    if "--concurrent" in argv:
-        argv.remove("--concurrent")
-        from warp_het.bench import concurrent as bench_concurrent
-
-        return bench_concurrent.main(argv)
-    if "--learning" in argv:
-        argv.remove("--learning")
-        from warp_het.bench import learning
-
-        return learning.main(argv)
-    if "--train" in argv:
-        argv.remove("--train")
-        from warp_het.bench import training as bench_train
-
-        return bench_train.main(argv)
+    for flag, module in _OTHER_BENCHMARKS.items():
+        if flag in argv:
+            argv.remove(flag)
+            return importlib.import_module(f"warp_het.bench.{module}").main(argv)
     args = build_parser().parse_args(argv)
     if args.repeats < 1:
         build_parser().error(f"--repeats must be >= 1, got {args.repeats}")
@@ -205,11 +197,7 @@ def main(argv: list[str] | None = None) -> int:
         split = ", ".join(f"{name} {ms:.2f} ms ({100 * ms / total:.0f}%)" for name, ms in prof.items())
         body += f"\n\nPer-step kernel time at {args.profile} arenas, one process: {total:.1f} ms = {split}."
     body += f"\n\nMedian of {args.repeats} runs per figure. {load_note(load_start, os.getloadavg()[0])}"
-    print(body)
-    if not args.no_write:
-        command = "python -m warp_het.bench " + " ".join(argv)
-        append_benchmarks("Simulator throughput", command.strip(), body, args.output)
-        print(f"\nappended to {args.output}")
+    publish(args, "", argv, "Simulator throughput", body)
     return 0
 
 

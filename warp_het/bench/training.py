@@ -14,9 +14,8 @@ from __future__ import annotations
 import argparse
 import statistics
 import sys
-from pathlib import Path
 
-from warp_het.bench.common import machine_load
+from warp_het.bench.common import bench_parser, machine_load, publish
 
 DEFAULT_LAYOUTS = (("inline", 1, False), ("process", 1, False), ("process", 2, False), ("process", 1, True),
                    ("process", 2, True))
@@ -103,21 +102,16 @@ def format_table(rows: list[dict]) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
-        prog="python -m warp_het.bench --train",
-        description="End-to-end PPO training throughput (sampling + update, default settings, 3-type het) for "
+    parser = bench_parser("--train", "End-to-end PPO training throughput (sampling + update, default settings, 3-type het) for "
                     "the inline backend and 1 and 2 process runners, with the time split; appends the table "
                     "to BENCHMARKS.md.")
-    parser.add_argument("--iterations", type=int, default=5, help="training iterations per timed window (default: 5)")
-    parser.add_argument("--repeats", type=int, default=3, help="timed windows per layout; the median is reported "
-                                                               "(default: 3)")
-    parser.add_argument("--arenas", type=int, default=None, help="arenas in total (default: the algorithm's default)")
-    parser.add_argument("--types", type=int, default=3, help="robot types of the Table I preset (default: 3)")
+    parser.add_argument("--iterations", type=int, default=5, help="training iterations per timed window")
+    parser.add_argument("--repeats", type=int, default=3, help="timed windows per layout; the median is reported")
+    parser.add_argument("--arenas", type=int, default=None, help="arenas in total (default: the algorithm's)")
+    parser.add_argument("--types", type=int, default=3, help="robot types of the Table I preset")
     parser.add_argument("--layouts", type=_layouts, default=DEFAULT_LAYOUTS,
                         help="comma-separated backend[:runners[:sync|async]] (async: async_sampling=True; "
                              "default: inline,process:1,process:2,process:1:async,process:2:async)")
-    parser.add_argument("--no-write", action="store_true", help="print only; do not append to BENCHMARKS.md")
-    parser.add_argument("--output", type=Path, default=None, help="file to append to (default: BENCHMARKS.md)")
     return parser
 
 
@@ -149,14 +143,7 @@ def main(argv: list[str] | None = None) -> int:
              f"update, so the wait is what sampling takes beyond the update. inference and simulator are the "
              f"runners' time per rollout (mean over runners). Machine load at start / end: {load_start} / {load_end} (other "
              f"engineers share these 2 cores; CPU pressure is the % of time some task waited for a core).")
-    print(body)
-    if not args.no_write:
-        from warp_het.bench.common import BENCHMARKS_FILE, append_benchmarks
-
-        command = ("python -m warp_het.bench --train " + " ".join(argv)).strip()
-        output = args.output or BENCHMARKS_FILE
-        append_benchmarks("Training throughput", command, body, output)
-        print(f"\nappended to {output}")
+    publish(args, "--train", argv, "Training throughput", body)
     return 0
 
 

@@ -178,9 +178,9 @@ def _fsync_dir(path: Path) -> None:
         os.close(fd)
 
 
-def load_policy_weights(path: str) -> dict:
-    """The policy state dict of an `Algorithm.save` checkpoint (checked against its set's
-    manifest; FileNotFoundError / DamagedCheckpoint name the file)."""
+def read_checkpoint(path: str) -> dict:
+    """The contents of an `Algorithm.save` checkpoint, checked against its set's manifest
+    (FileNotFoundError / DamagedCheckpoint name the file; ValueError: not a warp-het checkpoint)."""
     import torch
 
     verify_file(path)
@@ -188,7 +188,32 @@ def load_policy_weights(path: str) -> dict:
         state = torch.load(path, map_location="cpu", weights_only=True)
     except (RuntimeError, EOFError, OSError) as error:
         raise DamagedCheckpoint(f"{path}: not a readable torch checkpoint ({str(error).splitlines()[0][:200]})") from None
-    try:
-        return state["learner"]["policy"]
-    except (KeyError, TypeError):
-        raise ValueError(f"{path} is not a warp-het checkpoint (no learner.policy weights)") from None
+    if not isinstance(state, dict) or "config" not in state or not isinstance(state.get("learner"), dict) \
+            or "policy" not in state["learner"]:
+        raise ValueError(f"{path} is not a warp-het checkpoint (no config and learner.policy weights)")
+    return state
+
+
+def load_policy_weights(path: str) -> dict:
+    """The policy state dict of an `Algorithm.save` checkpoint (see `read_checkpoint`)."""
+    return read_checkpoint(path)["learner"]["policy"]
+
+
+def load_policy(path: str, mode: str | None = None):
+    """(ArenaConfig, SharedPolicy) of an `Algorithm.save` checkpoint: the arena the policy was
+    trained in (in task mode `mode` if given) and the policy with its weights."""
+    from warp_het.rl.policy import PolicyConfig, SharedPolicy
+    from warp_het.sim.config import ArenaConfig
+
+    state = read_checkpoint(path)
+    config = state["config"]
+    skip = {"arena_count", "seed", "obs_dim"}
+    arena = ArenaConfig(**{k.split(".", 1)[1]: v for k, v in config.items()
+                           if k.startswith("environment.") and k.split(".", 1)[1] not in skip})
+    if mode is not None:
+        arena = arena.replace(mode=mode)
+    policy = SharedPolicy(arena.obs_dim, PolicyConfig(hidden_sizes=tuple(config["training.hidden_sizes"]),
+                                                      activation=config["training.activation"],
+                                                      action_count=int(config["training.action_count"])))
+    policy.load_state_dict(state["learner"]["policy"])
+    return arena, policy

@@ -36,12 +36,25 @@ from warp_het import faults
 from warp_het.curriculum import stages as stage_lib
 from warp_het.curriculum import tracking
 from warp_het.curriculum.artifacts import make_gif, plot_curves
-from warp_het.curriculum.checkpoints import CheckpointStore, DamagedCheckpoint, load_policy_weights, verify_file
-from warp_het.curriculum.settings import BACKENDS, PRESETS, NothingToResume, PipelineSettings, build_algorithm
+from warp_het.curriculum.checkpoints import (
+    CheckpointStore,
+    DamagedCheckpoint,
+    load_policy_weights,
+    verify_file,
+)
+from warp_het.curriculum.settings import (
+    BACKENDS,
+    PRESETS,
+    NothingToResume,
+    PipelineSettings,
+    build_algorithm,
+)
+from warp_het.rl.evaluation import evaluate_policy
 
 __all__ = ["BACKENDS", "PRESETS", "CurriculumPipeline", "NothingToResume", "PipelineSettings", "build_algorithm",
            "load_policy_weights"]
 from warp_het.signals import shielded, signal_name
+
 
 class CurriculumPipeline:
     """Runs the stages of `settings`, logging to the MLflow store at `tracking_uri`."""
@@ -329,8 +342,8 @@ class CurriculumPipeline:
 
     def _finish_stage(self, algo, spec, arena, run_id, store: CheckpointStore, history: list[dict]) -> dict:
         s = self.settings
-        metrics, frames = stage_lib.evaluate_policy(algo.policy, arena, arena_count=s.eval_arenas, steps=s.eval_steps,
-                                                    seed=s.seed, record_frames=s.gif_frames)
+        metrics, frames = evaluate_policy(algo.policy, arena, arena_count=s.eval_arenas, steps=s.eval_steps,
+                                          seed=s.seed, record_frames=s.gif_frames)
         table = stage_lib.evaluation_table(metrics, arena)
         title = f"{s.types}-type {spec.name} ({s.encoding}, seed {s.seed})"
         final = store.save(algo, history, evaluation_json=stage_lib.table_json(table))

@@ -22,6 +22,7 @@ Metrics go through `MetricLogger` (`warp_het.curriculum.metric_logger`, re-expor
 
 from __future__ import annotations
 
+import json
 import os
 import socket
 import ssl
@@ -34,6 +35,7 @@ from pathlib import Path
 
 from warp_het.curriculum.metric_logger import MetricLogger, describe_error
 from warp_het.shm import pid_alive
+from warp_het.sim.config import MODES
 
 __all__ = ["DEFAULT_EXPERIMENT", "DEFAULT_TRACKING_URI", "HTTP_RETRY_DEFAULTS", "MetricLogger", "TrackingUnreachable",
            "artifact_root", "check_tracking_uri", "client_for", "close_stale_runs", "configure_http_retries",
@@ -279,3 +281,35 @@ def log_params(client, run_id: str, params: dict[str, str]) -> None:
     items = [Param(k, v) for k, v in params.items()]
     for i in range(0, len(items), 100):
         client.log_batch(run_id, params=items[i:i + 100], synchronous=True)
+
+
+def stage_checkpoint(run_id: str, stage: str | None, tracking_uri: str | None) -> tuple[str, str]:
+    """(checkpoint path, description) of an MLflow stage or pipeline run; ValueError if none."""
+    client = client_for(resolve_tracking_uri(tracking_uri))
+    try:
+        run = client.get_run(run_id)
+    except Exception as error:  # MlflowException: unknown id
+        raise ValueError(f"source: {run_id!r} is neither a checkpoint file nor a run in the MLflow store "
+                         f"({type(error).__name__})") from None
+    if "stage" not in run.data.tags:
+        children = client.search_runs([run.info.experiment_id],
+                                      filter_string=f"tags.`mlflow.parentRunId` = '{run_id}'", max_results=100)
+        by_stage = {c.data.tags.get("stage"): c for c in children if c.data.tags.get("stage")}
+        if not by_stage:
+            raise ValueError(f"source: run {run_id} is not a stage run and has no stage runs under it")
+        if stage is None:
+            stage = max(by_stage, key=MODES.index)
+        if stage not in by_stage:
+            raise ValueError(f"--stage: run {run_id} has stages {sorted(by_stage, key=MODES.index)}, not {stage!r}")
+        run = by_stage[stage]
+    elif stage is not None and run.data.tags["stage"] != stage:
+        raise ValueError(f"--stage: run {run_id} is the {run.data.tags['stage']} stage, not {stage!r}")
+    result = json.loads(run.data.tags.get("warp_het.result", "{}"))
+    path = result.get("checkpoint")
+    if path and os.path.isfile(path):
+        return path, f"run {result.get('run_id', run.info.run_id)} ({run.data.tags['stage']})"
+    try:
+        local = client.download_artifacts(result.get("run_id", run.info.run_id), "checkpoint/checkpoint.pt")
+    except Exception:
+        raise ValueError(f"source: run {run.info.run_id} has no checkpoint (not finished?)") from None
+    return local, f"run {run.info.run_id} ({run.data.tags['stage']})"

@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import gymnasium
 import numpy as np
 from gymnasium import spaces
 from pettingzoo import ParallelEnv
@@ -117,13 +116,7 @@ class HetArenaParallelEnv(ParallelEnv):
         return observations, rewards, terminations, truncations, infos
 
     def render(self):
-        if self.render_mode is None:
-            gymnasium.logger.warn("render() called without a render_mode; use render_mode='rgb_array'")
-            return None
-        if self.batch is None:
-            raise RuntimeError("the environment is closed")
-        step = self.batch.episode_step
-        return render(self.batch, self.config, 0, f"step {step}  reward {self._episode_reward:.1f}")
+        return render(self, 0, "")
 
     def metrics(self, reset: bool = False) -> dict[str, np.ndarray]:
         """`ArenaBatch.metrics` of the one arena (arrays with a leading arena axis of 1)."""

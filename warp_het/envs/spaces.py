@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import gymnasium
 import numpy as np
 from gymnasium import spaces
 
@@ -61,9 +62,17 @@ def make_batch(config: ArenaConfig, arena_count: int, seed: int):
     return ArenaBatch(config, arena_count, seed=seed)
 
 
-def render(batch, config: ArenaConfig, arena: int, title: str) -> np.ndarray:
-    """An HxWx3 uint8 frame of one arena of `batch`'s current state."""
+def render(env, arena: int, title: str) -> np.ndarray | None:
+    """`env.render()` of both faces: an HxWx3 uint8 frame of one arena of the env's batch
+    (None, with gymnasium's warning, without a render mode)."""
     from warp_het.sim.render import render_arena
 
+    if env.render_mode is None:
+        gymnasium.logger.warn("render() called without a render_mode; use render_mode='rgb_array'")
+        return None
+    if env.batch is None:
+        raise RuntimeError("the environment is closed")
+    batch, config = env.batch, env.config
+    title = f"{title}step {batch.episode_step}  reward {env._episode_reward:.1f}"
     return render_arena(batch.state(), arena=arena, labels=config.type_names, title=title,
                         ray_angles=batch.ray_angles)

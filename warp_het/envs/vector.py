@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Any
 
-import gymnasium
 import numpy as np
 from gymnasium import spaces
 from gymnasium.vector import AutoresetMode, VectorEnv
@@ -110,14 +109,7 @@ class HetArenaVectorEnv(VectorEnv):
         return obs, reward, terminated, truncated, infos
 
     def render(self):
-        if self.render_mode is None:
-            gymnasium.logger.warn("render() called without a render_mode; use render_mode='rgb_array'")
-            return None
-        if self.batch is None:
-            raise RuntimeError("the environment is closed")
-        step = self.batch.episode_step
-        title = f"arena {self.render_arena}  step {step}  reward {self._episode_reward:.1f}"
-        return render(self.batch, self.config, self.render_arena, title)
+        return render(self, self.render_arena, f"arena {self.render_arena}  ")
 
     def metrics(self, reset: bool = False) -> dict[str, np.ndarray]:
         """`ArenaBatch.metrics`: per-arena counters (leading axis arena_count)."""

@@ -27,6 +27,7 @@ import time
 import numpy as np
 import torch
 
+from warp_het.files import atomic_path
 from warp_het.rl.config import (STRUCTURAL_SETTINGS, AlgorithmConfig, EnvironmentSettings, PPOConfig,
                                 RunnerSettings, TrainingSettings, _check_int)
 from warp_het.rl.metrics import summarize_metrics
@@ -270,7 +271,7 @@ class Algorithm:
 
     # Checkpoints ---------------------------------------------------------------------------
     def save(self, path: str | os.PathLike) -> str:
-        """Writes a checkpoint atomically (a new file in the same directory, then os.replace):
+        """Writes a checkpoint atomically (`warp_het.files.atomic_path`):
         policy, optimizer, learner generator, every runner's RNG and arena state, counters,
         config and format version. Returns the path.
 
@@ -289,19 +290,8 @@ class Algorithm:
             "counters": {"iteration": self.iteration, "agent_steps": self.agent_steps,
                          "weights_version": self.weights_version, "time_total_s": self.time_total_s},
         }
-        directory = os.path.dirname(os.path.abspath(path))
-        os.makedirs(directory, exist_ok=True)
-        tmp = os.path.join(directory, f".{os.path.basename(path)}.tmp-{os.getpid()}")
-        try:
-            with open(tmp, "wb") as handle:
-                torch.save(state, handle)
-                handle.flush()
-                os.fsync(handle.fileno())
-            os.replace(tmp, path)
-        except BaseException:
-            if os.path.exists(tmp):
-                os.unlink(tmp)
-            raise
+        with atomic_path(path) as tmp, open(tmp, "wb") as handle:
+            torch.save(state, handle)
         return path
 
     def restore(self, path: str | os.PathLike) -> None:

@@ -20,11 +20,12 @@ import colorsys
 import functools
 import math
 import os
-import tempfile
 from collections.abc import Sequence
 
 import numpy as np
 from PIL import Image, ImageDraw, ImageFont
+
+from warp_het.files import atomic_path
 
 # Fixed colours (RGB).
 FLOOR = (246, 245, 240)
@@ -327,22 +328,8 @@ def write_gif(frames: Sequence[np.ndarray], path, fps: float = 10) -> str:
         if frame.shape != first.shape:
             raise ValueError(f"frame {i} has shape {frame.shape}, frame 0 has {first.shape}; all must match")
         images.append(Image.fromarray(frame, "RGB"))
+    with atomic_path(path) as tmp, open(tmp, "wb") as handle:
+        images[0].save(handle, format="GIF", save_all=True, append_images=images[1:],
+                       duration=max(10, int(round(1000.0 / fps))), loop=0)
     path = os.fspath(path)
-    directory = os.path.dirname(os.path.abspath(path))
-    os.makedirs(directory, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(prefix=f".{os.path.basename(path)}.", suffix=".tmp", dir=directory)
-    try:
-        with os.fdopen(fd, "wb") as handle:
-            images[0].save(handle, format="GIF", save_all=True, append_images=images[1:],
-                           duration=max(10, int(round(1000.0 / fps))), loop=0)
-        umask = os.umask(0)
-        os.umask(umask)
-        os.chmod(tmp, 0o666 & ~umask)  # mkstemp makes 0600; give the GIF a normal file's mode
-        os.replace(tmp, path)
-    except BaseException:
-        try:
-            os.unlink(tmp)
-        except FileNotFoundError:
-            pass
-        raise
     return path

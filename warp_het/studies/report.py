@@ -10,6 +10,7 @@ from typing import TYPE_CHECKING
 import numpy as np
 from scipy import stats as sps
 
+from warp_het.files import atomic_path
 from warp_het.studies import stats
 
 if TYPE_CHECKING:
@@ -190,11 +191,9 @@ def new_figure(ncols: int, width: float = 4.2, height: float = 3.4):
 def save_figure(fig, path: Path) -> str:
     import matplotlib.pyplot as plt
 
-    path.parent.mkdir(parents=True, exist_ok=True)
     fig.tight_layout()
-    tmp = path.with_name(f".{path.stem}.tmp.png")
-    fig.savefig(tmp, dpi=90)
+    with atomic_path(path) as tmp:
+        fig.savefig(tmp, dpi=90, format="png")
     plt.close(fig)
-    os.replace(tmp, path)
     return path.name
 

@@ -18,6 +18,8 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from warp_het.files import atomic_write_text
+
 if TYPE_CHECKING:
     from warp_het.studies.engine import Cell
 
@@ -38,11 +40,8 @@ def now() -> str:
 
 
 def atomic_write(path: Path, text: str) -> None:
-    """Writes `text` to a new file beside `path` and renames it into place."""
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(text)
-    os.replace(tmp, path)
+    """Writes `text` to `path` atomically (`warp_het.files`)."""
+    atomic_write_text(path, text)
 
 
 def clean(value):
