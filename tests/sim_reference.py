@@ -1,7 +1,7 @@
 """Float64 numpy references of the simulator kernels, and a `Shadow` that mirrors an ArenaBatch.
 
 Nothing here imports the kernels: the references are written from the documented semantics
-(DESIGN.md section 2, the kernel docstrings) so that the tests in test_kernels.py compare two
+(docs/DESIGN.md §2, the kernel docstrings) so that the tests in test_kernels.py compare two
 independent implementations. The only thing borrowed from Warp is its random generator
 (PCG, `wp.rand_init` / `wp.randf`), re-implemented here bit for bit so that spawns and
 respawns can be predicted exactly.

@@ -9,7 +9,7 @@ per 1000 steps. The random policy is the untrained one (uniform to within 0.02 p
 Measured (BUDGET = 1.2M agent-steps, default settings: 512 arenas x 16 steps, 32 minibatches,
 3 epochs, synchronous sampling, bfloat16 matmuls; evaluation means per arena per 1000 steps;
 2-core Xeon with AMX):
-    random policy:  right 34.7, wrong 51.3 (DESIGN.md calibration: 36, 53)
+    random policy:  right 34.7, wrong 51.3 (docs/DESIGN.md §2 calibration: 36, 53)
     ste  seed 0:    right 392.4, wrong 26.7, ratio 14.7   (thresholds: right >= 174, ratio >= 5)
     ste  seed 1:    right 392.4, wrong 26.5, ratio 14.8
     ste  seed 2:    right 386.5, wrong 25.3, ratio 15.3
@@ -57,7 +57,7 @@ def random_policy() -> dict:
 
 
 def test_random_policy_matches_the_calibration():
-    # DESIGN.md: random policy right 36, wrong 53 per arena per 1000 steps.
+    # docs/DESIGN.md §2: random policy right 36, wrong 53 per arena per 1000 steps.
     baseline = random_policy()
     assert 25 < baseline["task_completion_per_1000"] < 50
     assert 40 < baseline["wrong_per_1000"] < 70
@@ -73,5 +73,5 @@ def test_ste_learns_to_pick_its_own_tasks(seed):
 @pytest.mark.parametrize("seed", SEEDS)
 def test_none_encoding_separates_clearly_less(seed):
     none, ste = learned("none", seed), learned("ste", seed)
-    assert none["right_wrong_ratio"] < 2.0  # DESIGN.md: never above 1.4
+    assert none["right_wrong_ratio"] < 2.0  # docs/DESIGN.md §2: never above 1.4
     assert none["right_wrong_ratio"] < ste["right_wrong_ratio"] / 2.5
