@@ -22,13 +22,13 @@ import numpy as np
 from warp_het.rl.evaluation import EVAL_SEED_OFFSET, EVAL_STEPS, evaluate_policy
 from warp_het.rl.metrics import metric_rows, right_wrong_ratio
 from warp_het.sim import presets
-from warp_het.sim.config import ArenaConfig
+from warp_het.sim.config import MODES, ArenaConfig
 
 __all__ = ["EVAL_SEED_OFFSET", "EVAL_STEPS", "INIT_MODES", "STAGES", "StageSpec", "evaluate_policy",
            "evaluation_table", "paper_steps", "parse_stages", "plan", "stage_config", "table_json",
            "table_markdown"]
 
-STAGES = ("het", "seq", "col")
+STAGES = MODES  # a stage is trained in the task mode of its name
 INIT_MODES = ("het", "chain", "scratch")
 # The paper's budgets (Section V): 2-type het 10M, 3-type het 20M, then +10M for seq and col.
 _PAPER_HET_STEPS = {1: 10_000_000, 2: 10_000_000, 3: 20_000_000}
