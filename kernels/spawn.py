@@ -93,13 +93,21 @@ def find_free_spot(
 
 
 @wp.kernel
-def spawn_arenas(model: ArenaModel, episode_step: int, state: ArenaState, metrics: ArenaMetrics):
-    """New episode in arena a: obstacles, then tasks, then robots, each at a free spot.
+def spawn_arenas(model: ArenaModel, from_step: int, start_step: wp.array(dtype=wp.int32), state: ArenaState,
+                 metrics: ArenaMetrics):
+    """New episode in arena a if state.episode_step[a] >= from_step (0: every arena; the episode
+    length: the arenas whose episode just ended): obstacles, then tasks, then robots, each at a
+    free spot. Arenas below from_step are left untouched.
 
-    episode_step: the step the new episode starts at (stage start of every task). Writes the
-    obstacles, tasks and robots of `state` for arena a and clears engagements and contacts.
+    start_step [A]: the step arena a's new episode starts at (its episode_step and the stage
+    start of every task). Writes the obstacles, tasks and robots of `state` for arena a and
+    clears engagements and contacts.
     """
     a = wp.tid()
+    if state.episode_step[a] < from_step:
+        return
+    episode_step = start_step[a]
+    state.episode_step[a] = episode_step
     obstacle_n = state.obstacle_pos.shape[1]
     task_n = state.task_pos.shape[1]
     robot_n = state.robot_pos.shape[1]

@@ -70,6 +70,9 @@ class ArenaState:
 
     rng: wp.array(dtype=wp.uint32)
     """[A] each arena's random stream."""
+    episode_step: wp.array(dtype=wp.int32)
+    """[A] index of the arena's next step in its episode (its start offset at a reset, 0 at an
+    auto-reset); the arena's episode ends when it reaches the episode length."""
     robot_pos: wp.array2d(dtype=wp.vec2)
     """[A, R] position [m]."""
     robot_heading: wp.array2d(dtype=float)
@@ -83,7 +86,7 @@ class ArenaState:
     robot_engaged: wp.array2d(dtype=wp.int32)
     """[A, R] 1 + index of the task a robot is held at (col), 0 when free."""
     robot_engaged_since: wp.array2d(dtype=wp.int32)
-    """[A, R] episode step at which the robot engaged."""
+    """[A, R] episode step (the arena's) at which the robot engaged."""
     robot_contact: wp.array3d(dtype=wp.uint8)
     """[A, R, T] 1 where robot r touched task k after the last step."""
     task_pos: wp.array2d(dtype=wp.vec2)
@@ -91,7 +94,7 @@ class ArenaState:
     task_label: wp.array2d(dtype=wp.int32)
     """[A, T] the robot type the task's current stage needs (-1 within a step: completed)."""
     task_stage_start: wp.array2d(dtype=wp.int32)
-    """[A, T] episode step at which the current stage became active."""
+    """[A, T] episode step (the arena's) at which the current stage became active."""
     obstacle_pos: wp.array2d(dtype=wp.vec2)
     """[A, O] position [m]."""
     obstacle_radius: wp.array2d(dtype=float)

@@ -44,19 +44,20 @@ def finish_col_task(
 @wp.kernel
 def update_tasks(
     model: ArenaModel,
-    episode_step: int,
     state: ArenaState,
     metrics: ArenaMetrics,
     reward: wp.array(dtype=float),
 ):
     """One step of task logic for arena a, robots in slot order.
 
-    episode_step is the index of this step in the episode. Reads the robots' positions after
+    state.episode_step[a] is the index of this step in arena a's episode (stage starts and
+    delays count in it); the kernel advances it by one. Reads the robots' positions after
     collisions; updates the tasks, engagements (state.robot_engaged [A, R] holds 1 + the index of
     the task a robot is held at, 0 when free), contacts and every counter of `metrics`; respawns
     completed tasks. reward [A*R] (row a*R + r) receives this step's reward per robot.
     """
     a = wp.tid()
+    episode_step = state.episode_step[a]
     mode = model.mode
     robot_type = model.robot_type
     robot_radius = model.robot_radius
@@ -131,3 +132,4 @@ def update_tasks(
         total = total + reward[a * robot_n + r]
     metrics.cum_reward[a] = metrics.cum_reward[a] + wp.float64(total)
     metrics.steps[a] = metrics.steps[a] + 1
+    state.episode_step[a] = episode_step + 1

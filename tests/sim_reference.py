@@ -37,6 +37,23 @@ def rand_init(seed: int, offset: int) -> int:
     return pcg((seed + pcg(offset & M32)) & M32)
 
 
+M64 = (1 << 64) - 1
+
+
+def splitmix64(x: int) -> int:
+    x = (x + 0x9E3779B97F4A7C15) & M64
+    x = ((x ^ (x >> 30)) * 0xBF58476D1CE4E5B9) & M64
+    x = ((x ^ (x >> 27)) * 0x94D049BB133111EB) & M64
+    return x ^ (x >> 31)
+
+
+def episode_offset(seed: int, arena_id: int, episode_length: int) -> int:
+    """Start step of global arena `arena_id`'s first episode with episode offsets (Python ints):
+    floor(L * frac(u + id / golden ratio)) in 64-bit fixed point, u = splitmix64(seed ^ salt)."""
+    x = (splitmix64(seed ^ 0x5EED0FF5E7) + arena_id * 0x9E3779B97F4A7C15) & M64
+    return ((x >> 32) * episode_length) >> 32
+
+
 class Rng:
     """One arena's stream: `randf` is wp.randf (24 random bits / 2**24, a float32)."""
 
@@ -298,7 +315,8 @@ class ArenaRef:
                       delay_sum=np.zeros(N), delay_count=np.zeros(N, int), wait_sum=np.zeros(N),
                       wait_count=np.zeros(N, int), steps=0, spawn_failures=0)
 
-    def spawn(self):
+    def spawn(self, start: int = 0):
+        """A new episode starting at episode step `start`."""
         c, R, T, O = self.cfg, self.cfg.robot_count, self.cfg.task_count, self.cfg.obstacle_count
         lo, hi = c.obstacle_radius_range
         self.obstacle_pos, self.obstacle_radius = np.zeros((O, 2)), np.zeros(O)
@@ -317,7 +335,7 @@ class ArenaRef:
             self.task_pos[i] = p
             self.m["spawn_failures"] += fail
         self.task_label = self.initial_label.copy()
-        self.stage_start = np.zeros(T, int)
+        self.stage_start = np.full(T, start, int)
         self.robot_pos, self.heading = np.zeros((R, 2)), np.zeros(R)
         tasks = list(zip(self.task_pos, self.task_radius))
         for i in range(R):
@@ -331,7 +349,7 @@ class ArenaRef:
         self.contact = np.zeros((R, T), bool)
         self.forward = np.zeros(R)
         self.turn = np.zeros(R)
-        self.episode_step = 0
+        self.episode_step = start
 
     def load(self, state: dict, a: int):
         """Adopts the batch's (float32) geometry for arena a; internal bookkeeping stays ours."""
@@ -425,31 +443,37 @@ class ArenaRef:
 
 
 class Shadow:
-    """Float64 mirror of an ArenaBatch: one ArenaRef per arena, random streams keyed like the batch's."""
+    """Float64 mirror of an ArenaBatch: one ArenaRef per arena, random streams keyed like the
+    batch's, each arena on its own episode clock (started at its offset with `episode_offsets`)."""
 
-    def __init__(self, cfg: ArenaConfig, arena_count: int, seed: int = 0, first_arena: int = 0):
+    def __init__(self, cfg: ArenaConfig, arena_count: int, seed: int = 0, first_arena: int = 0,
+                 episode_offsets: bool = False):
         self.cfg = cfg
         self.arenas = [ArenaRef(cfg, seed, first_arena + a) for a in range(arena_count)]
+        self.offsets = [episode_offset(seed, first_arena + a, cfg.episode_length) if episode_offsets else 0
+                        for a in range(arena_count)]
 
     def reset(self):
-        for ar in self.arenas:
-            ar.spawn()
+        for ar, start in zip(self.arenas, self.offsets):
+            ar.spawn(start)
 
     def load(self, state: dict):
         for a, ar in enumerate(self.arenas):
             ar.load(state, a)
 
     def step(self, actions):
-        """Returns (reward [rows], respawned task slots per arena, truncated)."""
+        """Returns (reward [rows], respawned task slots per arena, truncated bool [arenas]); an
+        arena whose episode ended is re-spawned at step 0."""
         R = self.cfg.robot_count
-        rewards, respawned, reset = [], [], False
+        rewards, respawned, ended = [], [], []
         for a, ar in enumerate(self.arenas):
             rew, resp, reset = ar.step(np.asarray(actions)[a * R:(a + 1) * R])
             rewards.append(rew)
             respawned.append(resp)
-        if reset:
-            self.reset()
-        return np.concatenate(rewards), respawned, reset
+            ended.append(reset)
+            if reset:
+                ar.spawn(0)
+        return np.concatenate(rewards), respawned, np.array(ended, bool)
 
 
 # --------------------------------------------------------------------------------------------

@@ -330,3 +330,28 @@ def test_overlapped_sampling_trains_on_rollouts_one_update_old(tmp_path):
         resumed.restore(path)
         assert resumed.iteration == 2
         assert resumed.train()["iteration"] == 3
+
+
+def test_training_batches_mix_episode_phases_without_reset_spikes():
+    """Runner batches stagger their arenas' episodes (episode offsets), so no training iteration
+    is a reset spike. Concretely, 16 arenas, episode_length 20, rollout_length 4 (A T / L = 3.2
+    arena resets per iteration): every iteration resets 2-4 arenas (at most 25%, where
+    lock-step episodes reset 100% every 5th iteration and none otherwise), no step more than 2,
+    and every rollout starts with the arenas at >= 12 different episode steps."""
+    config = (PPOConfig().environment(config=ARENA, arena_count=16, seed=0)
+              .env_runners(num_env_runners=2, backend="inline", rollout_length=4)
+              .training(minibatch_count=2, hidden_sizes=(32,)))
+    per_iteration, rewards = [], []
+    with config.build() as algo:
+        for _ in range(10):  # 40 steps: every arena ends exactly twice
+            phases = np.concatenate([r.batch.episode_step for r in algo.runners.runners])
+            assert len(set(phases.tolist())) >= 12
+            result = algo.train()
+            rewards.append(result["cum_reward_per_1000"])
+            ended = algo.runners.buffers.truncated.reshape(4, 16, ARENA.robot_count)
+            assert (ended == ended[..., :1]).all()
+            per_step = ended[..., 0].sum(axis=1)
+            assert per_step.max() <= 2
+            per_iteration.append(int(per_step.sum()))
+    assert min(per_iteration) >= 2 and max(per_iteration) <= 4 and sum(per_iteration) == 2 * 16
+    assert np.isfinite(rewards).all()

@@ -269,7 +269,8 @@ def test_state_dict_round_trip_continues_exactly(mode):
         batch.step(act)
     saved = batch.state_dict()
     obs_at_save = batch.obs_np.copy()
-    assert saved["episode_step"] == 5 and saved["episode_step"].dtype == np.int64
+    assert saved["state.episode_step"].tolist() == [5] * 3 and saved["state.episode_step"].dtype == np.int32
+    assert "episode_step" not in saved
     assert "state.rng" in saved and "metrics.right" in saved and "state.robot_contact" in saved
     acts = actions_for(rows, k, seed=9)
     first = _continue(batch, acts)
@@ -285,7 +286,8 @@ def test_state_dict_round_trip_continues_exactly(mode):
                 np.testing.assert_array_equal(f1, f2)
         metrics_equal(first[3], again[3])
     # Copies, not views: stepping never changes a saved dict.
-    assert saved["episode_step"] == 5 and not np.array_equal(saved["state.robot_pos"], batch.state()["robot_pos"])
+    assert saved["state.episode_step"].tolist() == [5] * 3
+    assert not np.array_equal(saved["state.robot_pos"], batch.state()["robot_pos"])
 
 
 def test_load_state_dict_names_what_is_wrong_and_changes_nothing():
@@ -296,15 +298,20 @@ def test_load_state_dict_names_what_is_wrong_and_changes_nothing():
     other = ArenaBatch(cfg, 3, seed=0)
     other.reset()
     before = other.state_dict()
+    legacy = {k: v for k, v in before.items() if k != "state.episode_step"}  # the batch-wide clock's format
     cases = [
         ({k: v for k, v in good.items() if k != "state.rng"}, r"missing \['state.rng'\], unexpected \[\]"),
         ({**good, "robot_pos": good["state.robot_pos"]}, r"missing \[\], unexpected \['robot_pos'\]"),
-        ({k: v for k, v in good.items() if k != "episode_step"}, r"missing \['episode_step'\]"),
+        ({k: v for k, v in good.items() if k != "state.episode_step"}, r"missing \['state.episode_step'\]"),
         (good, r"state_dict\['state.rng'\] must be uint32 of shape \(3,\), got uint32 of shape \(2,\)"),
         (before | {"metrics.right": before["metrics.right"].astype(np.int64)},
          r"state_dict\['metrics.right'\] must be int32 of shape \(3, 3\), got int64 of shape \(3, 3\)"),
-        (before | {"episode_step": np.array(25)}, r"state_dict\['episode_step'\] must be one int in \[0, 25\)"),
-        (before | {"episode_step": 2.0}, r"state_dict\['episode_step'\] must be one int"),
+        (before | {"state.episode_step": np.array([0, 25, 1], np.int32)},
+         r"state_dict\['state.episode_step'\] must be in \[0, 25\)"),
+        (before | {"state.episode_step": np.zeros(3, np.int64)},
+         r"state_dict\['state.episode_step'\] must be int32 of shape \(3,\)"),
+        (legacy | {"episode_step": np.array(25)}, r"state_dict\['episode_step'\] must be one int in \[0, 25\)"),
+        (legacy | {"episode_step": 2.0}, r"state_dict\['episode_step'\] must be one int"),
     ]
     for bad, match in cases:
         with pytest.raises(ValueError, match=match):
@@ -314,8 +321,12 @@ def test_load_state_dict_names_what_is_wrong_and_changes_nothing():
     after = other.state_dict()
     for name in before:
         np.testing.assert_array_equal(after[name], before[name], err_msg=name)
-    other.load_state_dict(before | {"episode_step": np.array([3])})  # a packed one-element array is fine
-    assert other.episode_step == 3
+    other.load_state_dict(legacy | {"episode_step": np.array([3])})  # a packed one-element array is fine
+    assert other.episode_step.tolist() == [3, 3, 3]  # broadcast to every arena
+    other.load_state_dict(legacy | {"episode_step": np.int64(24)})
+    assert other.episode_step.tolist() == [24] * 3
+    assert other.step(np.zeros(other.rows, np.int32))[3].all()  # the next step ends every episode
+    assert other.episode_step.tolist() == [0] * 3
 
 
 @pytest.mark.parametrize("bad,match", [
@@ -422,3 +433,114 @@ def test_a_pre_struct_runner_checkpoint_loads_through_from_legacy_arrays():
     metrics_equal(expected[3], again[3])
     with pytest.raises(ValueError, match=r"legacy arena arrays are missing \['arena_rng'\]"):
         from_legacy_arrays({k: v for k, v in legacy.items() if k != "arena_rng"}, 5)
+
+
+# ---------------------------------------------------------------------------------------------
+# Unsynchronised episodes (episode_offsets)
+# ---------------------------------------------------------------------------------------------
+def test_episode_offsets_stagger_ends_after_the_first_episode():
+    """64 arenas, episode_length 50: first episodes last 50 - offset steps, spread over [1, 50];
+    afterwards every arena ends once per 50 steps and no step ends more than 2 of them.
+
+    Bound: the offsets of N consecutive arenas are a golden-ratio sequence, whose points keep a
+    gap >= 1 / (sqrt(5) N) (three-distance theorem), so at most floor(sqrt(5) * 64 / 50) + 1 = 3
+    share a step; this seed gives ceil(64 / 50) = 2 (as every seed / first arena checked)."""
+    from warp_het.sim.model import episode_offsets
+
+    L, A = 50, 64
+    cfg = cfg_for("het", robots_per_type=(1, 1), tasks_per_label=(1, 1), obstacle_count=1, ray_count=4,
+                  episode_length=L)
+    batch = ArenaBatch(cfg, A, seed=5, episode_offsets=True)
+    batch.reset()
+    offsets = episode_offsets(5, 0, A, L)
+    assert batch.episode_step.tolist() == offsets.tolist()
+    assert offsets.min() >= 0 and offsets.max() < L
+    zeros = np.zeros(batch.rows, np.int32)
+    first_end = np.full(A, -1)
+    per_step = []
+    for t in range(3 * L):
+        _, _, _, trunc, info = batch.step(zeros)
+        ended = trunc.reshape(A, -1)
+        assert (ended == ended[:, :1]).all()  # whole arenas
+        ended = ended[:, 0]
+        assert ("final_obs" in info) == bool(ended.any())
+        first_end[(first_end < 0) & ended] = t
+        if t >= L:
+            per_step.append(int(ended.sum()))
+    lengths = first_end + 1
+    assert lengths.tolist() == (L - offsets).tolist()
+    assert lengths.min() == 1 and lengths.max() == L and len(set(lengths.tolist())) >= 40  # spread over [1, 50]
+    assert sum(per_step[:L]) == A and max(per_step) == 2 and min(per_step) >= 1
+    # without offsets all 64 arenas would end in one step of every 50
+    plain = ArenaBatch(cfg, A, seed=5)
+    plain.reset()
+    assert plain.episode_step.tolist() == [0] * A
+    assert sum(bool(plain.step(zeros)[3].all()) for _ in range(L)) == 1
+
+
+def test_episode_offsets_depend_only_on_seed_and_global_arena_id():
+    """Arenas 8..15 of a split batch start where those arenas of the whole batch start and
+    step identically (offsets do not touch the random streams); another seed moves them."""
+    cfg = cfg_for("col", episode_length=20)
+    whole = ArenaBatch(cfg, 16, seed=3, episode_offsets=True)
+    part = ArenaBatch(cfg, 8, seed=3, first_arena=8, episode_offsets=True)
+    whole.reset(), part.reset()
+    assert part.episode_step.tolist() == whole.episode_step[8:].tolist()
+    assert whole.episode_step.tolist() != ArenaBatch(cfg, 16, seed=4, episode_offsets=True).episode_step.tolist()
+    R = cfg.robot_count
+    acts = actions_for(16 * R, 30, seed=1)
+    for act in acts:
+        o_w, r_w, _, t_w, _ = whole.step(act)
+        o_p, r_p, _, t_p, _ = part.step(act[8 * R:])
+        np.testing.assert_array_equal(o_p, o_w[8 * R:])
+        np.testing.assert_array_equal(r_p, r_w[8 * R:])
+        np.testing.assert_array_equal(t_p, t_w[8 * R:])
+    # Layouts at reset are those of a batch without offsets: the same random streams.
+    plain = ArenaBatch(cfg, 16, seed=3)
+    plain.reset()
+    again = ArenaBatch(cfg, 16, seed=3, episode_offsets=True)
+    again.reset()
+    np.testing.assert_array_equal(plain.state()["robot_pos"], again.state()["robot_pos"])
+    with pytest.raises(ValueError, match="episode_offsets must be a bool, got 1"):
+        ArenaBatch(cfg, 2, episode_offsets=1)
+
+
+def test_per_arena_truncation_final_obs_and_round_trip():
+    """Only the ended arenas' rows truncate and re-spawn; final_obs holds their last observation
+    (other rows equal obs); a state_dict taken mid-way continues exactly, also in a batch built
+    without offsets (the clocks are in the state)."""
+    cfg = cfg_for("seq", episode_length=9)
+    A, R = 3, cfg.robot_count
+    batch = ArenaBatch(cfg, A, seed=2, episode_offsets=True)
+    batch.reset()
+    assert len(set(batch.episode_step.tolist())) == A
+    saved, seen_partial = None, False
+    acts = actions_for(A * R, 20, seed=4)
+    record = []
+    for t, act in enumerate(acts):
+        if t == 6:
+            saved = batch.state_dict()
+        before = batch.state()["robot_pos"].copy()
+        steps_before = batch.episode_step
+        obs, _, _, trunc, info = batch.step(act)
+        ended = steps_before + 1 >= 9
+        assert trunc.tolist() == np.repeat(ended, R).tolist()
+        if ended.any() and not ended.all():
+            seen_partial = True
+            rows = np.repeat(ended, R)
+            np.testing.assert_array_equal(info["final_obs"][~rows], obs[~rows])
+            assert not np.array_equal(info["final_obs"][rows], obs[rows])
+            after = batch.state()["robot_pos"]
+            keep = ~ended
+            assert not np.allclose(after[ended], before[ended], atol=1e-3)  # re-spawned
+            assert np.abs(after[keep] - before[keep]).max() < 1.0  # moved one step at most
+            assert batch.episode_step[ended].tolist() == [0] * int(ended.sum())
+        if t >= 6:
+            record.append((obs.copy(), trunc.copy()))
+    assert seen_partial
+    other = ArenaBatch(cfg, A, seed=99)
+    other.load_state_dict(saved)
+    for (obs, trunc), act in zip(record, acts[6:]):
+        o, _, _, tr, _ = other.step(act)
+        np.testing.assert_array_equal(o, obs)
+        np.testing.assert_array_equal(tr, trunc)

@@ -95,3 +95,27 @@ def test_training_metrics_and_tables_are_one_aggregation():
     assert by_name["interaction delay A"]["std"] == pytest.approx(np.std([10.0, 40.0], ddof=1))
     assert "waiting A" not in by_name  # waiting rows only in col
     assert table["summary"]["cum_reward"] == summary["cum_reward_per_1000"]
+
+
+def test_evaluation_arenas_start_together_while_training_arenas_are_staggered(monkeypatch):
+    """Evaluation batches have no episode offsets (every arena at step 0, ending together);
+    the training runners' batches do."""
+    from warp_het.rl.policy import PolicyConfig, SharedPolicy
+    from warp_het.rl.runners.runner import EnvRunner
+    from warp_het.sim.arena import ArenaBatch
+
+    starts = []
+    reset = ArenaBatch.reset
+
+    def recording_reset(self, *args, **kwargs):
+        out = reset(self, *args, **kwargs)
+        starts.append(self.episode_step)
+        return out
+
+    monkeypatch.setattr(ArenaBatch, "reset", recording_reset)
+    policy = SharedPolicy(ARENA.obs_dim, PolicyConfig(hidden_sizes=(16,)))
+    metrics, _ = evaluate_policy(policy, ARENA, arena_count=6, steps=3, seed=2, first_arena=5)
+    assert starts[-1].tolist() == [0] * 6 and metrics["steps"].tolist() == [3] * 6
+    runner = EnvRunner(ARENA, arena_count=6, first_arena=5, seed=2, policy_config=PolicyConfig(hidden_sizes=(16,)),
+                       rollout_length=2)
+    assert len(set(starts[-1].tolist())) == 6 and starts[-1].tolist() == runner.batch.episode_step.tolist()

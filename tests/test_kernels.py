@@ -89,17 +89,18 @@ def check_step(batch: ArenaBatch, shadow: Shadow, actions: np.ndarray, check_ray
     """Steps batch and shadow from the batch's current geometry; compares every output."""
     cfg, R = batch.config, batch.robot_count
     shadow.load(batch.state())
-    exp_reward, respawned, reset = shadow.step(actions)
+    exp_reward, respawned, ended = shadow.step(actions)
     obs, reward, terminated, truncated, info = batch.step(actions)
     st = batch.state()
-    assert truncated.all() == reset and not terminated.any()
+    assert truncated.tolist() == np.repeat(ended, R).tolist() and not terminated.any()
+    assert batch.episode_step.tolist() == [ar.episode_step for ar in shadow.arenas]
     np.testing.assert_allclose(reward, exp_reward, atol=1e-6)
-    if reset:
-        # The shadow has re-spawned too: the new episode's layout must match exactly.
-        compare_layout(st, shadow)
-        return {"respawned": respawned, "reset": True}
+    # Arenas the shadow has re-spawned too: the new episode's layout must match exactly.
+    compare_layout(st, shadow, np.flatnonzero(ended))
     E = cfg.encoding_width
     for a, ar in enumerate(shadow.arenas):
+        if ended[a]:
+            continue
         np.testing.assert_allclose(st["robot_pos"][a], ar.robot_pos, atol=1e-4, err_msg=f"arena {a}")
         assert np.abs(angle_diff(st["robot_heading"][a], ar.heading)).max() < 1e-5
         assert (st["robot_engaged"][a] == ar.engaged).all()
@@ -116,11 +117,13 @@ def check_step(batch: ArenaBatch, shadow: Shadow, actions: np.ndarray, check_ray
         assert max(penetrations(st, a).values()) <= 1e-4
     if check_ray:
         check_rays(batch)
-    return {"respawned": respawned, "reset": False}
+    return {"respawned": respawned, "reset": bool(ended.all()), "ended": ended}
 
 
-def compare_layout(st: dict, shadow: Shadow) -> None:
+def compare_layout(st: dict, shadow: Shadow, arenas=None) -> None:
     for a, ar in enumerate(shadow.arenas):
+        if arenas is not None and a not in arenas:
+            continue
         np.testing.assert_allclose(st["obstacle_pos"][a], ar.obstacle_pos.reshape(st["obstacle_pos"][a].shape), atol=1e-5)
         np.testing.assert_allclose(st["obstacle_radius"][a], ar.obstacle_radius, atol=1e-6)
         np.testing.assert_allclose(st["task_pos"][a], ar.task_pos, atol=1e-5)
@@ -362,6 +365,32 @@ def test_steps_match_reference(mode):
         assert m["waiting_count"].sum() >= 5
     if mode == "seq":
         assert m["right"][:, 1:].sum() >= 3  # later stages of the chains were done too
+
+
+@pytest.mark.parametrize("mode", ["seq", "col"])
+def test_staggered_episodes_match_reference(mode):
+    """With episode offsets every arena runs its own clock: per-row truncation, per-arena
+    re-spawns and delays counted in the arena's own steps follow the reference."""
+    types = (2, 2)
+    cfg = small(mode=mode, robots_per_type=types, tasks_per_label=(3,) * len(types), episode_length=12)
+    A = 4
+    batch = ArenaBatch(cfg, A, seed=7, first_arena=3, episode_offsets=True)
+    shadow = Shadow(cfg, A, seed=7, first_arena=3, episode_offsets=True)
+    batch.reset()
+    shadow.reset()
+    compare_layout(batch.state(), shadow)
+    starts = batch.episode_step
+    assert starts.tolist() == shadow.offsets and len(set(starts.tolist())) == A  # 4 different offsets
+    rng = np.random.default_rng(3)
+    ends = np.zeros(A, int)
+    for step in range(40):
+        out = check_step(batch, shadow, greedy_actions(batch, rng), check_ray=step % 10 == 0)
+        assert out["ended"].sum() <= 1  # 4 arenas on 12 offsets spread by the golden ratio: one at a time
+        ends += out["ended"]
+    compare_metrics(batch, shadow)
+    # First episode: 12 - offset steps, then one per 12 steps.
+    assert ends.tolist() == [1 + (40 - (12 - int(o))) // 12 for o in starts]
+    assert batch.metrics()["interaction_count"].sum() >= 5  # delays (in own steps) were compared
 
 
 @pytest.mark.parametrize("types,mode", [(1, "het"), (2, "col"), (3, "seq"), (5, "col")])

@@ -76,11 +76,14 @@ def test_shared_buffers_attach_and_unlink():
 
 
 # ----------------------------------------------------------------------------- one runner
-def test_sample_matches_a_replayed_arena_batch():
-    """obs[t] is what the policy saw, rewards[t] what action t earned; truncation bootstraps."""
-    T = 8  # episode_length 6: truncation after step index 5
+@pytest.mark.parametrize("offsets", [False, True])
+def test_sample_matches_a_replayed_arena_batch(offsets):
+    """obs[t] is what the policy saw, rewards[t] what action t earned; truncation bootstraps,
+    per row: V(final obs) where the row's arena ended, 0 elsewhere (runners default to offsets)."""
+    T = 8  # episode_length 6: without offsets, truncation after step index 5
+    kw = {} if offsets else {"episode_offsets": False}
     runner = EnvRunner(CONFIG, arena_count=3, first_arena=2, seed=11, policy_config=SMALL_POLICY,
-                       rollout_length=T)
+                       rollout_length=T, **kw)
     policy = weights()
     runner.set_weights(policy.state_dict(), version=4)
     info = runner.sample()
@@ -88,8 +91,10 @@ def test_sample_matches_a_replayed_arena_batch():
     assert info["weights_version"] == 4 and info["agent_steps"] == T * 36
     assert info["metrics"]["steps"].tolist() == [T] * 3
 
-    replay = ArenaBatch(CONFIG, 3, seed=11, first_arena=2)
+    replay = ArenaBatch(CONFIG, 3, seed=11, first_arena=2, episode_offsets=offsets)
     obs = replay.reset().copy()
+    assert (len(set(replay.episode_step.tolist())) == 3) == offsets
+    partial = 0
     for t in range(T):
         np.testing.assert_array_equal(buf.obs[t], obs)
         with torch.no_grad():
@@ -99,13 +104,18 @@ def test_sample_matches_a_replayed_arena_batch():
         obs, reward, _, truncated, step_info = replay.step(buf.actions[t])
         obs = obs.copy()
         np.testing.assert_array_equal(buf.rewards[t], reward)
-        assert buf.truncated[t].tolist() == [t == 5] * 36
-        if t == 5:
+        np.testing.assert_array_equal(buf.truncated[t], truncated)
+        if not offsets:
+            assert buf.truncated[t].tolist() == [t == 5] * 36
+        partial += bool(truncated.any() and not truncated.all())
+        if truncated.any():
             with torch.no_grad():
                 final_value = policy(torch.from_numpy(step_info["final_obs"]))[1].numpy()
-            np.testing.assert_allclose(buf.bootstrap_values[t], final_value, rtol=1e-5, atol=1e-6)
-        else:
-            assert not buf.bootstrap_values[t].any()
+            np.testing.assert_allclose(buf.bootstrap_values[t][truncated], final_value[truncated], rtol=1e-5,
+                                       atol=1e-6)
+        assert not buf.bootstrap_values[t][~truncated].any()
+    assert (partial >= 3) if offsets else partial == 0  # staggered: arenas ended alone
+    assert runner.batch.episode_step.tolist() == replay.episode_step.tolist()
     with torch.no_grad():
         np.testing.assert_allclose(buf.last_value, policy(torch.from_numpy(obs))[1].numpy(), rtol=1e-5, atol=1e-6)
     # per-arena counters of this rollout match the replay's

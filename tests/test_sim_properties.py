@@ -106,11 +106,11 @@ def test_invariants_from_random_layouts(mode, seed, actions):
 
 @PROPS
 @given(mode=st.sampled_from(["het", "seq", "col"]), seed=st.integers(0, 2**31 - 1),
-       layout=st.integers(0, 2**32 - 1), actions=action_lists)
-def test_crowded_contacts_match_reference_and_keep_invariants(mode, seed, layout, actions):
+       layout=st.integers(0, 2**32 - 1), actions=action_lists, offsets=st.booleans())
+def test_crowded_contacts_match_reference_and_keep_invariants(mode, seed, layout, actions, offsets):
     cfg = CONFIGS[mode]
-    batch = ArenaBatch(cfg, A, seed=seed)
-    shadow = Shadow(cfg, A, seed=seed)
+    batch = ArenaBatch(cfg, A, seed=seed, episode_offsets=offsets)
+    shadow = Shadow(cfg, A, seed=seed, episode_offsets=offsets)
     batch.reset()
     shadow.reset()
     rng = np.random.default_rng(layout)

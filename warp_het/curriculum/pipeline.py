@@ -23,6 +23,7 @@ Faults (docs/faults.md):
 from __future__ import annotations
 
 import json
+import math
 import os
 import shlex
 import sys
@@ -52,8 +53,17 @@ from warp_het.curriculum.settings import (
 from warp_het.rl.evaluation import evaluate_policy
 
 __all__ = ["BACKENDS", "PRESETS", "CurriculumPipeline", "NothingToResume", "PipelineSettings", "build_algorithm",
-           "load_policy_weights"]
+           "final_train_window", "load_policy_weights"]
 from warp_het.signals import shielded, signal_name
+
+FINAL_TRAIN_MIN_ITERATIONS = 5
+
+
+def final_train_window(episode_length: int, rollout_length: int) -> int:
+    """Training iterations averaged into a stage's `final_train`: enough for every arena to run
+    at least one whole episode (ceil(episode_length / rollout_length) iterations of
+    rollout_length steps), and at least FINAL_TRAIN_MIN_ITERATIONS."""
+    return max(FINAL_TRAIN_MIN_ITERATIONS, math.ceil(episode_length / rollout_length))
 
 
 class CurriculumPipeline:
@@ -367,7 +377,7 @@ class CurriculumPipeline:
         self.client.log_batch(run_id, metrics=[Metric(k, float(v), stamp, 0) for k, v in summary.items()],
                               synchronous=True)
         self._say(stage_lib.table_markdown(table, f"Evaluation: {title} (MLflow run {run_id})"))
-        tail = history[-5:]
+        tail = history[-final_train_window(arena.episode_length, algo.config.env_runners.rollout_length):]
         final_train = {key: float(np.nanmean([h.get(key, np.nan) for h in tail])) if tail else float("nan")
                        for key in ("cum_reward_per_1000", "task_completion_per_1000")}
         return {"run_id": run_id, "checkpoint": str(final.checkpoint.resolve()), "summary": table["summary"],

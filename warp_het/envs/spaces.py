@@ -73,6 +73,6 @@ def render(env, arena: int, title: str) -> np.ndarray | None:
     if env.batch is None:
         raise RuntimeError("the environment is closed")
     batch, config = env.batch, env.config
-    title = f"{title}step {batch.episode_step}  reward {env._episode_reward:.1f}"
+    title = f"{title}step {int(batch.episode_step[arena])}  reward {env._episode_reward:.1f}"
     return render_arena(batch.state(), arena=arena, labels=config.type_names, title=title,
                         ray_angles=batch.ray_angles)

@@ -359,7 +359,6 @@ def _pack(runner_state: dict) -> dict:
     return {
         "generator": torch.from_numpy(np.asarray(runner_state["generator"], np.uint8).copy()),
         "weights_version": int(runner_state["weights_version"]),
-        "episode_step": int(runner_state["episode_step"]),
         "arrays": {k: tensor(v) for k, v in runner_state["arrays"].items()},
     }
 
@@ -368,9 +367,11 @@ def _unpack(packed: dict) -> dict:
     def array(entry):
         return entry["data"].numpy().view(np.dtype(entry["dtype"])).reshape(entry["shape"])
 
-    return {
+    out = {
         "generator": packed["generator"].numpy(),
         "weights_version": packed["weights_version"],
-        "episode_step": packed["episode_step"],
         "arrays": {k: array(v) for k, v in packed["arrays"].items()},
     }
+    if "episode_step" in packed:  # checkpoints of the batch-wide episode clock (legacy arrays need it)
+        out["episode_step"] = packed["episode_step"]
+    return out

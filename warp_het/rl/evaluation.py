@@ -8,6 +8,8 @@ processes:
 - arenas: evaluation seed `seed` builds `ArenaBatch(config, ..., seed=arena_seed(seed))`, whose
   arena a is keyed by (arena_seed(seed), a) like every batch; `arena_seed` shifts the seed so
   that evaluation arenas never share a random stream with the training arenas of seed `seed`;
+- episodes: every arena starts at step 0 and they all end together (training batches stagger
+  their arenas' first episodes; evaluation does not);
 - actions: sampled from the policy by inverse CDF with a uniform number that is a hash of
   (seed, global arena id, robot, step) — no generator whose state depends on the batch size;
   `greedy` takes the most likely action instead.
@@ -88,7 +90,9 @@ def evaluate_policy(
                                  ("first_arena", first_arena, 0)):
         if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
             raise ValueError(f"evaluation {name} must be an int >= {minimum}, got {value!r}")
-    batch = ArenaBatch(config, int(arena_count), seed=arena_seed(seed), first_arena=int(first_arena))
+    # All arenas start together at step 0 (no episode offsets, unlike training batches).
+    batch = ArenaBatch(config, int(arena_count), seed=arena_seed(seed), first_arena=int(first_arena),
+                       episode_offsets=False)
     obs = batch.reset()
     threads, was_training = torch.get_num_threads(), policy.training
     torch.set_num_threads(1)

@@ -3,8 +3,10 @@
 One step is five launches over all arenas: actions -> requested moves (A x R), collisions (A),
 task logic + counters + respawns (A), own-motion features (A x R), rays (A x R). Each launch
 takes the batch's `ArenaModel` (static), `ArenaState` (changing) and / or `ArenaMetrics`
-(counters) plus that step's inputs and outputs. Episodes of every arena of a batch run in
-lock-step, so truncation and auto-reset happen for the whole batch at once, inside `step`.
+(counters) plus that step's inputs and outputs. Each arena counts its own episode step
+(`state.episode_step`); an arena whose step reaches the episode length is truncated and
+re-spawned inside `step` (one masked spawn launch). Without `episode_offsets` every arena starts
+at step 0 and all end together; with them the arenas' first episodes start at staggered steps.
 """
 
 from __future__ import annotations
@@ -36,6 +38,13 @@ class ArenaBatch:
     is keyed by (seed, first_arena + a), so a batch holding arenas 8..15 of a run reproduces
     exactly those arenas of a batch holding 0..15.
 
+    Episodes: each arena ends its episode when its own step reaches `config.episode_length`
+    and is re-spawned at step 0. `episode_offsets` (default off): `reset()` starts arena a at
+    step `model.episode_offsets(seed, first_arena + a, ...)` in [0, episode_length) — a hash of
+    (seed, global arena id), so a split batch staggers its arenas like the whole one — making
+    its first episode shorter and the arenas' ends spread out (training batches use it; see
+    `EnvRunner`); off, every arena starts at 0 and the whole batch ends in the same step.
+
     Outputs: `step`, `reset` and `observe` write observations (and `step` rewards) into the
     arrays given as `obs_out` / `reward_out` (e.g. this step's slice of a shared rollout
     memory), or, when none is given, into the batch's own buffers `obs_np` (float32
@@ -46,7 +55,8 @@ class ArenaBatch:
     the changing part.
     """
 
-    def __init__(self, config: ArenaConfig, arena_count: int, seed: int = 0, first_arena: int = 0):
+    def __init__(self, config: ArenaConfig, arena_count: int, seed: int = 0, first_arena: int = 0,
+                 episode_offsets: bool = False):
         if not isinstance(config, ArenaConfig):
             raise ValueError(f"config must be an ArenaConfig, got {type(config).__name__}")
         self.config = config
@@ -58,7 +68,9 @@ class ArenaBatch:
         self.type_count = config.type_count
         self.rows = self.arena_count * self.robot_count
         self.obs_dim = config.obs_dim
-        self.episode_step = 0
+        if not isinstance(episode_offsets, (bool, np.bool_)):
+            raise ValueError(f"episode_offsets must be a bool, got {episode_offsets!r}")
+        self.episode_offsets = bool(episode_offsets)
         half = config.arena_size / 2.0
         self.bounds = (-half, -half, half, half)
         self.ray_angles = sim_model.ray_angles(config)
@@ -74,6 +86,13 @@ class ArenaBatch:
         self._truncated = np.zeros(self.rows, bool)
         self._terminated = np.zeros(self.rows, bool)
         self._wrappers: dict[tuple, wp.array] = {}
+        offsets = (sim_model.episode_offsets(self.seed, self.first_arena, self.arena_count, config.episode_length)
+                   if self.episode_offsets else np.zeros(self.arena_count, np.int32))
+        self._start_reset = wp.array(offsets, dtype=wp.int32, device=sim_model.DEVICE)
+        """[A] step each arena starts at in `reset()` (its offset, or 0)."""
+        self._start_zero = wp.zeros(self.arena_count, dtype=wp.int32, device=sim_model.DEVICE)
+        """[A] step an auto-reset starts at (0)."""
+        self._episode_step_np = self.sim_state.episode_step.numpy()  # a view: the kernels' counter
         self._launch(spawn.seed_arenas, self.arena_count, self.seed, self.first_arena, self.sim_state)
 
     # Buffers -------------------------------------------------------------------------------
@@ -111,11 +130,17 @@ class ArenaBatch:
         wp.launch(kernel, dim=dim, inputs=list(inputs), device=sim_model.DEVICE)
 
     # Episode control -----------------------------------------------------------------------
+    @property
+    def episode_step(self) -> np.ndarray:
+        """int32 [A] (a copy): each arena's index of its next step in its episode."""
+        return self._episode_step_np.copy()
+
     def reset(self, obs_out: np.ndarray | None = None) -> np.ndarray:
-        """Starts a new episode in every arena; returns its first observation (`obs_out`, or
-        the batch's own `obs_np`)."""
+        """Starts a new episode in every arena (at its offset with `episode_offsets`, else at
+        step 0); returns its first observation (`obs_out`, or the batch's own `obs_np`)."""
         obs = self._out(obs_out, "obs_out", (self.rows, self.obs_dim), self.obs_np)
-        self._spawn()
+        self._launch(spawn.spawn_arenas, self.arena_count, self.model, 0, self._start_reset, self.sim_state,
+                     self.sim_metrics)
         self._observe(obs)
         return obs
 
@@ -125,10 +150,6 @@ class ArenaBatch:
         obs = self._out(obs_out, "obs_out", (self.rows, self.obs_dim), self.obs_np)
         self._observe(obs)
         return obs
-
-    def _spawn(self) -> None:
-        self.episode_step = 0
-        self._launch(spawn.spawn_arenas, self.arena_count, self.model, 0, self.sim_state, self.sim_metrics)
 
     def _observe(self, obs: np.ndarray) -> None:
         dim2, obs_wp = (self.arena_count, self.robot_count), self._wrap(obs)
@@ -142,10 +163,11 @@ class ArenaBatch:
         array is read in place, anything else is copied. obs_out (float32 [rows, obs_dim]) and
         reward_out (float32 [rows]): C-contiguous arrays the step writes into, or None for the
         batch's own `obs_np` / `reward_np`. Returns (obs, reward, terminated, truncated, info)
-        with obs and reward those arrays. After the last step of an episode `truncated` is
-        True for every row, obs is the first observation of the next episode and
-        info["final_obs"] (a batch-owned array, overwritten at the next episode end) the last
-        one of the finished episode.
+        with obs and reward those arrays. `truncated` (bool [rows], batch-owned) is True for the
+        rows of the arenas whose episode ended with this step; their rows of obs are the first
+        observation of their next episode. When any arena ended, info["final_obs"] (a
+        batch-owned float32 [rows, obs_dim], overwritten at the next episode end) holds the last
+        observation of the finished episodes in those arenas' rows; its other rows equal obs's.
         """
         action_array = self._check_actions(actions)
         obs = self._out(obs_out, "obs_out", (self.rows, self.obs_dim), self.obs_np)
@@ -153,16 +175,17 @@ class ArenaBatch:
         dim2 = (self.arena_count, self.robot_count)
         self._launch(motion.apply_actions, dim2, self.model, self._wrap(action_array), self.sim_state)
         self._launch(collision.resolve_collisions, self.arena_count, self.model, self.sim_state)
-        self._launch(tasks.update_tasks, self.arena_count, self.model, self.episode_step, self.sim_state,
-                     self.sim_metrics, self._wrap(reward))
-        self.episode_step += 1
-        truncated = self.episode_step >= self.config.episode_length
-        self._truncated[:] = truncated
+        self._launch(tasks.update_tasks, self.arena_count, self.model, self.sim_state, self.sim_metrics,
+                     self._wrap(reward))
+        length = self.config.episode_length
+        ended = self._episode_step_np >= length
+        self._truncated.reshape(self.arena_count, self.robot_count)[:] = ended[:, None]
         info = {}
-        if truncated:
+        if ended.any():
             self._observe(self._final_obs)
             info["final_obs"] = self._final_obs
-            self._spawn()
+            self._launch(spawn.spawn_arenas, self.arena_count, self.model, length, self._start_zero, self.sim_state,
+                         self.sim_metrics)
         self._observe(obs)
         return obs, reward, self._terminated, self._truncated, info
 
@@ -184,36 +207,44 @@ class ArenaBatch:
     # Checkpoints ---------------------------------------------------------------------------
     def state_dict(self) -> dict[str, np.ndarray]:
         """Copies of everything that changes while stepping: every `state.<member>` of the
-        ArenaState, every `metrics.<member>` counter and `episode_step` (int64, shape ()).
+        ArenaState (each arena's step in `state.episode_step`, int32 [A]) and every
+        `metrics.<member>` counter.
 
         The static model is not included (it follows from the config); observations are not
         included (they are a function of the state: `observe()`).
         """
-        out = sim_model.save_arrays(sim_model.checkpoint_arrays(self.sim_state, self.sim_metrics))
-        out["episode_step"] = np.array(self.episode_step, np.int64)
-        return out
+        return sim_model.save_arrays(sim_model.checkpoint_arrays(self.sim_state, self.sim_metrics))
 
     def load_state_dict(self, state: dict) -> None:
         """Restores a `state_dict()` of a batch with the same config and arena count.
 
+        A state dict of the batch-wide episode clock (before per-arena episodes) has one int
+        `episode_step` instead of `state.episode_step`: every arena gets that step.
         Raises ValueError naming any missing or unexpected entry, or one of the wrong shape or
-        dtype, before anything is changed. Then recomputes the current observation into `obs_np`
-        (the next `step` continues exactly as the saved batch would have).
+        dtype, or an episode step outside [0, episode_length), before anything is changed. Then
+        recomputes the current observation into `obs_np` (the next `step` continues exactly as
+        the saved batch would have).
         """
         if not isinstance(state, dict):
             raise ValueError(f"state_dict must be a dict, got {type(state).__name__}")
         arrays = sim_model.checkpoint_arrays(self.sim_state, self.sim_metrics)
-        missing = sorted(set(arrays) - set(state) | ({"episode_step"} - set(state)))
-        unexpected = sorted(set(state) - set(arrays) - {"episode_step"})
+        length = self.config.episode_length
+        if "episode_step" in state and "state.episode_step" not in state:  # the batch-wide clock
+            step = np.asarray(state["episode_step"])
+            if (step.size != 1 or not np.issubdtype(step.dtype, np.integer)
+                    or not 0 <= int(step.reshape(-1)[0]) < length):
+                raise ValueError(f"state_dict['episode_step'] must be one int in [0, {length}), "
+                                 f"got {state['episode_step']!r}")
+            state = {k: v for k, v in state.items() if k != "episode_step"}
+            state["state.episode_step"] = np.full(self.arena_count, int(step.reshape(-1)[0]), np.int32)
+        missing = sorted(set(arrays) - set(state))
+        unexpected = sorted(set(state) - set(arrays))
         if missing or unexpected:
             raise ValueError(f"state_dict does not match this batch: missing {missing}, unexpected {unexpected}")
-        step = np.asarray(state["episode_step"])
-        if (step.size != 1 or not np.issubdtype(step.dtype, np.integer)
-                or not 0 <= int(step.reshape(-1)[0]) < self.config.episode_length):
-            raise ValueError(f"state_dict['episode_step'] must be one int in [0, {self.config.episode_length}), "
-                             f"got {state['episode_step']!r}")
+        steps = state["state.episode_step"]
+        if isinstance(steps, np.ndarray) and steps.size and not ((steps >= 0) & (steps < length)).all():
+            raise ValueError(f"state_dict['state.episode_step'] must be in [0, {length}), got {steps!r}")
         sim_model.load_arrays(arrays, {name: state[name] for name in arrays}, "state_dict")
-        self.episode_step = int(step.reshape(-1)[0])
         self.observe()
 
     # Read-outs -----------------------------------------------------------------------------

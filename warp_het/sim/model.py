@@ -91,6 +91,7 @@ def _state_shapes(config: ArenaConfig, A: int) -> dict[str, tuple[tuple[int, ...
     R, T, O, K = config.robot_count, config.task_count, config.obstacle_count, config.ray_count
     return {
         "rng": ((A,), wp.uint32),
+        "episode_step": ((A,), wp.int32),
         "robot_pos": ((A, R), wp.vec2),
         "robot_heading": ((A, R), float),
         "robot_move": ((A, R), wp.vec2),
@@ -180,7 +181,7 @@ def load_arrays(arrays: dict[str, wp.array], values: dict, what: str = "state_di
 # per-step buffers and are dropped.
 _LEGACY_NAMES = {
     "arena_rng": "state.rng",
-    **{name: f"state.{name}" for name in ArenaState.vars if name != "rng"},
+    **{name: f"state.{name}" for name in ArenaState.vars if name not in ("rng", "episode_step")},
     "m_reward": "metrics.cum_reward", "m_right": "metrics.right", "m_wrong": "metrics.wrong",
     "m_full": "metrics.full_completions", "m_delay_sum": "metrics.delay_sum",
     "m_delay_count": "metrics.delay_count", "m_wait_sum": "metrics.wait_sum",
@@ -189,11 +190,41 @@ _LEGACY_NAMES = {
 
 
 def from_legacy_arrays(arrays: dict, episode_step: int) -> dict[str, np.ndarray]:
-    """An `ArenaBatch.state_dict()` from the arrays and episode step of a pre-struct runner
-    checkpoint; raises ValueError naming the state arrays it lacks."""
+    """An `ArenaBatch.state_dict()` from the arrays and (batch-wide) episode step of a pre-struct
+    runner checkpoint, every arena at that step; raises ValueError naming the state arrays it lacks."""
     missing = sorted(name for name in _LEGACY_NAMES if name not in arrays)
     if missing:
         raise ValueError(f"legacy arena arrays are missing {missing}")
     out = {new: np.asarray(arrays[old]) for old, new in _LEGACY_NAMES.items()}
-    out["episode_step"] = np.array(int(episode_step), np.int64)
+    out["state.episode_step"] = np.full(out["state.rng"].shape[0], int(episode_step), np.int32)
     return out
+
+
+_OFFSET_SALT = 0x5EED0FF5E7  # the seed's rotation never equals a hash used elsewhere
+_GOLDEN64 = 0x9E3779B97F4A7C15  # 2**64 / golden ratio
+
+
+def _splitmix64(x: np.ndarray) -> np.ndarray:
+    with np.errstate(over="ignore"):
+        x = x + np.uint64(_GOLDEN64)
+        x = (x ^ (x >> np.uint64(30))) * np.uint64(0xBF58476D1CE4E5B9)
+        x = (x ^ (x >> np.uint64(27))) * np.uint64(0x94D049BB133111EB)
+    return x ^ (x >> np.uint64(31))
+
+
+def episode_offsets(seed: int, first_arena: int, arena_count: int, episode_length: int) -> np.ndarray:
+    """int32 [arena_count]: the step in [0, episode_length) at which the first episode of global
+    arena i = first_arena + a starts: floor(L * frac(u + i / golden ratio)), u in [0, 1) a hash
+    of the seed (64-bit fixed point, exact).
+
+    A function of (seed, global arena id) only, so any split of the arenas among batches gives
+    each arena the same offset; each offset is uniform over seeds. Consecutive arenas form a
+    golden-ratio (Weyl) sequence: N of them leave gaps of at least 1 / (sqrt(5) N) on the circle
+    (three-distance theorem), so at most floor(sqrt(5) N / L) + 1 of them share an offset, i.e.
+    end an episode in the same step (2 of 64 arenas at L = 50, where independent uniform offsets
+    reach 5-8). Does not touch the arenas' random streams (`state.rng`): layouts are unchanged."""
+    arena = np.arange(first_arena, first_arena + arena_count, dtype=np.uint64)
+    with np.errstate(over="ignore"):
+        x = _splitmix64(np.uint64(seed) ^ np.uint64(_OFFSET_SALT)) + arena * np.uint64(_GOLDEN64)
+    # floor(u * L) in integers, u the top 32 bits / 2**32: exactly in [0, L) for any L < 2**31.
+    return (((x >> np.uint64(32)) * np.uint64(episode_length)) >> np.uint64(32)).astype(np.int32)

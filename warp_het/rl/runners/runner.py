@@ -5,6 +5,8 @@ global arena id), so dynamics do not depend on how arenas are split among runner
 sampled with one seeded torch.Generator per runner, keyed by (seed, first_arena): samples are
 reproducible for a given layout, and identical across backends for the same layout.
 Evaluation does not use that generator: it is `warp_het.rl.evaluation.evaluate_policy`.
+A runner's batch staggers its arenas' first episodes (`ArenaBatch(episode_offsets=True)`), so
+resets are spread over the steps and every rollout mixes episode phases.
 """
 
 from __future__ import annotations
@@ -43,6 +45,8 @@ class EnvRunner:
     buffers: None (allocate locally), a `RolloutBuffers` of matching layout (e.g. a row view of
     a group's buffers) or a `SharedBufferSpec` naming a shared segment (process backend).
     torch_threads: if given, `torch.set_num_threads` for this process (1 in runner processes).
+    episode_offsets: start arena a's first episode at a step in [0, episode_length) keyed by
+    (seed, global arena id) (see `ArenaBatch`); False: every arena starts at 0, in lock-step.
     """
 
     def __init__(
@@ -56,6 +60,7 @@ class EnvRunner:
         buffers: RolloutBuffers | SharedBufferSpec | None = None,
         runner_id: int = 0,
         torch_threads: int | None = None,
+        episode_offsets: bool = True,
     ):
         from warp_het.sim.arena import ArenaBatch  # warp stays out of the learner's imports until needed
 
@@ -68,7 +73,8 @@ class EnvRunner:
         self.seed = seed
         self.first_arena = first_arena
         self.rollout_length = rollout_length
-        self.batch = ArenaBatch(arena_config, arena_count, seed=seed, first_arena=first_arena)
+        self.batch = ArenaBatch(arena_config, arena_count, seed=seed, first_arena=first_arena,
+                                episode_offsets=episode_offsets)
         self.rows = self.batch.rows
         self.obs_dim = self.batch.obs_dim
         self.layout = BufferLayout(rollout_length, self.rows, self.obs_dim)
@@ -155,9 +161,15 @@ class EnvRunner:
                     buf.actions[t], obs_out=buf.obs[t + 1] if t + 1 < steps else None, reward_out=buf.rewards[t])
                 time_sim += time.perf_counter() - tock
                 buf.truncated[t] = truncated
-                if "final_obs" in info:
+                if "final_obs" in info:  # V(final obs) of the rows whose episode ended, 0 elsewhere
                     tick = time.perf_counter()
-                    t_["bootstrap_values"][t].copy_(self.policy(torch.from_numpy(info["final_obs"]))[1])
+                    if truncated.all():
+                        t_["bootstrap_values"][t].copy_(self.policy(torch.from_numpy(info["final_obs"]))[1])
+                    else:
+                        ended = torch.from_numpy(np.flatnonzero(truncated))
+                        buf.bootstrap_values[t] = 0.0
+                        t_["bootstrap_values"][t].index_copy_(
+                            0, ended, self.policy(torch.from_numpy(info["final_obs"])[ended])[1])
                     time_inference += time.perf_counter() - tick
                 else:
                     buf.bootstrap_values[t] = 0.0
@@ -195,17 +207,17 @@ class EnvRunner:
     # State for checkpoints -----------------------------------------------------------------
     def get_state(self) -> dict:
         """Everything needed to continue exactly: generator state, weights version and the
-        arena batch's `state_dict()` (state arrays, counters, episode_step)."""
+        arena batch's `state_dict()` (state arrays, counters, each arena's episode step)."""
         return {
             "generator": self.generator.get_state().numpy().copy(),
             "weights_version": self.weights_version,
-            "episode_step": self.batch.episode_step,
             "arrays": self.batch.state_dict(),
         }
 
     def set_state(self, state: dict) -> None:
         """Restores a `get_state()` of a runner with the same config and arena range (also one
-        written before the arena's Warp structs, whose arrays had the batch's attribute names)."""
+        written before the arena's Warp structs, whose arrays had the batch's attribute names and
+        whose batch-wide `episode_step` sits beside them)."""
         from warp_het.sim.model import from_legacy_arrays
 
         arrays = dict(state["arrays"])
