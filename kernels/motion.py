@@ -50,12 +50,16 @@ def apply_actions(model: ArenaModel, actions: wp.array(dtype=wp.int32), state: A
 
 
 @wp.kernel
-def write_self_obs(model: ArenaModel, state: ArenaState, obs: wp.array2d(dtype=float)):
+def write_self_obs(model: ArenaModel, state: ArenaState, from_step: int, obs: wp.array2d(dtype=float)):
     """obs[a*R + r, :E+4] = [type encoding (E), achieved forward fraction, turn, sin, cos of heading].
 
-    obs: float32 [A*R, obs_dim]; the ray blocks after column E+4 are written by the ray kernel.
+    Only arenas whose episode step is >= from_step (0: every arena; episode_length: the arenas
+    whose episode just ended, for their final observation). obs: float32 [A*R, obs_dim]; the
+    ray blocks after column E+4 are written by the ray kernel.
     """
     a, r = wp.tid()
+    if state.episode_step[a] < from_step:
+        return
     table = model.encoding_table
     row = a * model.robot_type.shape[1] + r
     t = model.robot_type[a, r]

@@ -38,14 +38,16 @@ def cast_rays_kernel(ray_count: int):
     vec_i = wp.types.vector(length=K, dtype=wp.int32)
 
     @wp.kernel(module="unique")
-    def cast_rays(model: ArenaModel, state: ArenaState, obs: wp.array2d(dtype=float)):
-        """Rays of robot (a, r).
+    def cast_rays(model: ArenaModel, state: ArenaState, from_step: int, obs: wp.array2d(dtype=float)):
+        """Rays of robot (a, r), in the arenas whose episode step is >= from_step (see write_self_obs).
 
         Writes state.ray_dist [A, R, K] hit distance [m] (ray_length if none), state.ray_tag
         [A, R, K] tag or -1, and obs[a*R + r, ray_obs_offset:] (obs: float32 [A*R, obs_dim]):
         K blocks of (one-hot tag, no-hit flag, dist / ray_length).
         """
         a, r = wp.tid()
+        if state.episode_step[a] < from_step:
+            return
         bounds = model.bounds
         ray_cos = model.ray_cos
         ray_sin = model.ray_sin

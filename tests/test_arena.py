@@ -507,7 +507,7 @@ def test_episode_offsets_depend_only_on_seed_and_global_arena_id():
 
 def test_per_arena_truncation_final_obs_and_round_trip():
     """Only the ended arenas' rows truncate and re-spawn; final_obs holds their last observation
-    (other rows equal obs); a state_dict taken mid-way continues exactly, also in a batch built
+    (only those rows are computed); a state_dict taken mid-way continues exactly, also in a batch built
     without offsets (the clocks are in the state)."""
     cfg = cfg_for("seq", episode_length=9)
     A, R = 3, cfg.robot_count
@@ -528,7 +528,6 @@ def test_per_arena_truncation_final_obs_and_round_trip():
         if ended.any() and not ended.all():
             seen_partial = True
             rows = np.repeat(ended, R)
-            np.testing.assert_array_equal(info["final_obs"][~rows], obs[~rows])
             assert not np.array_equal(info["final_obs"][rows], obs[rows])
             after = batch.state()["robot_pos"]
             keep = ~ended

@@ -151,10 +151,11 @@ class ArenaBatch:
         self._observe(obs)
         return obs
 
-    def _observe(self, obs: np.ndarray) -> None:
+    def _observe(self, obs: np.ndarray, from_step: int = 0) -> None:
+        """Observations of the arenas whose episode step is >= from_step (0: all) into obs."""
         dim2, obs_wp = (self.arena_count, self.robot_count), self._wrap(obs)
-        self._launch(motion.write_self_obs, dim2, self.model, self.sim_state, obs_wp)
-        self._launch(self._cast_rays, dim2, self.model, self.sim_state, obs_wp)
+        self._launch(motion.write_self_obs, dim2, self.model, self.sim_state, from_step, obs_wp)
+        self._launch(self._cast_rays, dim2, self.model, self.sim_state, from_step, obs_wp)
 
     def step(self, actions, obs_out: np.ndarray | None = None, reward_out: np.ndarray | None = None):
         """Advances every arena by one step.
@@ -167,7 +168,8 @@ class ArenaBatch:
         rows of the arenas whose episode ended with this step; their rows of obs are the first
         observation of their next episode. When any arena ended, info["final_obs"] (a
         batch-owned float32 [rows, obs_dim], overwritten at the next episode end) holds the last
-        observation of the finished episodes in those arenas' rows; its other rows equal obs's.
+        observation of the finished episodes in those arenas' rows (only those rows are
+        computed: its other rows hold older observations, not to be used).
         """
         action_array = self._check_actions(actions)
         obs = self._out(obs_out, "obs_out", (self.rows, self.obs_dim), self.obs_np)
@@ -182,7 +184,7 @@ class ArenaBatch:
         self._truncated.reshape(self.arena_count, self.robot_count)[:] = ended[:, None]
         info = {}
         if ended.any():
-            self._observe(self._final_obs)
+            self._observe(self._final_obs, from_step=length)  # only the arenas that ended
             info["final_obs"] = self._final_obs
             self._launch(spawn.spawn_arenas, self.arena_count, self.model, length, self._start_zero, self.sim_state,
                          self.sim_metrics)
