@@ -51,9 +51,10 @@ def apply_actions(model: ArenaModel, actions: wp.array(dtype=wp.int32), state: A
 
 @wp.kernel
 def write_self_obs(model: ArenaModel, state: ArenaState, obs: wp.array2d(dtype=float)):
-    """obs[a*R + r, :E+4] = [type encoding (E), achieved forward fraction, turn, sin, cos of heading].
+    """obs[a*R + r, :E+M] = [type encoding (E), achieved forward fraction, turn, sin, cos of heading].
 
-    obs: float32 [A*R, obs_dim]; the ray blocks after column E+4 are written by the ray kernel.
+    obs: float32 [A*R, obs_dim]; M = model.motion_width features (4, or 3 without the cos for the
+    grid sensor); the sensor part after column E+M is written by the ray or grid kernel.
     """
     a, r = wp.tid()
     table = model.encoding_table
@@ -66,4 +67,5 @@ def write_self_obs(model: ArenaModel, state: ArenaState, obs: wp.array2d(dtype=f
     obs[row, width + 0] = state.robot_forward[a, r]
     obs[row, width + 1] = state.robot_turn[a, r]
     obs[row, width + 2] = wp.sin(heading)
-    obs[row, width + 3] = wp.cos(heading)
+    if model.motion_width > 3:
+        obs[row, width + 3] = wp.cos(heading)

@@ -1,6 +1,7 @@
 """The Warp structs every kernel takes: ArenaModel (static), ArenaState (changing), ArenaMetrics (counters).
 
-A batch holds A arenas of R robots, T tasks, O obstacles, K rays and N robot types. Arrays are
+A batch holds A arenas of R robots, T tasks, O obstacles, K rays, N robot types and a grid of
+G = rows x cols cells. Arrays are
 indexed [arena, item]; rows of the observation and reward are `a * R + r`. The structs only
 bundle arrays and parameters for a launch: they are filled by `warp_het.sim.model`.
 """
@@ -62,6 +63,18 @@ class ArenaModel:
     """Column of the first ray block in an observation row (E + 4)."""
     tag_count: int
     """Ray tags one-hot encoded per ray (4 + N)."""
+    motion_width: int
+    """Own-motion features written after the type encoding: 4 (rays) or 3 (grid: no cos)."""
+    grid_rows: int
+    """Grid sensor cells along the heading."""
+    grid_cols: int
+    """Grid sensor cells across the heading (towards the robot's left)."""
+    grid_cell_size: float
+    """Side of one grid cell [m]."""
+    grid_tag_count: int
+    """Grid tags one-hot encoded per cell (2 + max(N, 3))."""
+    grid_obs_offset: int
+    """Column of the first grid cell in an observation row (E + 3)."""
 
 
 @wp.struct

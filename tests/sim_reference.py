@@ -478,3 +478,60 @@ def penetrations(state: dict, a: int) -> dict:
         "task": disc_overlap(state["task_pos"][a], state["task_radius"][a]),
         "robot": float(rr.max()) if len(r) > 1 else 0.0,
     }
+
+
+# --------------------------------------------------------------------------------------------
+# Grid sensor (docs/DESIGN.md §3): per robot, the tag of every cell of a grid rotating with it.
+# --------------------------------------------------------------------------------------------
+def grid_cells_ref(cfg: ArenaConfig, state: dict, a: int, r: int, eps: float = 0.0) -> np.ndarray:
+    """int64 [rows, cols]: the grid tag of each cell of robot (a, r), -1 where nothing is.
+
+    Cell (i, j) is the square u in [(i - rows/2) s, (i + 1 - rows/2) s], v in [(j - cols/2) s,
+    (j + 1 - cols/2) s] of the robot frame (u along the heading, v to its left). Tags: 0 a wall
+    (a corner of the cell outside the arena) or an obstacle, 1 another robot, 2 + label a task
+    (a disc overlapping the square: closest point strictly within the radius); the highest
+    tag wins. eps > 0 grows every disc and shrinks the arena by eps, eps < 0 does the opposite.
+    """
+    rows, cols = cfg.grid_shape
+    s = cfg.cell_size
+    o = state["robot_pos"][a, r].astype(np.float64)
+    h = float(state["robot_heading"][a, r])
+    fwd = np.array([math.cos(h), math.sin(h)])
+    left = np.array([-math.sin(h), math.cos(h)])
+    u_lo = (np.arange(rows) - rows / 2.0) * s  # [rows]
+    v_lo = (np.arange(cols) - cols / 2.0) * s  # [cols]
+    tag = np.full((rows, cols), -1, np.int64)
+    # Walls: any of the four corners outside the (shrunk) box.
+    half = cfg.arena_size / 2.0 - eps
+    out = np.zeros((rows, cols), bool)
+    for du in (0.0, s):
+        for dv in (0.0, s):
+            corner = (o[None, None, :] + (u_lo[:, None, None] + du) * fwd[None, None, :]
+                      + (v_lo[None, :, None] + dv) * left[None, None, :])
+            out |= (np.abs(corner) > half).any(axis=2)
+    tag[out] = 0
+    centres = [state["obstacle_pos"][a].reshape(-1, 2), state["robot_pos"][a].reshape(-1, 2),
+               state["task_pos"][a].reshape(-1, 2)]
+    radii = [state["obstacle_radius"][a].reshape(-1), state["robot_radius"][a].reshape(-1),
+             state["task_radius"][a].reshape(-1)]
+    tags = [np.zeros(len(radii[0]), np.int64), np.ones(len(radii[1]), np.int64),
+            2 + state["task_label"][a].astype(np.int64)]
+    for kind, (cs, qs, ts) in enumerate(zip(centres, radii, tags)):
+        for k in range(len(qs)):
+            if (kind == 1 and k == r) or ts[k] < 0:
+                continue
+            d = cs[k].astype(np.float64) - o
+            u, v, q = float(d @ fwd), float(d @ left), float(qs[k]) + eps
+            gu = np.maximum(np.maximum(u_lo - u, u - (u_lo + s)), 0.0)
+            gv = np.maximum(np.maximum(v_lo - v, v - (v_lo + s)), 0.0)
+            hit = gu[:, None] ** 2 + gv[None, :] ** 2 < q * q
+            tag[hit] = np.maximum(tag[hit], ts[k])
+    return tag
+
+
+def grid_obs_ref(cfg: ArenaConfig, cells: np.ndarray) -> np.ndarray:
+    """The dense grid part of one observation row from `grid_cells_ref`: rows x cols x T, one-hot."""
+    out = np.zeros((cells.size, cfg.grid_tag_count))
+    flat = cells.reshape(-1)
+    out[np.flatnonzero(flat >= 0), flat[flat >= 0]] = 1.0
+    return out.reshape(-1)

@@ -41,9 +41,9 @@ def random_actions(env, rng):
 
 
 # PettingZoo ---------------------------------------------------------------------------------
-@pytest.mark.parametrize("mode", ["het", "col"])
-def test_parallel_api(mode):
-    env = HetArenaParallelEnv(small(mode=mode), seed=1)
+@pytest.mark.parametrize("mode,sensor", [("het", "rays"), ("col", "rays"), ("col", "grid")])
+def test_parallel_api(mode, sensor):
+    env = HetArenaParallelEnv(small(mode=mode, sensor=sensor), seed=1)
     with warnings.catch_warnings(record=True) as records:
         warnings.simplefilter("always")
         parallel_api_test(env, num_cycles=60)
@@ -224,8 +224,10 @@ def test_default_config_is_the_paper_three_type_setup():
 
 
 # gymnasium vector ---------------------------------------------------------------------------
-def test_vector_shapes_dtypes_and_spaces():
-    cfg = small(2, episode_length=30)
+@pytest.mark.parametrize("sensor", ["rays", "grid"])
+def test_vector_shapes_dtypes_and_spaces(sensor):
+    cfg = small(2, episode_length=30, sensor=sensor)
+    assert cfg.obs_dim == (6 + 4 + 16 * 8 if sensor == "rays" else 6 + 3 + 40 * 40 * 5)  # 2 types
     env = HetArenaVectorEnv(cfg, arena_count=3, seed=1)
     n = 3 * cfg.robot_count
     assert env.num_envs == n

@@ -16,8 +16,9 @@ def observation_bounds(config: ArenaConfig) -> tuple[np.ndarray, np.ndarray]:
     """(low, high) float32 [obs_dim] of one robot's observation (layout: README, `ArenaConfig.obs_dim`).
 
     Type encoding [-1, 1] (one space for every encoding: ste is +-1, ohe 0/1, none 0); forward
-    fraction [0, 1] (the collision kernel clamps it); turn, sin and cos of the heading [-1, 1];
-    ray one-hot tags, no-hit flags and distances / ray_length [0, 1].
+    fraction [0, 1] (the collision kernel clamps it); turn, sin and cos of the heading [-1, 1]
+    (the grid sensor has no cos); ray one-hot tags, no-hit flags and distances / ray_length, or
+    the grid's one-hot cells [0, 1].
     """
     if not isinstance(config, ArenaConfig):
         raise ValueError(f"config must be an ArenaConfig, got {type(config).__name__}")

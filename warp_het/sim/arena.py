@@ -15,7 +15,7 @@ import warp as wp
 from warp_het.sim import model as sim_model  # first: it quiets Warp's log before the kernels load
 from warp_het.sim.config import ArenaConfig
 
-from kernels import collision, motion, rays, spawn, tasks
+from kernels import collision, grid, motion, rays, spawn, tasks
 
 # Warp views of output / action buffers, kept per data pointer; past this many the cache restarts.
 _WRAPPER_CACHE_SIZE = 4096
@@ -67,6 +67,7 @@ class ArenaBatch:
         self.sim_state = sim_model.build_state(config, self.arena_count)
         self.sim_metrics = sim_model.build_metrics(config, self.arena_count)
         self._cast_rays = rays.cast_rays_kernel(config.ray_count)
+        self._grid = config.sensor == "grid"  # then the rays are not cast (state ray_* stay as they were)
         self.obs_np = np.zeros((self.rows, self.obs_dim), np.float32)
         self.reward_np = np.zeros(self.rows, np.float32)
         self._actions = np.zeros(self.rows, np.int32)
@@ -133,7 +134,11 @@ class ArenaBatch:
     def _observe(self, obs: np.ndarray) -> None:
         dim2, obs_wp = (self.arena_count, self.robot_count), self._wrap(obs)
         self._launch(motion.write_self_obs, dim2, self.model, self.sim_state, obs_wp)
-        self._launch(self._cast_rays, dim2, self.model, self.sim_state, obs_wp)
+        if self._grid:
+            obs[:, self.config.sensor_offset:] = 0.0  # the grid kernel writes only the set tags
+            self._launch(grid.write_grid, dim2, self.model, self.sim_state, obs_wp)
+        else:
+            self._launch(self._cast_rays, dim2, self.model, self.sim_state, obs_wp)
 
     def step(self, actions, obs_out: np.ndarray | None = None, reward_out: np.ndarray | None = None):
         """Advances every arena by one step.

@@ -12,10 +12,19 @@ from dataclasses import dataclass, fields, replace
 
 MODES = ("het", "seq", "col")
 ENCODINGS = ("none", "ohe", "ste")
+SENSORS = ("rays", "grid")
 
 # Ray tags: what the first thing hit by a ray is. Task tags follow: TAG_TASK + label.
 TAG_WALL, TAG_OBSTACLE, TAG_ROBOT, TAG_ROBOT_ENGAGED, TAG_TASK = 0, 1, 2, 3, 4
 TAG_NAMES = ("wall", "obstacle", "robot", "robot_engaged")
+
+# Grid tags (docs/DESIGN.md §3): per cell a one-hot over [wall/obstacle, robot, task 0, task 1, ...]
+# with at least 3 task tags. Where several overlap a cell the highest tag index wins.
+GRID_TAG_WALL, GRID_TAG_ROBOT, GRID_TAG_TASK = 0, 1, 2
+GRID_MIN_TASK_TAGS = 3
+# Fields that exist only for the grid sensor: `to_dict` leaves them (and `sensor`) out of a rays
+# config, so configs, checkpoints and study keys from before the grid sensor keep their names.
+GRID_FIELDS = ("sensor", "grid_shape", "cell_size")
 
 # Largest fraction of the arena floor that spawned things (with their margins) may cover;
 # beyond it random free-spot placement becomes slow and unreliable.
@@ -65,6 +74,13 @@ class ArenaConfig:
     """Maximum ray distance [m]; distances in the observation are divided by it."""
     ray_cast_radius: float = 0.2
     """Sphere-cast radius [m], so small things are not missed between rays."""
+    sensor: str = "rays"
+    """The observation's sensor part: `rays` (sphere-cast fan) or `grid` (ML-Agents GridSensor style)."""
+    grid_shape: tuple[int, int] = (40, 40)
+    """Grid sensor cells (rows, cols); rows run along the robot's heading, cols to its left."""
+    cell_size: float = 0.5
+    """Side of one grid cell [m]; 40 x 0.5 m = 20 m, the arena's side, so a robot anywhere sees
+    most of the room, and a robot (0.6 m) or task (0.8 m) spans about two cells."""
     contact_tolerance: float = 0.05
     """A robot touches a task when the gap between them is at most this [m]."""
     spawn_margin: float = 0.1
@@ -104,7 +120,13 @@ class ArenaConfig:
                 f"col_reward must be None or one finite number per robot type ({n}), got {self.col_reward!r}"
             )
         _set(self, "col_reward", tuple(float(v) for v in col))
-        for name in ("arena_size", "task_radius", "dt", "ray_length"):
+        if self.sensor not in SENSORS:
+            raise ValueError(f"sensor must be one of {SENSORS}, got {self.sensor!r}")
+        shape = self.grid_shape
+        if not _is_seq(shape) or len(shape) != 2 or not all(_is_int(v) and v >= 1 for v in shape):
+            raise ValueError(f"grid_shape must be a (rows, cols) pair of positive ints, got {shape!r}")
+        _set(self, "grid_shape", (int(shape[0]), int(shape[1])))
+        for name in ("arena_size", "task_radius", "dt", "ray_length", "cell_size"):
             _positive(name, getattr(self, name))
             _set(self, name, float(getattr(self, name)))
         for name in ("ray_cast_radius", "contact_tolerance", "spawn_margin"):
@@ -190,8 +212,8 @@ class ArenaConfig:
 
     @property
     def motion_width(self) -> int:
-        """Forward velocity, angular velocity, sin and cos of heading."""
-        return 4
+        """Forward fraction, turn, sin and cos of heading (rays); the first three (grid)."""
+        return 4 if self.sensor == "rays" else 3
 
     @property
     def ray_width(self) -> int:
@@ -199,9 +221,31 @@ class ArenaConfig:
         return self.tag_count + 2
 
     @property
+    def grid_tag_count(self) -> int:
+        """Grid tags per cell: wall/obstacle, robot, one per task label, at least 3 task tags (5 for N <= 3)."""
+        return GRID_TAG_TASK + max(self.type_count, GRID_MIN_TASK_TAGS)
+
+    @property
+    def grid_cell_count(self) -> int:
+        """Cells of the grid sensor, rows x cols."""
+        return self.grid_shape[0] * self.grid_shape[1]
+
+    @property
+    def sensor_offset(self) -> int:
+        """Column of the first sensor value (ray block or grid cell) in an observation row."""
+        return self.encoding_width + self.motion_width
+
+    @property
+    def sensor_width(self) -> int:
+        """Floats of the sensor part: K ray blocks, or rows x cols x grid tags."""
+        if self.sensor == "rays":
+            return self.ray_count * self.ray_width
+        return self.grid_cell_count * self.grid_tag_count
+
+    @property
     def obs_dim(self) -> int:
-        """Observation width, the same for every encoding."""
-        return self.encoding_width + self.motion_width + self.ray_count * self.ray_width
+        """Observation width, the same for every encoding (3-type: 155 rays, 8,010 grid)."""
+        return self.sensor_offset + self.sensor_width
 
     @property
     def type_names(self) -> tuple[str, ...]:
@@ -240,7 +284,11 @@ class ArenaConfig:
         return replace(self, **changes)
 
     def to_dict(self) -> dict:
-        return {f.name: getattr(self, f.name) for f in fields(self)}
+        """Every field; a rays config leaves out the grid-only fields (GRID_FIELDS; they do nothing
+        there), so its dict, and every key and checkpoint check built from it, is what it was
+        before they existed."""
+        skip = GRID_FIELDS if self.sensor == "rays" else ()
+        return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in skip}
 
 
 def _default_col_reward(n: int) -> tuple[float, ...]:

@@ -82,8 +82,13 @@ def build_model(config: ArenaConfig, arena_count: int) -> ArenaModel:
     model.ray_sin = _const(np.sin(angles).astype(np.float32), float)
     model.ray_length = c.ray_length
     model.ray_cast_radius = c.ray_cast_radius
-    model.ray_obs_offset = c.encoding_width + c.motion_width
+    model.ray_obs_offset = c.sensor_offset
     model.tag_count = c.tag_count
+    model.motion_width = c.motion_width
+    model.grid_rows, model.grid_cols = c.grid_shape
+    model.grid_cell_size = c.cell_size
+    model.grid_tag_count = c.grid_tag_count
+    model.grid_obs_offset = c.sensor_offset
     return model
 
 

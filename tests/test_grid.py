@@ -1,0 +1,293 @@
+"""The grid sensor (kernels/grid.py, docs/DESIGN.md §3): layout, geometry, priority, config.
+
+Hand-computed cases fix the frame (rows along the heading, columns to the left), the exact
+square-disc test, walls and the tag priority; random states compare the kernel with the float64
+reference `grid_cells_ref` on every cell that the reference does not call ambiguous.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+from hypothesis import HealthCheck, given, settings, strategies as st
+
+from sim_reference import grid_cells_ref, grid_obs_ref
+from test_kernels import TURN, greedy_actions, scatter
+from warp_het.sim.arena import ArenaBatch
+from warp_het.sim.config import GRID_TAG_ROBOT as ROBOT, GRID_TAG_TASK as TASK, GRID_TAG_WALL as WALL, ArenaConfig
+
+
+def obs_cells(batch: ArenaBatch, obs: np.ndarray | None = None) -> np.ndarray:
+    """int64 [rows, grid rows, grid cols]: the tag each cell of each observation row holds, -1 for
+    none; checks that every cell is all zeros or one-hot."""
+    cfg = batch.config
+    obs = batch.obs_np if obs is None else obs
+    grid = obs[:, cfg.sensor_offset:].reshape(batch.rows, *cfg.grid_shape, cfg.grid_tag_count)
+    assert set(np.unique(grid).tolist()) <= {0.0, 1.0}
+    assert grid.sum(axis=-1).max() <= 1.0
+    return np.where(grid.any(axis=-1), grid.argmax(axis=-1), -1)
+
+
+def open_batch(grid_shape=(20, 20), types=(1, 1, 1), tasks=(1, 1, 1), obstacles=1, **kw) -> ArenaBatch:
+    """One 20 m arena; robot 0 is the observer. Everything not placed by a test is parked far
+    outside the grid (the kernel and the reference take positions as they are)."""
+    cfg = ArenaConfig(robots_per_type=types, tasks_per_label=tasks, obstacle_count=obstacles, sensor="grid",
+                      grid_shape=grid_shape, cell_size=0.5, mode="col", **kw)
+    batch = ArenaBatch(cfg, 1, seed=0)
+    batch.reset()
+    st_ = batch.state()
+    for name in ("robot", "task", "obstacle"):
+        st_[f"{name}_pos"][0] = [(100.0 + 3 * k, 100.0) for k in range(st_[f"{name}_pos"].shape[1])]
+    st_["robot_engaged"][...] = 0
+    return batch
+
+
+def observe(batch: ArenaBatch, pos=(0.0, 0.0), heading=0.0) -> np.ndarray:
+    """Places the observer, observes; the observer's cell tags [grid rows, grid cols]."""
+    st_ = batch.state()
+    st_["robot_pos"][0, 0] = pos
+    st_["robot_heading"][0, 0] = heading
+    batch.observe()
+    return obs_cells(batch)[0]
+
+
+def tagged(cells: np.ndarray, tag: int) -> set:
+    return {(int(i), int(j)) for i, j in zip(*np.nonzero(cells == tag))}
+
+
+def check_against_reference(batch: ArenaBatch, max_ambiguous: float = 0.01) -> int:
+    """Kernel == reference on every unambiguous cell of every robot; returns the ambiguous count."""
+    cfg, st_ = batch.config, batch.state()
+    got = obs_cells(batch)
+    ambiguous = 0
+    for a in range(batch.arena_count):
+        for r in range(batch.robot_count):
+            row = a * batch.robot_count + r
+            want = grid_cells_ref(cfg, st_, a, r)
+            sure = grid_cells_ref(cfg, st_, a, r, eps=-1e-4) == grid_cells_ref(cfg, st_, a, r, eps=1e-4)
+            np.testing.assert_array_equal(got[row][sure], want[sure], err_msg=f"arena {a} robot {r}")
+            ambiguous += int((~sure).sum())
+            if sure.all():  # the reference's dense row, float for float
+                np.testing.assert_array_equal(batch.obs_np[row, cfg.sensor_offset:], grid_obs_ref(cfg, want))
+    assert ambiguous <= max_ambiguous * got.size
+    return ambiguous
+
+
+# ---------------------------------------------------------------------------------------------
+# layout and config
+# ---------------------------------------------------------------------------------------------
+def test_three_types_give_table_ii_8010_inputs():
+    cfg = ArenaConfig(sensor="grid")
+    assert (cfg.grid_shape, cfg.cell_size, cfg.grid_tag_count) == ((40, 40), 0.5, 5)
+    assert (cfg.encoding_width, cfg.motion_width, cfg.sensor_offset) == (7, 3, 10)
+    assert cfg.obs_dim == 40 * 40 * 5 + 10 == 8010
+    assert {cfg.replace(encoding=e).obs_dim for e in ("none", "ohe", "ste")} == {8010}
+    assert ArenaConfig().obs_dim == 155 and ArenaConfig().motion_width == 4  # rays unchanged
+
+
+@pytest.mark.parametrize("types,tags,width", [(1, 5, 8008), (2, 5, 8009), (3, 5, 8010), (5, 7, 11212)])
+def test_tag_count_rule(types, tags, width):
+    """5 tags for N <= 3 (unused task tags stay zero), 2 + N beyond; the vector part is E + 3."""
+    cfg = ArenaConfig(robots_per_type=(2,) * types, tasks_per_label=(3,) * types, sensor="grid")
+    assert cfg.grid_tag_count == tags and cfg.obs_dim == width == (types + 4) + 3 + 1600 * tags
+
+
+def test_vector_part_is_encoding_forward_turn_sin():
+    batch = open_batch(encoding="ste")
+    observe(batch, heading=0.7)
+    row = batch.obs_np[0]
+    np.testing.assert_array_equal(row[:7], [0, 1, -1, -1, 0, 0, 0])  # robot 0 is type A
+    assert row[7] == 0.0 and row[8] == 0.0  # observe() after reset: no move, no turn
+    assert row[9] == pytest.approx(math.sin(0.7), abs=1e-6)
+
+
+@pytest.mark.parametrize("kwargs,match", [
+    (dict(sensor="lidar"), r"sensor must be one of \('rays', 'grid'\), got 'lidar'"),
+    (dict(grid_shape=(0, 40)), r"grid_shape must be a \(rows, cols\) pair of positive ints, got \(0, 40\)"),
+    (dict(grid_shape=(40,)), r"grid_shape must be a \(rows, cols\) pair of positive ints, got \(40,\)"),
+    (dict(grid_shape=(40.0, 40)), r"grid_shape must be a \(rows, cols\) pair .*got \(40.0, 40\)"),
+    (dict(grid_shape=40), r"grid_shape must be a \(rows, cols\) pair .*got 40"),
+    (dict(cell_size=0.0), r"cell_size must be a positive number, got 0.0"),
+    (dict(cell_size=-0.5), r"cell_size must be a positive number, got -0.5"),
+    (dict(cell_size="big"), r"cell_size must be a positive number, got 'big'"),
+])
+def test_bad_grid_config_values(kwargs, match):
+    with pytest.raises(ValueError, match=match):
+        ArenaConfig(**({"sensor": "grid"} | kwargs))
+
+
+def test_to_dict_leaves_grid_fields_out_of_rays_configs():
+    """Rays configs keep the dict (and so the study keys and checkpoint checks) of before the grid."""
+    rays = ArenaConfig()
+    assert not {"sensor", "grid_shape", "cell_size"} & set(rays.to_dict())
+    assert ArenaConfig(**rays.to_dict()) == rays
+    grid = ArenaConfig(sensor="grid", grid_shape=[8, 6], cell_size=0.25)
+    d = grid.to_dict()
+    assert (d["sensor"], d["grid_shape"], d["cell_size"]) == ("grid", (8, 6), 0.25)
+    assert ArenaConfig(**d) == grid
+
+
+# ---------------------------------------------------------------------------------------------
+# geometry
+# ---------------------------------------------------------------------------------------------
+def test_rotation_disc_ahead_at_heading_90_degrees():
+    """Heading +90 deg (world +y): a task 3 m ahead, a robot 3 m behind, an obstacle 3 m left."""
+    batch = open_batch(obstacle_radius_range=(0.4, 0.4))
+    st_ = batch.state()
+    st_["task_pos"][0, 0] = (0.0, 3.0)  # label A, radius 0.4: u in [2.6, 3.4], v in [-0.4, 0.4]
+    st_["robot_pos"][0, 1] = (0.0, -3.0)  # radius 0.3, behind
+    st_["obstacle_pos"][0, 0] = (-3.0, 0.0)  # world -x is the robot's left at heading +90 deg
+    st_["obstacle_radius"][0, 0] = 0.4
+    cells = observe(batch, heading=math.pi / 2)
+    # Row i covers u in [(i - 10) / 2, (i - 9) / 2]: u = 3 is the corner of rows 15 / 16.
+    assert tagged(cells, TASK) == {(15, 9), (15, 10), (16, 9), (16, 10)}
+    assert tagged(cells, ROBOT) == {(3, 9), (3, 10), (4, 9), (4, 10)}
+    assert tagged(cells, WALL) == {(9, 15), (9, 16), (10, 15), (10, 16)}
+    assert (cells >= 0).sum() == 12
+    # The same scene seen at heading 0: the task is now on the left, the obstacle behind.
+    cells = observe(batch, heading=0.0)
+    assert tagged(cells, TASK) == {(9, 15), (9, 16), (10, 15), (10, 16)}
+    assert tagged(cells, WALL) == {(3, 9), (3, 10), (4, 9), (4, 10)}
+
+
+@pytest.mark.parametrize("radius,corner", [(0.25, False), (0.29, True)])
+def test_partial_overlap_of_a_cell_corner(radius, corner):
+    """A disc diagonally beyond a cell's corner (0.283 m away) tags that cell only when its
+    radius exceeds the distance: the exact square-disc test, not the bounding box."""
+    batch = open_batch(obstacle_radius_range=(0.25, 0.29))
+    st_ = batch.state()
+    # Robot frame (u, v) = (3.2, 0.7) at heading 90 deg is world (-0.7, 3.2); the centre lies in
+    # cell (16, 11), 0.2 m beyond the edges of cells (15, 11) and (16, 10).
+    st_["obstacle_pos"][0, 0] = (-0.7, 3.2)
+    st_["obstacle_radius"][0, 0] = radius
+    cells = observe(batch, heading=math.pi / 2)
+    expected = {(16, 11), (15, 11), (16, 10)} | ({(15, 10)} if corner else set())
+    assert tagged(cells, WALL) == expected and (cells >= 0).sum() == len(expected)
+
+
+@pytest.mark.parametrize("heading,rows", [(0.0, range(14, 20)), (-math.pi, range(0, 6))])
+def test_walls_tag_cells_partly_outside_the_arena(heading, rows):
+    """Observer 2.1 m from the +x wall: the rows whose far edge passes x = 10 are walls."""
+    batch = open_batch()
+    cells = observe(batch, pos=(7.9, 0.0), heading=heading)
+    assert tagged(cells, WALL) == {(i, j) for i in rows for j in range(20)}
+    assert (cells >= 0).sum() == 120
+
+
+def test_every_tag_and_the_priority_rule():
+    """Heading 0 (u = x, v = y), cell (i, j) covers x in [(i-10)/2, (i-9)/2], y likewise.
+    Two things over one cell: the higher tag wins (task C > B > A > robot > wall/obstacle)."""
+    batch = open_batch(types=(2, 1, 1), obstacle_radius_range=(0.35, 0.35), task_radius=0.37)
+    st_ = batch.state()
+    st_["obstacle_pos"][0, 0] = (1.9, 1.9)  # overlaps the corner (2, 2) of cell (14, 14) ...
+    st_["obstacle_radius"][0, 0] = 0.35
+    st_["robot_pos"][0, 1] = (2.6, 2.6)  # ... and so does this robot: robot wins
+    st_["robot_engaged"][0, 1] = 1  # engaged robots are robots
+    st_["task_pos"][0, 0] = (1.9, -2.1)  # label C and label A over cell (14, 6): C wins, though
+    st_["task_pos"][0, 2] = (2.6, -1.4)  # A (the later slot) is painted after it
+    st_["task_pos"][0, 1] = (-2.1, 1.9)  # label B over a robot at cell (6, 14): B wins
+    st_["robot_pos"][0, 2] = (-1.4, 2.6)
+    st_["task_label"][0] = (2, 1, 0)
+    cells = observe(batch)
+    assert cells[14, 14] == ROBOT and cells[13, 13] == WALL and cells[15, 15] == ROBOT
+    assert cells[14, 6] == TASK + 2 and cells[13, 5] == TASK + 2 and cells[15, 7] == TASK + 0
+    assert cells[6, 14] == TASK + 1 and cells[7, 15] == ROBOT
+    assert {int(t) for t in np.unique(cells)} == {-1, WALL, ROBOT, TASK, TASK + 1, TASK + 2}
+    assert (cells == WALL).sum() == 3  # the obstacle's 4 cells less the robot's
+    np.testing.assert_array_equal(cells, grid_cells_ref(batch.config, st_, 0, 0))
+    # A task over wall cells: the task wins there.
+    st_["task_pos"][0, 0] = (9.55, 0.0)  # reaching x = 9.92, into row 14 (from 7.9 + 2.0)
+    cells = observe(batch, pos=(7.9, 0.0))
+    assert cells[14, 9] == cells[14, 10] == TASK + 2 and cells[14, 8] == WALL
+
+
+def test_one_and_two_type_worlds_leave_unused_task_tags_zero():
+    for types in (1, 2):
+        cfg = ArenaConfig(robots_per_type=(3,) * types, tasks_per_label=(10,) * types, sensor="grid")
+        batch = ArenaBatch(cfg, 2, seed=3)
+        batch.reset()
+        grid = batch.obs_np[:, cfg.sensor_offset:].reshape(batch.rows, -1, 5)
+        assert grid[..., 2 + types:].sum() == 0 and grid[..., 2:2 + types].sum() > 0
+        check_against_reference(batch)
+
+
+# ---------------------------------------------------------------------------------------------
+# kernel against the reference
+# ---------------------------------------------------------------------------------------------
+@pytest.mark.parametrize("grid_shape,cell_size", [((40, 40), 0.5), ((9, 14), 0.7)])
+def test_grid_matches_reference_random_arenas(grid_shape, cell_size):
+    cfg = ArenaConfig(robots_per_type=(2, 2, 2), tasks_per_label=(3, 3, 3), obstacle_count=3, arena_size=8.0,
+                      obstacle_radius_range=(0.4, 0.8), task_radius=0.5, mode="col", sensor="grid",
+                      grid_shape=grid_shape, cell_size=cell_size)
+    batch = ArenaBatch(cfg, 3, seed=2)
+    batch.reset()
+    rng = np.random.default_rng(7)
+    seen = set()
+    for trial in range(4):
+        scatter(batch, rng, overlap=trial % 2 == 1)
+        batch.step(np.full(batch.rows, TURN, np.int32))  # nobody moves; the grid is of the new state
+        check_against_reference(batch)
+        seen |= set(np.unique(obs_cells(batch)).tolist())
+    assert seen == {-1, WALL, ROBOT, TASK, TASK + 1, TASK + 2}
+
+
+def test_grid_matches_reference_after_real_steps_and_in_final_obs():
+    cfg = ArenaConfig(sensor="grid", episode_length=6)
+    batch = ArenaBatch(cfg, 2, seed=5)
+    batch.reset()
+    rng = np.random.default_rng(1)
+    for _ in range(5):
+        batch.step(greedy_actions(batch, rng))
+        check_against_reference(batch)
+    st_before = {k: v.copy() for k, v in batch.state().items()}
+    _, _, _, truncated, info = batch.step(greedy_actions(batch, rng))
+    assert truncated.all()
+    obs_cells(batch, info["final_obs"])
+    check_against_reference(batch)  # the first observation of the next episode
+    assert not np.array_equal(st_before["robot_pos"], batch.state()["robot_pos"])
+
+
+@settings(max_examples=10, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1), rows=st.integers(1, 12), cols=st.integers(1, 12),
+       cell_size=st.floats(0.2, 2.0))
+def test_grid_property_random_shapes(seed, rows, cols, cell_size):
+    cfg = ArenaConfig(robots_per_type=(2, 1), tasks_per_label=(2, 2), obstacle_count=2, arena_size=8.0,
+                      mode="col", sensor="grid", grid_shape=(rows, cols), cell_size=cell_size)
+    batch = ArenaBatch(cfg, 2, seed=0)
+    batch.reset()
+    scatter(batch, np.random.default_rng(seed), overlap=seed % 2 == 1)
+    batch.observe()
+    check_against_reference(batch, max_ambiguous=0.05)
+
+
+DEBUG_SCRIPT = """
+import warp as wp
+wp.config.mode = "debug"  # bounds-checked kernels: an out-of-bounds index aborts the process
+import numpy as np
+from warp_het.sim.arena import ArenaBatch
+from warp_het.sim.config import ArenaConfig
+for shape, size, types in (((40, 40), 0.5, 3), ((7, 3), 1.3, 5), ((1, 1), 0.2, 1)):
+    cfg = ArenaConfig(robots_per_type=(2,) * types, tasks_per_label=(3,) * types, arena_size=14.0, mode="col",
+                      sensor="grid", grid_shape=shape, cell_size=size, episode_length=4)
+    batch = ArenaBatch(cfg, 2, seed=1)
+    batch.reset()
+    rng = np.random.default_rng(0)
+    for _ in range(6):  # crosses an auto-reset
+        batch.step(rng.integers(0, 3, batch.rows).astype(np.int32))
+    assert set(np.unique(batch.obs_np[:, cfg.sensor_offset:]).tolist()) <= {0.0, 1.0}
+print("debug ok")
+"""
+
+
+def test_warp_debug_mode_grid_has_no_out_of_bounds_access():
+    root = Path(__file__).resolve().parents[1]
+    env = dict(os.environ, PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-c", DEBUG_SCRIPT], cwd=root, env=env, capture_output=True, text=True,
+                         timeout=300)
+    assert out.returncode == 0 and "debug ok" in out.stdout, out.stdout[-2000:] + out.stderr[-2000:]
