@@ -291,3 +291,28 @@ def test_warp_debug_mode_grid_has_no_out_of_bounds_access():
     out = subprocess.run([sys.executable, "-c", DEBUG_SCRIPT], cwd=root, env=env, capture_output=True, text=True,
                          timeout=300)
     assert out.returncode == 0 and "debug ok" in out.stdout, out.stdout[-2000:] + out.stderr[-2000:]
+
+
+def test_final_observation_of_staggered_episodes():
+    """With unsynchronised episodes only the arenas that end get their final grid observation;
+    it is the observation their state would have had without the reset."""
+    config = ArenaConfig(robots_per_type=(1, 1, 1), tasks_per_label=(2, 2, 2), obstacle_count=2, arena_size=10.0,
+                         sensor="grid", grid_shape=(12, 12), cell_size=0.5, episode_length=7)
+    batch = ArenaBatch(config, 5, seed=3, episode_offsets=True)
+    batch.reset()
+    twin = ArenaBatch(config.replace(episode_length=1000), 5, seed=3)
+    rng = np.random.default_rng(0)
+    partial = 0
+    for _ in range(14):
+        before = batch.state_dict()
+        actions = rng.integers(0, 3, batch.rows).astype(np.int32)
+        obs, _, _, truncated, info = batch.step(actions)
+        ended = truncated.reshape(5, -1)[:, 0]
+        if ended.any():
+            partial += not ended.all()
+            twin.load_state_dict(before)  # the same state, an episode that does not end here
+            expected, *_ = twin.step(actions)
+            rows = np.repeat(ended, batch.robot_count)
+            np.testing.assert_array_equal(info["final_obs"][rows], expected[rows])
+            assert not np.array_equal(obs[rows], expected[rows])  # obs holds the new episode's
+    assert partial >= 2
