@@ -23,6 +23,7 @@ import numpy as np
 
 from warp_het import faults
 from warp_het.bench.common import bench_parser, load_note, publish
+from warp_het.sim.config import SENSORS
 
 DEFAULT_ARENAS = (1, 64, 1024, 4096)
 _OTHER_BENCHMARKS = {"--concurrent": "concurrent", "--learner": "learner", "--learning": "learning",
@@ -30,11 +31,11 @@ _OTHER_BENCHMARKS = {"--concurrent": "concurrent", "--learner": "learner", "--le
 """The flags that pick another benchmark, and its module (which gets the remaining arguments)."""
 
 
-def _make_batch(arena_count: int, first_arena: int, seed: int):
+def _make_batch(arena_count: int, first_arena: int, seed: int, sensor: str = "rays"):
     from warp_het.sim import presets
     from warp_het.sim.arena import ArenaBatch
 
-    batch = ArenaBatch(presets.three_type(mode="het"), arena_count, seed=seed, first_arena=first_arena)
+    batch = ArenaBatch(presets.three_type(mode="het", sensor=sensor), arena_count, seed=seed, first_arena=first_arena)
     batch.reset()
     return batch
 
@@ -56,9 +57,9 @@ def _steps_for(arena_count: int, budget: float) -> int:
     return int(min(2000, max(20, budget / (12 * arena_count))))
 
 
-def _worker(arena_count, first_arena, steps, seed, barrier, results, index):
+def _worker(arena_count, first_arena, steps, seed, barrier, results, index, sensor):
     try:
-        batch = _make_batch(arena_count, first_arena, seed)
+        batch = _make_batch(arena_count, first_arena, seed, sensor)
         barrier.wait()
         results[index] = _timed_steps(batch, steps, seed + index)
     except BaseException:  # report the failure as a negative time; the parent raises
@@ -66,14 +67,14 @@ def _worker(arena_count, first_arena, steps, seed, barrier, results, index):
         raise
 
 
-def run_one_process(arena_count: int, repeats: int, budget: float, seed: int = 0) -> float:
-    batch = _make_batch(arena_count, 0, seed)
+def run_one_process(arena_count: int, repeats: int, budget: float, seed: int = 0, sensor: str = "rays") -> float:
+    batch = _make_batch(arena_count, 0, seed, sensor)
     steps = _steps_for(arena_count, budget)
     times = [_timed_steps(batch, steps, seed + r) for r in range(repeats)]
     return batch.rows * steps / statistics.median(times)
 
 
-def run_two_processes(arena_count: int, repeats: int, budget: float, seed: int = 0) -> float:
+def run_two_processes(arena_count: int, repeats: int, budget: float, seed: int = 0, sensor: str = "rays") -> float:
     """Two spawned processes with arena_count // 2 and the rest; None-safe for 1 arena."""
     halves = (arena_count // 2, arena_count - arena_count // 2)
     steps = _steps_for(max(halves), budget)
@@ -82,7 +83,7 @@ def run_two_processes(arena_count: int, repeats: int, budget: float, seed: int =
     for r in range(repeats):
         barrier = ctx.Barrier(2)
         results = ctx.Array("d", 2)
-        procs = [ctx.Process(target=_worker, args=(halves[i], i * halves[0], steps, seed + r, barrier, results, i),
+        procs = [ctx.Process(target=_worker, args=(halves[i], i * halves[0], steps, seed + r, barrier, results, i, sensor),
                              daemon=True) for i in range(2)]
         for p in procs:
             p.start()
@@ -97,11 +98,11 @@ def run_two_processes(arena_count: int, repeats: int, budget: float, seed: int =
     return statistics.median(rates)
 
 
-def kernel_profile(arena_count: int, steps: int = 50, seed: int = 0) -> dict[str, float]:
+def kernel_profile(arena_count: int, steps: int = 50, seed: int = 0, sensor: str = "rays") -> dict[str, float]:
     """Mean milliseconds per step of each kernel (synchronised timing around every launch)."""
     import warp as wp
 
-    batch = _make_batch(arena_count, 0, seed)
+    batch = _make_batch(arena_count, 0, seed, sensor)
     totals: dict[str, float] = {}
     original = wp.launch
 
@@ -144,7 +145,7 @@ def _positive_ints(text: str) -> tuple[int, ...]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = bench_parser("", "Simulator throughput (random actions, 3-type het, 16 rays): agent-steps/s for several "
+    parser = bench_parser("", "Simulator throughput (random actions, 3-type het, 16 rays or --sensor grid): agent-steps/s for several "
                     "arena counts in one and two processes; appends the table to BENCHMARKS.md. "
                     "With --train, end-to-end training throughput instead (see --train --help).")
     parser.add_argument("--concurrent", action="store_true",
@@ -161,6 +162,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--repeats", type=int, default=5, help="timed runs per figure; the median is reported")
     parser.add_argument("--budget", type=float, default=600_000,
                         help="agent-steps per timed run, bounded to 20..2000 steps")
+    parser.add_argument("--sensor", default="rays", choices=SENSORS,
+                        help="the robots' sensor: 16 sphere-cast rays, or the 40x40 grid of Table II's 8,010 inputs")
     parser.add_argument("--no-two", action="store_true", help="skip the two-process measurement")
     parser.add_argument("--profile", type=int, default=1024, metavar="ARENAS",
                         help="also print the per-kernel time split at this arena count (0: skip)")
@@ -176,7 +179,7 @@ def main(argv: list[str] | None = None) -> int:
     args = build_parser().parse_args(argv)
     if args.repeats < 1:
         build_parser().error(f"--repeats must be >= 1, got {args.repeats}")
-    _make_batch(1, 0, 0).step(np.zeros(12, np.int32))  # compile or load the kernels once, untimed
+    _make_batch(1, 0, 0, args.sensor).step(np.zeros(12, np.int32))  # compile or load the kernels once, untimed
     faults.hold("bench", 0)  # test hook (warp_het.faults); nothing happens unless asked for
     load_start = os.getloadavg()[0]
     rows = []
@@ -186,18 +189,20 @@ def main(argv: list[str] | None = None) -> int:
         tqdm = None
     arena_counts = tqdm(args.arenas, desc="arena counts", file=sys.stderr) if tqdm else args.arenas
     for arenas in arena_counts:
-        one = run_one_process(arenas, args.repeats, args.budget)
-        two = None if (args.no_two or arenas < 2) else run_two_processes(arenas, args.repeats, args.budget)
+        one = run_one_process(arenas, args.repeats, args.budget, sensor=args.sensor)
+        two = None if (args.no_two or arenas < 2) else run_two_processes(arenas, args.repeats, args.budget,
+                                                                             sensor=args.sensor)
         rows.append({"arenas": arenas, "one": one, "two": two})
     table = format_table(rows)
     body = table
     if args.profile:
-        prof = kernel_profile(args.profile)
+        prof = kernel_profile(args.profile, sensor=args.sensor)
         total = sum(prof.values())
         split = ", ".join(f"{name} {ms:.2f} ms ({100 * ms / total:.0f}%)" for name, ms in prof.items())
         body += f"\n\nPer-step kernel time at {args.profile} arenas, one process: {total:.1f} ms = {split}."
     body += f"\n\nMedian of {args.repeats} runs per figure. {load_note(load_start, os.getloadavg()[0])}"
-    publish(args, "", argv, "Simulator throughput", body)
+    title = "Simulator throughput" + (" (grid sensor, 8,010 inputs)" if args.sensor == "grid" else "")
+    publish(args, "", argv, title, body)
     return 0
 
 
