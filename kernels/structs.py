@@ -21,6 +21,8 @@ class ArenaModel:
     """Step [s]."""
     mode: int
     """Task logic: 0 het, 1 seq, 2 col (tasks.MODE_*)."""
+    decision_period: int
+    """Physics steps per decision: update_tasks sums a decision's rewards over them."""
     type_speed: wp.array(dtype=float)
     """[N] forward speed [m/s]."""
     type_turn_rate: wp.array(dtype=float)
@@ -139,6 +141,6 @@ class ArenaMetrics:
     wait_count: wp.array2d(dtype=wp.int32)
     """[A, N] engagements released, by robot type."""
     steps: wp.array(dtype=wp.int32)
-    """[A] steps taken."""
+    """[A] physics steps taken (decisions x decision_period)."""
     spawn_failures: wp.array(dtype=wp.int32)
     """[A] placements that found no free spot (never expected; counted, never hidden)."""

@@ -47,14 +47,19 @@ def update_tasks(
     state: ArenaState,
     metrics: ArenaMetrics,
     reward: wp.array(dtype=float),
+    reward_sum: wp.array(dtype=float),
 ):
-    """One step of task logic for arena a, robots in slot order.
+    """One physics step of task logic for arena a, robots in slot order.
 
     state.episode_step[a] is the index of this step in arena a's episode (stage starts and
     delays count in it); the kernel advances it by one. Reads the robots' positions after
     collisions; updates the tasks, engagements (state.robot_engaged [A, R] holds 1 + the index of
     the task a robot is held at, 0 when free), contacts and every counter of `metrics`; respawns
     completed tasks. reward [A*R] (row a*R + r) receives this step's reward per robot.
+    reward_sum [A*R]: with model.decision_period k > 1 the decision's reward, the sum of its k
+    physics steps' rewards: set to this step's reward at a decision's first physics step
+    (episode_step a multiple of k: episodes start and end on decisions), else added to; with
+    k = 1 untouched (the caller passes reward itself: the step is the decision).
     """
     a = wp.tid()
     episode_step = state.episode_step[a]
@@ -133,3 +138,10 @@ def update_tasks(
     metrics.cum_reward[a] = metrics.cum_reward[a] + wp.float64(total)
     metrics.steps[a] = metrics.steps[a] + 1
     state.episode_step[a] = episode_step + 1
+    if model.decision_period > 1:
+        if episode_step % model.decision_period == 0:
+            for r in range(robot_n):
+                reward_sum[a * robot_n + r] = reward[a * robot_n + r]
+        else:
+            for r in range(robot_n):
+                reward_sum[a * robot_n + r] = reward_sum[a * robot_n + r] + reward[a * robot_n + r]

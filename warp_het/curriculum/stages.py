@@ -101,7 +101,8 @@ def stage_config(types: int, stage: str, encoding: str, **overrides) -> ArenaCon
 
 
 # Evaluation tables ---------------------------------------------------------------------------
-_TRAINING_ONLY = {"right_per_1000", "wrong_per_1000"}  # totals over labels: curves, not table rows
+_TRAINING_ONLY = {"right_per_1000", "wrong_per_1000", "right_per_1000_decisions", "wrong_per_1000_decisions",
+                  "right_per_1000_steps", "wrong_per_1000_steps"}  # totals over labels: curves, not table rows
 
 
 def evaluation_table(metrics: dict[str, np.ndarray], config: ArenaConfig) -> dict:
@@ -110,12 +111,15 @@ def evaluation_table(metrics: dict[str, np.ndarray], config: ArenaConfig) -> dic
 
     Returns {"mode", "types", "rows": [{"metric", "unit", "mean", "std"}...], "summary": {...}}
     where summary holds the headline numbers (cum_reward, task_completion, full_completions,
-    right_wrong_ratio, arenas, steps_per_arena).
+    right_wrong_ratio, arenas, steps_per_arena [physics steps]; with decision_period > 1 the
+    headline rates are per 1000 decisions and decisions_per_arena is added).
     """
     names = config.type_names
     rows = [row for row in metric_rows(metrics, names, dt=config.dt, waiting=config.mode == "col")
             if row.key not in _TRAINING_ONLY]
     means = {row.key: row.mean for row in rows}
+    for key in ("cum_reward_per_1000", "task_completion_per_1000", "full_completions_per_1000"):
+        means.setdefault(key, means.get(f"{key}_decisions"))  # decision_period > 1: per 1000 decisions
     steps = metrics["steps"]
     summary = {
         "cum_reward": means["cum_reward_per_1000"],
@@ -125,6 +129,9 @@ def evaluation_table(metrics: dict[str, np.ndarray], config: ArenaConfig) -> dic
         "arenas": int(len(steps)),
         "steps_per_arena": int(steps.max()) if len(steps) else 0,
     }
+    decisions = metrics.get("decisions")
+    if decisions is not None and not np.array_equal(decisions, steps):  # decision_period > 1
+        summary["decisions_per_arena"] = int(decisions.max()) if len(decisions) else 0
     return {"mode": config.mode, "types": list(names),
             "rows": [{"metric": r.metric, "unit": r.unit, "mean": r.mean, "std": r.std} for r in rows],
             "summary": summary}

@@ -209,7 +209,9 @@ class Algorithm:
 
     def train_steps(self, total_agent_steps: int, progress: bool = True, callback=None) -> list[dict]:
         """Trains until `agent_steps` (the lifetime total, so a resumed run continues towards the
-        same target) reaches `total_agent_steps`; returns the iterations' results.
+        same target) reaches `total_agent_steps`; returns the iterations' results. An agent-step
+        is one robot's decision (one `ArenaBatch.step` row: `decision_period` physics steps), so
+        budgets count decisions, as ML-Agents' max_steps does.
 
         progress: a tqdm bar with agent-steps/s, reward and task completion per 1000 steps.
         callback(algo, result) runs after each iteration; a truthy return stops early.

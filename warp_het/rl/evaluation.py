@@ -76,7 +76,7 @@ def evaluate_policy(
     record_frames: int = 0,
     frame_every: int = 2,
 ) -> tuple[dict[str, np.ndarray], list[dict]]:
-    """Runs `policy` (a `SharedPolicy`) `steps` steps on arenas first_arena ... first_arena +
+    """Runs `policy` (a `SharedPolicy`) `steps` decisions (`ArenaBatch.step` calls) on arenas first_arena ... first_arena +
     arena_count - 1 of evaluation seed `seed`.
 
     Returns the per-arena counters of `ArenaBatch.metrics` (plus `time_s`, the wall time of the

@@ -1,10 +1,11 @@
 """ArenaBatch: many independent arenas stepped together by the Warp kernels in `kernels/`.
 
-One step is five launches over all arenas: actions -> requested moves (A x R), collisions (A),
-task logic + counters + respawns (A), own-motion features (A x R), rays (A x R). Each launch
+One step is one decision: `config.decision_period` (k) physics steps of three launches over all
+arenas each — actions -> requested moves (A x R), collisions (A), task logic + counters +
+respawns (A) — then the observation: own-motion features (A x R), rays or grid (A x R). Each launch
 takes the batch's `ArenaModel` (static), `ArenaState` (changing) and / or `ArenaMetrics`
 (counters) plus that step's inputs and outputs. Each arena counts its own episode step
-(`state.episode_step`); an arena whose step reaches the episode length is truncated and
+in physics steps (`state.episode_step`); an arena whose step reaches the episode length is truncated and
 re-spawned inside `step` (one masked spawn launch). Without `episode_offsets` every arena starts
 at step 0 and all end together; with them the arenas' first episodes start at staggered steps.
 """
@@ -87,12 +88,17 @@ class ArenaBatch:
         self._truncated = np.zeros(self.rows, bool)
         self._terminated = np.zeros(self.rows, bool)
         self._wrappers: dict[tuple, wp.array] = {}
-        offsets = (sim_model.episode_offsets(self.seed, self.first_arena, self.arena_count, config.episode_length)
+        period = config.decision_period
+        # Offsets are whole decisions, so every episode ends on a decision (k = 1: as before).
+        offsets = (sim_model.episode_offsets(self.seed, self.first_arena, self.arena_count,
+                                             config.episode_length // period) * np.int32(period)
                    if self.episode_offsets else np.zeros(self.arena_count, np.int32))
         self._start_reset = wp.array(offsets, dtype=wp.int32, device=sim_model.DEVICE)
         """[A] step each arena starts at in `reset()` (its offset, or 0)."""
         self._start_zero = wp.zeros(self.arena_count, dtype=wp.int32, device=sim_model.DEVICE)
         """[A] step an auto-reset starts at (0)."""
+        self._step_reward = wp.zeros(self.rows, dtype=wp.float32, device=sim_model.DEVICE)
+        """[rows] one physics step's reward when decision_period > 1 (summed into the decision's)."""
         self._episode_step_np = self.sim_state.episode_step.numpy()  # a view: the kernels' counter
         self._launch(spawn.seed_arenas, self.arena_count, self.seed, self.first_arena, self.sim_state)
 
@@ -168,7 +174,12 @@ class ArenaBatch:
             self._launch(self._cast_rays, dim2, self.model, self.sim_state, from_step, obs_wp)
 
     def step(self, actions, obs_out: np.ndarray | None = None, reward_out: np.ndarray | None = None):
-        """Advances every arena by one step.
+        """Advances every arena by one decision: `config.decision_period` physics steps with the
+        same actions, then one observation.
+
+        A decision's reward is the sum of its physics steps' rewards; the counters (`metrics`)
+        and the episode clock count physics steps. A budget of agent-steps counted in calls of
+        `step` (rows x calls) therefore counts decisions, as ML-Agents' `max_steps` does.
 
         actions: integers [rows] in {0, 1, 2} (forward, left, right); a C-contiguous int32
         array is read in place, anything else is copied. obs_out (float32 [rows, obs_dim]) and
@@ -185,10 +196,16 @@ class ArenaBatch:
         obs = self._out(obs_out, "obs_out", (self.rows, self.obs_dim), self.obs_np)
         reward = self._out(reward_out, "reward_out", (self.rows,), self.reward_np)
         dim2 = (self.arena_count, self.robot_count)
-        self._launch(motion.apply_actions, dim2, self.model, self._wrap(action_array), self.sim_state)
-        self._launch(collision.resolve_collisions, self.arena_count, self.model, self.sim_state)
-        self._launch(tasks.update_tasks, self.arena_count, self.model, self.sim_state, self.sim_metrics,
-                     self._wrap(reward))
+        actions_wp, reward_wp = self._wrap(action_array), self._wrap(reward)
+        period = self.config.decision_period
+        # k = 1: the step's reward is the decision's; else each step's goes to a scratch array
+        # and update_tasks sums them into the decision's.
+        step_reward = reward_wp if period == 1 else self._step_reward
+        for _ in range(period):
+            self._launch(motion.apply_actions, dim2, self.model, actions_wp, self.sim_state)
+            self._launch(collision.resolve_collisions, self.arena_count, self.model, self.sim_state)
+            self._launch(tasks.update_tasks, self.arena_count, self.model, self.sim_state, self.sim_metrics,
+                         step_reward, reward_wp)
         length = self.config.episode_length
         ended = self._episode_step_np >= length
         self._truncated.reshape(self.arena_count, self.robot_count)[:] = ended[:, None]
@@ -233,7 +250,7 @@ class ArenaBatch:
         A state dict of the batch-wide episode clock (before per-arena episodes) has one int
         `episode_step` instead of `state.episode_step`: every arena gets that step.
         Raises ValueError naming any missing or unexpected entry, or one of the wrong shape or
-        dtype, or an episode step outside [0, episode_length), before anything is changed. Then
+        dtype, or an episode step outside [0, episode_length) or not on a decision, before anything is changed. Then
         recomputes the current observation into `obs_np` (the next `step` continues exactly as
         the saved batch would have).
         """
@@ -256,6 +273,11 @@ class ArenaBatch:
         steps = state["state.episode_step"]
         if isinstance(steps, np.ndarray) and steps.size and not ((steps >= 0) & (steps < length)).all():
             raise ValueError(f"state_dict['state.episode_step'] must be in [0, {length}), got {steps!r}")
+        period = self.config.decision_period
+        if (isinstance(steps, np.ndarray) and steps.size and np.issubdtype(steps.dtype, np.integer)
+                and (steps % period).any()):
+            raise ValueError(f"state_dict['state.episode_step'] must be multiples of decision_period {period} "
+                             f"(a decision boundary), got {steps!r}")
         sim_model.load_arrays(arrays, {name: state[name] for name in arrays}, "state_dict")
         self.observe()
 
@@ -287,7 +309,9 @@ class ArenaBatch:
         (= sum of right, the paper's arithmetic); full_completions [A] (whole het tasks, seq
         chains, col tasks); interaction_delay [A, N] mean steps from a stage becoming active to
         its completion (NaN where none completed); waiting [A, N] mean steps an engaged robot
-        of each type waited in col (NaN where none); steps [A]; spawn_failures [A] (never reset).
+        of each type waited in col (NaN where none); steps [A] physics steps; decisions [A]
+        (= steps / decision_period: `step` calls); spawn_failures [A] (never reset). Delays and
+        waiting count physics steps (times `config.dt` in seconds).
         """
         m = self.sim_metrics
         right = m.right.numpy().astype(np.int64)
@@ -307,6 +331,8 @@ class ArenaBatch:
             "waiting": waiting,
             "waiting_count": wait_count.astype(np.int64),
             "steps": m.steps.numpy().astype(np.int64),
+            # metrics(reset=True) runs between decisions, so steps is a whole number of decisions.
+            "decisions": m.steps.numpy().astype(np.int64) // self.config.decision_period,
             "spawn_failures": m.spawn_failures.numpy().astype(np.int64),
         }
         if reset:

@@ -65,7 +65,12 @@ class ArenaConfig:
     dt: float = 0.1
     """Simulation step [s]."""
     episode_length: int = 1000
-    """Steps per episode; then truncation and an automatic reset of every arena."""
+    """Physics steps (of `dt`) per episode; then truncation and an automatic reset of the arena.
+    A multiple of `decision_period`, so an episode holds episode_length / decision_period decisions."""
+    decision_period: int = 1
+    """Physics steps an action is held for (ML-Agents' DecisionRequester): sensors and the policy
+    run once per decision, a decision's reward is the sum over its physics steps, and
+    `ArenaBatch.step` is one decision. 1: a decision every physics step."""
     ray_count: int = 16
     """Sensor rays per robot (ML-Agents RayPerceptionSensor style)."""
     ray_fov_deg: float = 360.0
@@ -132,11 +137,16 @@ class ArenaConfig:
         for name in ("ray_cast_radius", "contact_tolerance", "spawn_margin"):
             _non_negative(name, getattr(self, name))
             _set(self, name, float(getattr(self, name)))
-        for name in ("episode_length", "ray_count"):
+        for name in ("episode_length", "ray_count", "decision_period"):
             value = getattr(self, name)
             if not _is_int(value) or value < 1:
                 raise ValueError(f"{name} must be a positive int, got {value!r}")
             _set(self, name, int(value))
+        if self.episode_length % self.decision_period:
+            raise ValueError(
+                f"episode_length {self.episode_length} must be a multiple of decision_period "
+                f"{self.decision_period} (an episode ends on a decision)"
+            )
         if not _is_int(self.obstacle_count) or self.obstacle_count < 0:
             raise ValueError(f"obstacle_count must be a non-negative int, got {self.obstacle_count!r}")
         _set(self, "obstacle_count", int(self.obstacle_count))
@@ -286,8 +296,10 @@ class ArenaConfig:
     def to_dict(self) -> dict:
         """Every field; a rays config leaves out the grid-only fields (GRID_FIELDS; they do nothing
         there), so its dict, and every key and checkpoint check built from it, is what it was
-        before they existed."""
+        before they existed; `decision_period` is left out when it is 1 for the same reason."""
         skip = GRID_FIELDS if self.sensor == "rays" else ()
+        if self.decision_period == 1:  # likewise: configs from before decision periods keep their dicts
+            skip += ("decision_period",)
         return {f.name: getattr(self, f.name) for f in fields(self) if f.name not in skip}
 
 

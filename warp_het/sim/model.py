@@ -63,6 +63,7 @@ def build_model(config: ArenaConfig, arena_count: int) -> ArenaModel:
     model.bounds = wp.vec4(-half, -half, half, half)
     model.dt = c.dt
     model.mode = MODE_INDEX[c.mode]
+    model.decision_period = c.decision_period
     model.type_speed = _const(np.array(c.robot_speed, np.float32), float)
     model.type_turn_rate = _const(np.radians(np.array(c.robot_turn_rate, np.float64)).astype(np.float32), float)
     model.robot_type = _const(np.tile(types, (A, 1)), wp.int32)

@@ -134,6 +134,9 @@ class EnvRunner:
     def sample(self, return_buffers: bool = False) -> dict:
         """Steps the batch `rollout_length` times into the buffers; returns an info dict.
 
+        One `ArenaBatch.step` is one decision (`decision_period` physics steps), so agent_steps
+        = rollout_length x rows counts robot decisions, as ML-Agents' max_steps does.
+
         info: runner_id, weights_version, agent_steps, time_sample_s, time_inference_s (policy
         forward + action sampling), time_sim_s (ArenaBatch.step), metrics (per-arena counters
         of these steps, `ArenaBatch.metrics(reset=True)`), first_arena, arena_count and, with
