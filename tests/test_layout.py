@@ -116,15 +116,20 @@ def test_kernel_launches_take_few_arguments():
                         assert count <= MAX_LAUNCH_ARGS, f"{name}:{node.lineno}: a launch with {count} {keyword.arg}"
 
 
-@pytest.mark.parametrize("statement", [
+README_IMPORTS = (
     "from warp_het import presets",
     "from warp_het.arena import ArenaBatch",
     "from warp_het.algorithm import PPOConfig",
     "import warp_het.envs; warp_het.envs.HetArenaParallelEnv; warp_het.envs.HetArenaVectorEnv",
     "from warp_het import ArenaConfig, ArenaBatch, ENCODINGS, MODES",
-])
-def test_the_readme_imports_still_work(statement):
-    subprocess.run([sys.executable, "-c", statement], cwd=ROOT, check=True, capture_output=True)
+)
+
+
+def test_the_readme_imports_still_work():
+    # One fresh interpreter for all of them (each would pay torch's and warp's import again).
+    code = "\n".join(f"exec({statement!r})" for statement in README_IMPORTS)
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True)
+    assert out.returncode == 0, out.stderr[-2000:]
 
 
 def test_the_readme_commands_have_help():
