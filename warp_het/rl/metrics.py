@@ -77,7 +77,7 @@ def _rate_rows(key: str, metric: str, counts: np.ndarray, clocks, label: str = "
     return [_rate_row(f"{key}{suffix}{tail}", metric, counts, scale, unit) for suffix, unit, scale in clocks]
 
 
-def _pooled_rows(key: str, metric: str, unit: str, per_arena_mean: np.ndarray, counts: np.ndarray,
+def _pooled_row(key: str, metric: str, unit: str, per_arena_mean: np.ndarray, counts: np.ndarray,
                  factor: float = 1.0) -> MetricRow:
     """Mean over all events of all arenas (the per-arena means weighted by their counts)."""
     total = counts.sum()
@@ -106,13 +106,13 @@ def metric_rows(per_arena: dict[str, np.ndarray], type_names: tuple[str, ...], d
                                                                         clocks, n)]
     delay, delay_count = per_arena["interaction_delay"], per_arena["interaction_count"]
     for i, n in enumerate(type_names):
-        rows.append(_pooled_rows(f"interaction_delay_{n}", f"interaction delay {n}", step_unit,
+        rows.append(_pooled_row(f"interaction_delay_{n}", f"interaction delay {n}", step_unit,
                                  delay[:, i], delay_count[:, i]))
         if dt is not None:
-            rows.append(_pooled_rows(f"interaction_delay_{n}_s", f"interaction delay {n} (s)", "s",
+            rows.append(_pooled_row(f"interaction_delay_{n}_s", f"interaction delay {n} (s)", "s",
                                      delay[:, i], delay_count[:, i], dt))
     if waiting:
-        rows += [_pooled_rows(f"waiting_{n}", f"waiting {n}", f"{step_unit} per engagement",
+        rows += [_pooled_row(f"waiting_{n}", f"waiting {n}", f"{step_unit} per engagement",
                               per_arena["waiting"][:, i], per_arena["waiting_count"][:, i])
                  for i, n in enumerate(type_names)]
     rows += _rate_rows("task_completion_per_1000", "task completion", per_arena["task_completion"], clocks)
