@@ -10,6 +10,8 @@ import math
 import numbers
 from dataclasses import dataclass, fields, replace
 
+from warp_het.sim.layout import ObsLayout
+
 MODES = ("het", "seq", "col")
 ENCODINGS = ("none", "ohe", "ste")
 SENSORS = ("rays", "grid")
@@ -251,6 +253,14 @@ class ArenaConfig:
         if self.sensor == "rays":
             return self.ray_count * self.ray_width
         return self.grid_cell_count * self.grid_tag_count
+
+    @property
+    def obs_layout(self) -> ObsLayout:
+        """How a row is stored: dense float32 (rays), or packed cell codes (grid; sim/layout.py)."""
+        if self.sensor == "rays":
+            return ObsLayout.dense(self.obs_dim)
+        return ObsLayout(dim=self.obs_dim, vector=self.sensor_offset, cells=self.grid_cell_count,
+                         tags=self.grid_tag_count)
 
     @property
     def obs_dim(self) -> int:
