@@ -4,26 +4,22 @@ The grid has rows x cols square cells of side s [m], centred on the robot and ro
 in the robot frame (u along the heading, v to its left) cell (i, j) covers
 u in [(i - rows/2) s, (i + 1 - rows/2) s] and v in [(j - cols/2) s, (j + 1 - cols/2) s], so the
 row index grows along the heading and the column index to the robot's left (at heading 0 rows
-follow world +x and columns world +y). Cell c = i * cols + j; its tag t is observation column
-grid_obs_offset + c * T + t (T = grid_tag_count).
+follow world +x and columns world +y). Cell c = i * cols + j. The kernel writes one uint8 code
+per cell, 0 for an empty cell and 1 + t for tag t: the packed row of warp_het/sim/layout.py, whose
+dense view (the policy's input) puts tag t of cell c at column vector + c * T + t.
 
 Tags (docs/DESIGN.md §3): 0 wall or obstacle, 1 robot (engaged or not; never the robot itself),
 2 + label for a task. A disc tags a cell when it overlaps the cell square (the square's closest
 point to the centre strictly within the radius); a wall tags a cell that lies partly outside
 the arena. ML-Agents keeps one object per cell; here the highest tag wins (task C > task B >
-task A > robot > wall/obstacle), and a cell with nothing is all zeros.
+task A > robot > wall/obstacle), and a cell with nothing is code 0 (all zeros in the dense view).
 
 Speed: on Warp's CPU backend every array element a kernel touches costs nanoseconds, so the
-kernel touches only what is set. The caller zeroes the rows' grid part first (a memset: about
-eight times faster than a store loop in a kernel); then walls are painted per row as the two
-column ranges outside the arena (solved, not tested cell by cell), and every disc over the cells
-of its bounding box only. Things are painted in rising tag order (walls, obstacles, robots,
-tasks) and each paint clears the lower tags of its cell; a task checks for a higher task tag
-first. So the highest tag is left whatever the order of the tasks.
-
-The geometry (`disc_cell_range`, `disc_overlaps_cell`, `row_inside_span`) does not depend on
-how a tag is stored: the dense writer is `set_cell_tag`; another output form (e.g. the indices
-of active (cell, tag) entries per robot) is another writer over the same functions.
+kernel touches only what is set, one byte per cell (a dense float32 one-hot row is 20x the
+memory: 32 KB against 1.6 KB for 40 x 40 x 5). The caller zeroes the code bytes first (a memset);
+then walls are painted per row as the two column ranges outside the arena (solved, not tested
+cell by cell), and every disc over the cells of its bounding box only, each cell keeping the
+largest code painted into it, so the highest tag is left whatever the order.
 """
 
 import warp as wp
@@ -85,45 +81,55 @@ def row_inside_span(centre0: wp.vec2, step: wp.vec2, ext: float, bounds: wp.vec4
 
 
 @wp.func
-def set_cell_tag(obs: wp.array2d(dtype=float), row: int, base: int, tag: int, tag_count: int):
-    """Dense writer: the cell at obs[row, base:base+T] now holds `tag` unless it holds a higher
-    task tag; lower tags are cleared. Walls, obstacles and robots are painted first, in that
-    order, so only task tags need the check."""
-    if tag >= GRID_TAG_TASK:
-        for t in range(tag + 1, tag_count):
-            if obs[row, base + t] != 0.0:
-                return
-    for t in range(tag):
-        obs[row, base + t] = 0.0
-    obs[row, base + tag] = 1.0
+def set_cell_code(codes: wp.array2d(dtype=wp.uint8), row: int, cell: int, tag: int):
+    """The cell now holds `tag` (code 1 + tag) unless it holds a higher one: the highest tag wins."""
+    code = wp.uint8(tag + 1)
+    if codes[row, cell] < code:
+        codes[row, cell] = code
 
 
 @wp.func
-def paint_disc(obs: wp.array2d(dtype=float), row: int, offset: int, tag_count: int,
-               u: float, v: float, q: float, s: float, rows: int, cols: int, tag: int):
-    """Paints `tag` into every cell that the disc (robot frame (u, v), radius q) overlaps."""
+def paint_disc(codes: wp.array2d(dtype=wp.uint8), row: int, u: float, v: float, q: float, s: float, rows: int,
+               cols: int, tag: int):
+    """Paints `tag` into every cell that the disc (robot frame (u, v), radius q) overlaps.
+
+    A disc whose cell box is at most 3 x 3 (every task and robot of the presets) takes the
+    branch-free path: all 9 cells of a fixed box, each kept or rewritten unchanged by a select,
+    so no mispredicted branch per cell (2x faster here than the loop below, same cells)."""
     ri = disc_cell_range(u, q, s, rows)
     rj = disc_cell_range(v, q, s, cols)
+    if ri[1] - ri[0] <= 2 and rj[1] - rj[0] <= 2:
+        code = wp.uint8(tag + 1)
+        for di in range(3):
+            i = wp.min(ri[0] + di, rows - 1)
+            u_lo = (float(i) - float(rows) * 0.5) * s
+            for dj in range(3):
+                j = wp.min(rj[0] + dj, cols - 1)
+                cell = i * cols + j
+                old = codes[row, cell]
+                hit = ri[0] + di <= ri[1] and rj[0] + dj <= rj[1] and code > old
+                if hit:
+                    hit = disc_overlaps_cell(u, v, q, u_lo, (float(j) - float(cols) * 0.5) * s, s)
+                codes[row, cell] = wp.where(hit, code, old)
+        return
     for i in range(ri[0], ri[1] + 1):
         u_lo = (float(i) - float(rows) * 0.5) * s
         for j in range(rj[0], rj[1] + 1):
             if disc_overlaps_cell(u, v, q, u_lo, (float(j) - float(cols) * 0.5) * s, s):
-                set_cell_tag(obs, row, offset + (i * cols + j) * tag_count, tag, tag_count)
+                set_cell_code(codes, row, i * cols + j, tag)
 
 
 @wp.kernel
-def write_grid(model: ArenaModel, state: ArenaState, from_step: int, obs: wp.array2d(dtype=float)):
-    """The one-hot grid of robot (a, r) into obs[a*R + r, grid_obs_offset:] (obs: float32
-    [A*R, obs_dim]), in the arenas whose episode step is >= from_step (see write_self_obs);
-    that part of the row must be zero on entry (ArenaBatch zeroes it)."""
+def write_grid(model: ArenaModel, state: ArenaState, from_step: int, codes: wp.array2d(dtype=wp.uint8)):
+    """The cell codes of robot (a, r) into codes[a*R + r, :] (uint8 [A*R, rows*cols]: the packed
+    rows' code bytes, sim/layout.py), in the arenas whose episode step is >= from_step (see
+    write_self_obs); those rows must be zero on entry (ArenaBatch zeroes them)."""
     a, r = wp.tid()
     if state.episode_step[a] < from_step:
         return
     rows = model.grid_rows
     cols = model.grid_cols
     s = model.grid_cell_size
-    tag_count = model.grid_tag_count
-    offset = model.grid_obs_offset
     row = a * state.robot_pos.shape[1] + r
     o = state.robot_pos[a, r]
     cos_h = wp.cos(state.robot_heading[a, r])
@@ -139,22 +145,23 @@ def write_grid(model: ArenaModel, state: ArenaState, from_step: int, obs: wp.arr
         span = row_inside_span(centre0, step, ext, model.bounds, cols)
         first = wp.min(span[0], cols)
         last = wp.max(span[1], first - 1)
+        wall = wp.uint8(GRID_TAG_WALL + 1)  # the first paint: a plain store
         for j in range(first):
-            obs[row, offset + (i * cols + j) * tag_count + GRID_TAG_WALL] = 1.0
+            codes[row, i * cols + j] = wall
         for j in range(last + 1, cols):
-            obs[row, offset + (i * cols + j) * tag_count + GRID_TAG_WALL] = 1.0
+            codes[row, i * cols + j] = wall
     for k in range(state.obstacle_pos.shape[1]):
         d = state.obstacle_pos[a, k] - o
-        paint_disc(obs, row, offset, tag_count, wp.dot(d, fwd), wp.dot(d, left), state.obstacle_radius[a, k],
+        paint_disc(codes, row, wp.dot(d, fwd), wp.dot(d, left), state.obstacle_radius[a, k],
                    s, rows, cols, GRID_TAG_WALL)
     for k in range(state.robot_pos.shape[1]):
         if k != r:
             d = state.robot_pos[a, k] - o
-            paint_disc(obs, row, offset, tag_count, wp.dot(d, fwd), wp.dot(d, left), model.robot_radius[a, k],
+            paint_disc(codes, row, wp.dot(d, fwd), wp.dot(d, left), model.robot_radius[a, k],
                        s, rows, cols, GRID_TAG_ROBOT)
     for k in range(state.task_pos.shape[1]):
         label = state.task_label[a, k]
         if label >= 0:
             d = state.task_pos[a, k] - o
-            paint_disc(obs, row, offset, tag_count, wp.dot(d, fwd), wp.dot(d, left), model.task_radius[a, k],
+            paint_disc(codes, row, wp.dot(d, fwd), wp.dot(d, left), model.task_radius[a, k],
                        s, rows, cols, GRID_TAG_TASK + label)

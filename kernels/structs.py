@@ -73,10 +73,6 @@ class ArenaModel:
     """Grid sensor cells across the heading (towards the robot's left)."""
     grid_cell_size: float
     """Side of one grid cell [m]."""
-    grid_tag_count: int
-    """Grid tags one-hot encoded per cell (2 + max(N, 3))."""
-    grid_obs_offset: int
-    """Column of the first grid cell in an observation row (E + 3)."""
 
 
 @wp.struct

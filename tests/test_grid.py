@@ -25,13 +25,23 @@ from warp_het.sim.config import GRID_TAG_ROBOT as ROBOT, GRID_TAG_TASK as TASK, 
 
 def obs_cells(batch: ArenaBatch, obs: np.ndarray | None = None) -> np.ndarray:
     """int64 [rows, grid rows, grid cols]: the tag each cell of each observation row holds, -1 for
-    none; checks that every cell is all zeros or one-hot."""
+    none, from the packed rows' cell codes; checks that the dense view is all zeros or one-hot
+    per cell and says the same."""
     cfg = batch.config
     obs = batch.obs_np if obs is None else obs
-    grid = obs[:, cfg.sensor_offset:].reshape(batch.rows, *cfg.grid_shape, cfg.grid_tag_count)
+    assert obs.shape == (batch.rows, batch.layout.width) == (batch.rows, batch.obs_width)
+    codes = batch.layout.codes(obs).astype(np.int64).reshape(batch.rows, *cfg.grid_shape)
+    grid = dense(batch, obs)[:, cfg.sensor_offset:].reshape(batch.rows, *cfg.grid_shape, cfg.grid_tag_count)
     assert set(np.unique(grid).tolist()) <= {0.0, 1.0}
     assert grid.sum(axis=-1).max() <= 1.0
-    return np.where(grid.any(axis=-1), grid.argmax(axis=-1), -1)
+    cells = np.where(grid.any(axis=-1), grid.argmax(axis=-1), -1)
+    np.testing.assert_array_equal(cells, codes - 1)
+    return cells
+
+
+def dense(batch: ArenaBatch, obs: np.ndarray | None = None) -> np.ndarray:
+    """float32 [rows, obs_dim]: the policy's input of the packed rows (default the batch's own)."""
+    return batch.layout.to_dense(batch.obs_np if obs is None else obs)
 
 
 def open_batch(grid_shape=(20, 20), types=(1, 1, 1), tasks=(1, 1, 1), obstacles=1, **kw) -> ArenaBatch:
@@ -74,7 +84,7 @@ def check_against_reference(batch: ArenaBatch, max_ambiguous: float = 0.01) -> i
             np.testing.assert_array_equal(got[row][sure], want[sure], err_msg=f"arena {a} robot {r}")
             ambiguous += int((~sure).sum())
             if sure.all():  # the reference's dense row, float for float
-                np.testing.assert_array_equal(batch.obs_np[row, cfg.sensor_offset:], grid_obs_ref(cfg, want))
+                np.testing.assert_array_equal(dense(batch)[row, cfg.sensor_offset:], grid_obs_ref(cfg, want))
     assert ambiguous <= max_ambiguous * got.size
     return ambiguous
 
@@ -101,7 +111,8 @@ def test_tag_count_rule(types, tags, width):
 def test_vector_part_is_encoding_forward_turn_sin():
     batch = open_batch(encoding="ste")
     observe(batch, heading=0.7)
-    row = batch.obs_np[0]
+    row = dense(batch)[0]
+    assert np.array_equal(row[:10], batch.obs_np[0, :10])  # the vector part is stored as floats
     np.testing.assert_array_equal(row[:7], [0, 1, -1, -1, 0, 0, 0])  # robot 0 is type A
     assert row[7] == 0.0 and row[8] == 0.0  # observe() after reset: no move, no turn
     assert row[9] == pytest.approx(math.sin(0.7), abs=1e-6)
@@ -212,7 +223,7 @@ def test_one_and_two_type_worlds_leave_unused_task_tags_zero():
         cfg = ArenaConfig(robots_per_type=(3,) * types, tasks_per_label=(10,) * types, sensor="grid")
         batch = ArenaBatch(cfg, 2, seed=3)
         batch.reset()
-        grid = batch.obs_np[:, cfg.sensor_offset:].reshape(batch.rows, -1, 5)
+        grid = dense(batch)[:, cfg.sensor_offset:].reshape(batch.rows, -1, 5)
         assert grid[..., 2 + types:].sum() == 0 and grid[..., 2:2 + types].sum() > 0
         check_against_reference(batch)
 
@@ -280,7 +291,8 @@ for shape, size, types in (((40, 40), 0.5, 3), ((7, 3), 1.3, 5), ((1, 1), 0.2, 1
     rng = np.random.default_rng(0)
     for _ in range(6):  # crosses an auto-reset
         batch.step(rng.integers(0, 3, batch.rows).astype(np.int32))
-    assert set(np.unique(batch.obs_np[:, cfg.sensor_offset:]).tolist()) <= {0.0, 1.0}
+    assert int(batch.layout.codes(batch.obs_np).max()) <= cfg.grid_tag_count
+    assert set(np.unique(batch.layout.to_dense(batch.obs_np)[:, cfg.sensor_offset:]).tolist()) <= {0.0, 1.0}
 print("debug ok")
 """
 

@@ -34,8 +34,10 @@ def _check_int(name: str, value, low: int, high: int | None = None, what: str = 
 class ArenaBatch:
     """`arena_count` arenas of one `ArenaConfig`, on the CPU (Warp's CPU backend).
 
-    Observations are float32 [arena_count * robot_count, obs_dim], row `a * robot_count + r`
-    is robot r of arena a; actions are integers of the same row order. Arena a's random stream
+    Observations are float32 [arena_count * robot_count, obs_width], row `a * robot_count + r`
+    is robot r of arena a (`layout.to_dense(obs)`: the policy's input, [rows, obs_dim]; they are
+    the same for the rays, and packed cell codes for the grid, sim/layout.py); actions are
+    integers of the same row order. Arena a's random stream
     is keyed by (seed, first_arena + a), so a batch holding arenas 8..15 of a run reproduces
     exactly those arenas of a batch holding 0..15.
 
@@ -49,7 +51,7 @@ class ArenaBatch:
     Outputs: `step`, `reset` and `observe` write observations (and `step` rewards) into the
     arrays given as `obs_out` / `reward_out` (e.g. this step's slice of a shared rollout
     memory), or, when none is given, into the batch's own buffers `obs_np` (float32
-    [rows, obs_dim]) and `reward_np` (float32 [rows]), which later calls overwrite.
+    [rows, obs_width]) and `reward_np` (float32 [rows]), which later calls overwrite.
 
     Data: `model` (ArenaModel), `sim_state` (ArenaState) and `sim_metrics` (ArenaMetrics) are
     the Warp structs the kernels take; `state_dict()` / `load_state_dict()` save and restore
@@ -69,6 +71,11 @@ class ArenaBatch:
         self.type_count = config.type_count
         self.rows = self.arena_count * self.robot_count
         self.obs_dim = config.obs_dim
+        """Width of the policy's input vector (Table II's 8,010 for a 3-type grid)."""
+        self.layout = config.obs_layout
+        """How a row is stored (sim/layout.py): dense for rays, packed cell codes for the grid."""
+        self.obs_width = self.layout.width
+        """float32 words per stored observation row (obs_dim for rays, 410 for a 3-type grid)."""
         if not isinstance(episode_offsets, (bool, np.bool_)):
             raise ValueError(f"episode_offsets must be a bool, got {episode_offsets!r}")
         self.episode_offsets = bool(episode_offsets)
@@ -81,10 +88,10 @@ class ArenaBatch:
         self.sim_metrics = sim_model.build_metrics(config, self.arena_count)
         self._cast_rays = rays.cast_rays_kernel(config.ray_count)
         self._grid = config.sensor == "grid"  # then the rays are not cast (state ray_* stay as they were)
-        self.obs_np = np.zeros((self.rows, self.obs_dim), np.float32)
+        self.obs_np = np.zeros((self.rows, self.obs_width), np.float32)
         self.reward_np = np.zeros(self.rows, np.float32)
         self._actions = np.zeros(self.rows, np.int32)
-        self._final_obs = np.zeros((self.rows, self.obs_dim), np.float32)
+        self._final_obs = np.zeros((self.rows, self.obs_width), np.float32)
         self._truncated = np.zeros(self.rows, bool)
         self._terminated = np.zeros(self.rows, bool)
         self._wrappers: dict[tuple, wp.array] = {}
@@ -103,20 +110,26 @@ class ArenaBatch:
         self._launch(spawn.seed_arenas, self.arena_count, self.seed, self.first_arena, self.sim_state)
 
     # Buffers -------------------------------------------------------------------------------
-    def _wrap(self, array: np.ndarray) -> wp.array:
-        """A Warp view of a checked C-contiguous numpy array, cached by (pointer, shape, dtype).
+    def _wrap(self, array: np.ndarray, codes: bool = False) -> wp.array:
+        """A Warp view of a checked C-contiguous numpy array, cached by (pointer, shape, dtype);
+        with `codes`, the uint8 [rows, cells] view of the cell-code bytes of packed rows `array`.
 
         The view does not own or keep alive the memory: it is only launched while `array`
         (or a later array with the same pointer, shape and dtype, i.e. the same memory) is
         held by the caller, so a fixed set of buffers costs one dict lookup per step.
         """
-        key = (array.ctypes.data, array.shape, array.dtype.str)
+        key = (array.ctypes.data, array.shape, array.dtype.str, codes)
         wrapped = self._wrappers.get(key)
         if wrapped is None:
             if len(self._wrappers) >= _WRAPPER_CACHE_SIZE:
                 self._wrappers.clear()
-            wrapped = wp.array(ptr=array.ctypes.data, dtype=wp.dtype_from_numpy(array.dtype), shape=array.shape,
-                               device=sim_model.DEVICE)
+            if codes:
+                wrapped = wp.array(ptr=array.ctypes.data + self.layout.code_offset, dtype=wp.uint8,
+                                   shape=(self.rows, self.layout.cells), strides=(array.strides[0], 1),
+                                   device=sim_model.DEVICE)
+            else:
+                wrapped = wp.array(ptr=array.ctypes.data, dtype=wp.dtype_from_numpy(array.dtype), shape=array.shape,
+                                   device=sim_model.DEVICE)
             self._wrappers[key] = wrapped
         return wrapped
 
@@ -145,7 +158,7 @@ class ArenaBatch:
     def reset(self, obs_out: np.ndarray | None = None) -> np.ndarray:
         """Starts a new episode in every arena (at its offset with `episode_offsets`, else at
         step 0); returns its first observation (`obs_out`, or the batch's own `obs_np`)."""
-        obs = self._out(obs_out, "obs_out", (self.rows, self.obs_dim), self.obs_np)
+        obs = self._out(obs_out, "obs_out", (self.rows, self.obs_width), self.obs_np)
         self._launch(spawn.spawn_arenas, self.arena_count, self.model, 0, self._start_reset, self.sim_state,
                      self.sim_metrics)
         self._observe(obs)
@@ -154,7 +167,7 @@ class ArenaBatch:
     def observe(self, obs_out: np.ndarray | None = None) -> np.ndarray:
         """Writes the observation of the current state (e.g. after `load_state_dict`) into
         `obs_out` or `obs_np` and returns it; recomputes the rays, changes nothing else."""
-        obs = self._out(obs_out, "obs_out", (self.rows, self.obs_dim), self.obs_np)
+        obs = self._out(obs_out, "obs_out", (self.rows, self.obs_width), self.obs_np)
         self._observe(obs)
         return obs
 
@@ -163,13 +176,14 @@ class ArenaBatch:
         dim2, obs_wp = (self.arena_count, self.robot_count), self._wrap(obs)
         self._launch(motion.write_self_obs, dim2, self.model, self.sim_state, from_step, obs_wp)
         if self._grid:
-            # The grid kernel writes only the set tags: zero the grid part of the rows it writes.
+            # The grid kernel writes only the set cells: zero the code bytes of the rows it writes.
+            vector = self.layout.vector
             if from_step:
                 obs.reshape(self.arena_count, self.robot_count, -1)[
-                    self._episode_step_np >= from_step, :, self.config.sensor_offset:] = 0.0
+                    self._episode_step_np >= from_step, :, vector:] = 0.0
             else:
-                obs[:, self.config.sensor_offset:] = 0.0
-            self._launch(grid.write_grid, dim2, self.model, self.sim_state, from_step, obs_wp)
+                obs[:, vector:] = 0.0
+            self._launch(grid.write_grid, dim2, self.model, self.sim_state, from_step, self._wrap(obs, codes=True))
         else:
             self._launch(self._cast_rays, dim2, self.model, self.sim_state, from_step, obs_wp)
 
@@ -182,18 +196,18 @@ class ArenaBatch:
         `step` (rows x calls) therefore counts decisions, as ML-Agents' `max_steps` does.
 
         actions: integers [rows] in {0, 1, 2} (forward, left, right); a C-contiguous int32
-        array is read in place, anything else is copied. obs_out (float32 [rows, obs_dim]) and
+        array is read in place, anything else is copied. obs_out (float32 [rows, obs_width]) and
         reward_out (float32 [rows]): C-contiguous arrays the step writes into, or None for the
         batch's own `obs_np` / `reward_np`. Returns (obs, reward, terminated, truncated, info)
         with obs and reward those arrays. `truncated` (bool [rows], batch-owned) is True for the
         rows of the arenas whose episode ended with this step; their rows of obs are the first
         observation of their next episode. When any arena ended, info["final_obs"] (a
-        batch-owned float32 [rows, obs_dim], overwritten at the next episode end) holds the last
+        batch-owned float32 [rows, obs_width], overwritten at the next episode end) holds the last
         observation of the finished episodes in those arenas' rows (only those rows are
         computed: its other rows hold older observations, not to be used).
         """
         action_array = self._check_actions(actions)
-        obs = self._out(obs_out, "obs_out", (self.rows, self.obs_dim), self.obs_np)
+        obs = self._out(obs_out, "obs_out", (self.rows, self.obs_width), self.obs_np)
         reward = self._out(reward_out, "reward_out", (self.rows,), self.reward_np)
         dim2 = (self.arena_count, self.robot_count)
         actions_wp, reward_wp = self._wrap(action_array), self._wrap(reward)

@@ -88,8 +88,6 @@ def build_model(config: ArenaConfig, arena_count: int) -> ArenaModel:
     model.motion_width = c.motion_width
     model.grid_rows, model.grid_cols = c.grid_shape
     model.grid_cell_size = c.cell_size
-    model.grid_tag_count = c.grid_tag_count
-    model.grid_obs_offset = c.sensor_offset
     return model
 
 
