@@ -52,7 +52,7 @@ def shm_segments():
 
 # ----------------------------------------------------------------------------- buffers
 def test_buffer_layout_shapes_and_alignment():
-    layout = BufferLayout(rollout_length=5, rows=7, obs_dim=3)
+    layout = BufferLayout(rollout_length=5, rows=7, obs_width=3)
     buf = RolloutBuffers.allocate(layout)
     assert buf.obs.shape == (5, 7, 3) and buf.obs.dtype == np.float32
     assert buf.actions.shape == (5, 7) and buf.actions.dtype == np.int32

@@ -212,7 +212,7 @@ def load_policy(path: str, mode: str | None = None):
                            if k.startswith("environment.") and k.split(".", 1)[1] not in skip})
     if mode is not None:
         arena = arena.replace(mode=mode)
-    policy = SharedPolicy(arena.obs_dim, PolicyConfig(hidden_sizes=tuple(config["training.hidden_sizes"]),
+    policy = SharedPolicy(arena.obs_layout, PolicyConfig(hidden_sizes=tuple(config["training.hidden_sizes"]),
                                                       activation=config["training.activation"],
                                                       action_count=int(config["training.action_count"])))
     policy.load_state_dict(state["learner"]["policy"])

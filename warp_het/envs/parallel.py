@@ -62,7 +62,7 @@ class HetArenaParallelEnv(ParallelEnv):
             raise KeyError(f"unknown agent {agent!r}; agents are {self.possible_agents}") from None
 
     def _obs_dict(self, obs: np.ndarray) -> dict[str, np.ndarray]:
-        obs = np.array(obs, dtype=np.float32, copy=True)
+        obs = self.batch.layout.to_dense(obs)  # a copy; the Box view of packed grid rows
         return {agent: obs[i] for i, agent in enumerate(self.possible_agents)}
 
     def _infos(self) -> dict[str, dict[str, Any]]:

@@ -78,7 +78,7 @@ class HetArenaVectorEnv(VectorEnv):
         self._episode_reward = 0.0
         infos = {"robot_type": self.robot_type.copy(), "_robot_type": np.ones(self.num_envs, bool),
                  "arena": self.arena_index.copy(), "_arena": np.ones(self.num_envs, bool)}
-        return (obs.copy() if self.copy else obs), infos
+        return self._view(obs), infos
 
     def step(self, actions):
         if self.batch is None:
@@ -95,7 +95,7 @@ class HetArenaVectorEnv(VectorEnv):
         infos: dict[str, Any] = {}
         done = np.logical_or(terminated, truncated)
         if done.any():
-            final = np.array(info["final_obs"], np.float32, copy=True)
+            final = self.batch.layout.to_dense(info["final_obs"])  # a copy
             final_obs = np.full(self.num_envs, None, dtype=object)
             for i in np.flatnonzero(done):
                 final_obs[i] = final[i]
@@ -105,8 +105,15 @@ class HetArenaVectorEnv(VectorEnv):
             infos["_final_info"] = done.copy()
             self._episode_reward = 0.0
         if self.copy:
-            return obs.copy(), reward.astype(np.float64), terminated.copy(), truncated.copy(), infos
-        return obs, reward, terminated, truncated, infos
+            return self._view(obs), reward.astype(np.float64), terminated.copy(), truncated.copy(), infos
+        return self._view(obs), reward, terminated, truncated, infos
+
+    def _view(self, obs: np.ndarray) -> np.ndarray:
+        """The Box view of the batch's rows: dense [num_envs, obs_dim]. Packed grid rows are
+        expanded (always a new array); dense rows are the batch's own unless `copy`."""
+        if self.batch.layout.packed:
+            return self.batch.layout.to_dense(obs)
+        return obs.copy() if self.copy else obs
 
     def render(self):
         return render(self, self.render_arena, f"arena {self.render_arena}  ")

@@ -53,7 +53,7 @@ class Algorithm:
         self.type_names = env.config.type_names
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(runner_seed(env.seed, 0, 3))
-            self.policy = SharedPolicy(env.config.obs_dim, tr.policy)
+            self.policy = SharedPolicy(env.config.obs_layout, tr.policy)
         self.learner = Learner(self.policy, tr.ppo, seed=runner_seed(env.seed, 0, 4))
         self.iteration = 0
         self.agent_steps = 0

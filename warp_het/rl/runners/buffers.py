@@ -26,16 +26,17 @@ _ALIGN = 64
 # ------------------------------------------------------------------------------- buffers
 @dataclass(frozen=True)
 class BufferLayout:
-    """Shapes of one rollout: T = rollout_length steps of `rows` agents with `obs_dim` features."""
+    """Shapes of one rollout: T = rollout_length steps of `rows` agents, each observation row
+    `obs_width` float32 words (the stored form, `ArenaConfig.obs_layout`: packed for the grid)."""
 
     rollout_length: int
     rows: int
-    obs_dim: int
+    obs_width: int
 
     def shape(self, name: str) -> tuple[int, ...]:
         for field, _, trailing, timed in _FIELDS:
             if field == name:
-                shape = (self.rows, self.obs_dim) if trailing == "obs" else (self.rows,)
+                shape = (self.rows, self.obs_width) if trailing == "obs" else (self.rows,)
                 return (self.rollout_length, *shape) if timed else shape
         raise KeyError(name)
 
@@ -93,7 +94,7 @@ class RolloutBuffers:
     def row_view(self, start: int, stop: int) -> "RolloutBuffers":
         """A view of rows [start, stop) of every field (contiguous per step)."""
         view = object.__new__(RolloutBuffers)
-        view.layout = BufferLayout(self.layout.rollout_length, stop - start, self.layout.obs_dim)
+        view.layout = BufferLayout(self.layout.rollout_length, stop - start, self.layout.obs_width)
         view.shm, view.owner = None, False
         for name, _, _, timed in _FIELDS:
             array = getattr(self, name)

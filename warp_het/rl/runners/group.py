@@ -115,8 +115,8 @@ class RunnerGroup:
         robots = arena_config.robot_count
         self.splits = split_arenas(self.arena_count, self.num_env_runners)
         self.row_ranges = [(first * robots, (first + count) * robots) for first, count in self.splits]
-        self.layout = BufferLayout(self.rollout_length, self.arena_count * robots, arena_config.obs_dim)
-        self.param_count = sum(p.numel() for p in SharedPolicy(arena_config.obs_dim, policy_config).parameters())
+        self.layout = BufferLayout(self.rollout_length, self.arena_count * robots, arena_config.obs_layout.width)
+        self.param_count = sum(p.numel() for p in SharedPolicy(arena_config.obs_layout, policy_config).parameters())
         self.weights_version = -1
         self._last_weights = None
         self._in_flight = None

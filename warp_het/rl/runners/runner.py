@@ -76,8 +76,7 @@ class EnvRunner:
         self.batch = ArenaBatch(arena_config, arena_count, seed=seed, first_arena=first_arena,
                                 episode_offsets=episode_offsets)
         self.rows = self.batch.rows
-        self.obs_dim = self.batch.obs_dim
-        self.layout = BufferLayout(rollout_length, self.rows, self.obs_dim)
+        self.layout = BufferLayout(rollout_length, self.rows, self.batch.obs_width)
         self._own_buffers = None
         if buffers is None:
             self.buffers = RolloutBuffers.allocate(self.layout)
@@ -92,7 +91,7 @@ class EnvRunner:
             raise ValueError(f"buffers have layout {self.buffers.layout}, this runner needs {self.layout}")
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(runner_seed(seed, first_arena, 1))
-            self.policy = SharedPolicy(self.obs_dim, policy_config)
+            self.policy = SharedPolicy(arena_config.obs_layout, policy_config)
         self.policy.requires_grad_(False)
         self._params = list(self.policy.parameters())
         self.weights_version = -1
@@ -123,7 +122,7 @@ class EnvRunner:
 
     # Sampling ------------------------------------------------------------------------------
     def _act(self, obs: torch.Tensor, generator: torch.Generator):
-        """Actions (int64), log-probs and values for obs [rows, obs_dim] (inverse-CDF sampling)."""
+        """Actions (int64), log-probs and values for stored obs rows [rows, obs_width] (inverse-CDF sampling)."""
         logits, value = self.policy(obs)
         log_probs = torch.log_softmax(logits, dim=-1)
         cdf = log_probs.exp().cumsum_(-1)
