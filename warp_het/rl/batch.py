@@ -1,7 +1,8 @@
 """The flat PPO batch a `Learner.update` takes: its keys, and the checks made before any step.
 
-obs [N, obs_dim] float, actions [N] int, logprobs [N], values [N] (the rollout's), advantages
-[N] and returns [N] floats, every float finite. A malformed batch raises ValueError / KeyError,
+obs [N, obs_width] float (the policy's stored rows; of packed grid rows only the vector part is
+a float, the rest are cell codes, checked to be in range), actions [N] int, logprobs [N], values
+[N] (the rollout's), advantages [N] and returns [N] floats, every float finite. A malformed batch raises ValueError / KeyError,
 a non-finite one FloatingPointError, naming the key; no parameter has moved yet.
 """
 
@@ -10,6 +11,8 @@ from __future__ import annotations
 import math
 
 import torch
+
+from warp_het.rl.grid_input import cell_codes
 
 BATCH_KEYS = ("obs", "actions", "logprobs", "values", "advantages", "returns")
 ROLLOUT_KEYS = ("obs", "actions", "logprobs", "values", "returns")
@@ -24,10 +27,15 @@ def check_batch(batch: dict[str, torch.Tensor], policy, settings) -> int:
     if missing:
         raise KeyError(f"batch is missing {missing}; it needs {list(BATCH_KEYS)}")
     obs = batch["obs"]
-    obs_dim = policy.obs_dim
-    if obs.ndim != 2 or obs.shape[1] != obs_dim:
-        raise ValueError(f"batch['obs'] must have shape [N, {obs_dim}], got {list(obs.shape)}")
+    width = policy.obs_width
+    if obs.ndim != 2 or obs.shape[1] != width:
+        raise ValueError(f"batch['obs'] must have shape [N, {width}], got {list(obs.shape)}")
     size = obs.shape[0]
+    layout = policy.layout
+    if layout.packed:
+        if obs.dtype != torch.float32:
+            raise ValueError(f"batch['obs'] holds packed grid rows and must stay float32, got {obs.dtype}")
+        cell_codes(obs, layout)  # ValueError for a code out of range
     for key in BATCH_KEYS[1:]:
         if list(batch[key].shape) != [size]:
             raise ValueError(f"batch[{key!r}] must be flat with shape [{size}] like obs, "
@@ -35,9 +43,10 @@ def check_batch(batch: dict[str, torch.Tensor], policy, settings) -> int:
     for key in _FLOAT_KEYS:
         if not batch[key].is_floating_point():
             raise ValueError(f"batch[{key!r}] must be a float tensor, got {batch[key].dtype}")
+        values = batch[key][:, :layout.vector] if key == "obs" and layout.packed else batch[key]
         # A finite sum (one cheap pass) proves every entry finite; only then is it skipped.
-        if not math.isfinite(float(batch[key].sum())) and not bool(torch.isfinite(batch[key]).all()):
-            bad = int((~torch.isfinite(batch[key])).sum())
+        if not math.isfinite(float(values.sum())) and not bool(torch.isfinite(values).all()):
+            bad = int((~torch.isfinite(values)).sum())
             raise FloatingPointError(f"batch[{key!r}] contains {bad} non-finite (NaN/Inf) values; "
                                      "no update was made")
     actions = batch["actions"]

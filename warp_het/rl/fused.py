@@ -7,7 +7,9 @@ network. `PPOSettings(implementation="fused")` selects it.
 
 - `mlp_heads`: trunk + both heads as one autograd Function, matmuls in the policy's compute
   dtype (bfloat16 where the CPU has bfloat16 matrix instructions), float32 result; its backward
-  skips the observations' gradient.
+  skips the observations' gradient. On packed grid rows the first layer is
+  `SharedPolicy.first_layer` (`warp_het.rl.grid_input`, its own autograd Function) and the
+  Function runs the layers above it, passing the gradient down to it.
 - `ppo_loss_grad`: the loss of the heads' output and its gradient in a dozen fused ops.
 - `backward_minibatch`: both, over a minibatch in row chunks that keep activations in cache.
 
@@ -76,7 +78,7 @@ class _FusedMLP(torch.autograd.Function):
         grad_head_weight = grad_out.t().mm(hidden).float()
         grad_x = grad_out.mm(head_weight)
         grads = [None] * (2 * layers)
-        grad_obs = None
+        grad_obs = grad_x.to(ctx.obs_dtype) if layers == 0 and ctx.needs_input_grad[0] else None
         for i in reversed(range(layers)):
             out = hidden if i == layers - 1 else inputs[i + 1]
             if ctx.activation == "relu":
@@ -95,6 +97,8 @@ class _FusedMLP(torch.autograd.Function):
 def mlp_heads(policy, obs: torch.Tensor) -> torch.Tensor:
     """`policy.heads(obs)` ([B, action_count + 1]: logits, then value) through `_FusedMLP`."""
     params = [p for layer in policy.trunk if isinstance(layer, torch.nn.Linear) for p in (layer.weight, layer.bias)]
+    if policy.layout.packed:  # packed grid rows: the first layer reads them, the Function does the rest
+        obs, params = policy.first_layer(obs), params[2:]
     head_weight = torch.cat([policy.policy_head.weight, policy.value_head.weight])
     head_bias = torch.cat([policy.policy_head.bias, policy.value_head.bias])
     return _FusedMLP.apply(obs, policy.config.activation, policy.compute_dtype, head_weight, head_bias, *params)

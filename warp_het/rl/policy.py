@@ -6,6 +6,12 @@ its observation, never a separate set of weights.
     obs [B, obs_dim] -> Linear(256) -> ReLU -> (policy head Linear(3) -> logits [B, 3],
                                                value head  Linear(1) -> value  [B])
 
+With the grid sensor the input is Table II's 8,010 floats, but observations arrive packed
+(`warp_het.sim.layout.ObsLayout`: [B, 410] float32 words holding the vector part and one byte
+per cell): `SharedPolicy(layout)` takes those rows, and its first layer runs on them directly
+(`warp_het.rl.grid_input`, method `PolicyConfig.grid_layer`); the weights are the dense
+network's, so a checkpoint loads in either form.
+
 This module depends on torch only (the learner never imports warp).
 """
 
@@ -18,7 +24,8 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
-from warp_het.rl import fused
+from warp_het.rl import fused, grid_input
+from warp_het.sim.layout import ObsLayout
 
 _ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh}
 
@@ -41,6 +48,10 @@ class PolicyConfig:
     precision training on GPUs. "auto" picks bfloat16 where the CPU has bfloat16 matrix
     instructions (AMX or AVX512-BF16) and float32 elsewhere.
     """
+    grid_layer: str = "auto"
+    """How the first layer reads packed grid rows (unused for dense observations), one of
+    "auto", "dense", "dense_by_tag", "csr" or "embedding_bag" (`warp_het.rl.grid_input`; all
+    compute the same Linear; "auto" is the fastest measured, "dense_by_tag")."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.hidden_sizes, tuple):
@@ -61,6 +72,10 @@ class PolicyConfig:
         if self.compute_dtype not in _COMPUTE_DTYPES:
             raise ValueError(
                 f"compute_dtype must be one of {list(_COMPUTE_DTYPES)}, got {self.compute_dtype!r}"
+            )
+        if self.grid_layer not in grid_input.GRID_LAYERS:
+            raise ValueError(
+                f"grid_layer must be one of {list(grid_input.GRID_LAYERS)}, got {self.grid_layer!r}"
             )
 
     def resolved_dtype(self) -> torch.dtype:
@@ -97,7 +112,10 @@ class SharedPolicy(nn.Module):
     """Actor-critic with a shared trunk, a categorical policy head and a value head.
 
     Attributes:
-        obs_dim: length of one observation vector.
+        obs_dim: length of one observation vector (the dense input: 8,010 with the grid).
+        layout: the `ObsLayout` of the rows it takes (`ObsLayout.dense(obs_dim)` for an int).
+        obs_width: float32 words per input row, `layout.width` (== obs_dim unless packed).
+        grid_layer: the method of the first layer on packed rows (None for dense rows).
         config: the `PolicyConfig` the network was built from.
         trunk: `nn.Sequential` of Linear/activation pairs (parameter names
             `trunk.0.weight`, `trunk.2.weight`, ...).
@@ -105,15 +123,22 @@ class SharedPolicy(nn.Module):
         value_head: Linear(last hidden -> 1), init gain 1.0.
     """
 
-    def __init__(self, obs_dim: int, config: PolicyConfig = PolicyConfig()) -> None:
+    def __init__(self, obs: int | ObsLayout, config: PolicyConfig = PolicyConfig()) -> None:
         super().__init__()
-        if isinstance(obs_dim, bool) or not isinstance(obs_dim, int) or obs_dim < 1:
-            raise ValueError(f"obs_dim must be a positive int, got {obs_dim!r}")
-        self.obs_dim = obs_dim
+        if not isinstance(obs, ObsLayout):
+            if isinstance(obs, bool) or not isinstance(obs, int) or obs < 1:
+                raise ValueError(f"obs_dim must be a positive int, got {obs!r}")
+            obs = ObsLayout.dense(obs)
+        if obs.dim < 1:
+            raise ValueError(f"obs_dim must be a positive int, got {obs.dim!r}")
+        self.layout = obs
+        self.obs_dim = obs.dim
+        self.obs_width = obs.width
+        self.grid_layer = grid_input.resolve_grid_layer(config.grid_layer) if obs.packed else None
         self.config = config
         self.compute_dtype = config.resolved_dtype()
         layers: list[nn.Module] = []
-        width = obs_dim
+        width = self.obs_dim
         for size in config.hidden_sizes:
             layers.append(_orthogonal(nn.Linear(width, size), math.sqrt(2.0)))
             layers.append(_ACTIVATIONS[config.activation]())
@@ -123,27 +148,30 @@ class SharedPolicy(nn.Module):
         self.value_head = _orthogonal(nn.Linear(width, 1), 1.0)
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """obs [B, obs_dim] -> (logits [B, action_count], value [B])."""
+        """obs [B, obs_width] -> (logits [B, action_count], value [B])."""
         out = self.heads(obs)
         count = self.config.action_count
         return out[:, :count], out[:, count]
 
     def heads(self, obs: torch.Tensor) -> torch.Tensor:
-        """obs [B, obs_dim] -> [B, action_count + 1]: the logits, then the value (one tensor).
+        """obs [B, obs_width] -> [B, action_count + 1]: the logits, then the value (one tensor).
 
         Matmuls in `compute_dtype`, logits and value in float32 (float32 head bias). Without
         gradients (sampling, evaluation) the same function runs as `fused.mlp_heads`, which
-        fuses the bfloat16 ReLU into its matmul.
+        fuses the bfloat16 ReLU into its matmul. Packed rows (float32 words, only ever copied)
+        enter through `first_layer`, the Linear on their dense form.
         """
-        if obs.ndim != 2 or obs.shape[1] != self.obs_dim:
+        if obs.ndim != 2 or obs.shape[1] != self.obs_width:
             raise ValueError(
-                f"obs must have shape [B, {self.obs_dim}], got {list(obs.shape)}"
+                f"obs must have shape [B, {self.obs_width}], got {list(obs.shape)}"
             )
         if not torch.is_grad_enabled():
             return fused.mlp_heads(self, obs)
         dtype = self.compute_dtype
-        x = obs
-        for layer in self.trunk:
+        x, layers = obs, list(self.trunk)
+        if self.layout.packed:
+            x, layers = self.first_layer(obs), layers[2:]
+        for layer in layers:
             if isinstance(layer, nn.Linear):
                 x = F.linear(x.to(dtype), layer.weight.to(dtype), layer.bias.to(dtype))
             else:
@@ -152,6 +180,13 @@ class SharedPolicy(nn.Module):
         head_bias = torch.cat([self.policy_head.bias, self.value_head.bias])
         return F.linear(x, head_weight.to(dtype)).float() + head_bias
 
+    def first_layer(self, rows: torch.Tensor) -> torch.Tensor:
+        """activation(Linear trunk.0) of packed rows [B, obs_width], [B, hidden] in
+        `compute_dtype`: `grid_input.grid_linear` by `grid_layer`."""
+        layer = self.trunk[0]
+        z = grid_input.grid_linear(rows, self.layout, layer.weight, layer.bias, self.grid_layer, self.compute_dtype)
+        return self.trunk[1](z.to(self.compute_dtype))
+
     @torch.no_grad()
     def act(
         self, obs: torch.Tensor, generator: torch.Generator | None = None
@@ -159,7 +194,7 @@ class SharedPolicy(nn.Module):
         """Sample actions for a batch of observations.
 
         Args:
-            obs: [B, obs_dim] float observations.
+            obs: [B, obs_width] float observations (stored rows, see `layout`).
             generator: optional torch.Generator (on obs' device) making the
                 sampling reproducible; the global RNG is used when None.
 
@@ -178,7 +213,7 @@ class SharedPolicy(nn.Module):
         """Score given actions (with gradients) for the PPO loss.
 
         Args:
-            obs: [B, obs_dim] float observations.
+            obs: [B, obs_width] float observations (stored rows).
             actions: [B] integer actions in [0, action_count).
 
         Returns:

@@ -198,7 +198,7 @@ def ppo_loss(policy: SharedPolicy, minibatch: dict[str, torch.Tensor], advantage
         loss = clipped surrogate - entropy_coef * mean entropy + value_coef * value loss
 
     `minibatch` holds obs, actions, logprobs (of the policy the ratio is clipped around),
-    values (the rollout's, for the value clip) and returns, [M] each (obs [M, obs_dim]);
+    values (the rollout's, for the value clip) and returns, [M] each (obs [M, obs_width]);
     `advantages` [M] are the (normalised, weighted) advantages. Terms: loss, policy_loss,
     value_loss, entropy, approx_kl (the (r - 1) - log r estimator) and clip_fraction.
     """
@@ -244,7 +244,7 @@ class Learner:
 
     def update(self, batch: dict[str, torch.Tensor], proximal: bool = False) -> dict[str, float]:
         """Run `epochs` x `minibatch_count` PPO steps on one flat batch of N samples: obs
-        [N, obs_dim] float, actions [N] int, logprobs, values, advantages, returns [N] float.
+        [N, obs_width] float (the policy's stored rows: dense, or packed grid rows), actions [N] int, logprobs, values, advantages, returns [N] float.
 
         proximal: the batch was sampled by an older policy than the current one (one update
         behind, with overlapped sampling). Then the decoupled PPO objective of Hilton et al.
@@ -295,7 +295,9 @@ class Learner:
             behaviour_weights = log_weights.exp_().clamp_(max=MAX_BEHAVIOUR_WEIGHT)
             batch = dict(batch, logprobs=start_logprobs)
         # One cast for all epochs (e.g. bfloat16 matmuls): half the bytes to gather per minibatch.
-        batch = dict(batch, obs=batch["obs"].to(self.policy.compute_dtype))
+        # Packed grid rows are bit patterns, never cast: the first layer reads their bytes.
+        if not self.policy.layout.packed:
+            batch = dict(batch, obs=batch["obs"].to(self.policy.compute_dtype))
 
         totals = dict.fromkeys((*_TERMS, "grad_norm"), 0.0)
         for epoch in range(s.epochs):

@@ -1,0 +1,226 @@
+"""The policy's first layer on packed grid rows: Linear(dim, hidden) without the dense input.
+
+A 3-type grid row is stored as 410 float32 words (`warp_het.sim.layout.ObsLayout`): 10 vector
+features, then one uint8 code per cell (0 empty, 1 + t = tag t). The network is Table II's
+Linear(8010, 256) on the dense row X = `layout.to_dense(rows)`; `grid_linear` computes
+z = X W^T + b and its gradient for W and b (never for the rows) without materialising X for the
+whole batch. The weight keeps its dense shape [hidden, 8010] (dense column of cell c, tag t:
+vector + c * tags + t), so a packed-input policy's state dict is a dense one's.
+
+Methods (`PolicyConfig.grid_layer`):
+
+- "dense": X expanded in the compute dtype in chunks of EXPAND_ROWS rows, one matmul per chunk;
+  the backward re-expands each chunk and accumulates dW = G^T X in float32.
+- "dense_by_tag": the same matmuls with the grid columns reordered tag-major (the weight is
+  permuted once per call): a chunk's one-hot is then `tags` contiguous [rows, cells] masks
+  `codes == 1 + t`, written by fast vectorised compares instead of strided ones. The backward
+  splits dW by tag instead of by rows: dW_t = G^T M_t over all rows, one matmul per tag, so
+  nothing is accumulated across chunks (and dW equals the one big matmul's).
+- "csr": the active columns as a torch.sparse CSR matrix (float32): z = X W^T by
+  torch.sparse.mm, dW = X^T G by its autograd backward.
+- "embedding_bag": z = EmbeddingBag(sum) over each row's active columns (float32), dW by autograd.
+- "auto": the fastest on this machine, "dense_by_tag".
+
+The vector part is part of the matmul in the dense methods and a small float32 matmul in the
+sparse ones. The dense methods run in the compute dtype (bfloat16 where the CPU has AMX: the
+one-hot is exact, the weight and the vector features are rounded as in the dense policy); the
+sparse ones in float32.
+
+Why "auto" is "dense_by_tag" (forward + backward of the layer on 3,072 rows of a real 3-type
+arena, 64 arenas stepped with random actions, about 1,030 of the 1,600 cells non-empty: roughly
+790 wall cells, 240 robot and task cells; samples/s on one / two torch threads of a shared 2-core
+AMX Xeon, medians of `python -m warp_het.bench --grid-layer`, BENCHMARKS.md "Grid input layer"):
+dense_by_tag ~59k / ~71k, dense ~33k / ~46k, csr ~5k / ~7k, embedding_bag ~5k / ~6k; the
+float32 nn.Linear on dense rows ~18k / ~29k. At this density the sparse methods move a
+1 KB weight row per active cell (over 3 GB per minibatch), while AMX does the dense 13%-full
+matmul at near its peak. (The sparse ones win only below a few hundred active cells per row.)
+
+Pure torch (never imports warp); the packed words are only copied and reinterpreted as bytes.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import torch
+import torch.nn.functional as F
+
+from warp_het.sim.layout import ObsLayout
+
+GRID_LAYERS = ("auto", "dense", "dense_by_tag", "csr", "embedding_bag")
+AUTO_GRID_LAYER = "dense_by_tag"
+EXPAND_ROWS = 512
+"""Rows expanded at once by the dense methods' forward: [512, 8010] bfloat16 is 8 MB."""
+BACKWARD_ROWS = 4096
+"""Rows per block of "dense_by_tag"'s backward (one [rows, cells] mask per tag at a time)."""
+
+
+def resolve_grid_layer(name: str) -> str:
+    """The method `name` stands for ("auto": AUTO_GRID_LAYER)."""
+    if name not in GRID_LAYERS:
+        raise ValueError(f"grid_layer must be one of {list(GRID_LAYERS)}, got {name!r}")
+    return AUTO_GRID_LAYER if name == "auto" else name
+
+
+def cell_codes(rows: torch.Tensor, layout: ObsLayout) -> torch.Tensor:
+    """uint8 [B, cells]: the cell codes of packed rows float32 [B, width], checked (a view of
+    the rows' bytes; ValueError for a wrong shape or dtype, or a code above `layout.tags`)."""
+    if rows.ndim != 2 or rows.shape[1] != layout.width or rows.dtype != torch.float32:
+        raise ValueError(f"packed rows must be float32 [B, {layout.width}], got {rows.dtype} {list(rows.shape)}")
+    if rows.stride(-1) != 1:
+        rows = rows.contiguous()
+    codes = rows.view(torch.uint8)[:, layout.code_offset:layout.code_offset + layout.cells]
+    if codes.numel() and int(codes.max()) > layout.tags:
+        raise ValueError(f"cell codes must lie in [0, {layout.tags}] (0 empty, 1 + tag), got {int(codes.max())}")
+    return codes
+
+
+def grid_linear(rows: torch.Tensor, layout: ObsLayout, weight: torch.Tensor, bias: torch.Tensor, method: str,
+                dtype: torch.dtype = torch.float32) -> torch.Tensor:
+    """z = layout.to_dense(rows) @ weight.T + bias, [B, hidden], differentiable in weight and
+    bias (float32 [hidden, dim] and [hidden]). `method` is one of GRID_LAYERS; the dense ones
+    compute in `dtype` and return it, the sparse ones return float32."""
+    method = resolve_grid_layer(method)
+    if not layout.packed:
+        raise ValueError(f"grid_linear needs a packed grid layout, got {layout}")
+    if weight.shape != (bias.shape[0], layout.dim):
+        raise ValueError(f"weight must be [hidden, {layout.dim}] with bias [hidden], got "
+                         f"{list(weight.shape)} and {list(bias.shape)}")
+    codes = cell_codes(rows, layout)
+    if method == "dense":
+        return _DenseByCell.apply(rows, codes, layout, dtype, weight, bias)
+    if method == "dense_by_tag":
+        return _DenseByTag.apply(rows, codes, layout, dtype, weight, bias)
+    vector = F.linear(rows[:, :layout.vector], weight[:, :layout.vector], bias)
+    grid = weight[:, layout.vector:].t()
+    columns, offsets = _active_columns(codes, layout)
+    if method == "csr":
+        with warnings.catch_warnings():
+            warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
+            x = torch.sparse_csr_tensor(offsets, columns, torch.ones(columns.numel()),
+                                        (rows.shape[0], layout.cells * layout.tags), check_invariants=False)
+        return vector + torch.sparse.mm(x, grid)
+    return vector + F.embedding_bag(columns, grid.contiguous(), offsets[:-1], mode="sum")
+
+
+def _active_columns(codes: torch.Tensor, layout: ObsLayout) -> tuple[torch.Tensor, torch.Tensor]:
+    """(grid columns int64 [nnz] of the non-empty cells, row by row, and row offsets int64
+    [B + 1]): the CSR structure of the one-hot grid part, columns c * tags + code - 1."""
+    flat = codes.reshape(-1)
+    active = flat.nonzero().squeeze(1)
+    columns = active % layout.cells * layout.tags + flat[active].long() - 1
+    offsets = torch.zeros(codes.shape[0] + 1, dtype=torch.int64)
+    torch.cumsum((codes != 0).sum(1), 0, out=offsets[1:])
+    return columns, offsets
+
+
+def _expand_by_cell(rows: torch.Tensor, codes: torch.Tensor, layout: ObsLayout, out: torch.Tensor) -> torch.Tensor:
+    """out [n, dim] = the dense rows (columns in the weight's order) in out's dtype."""
+    out[:, :layout.vector] = rows[:, :layout.vector]
+    grid = out[:, layout.vector:].view(-1, layout.cells, layout.tags)
+    levels = codes.to(out.dtype)  # 0..255: exact in bfloat16
+    for tag in range(layout.tags):
+        torch.eq(levels, tag + 1, out=grid[:, :, tag])
+    return out
+
+
+def _expand_by_tag(rows: torch.Tensor, codes: torch.Tensor, layout: ObsLayout, out: torch.Tensor) -> torch.Tensor:
+    """out [n, dim] = the dense rows with the grid columns tag-major (vector + t * cells + c)."""
+    out[:, :layout.vector] = rows[:, :layout.vector]
+    grid = out[:, layout.vector:].view(-1, layout.tags, layout.cells)
+    levels = codes.to(out.dtype)
+    for tag in range(layout.tags):
+        torch.eq(levels, tag + 1, out=grid[:, tag])
+    return out
+
+
+def _by_tag(matrix: torch.Tensor, layout: ObsLayout, dtype: torch.dtype) -> torch.Tensor:
+    """[H, dim] with the grid columns cell-major (the weight's order) -> tag-major, in dtype."""
+    out = torch.empty(matrix.shape, dtype=dtype)
+    out[:, :layout.vector] = matrix[:, :layout.vector]
+    out[:, layout.vector:].view(-1, layout.tags, layout.cells).copy_(
+        matrix[:, layout.vector:].view(-1, layout.cells, layout.tags).transpose(1, 2))
+    return out
+
+
+class _DenseByCell(torch.autograd.Function):
+    """"dense": row chunks of the one-hot rows in dtype, in both passes."""
+
+    @staticmethod
+    def forward(ctx, rows, codes, layout, dtype, weight, bias):
+        count = rows.shape[0]
+        w, b = weight.to(dtype), bias.to(dtype)
+        out = torch.empty(count, weight.shape[0], dtype=dtype)
+        chunk = torch.empty(min(count, EXPAND_ROWS), layout.dim, dtype=dtype)
+        for lo in range(0, count, EXPAND_ROWS):
+            hi = min(lo + EXPAND_ROWS, count)
+            x = _expand_by_cell(rows[lo:hi], codes[lo:hi], layout, chunk[:hi - lo])
+            torch.addmm(b, x, w.t(), out=out[lo:hi])
+        ctx.save_for_backward(rows, codes)
+        ctx.layout, ctx.dtype = layout, dtype
+        return out
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        rows, codes = ctx.saved_tensors
+        layout, dtype = ctx.layout, ctx.dtype
+        grad_out = grad_out.to(dtype)
+        grad_weight = None
+        if ctx.needs_input_grad[4]:
+            count = rows.shape[0]
+            grad_weight = torch.zeros(grad_out.shape[1], layout.dim)
+            chunk = torch.empty(min(count, EXPAND_ROWS), layout.dim, dtype=dtype)
+            for lo in range(0, count, EXPAND_ROWS):
+                hi = min(lo + EXPAND_ROWS, count)
+                x = _expand_by_cell(rows[lo:hi], codes[lo:hi], layout, chunk[:hi - lo])
+                grad_weight += grad_out[lo:hi].t().mm(x)
+        grad_bias = grad_out.sum(0).float() if ctx.needs_input_grad[5] else None
+        return None, None, None, None, grad_weight, grad_bias
+
+
+class _DenseByTag(torch.autograd.Function):
+    """"dense_by_tag": forward in row chunks with tag-major columns; backward one matmul per tag."""
+
+    @staticmethod
+    def forward(ctx, rows, codes, layout, dtype, weight, bias):
+        count = rows.shape[0]
+        w, b = _by_tag(weight, layout, dtype), bias.to(dtype)
+        out = torch.empty(count, weight.shape[0], dtype=dtype)
+        chunk = torch.empty(min(count, EXPAND_ROWS), layout.dim, dtype=dtype)
+        for lo in range(0, count, EXPAND_ROWS):
+            hi = min(lo + EXPAND_ROWS, count)
+            x = _expand_by_tag(rows[lo:hi], codes[lo:hi], layout, chunk[:hi - lo])
+            torch.addmm(b, x, w.t(), out=out[lo:hi])
+        ctx.save_for_backward(rows, codes)
+        ctx.layout, ctx.dtype = layout, dtype
+        return out
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        rows, codes = ctx.saved_tensors
+        layout, dtype = ctx.layout, ctx.dtype
+        grad_out = grad_out.to(dtype)
+        grad_weight = None
+        if ctx.needs_input_grad[4]:
+            count, vector = rows.shape[0], layout.vector
+            grad_weight = torch.empty(grad_out.shape[1], layout.dim)
+            grid = grad_weight[:, vector:].view(-1, layout.cells, layout.tags)  # the weight's cell-major order
+            for lo in range(0, count, BACKWARD_ROWS):
+                hi = min(lo + BACKWARD_ROWS, count)
+                g = grad_out[lo:hi].t()
+                levels = codes[lo:hi].to(dtype)
+                mask = torch.empty(levels.shape, dtype=dtype)
+                _put(grad_weight[:, :vector], g.mm(rows[lo:hi, :vector].to(dtype)), lo == 0)
+                for tag in range(layout.tags):
+                    torch.eq(levels, tag + 1, out=mask)
+                    _put(grid[:, :, tag], g.mm(mask), lo == 0)
+        grad_bias = grad_out.sum(0).float() if ctx.needs_input_grad[5] else None
+        return None, None, None, None, grad_weight, grad_bias
+
+
+def _put(target: torch.Tensor, part: torch.Tensor, first: bool) -> None:
+    """target = part (the first block of rows) or target += part (the next ones), in float32."""
+    if first:
+        target.copy_(part)
+    else:
+        target.add_(part)
