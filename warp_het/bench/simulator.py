@@ -26,8 +26,8 @@ from warp_het.bench.common import bench_parser, load_note, publish
 from warp_het.sim.config import SENSORS
 
 DEFAULT_ARENAS = (1, 64, 1024, 4096)
-_OTHER_BENCHMARKS = {"--concurrent": "concurrent", "--learner": "learner", "--learning": "learning",
-                     "--train": "training"}
+_OTHER_BENCHMARKS = {"--concurrent": "concurrent", "--grid-layer": "grid_layer", "--learner": "learner",
+                     "--learning": "learning", "--train": "training"}
 """The flags that pick another benchmark, and its module (which gets the remaining arguments)."""
 
 
@@ -151,6 +151,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--concurrent", action="store_true",
                         help="benchmark N default curricula at once against one alone instead "
                              "(remaining arguments go to warp_het.bench.concurrent; see --concurrent --help)")
+    parser.add_argument("--grid-layer", action="store_true",
+                        help="benchmark the first layer on packed grid rows per method instead (see --grid-layer --help)")
     parser.add_argument("--learner", action="store_true",
                         help="benchmark one PPO update per implementation instead (see --learner --help)")
     parser.add_argument("--learning", action="store_true",

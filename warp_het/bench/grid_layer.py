@@ -1,0 +1,162 @@
+"""The first layer on packed grid rows, per method: `python -m warp_het.bench --grid-layer`.
+
+Times forward + backward (weight and bias gradients, none for the observations) of Table II's
+Linear(8010, 256) on 3,072-row minibatches of packed 3-type grid rows, per `grid_layer` method
+of `warp_het.rl.grid_input`, at 1 and 2 torch threads, beside the float32 nn.Linear on the same
+rows already dense (today's dense path). The rows are real: 64 arenas of the 3-type grid preset
+stepped with random actions (after some warm-up steps, so the robots have moved), about 1,000
+of the 1,600 cells non-empty. Methods and thread counts run interleaved (A, B, ..., A, B, ...)
+so a change in a shared machine's load hits them alike; the median of the repeats is reported
+in samples/s. The table is printed and appended to BENCHMARKS.md under "Grid input layer".
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import statistics
+import sys
+import time
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+from warp_het.bench.common import bench_parser, load_note, publish
+from warp_het.rl import grid_input
+
+REFERENCE = "dense float32 (nn.Linear on dense rows)"
+METHODS = tuple(name for name in grid_input.GRID_LAYERS if name != "auto")
+
+
+def arena_rows(samples: int, arenas: int = 64, warmup: int = 20, seed: int = 0):
+    """(layout, packed rows float32 [samples, width]) of the 3-type grid preset, `arenas`
+    arenas stepped `warmup` steps with random actions, then rows from the following steps."""
+    from warp_het import presets
+    from warp_het.sim.arena import ArenaBatch
+
+    config = presets.three_type(sensor="grid")
+    layout = config.obs_layout
+    batch = ArenaBatch(config, arena_count=arenas, seed=seed)
+    obs = batch.reset()
+    rng = np.random.default_rng(seed)
+    out = []
+    for step in range(warmup + -(-samples // batch.rows)):
+        obs = batch.step(rng.integers(0, 3, batch.rows).astype(np.int32))[0]
+        if step >= warmup:
+            rows = obs if obs.shape[1] == layout.width else layout.pack(obs)
+            out.append(np.array(rows, np.float32, copy=True))
+    return layout, torch.from_numpy(np.concatenate(out)[:samples])
+
+
+def pass_function(method: str, layout, rows: torch.Tensor, dtype: torch.dtype, hidden: int = 256):
+    """A function running one forward + backward of the first layer by `method` (or REFERENCE)."""
+    gen = torch.Generator().manual_seed(0)
+    weight = (0.02 * torch.randn(hidden, layout.dim, generator=gen)).requires_grad_()
+    bias = torch.zeros(hidden, requires_grad=True)
+    grad = torch.randn(rows.shape[0], hidden, generator=gen)
+    if method == REFERENCE:
+        dense = torch.from_numpy(layout.to_dense(rows.numpy()))
+
+        def run():
+            weight.grad = bias.grad = None
+            F.linear(dense, weight, bias).backward(grad)
+    else:
+        def run():
+            weight.grad = bias.grad = None
+            out = grid_input.grid_linear(rows, layout, weight, bias, method, dtype)
+            out.backward(grad.to(out.dtype))
+    return run
+
+
+def measure(methods, threads=(1, 2), repeats: int = 5, samples: int = 3072, dtype: torch.dtype = torch.bfloat16,
+            progress: bool = False) -> tuple[dict[tuple[str, int], list[float]], float]:
+    """({(method, threads): [samples/s per repeat]}, mean non-empty cells per row)."""
+    layout, rows = arena_rows(samples)
+    active = float((grid_input.cell_codes(rows, layout) != 0).sum(1).double().mean())
+    runs = {method: pass_function(method, layout, rows, dtype) for method in methods}
+    before = torch.get_num_threads()
+    rates = {(method, count): [] for method in methods for count in threads}
+    try:
+        for count in threads:  # warm-up: allocator, oneDNN kernels, every thread count
+            torch.set_num_threads(count)
+            for run in runs.values():
+                run()
+        for repeat in range(repeats):
+            for count in threads:
+                torch.set_num_threads(count)
+                for method, run in runs.items():
+                    start = time.perf_counter()
+                    run()
+                    rates[method, count].append(samples / (time.perf_counter() - start))
+                    if progress:
+                        print(f"  {repeat + 1}/{repeats} {method}, {count} thread(s): "
+                              f"{rates[method, count][-1]:,.0f} samples/s", file=sys.stderr)
+    finally:
+        torch.set_num_threads(before)
+    return rates, active
+
+
+def format_table(rates: dict[tuple[str, int], list[float]], dtype: torch.dtype) -> str:
+    methods = list(dict.fromkeys(method for method, _ in rates))
+    threads = sorted({count for _, count in rates})
+    best = max(statistics.median(rates[method, threads[0]]) for method in methods)
+    head = " | ".join(f"{count} thread{'s' if count > 1 else ''}" for count in threads)
+    lines = [f"| method | dtype | {head} | vs fastest (1 thread) | every run, samples/s |",
+             "| --- | --- | " + "---: | " * len(threads) + "---: | --- |"]
+    for method in methods:
+        kind = "float32" if method in (REFERENCE, "csr", "embedding_bag") else str(dtype).removeprefix("torch.")
+        medians = " | ".join(f"{statistics.median(rates[method, count]):,.0f}" for count in threads)
+        every = "; ".join(" / ".join(f"{rate / 1000:.1f}k" for rate in rates[method, count]) for count in threads)
+        ratio = statistics.median(rates[method, threads[0]]) / best
+        lines.append(f"| {method} | {kind} | {medians} | {ratio:.2f}x | {every} |")
+    return "\n".join(lines)
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = bench_parser("--grid-layer", "Time the policy's first layer (Linear(8010, 256), forward + backward) on "
+                          "packed grid rows per grid_layer method, at 1 and 2 torch threads, interleaved; appends "
+                          "the medians to BENCHMARKS.md.")
+    parser.add_argument("--methods", default=",".join(METHODS), help=f"comma-separated, of {list(METHODS)}")
+    parser.add_argument("--threads", default="1,2", help="comma-separated torch thread counts")
+    parser.add_argument("--repeats", type=int, default=5, help="timed passes per method and thread count")
+    parser.add_argument("--samples", type=int, default=3072, help="rows per minibatch")
+    parser.add_argument("--compute-dtype", default="auto", choices=("auto", "float32", "bfloat16"),
+                        help="matmul dtype of the dense methods")
+    parser.add_argument("--no-reference", action="store_true", help="skip the dense float32 nn.Linear reference")
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    from warp_het.rl.policy import PolicyConfig
+
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    methods = tuple(name.strip() for name in args.methods.split(","))
+    if not methods or any(name not in METHODS for name in methods):
+        parser.error(f"--methods must name some of {list(METHODS)}, got {args.methods!r}")
+    try:
+        threads = tuple(int(count) for count in args.threads.split(","))
+    except ValueError:
+        parser.error(f"--threads must be comma-separated ints, got {args.threads!r}")
+    if min(threads) < 1 or args.repeats < 1 or args.samples < 1:
+        parser.error("--threads, --repeats and --samples must be >= 1")
+    dtype = PolicyConfig(compute_dtype=args.compute_dtype).resolved_dtype()
+    load_start = os.getloadavg()[0]
+    rates, active = measure(methods + (() if args.no_reference else (REFERENCE,)), threads, args.repeats,
+                            args.samples, dtype, progress=True)
+    load_end = os.getloadavg()[0]
+    body = format_table(rates, dtype)
+    body += (f"\n\nForward + backward (weight and bias gradients) of Linear(8010, 256) on {args.samples:,} packed "
+             f"3-type grid rows from 64 arenas stepped with random actions ({active:.0f} of 1,600 cells non-empty "
+             f"per row on average), samples/s, median of {args.repeats} passes per figure, methods and thread "
+             f"counts interleaved. `auto` is {grid_input.AUTO_GRID_LAYER!r}. {load_note(load_start, load_end)}")
+    publish(args, "--grid-layer", argv, "Grid input layer", body)
+    return 0
+
+
+if __name__ == "__main__":
+    from warp_het.cli import run_main
+
+    run_main(main)
