@@ -1,8 +1,26 @@
-"""Table I scenarios: 12 robots per arena; 1, 2 or 3 types with matching task counts."""
+"""Table I scenarios: 12 robots per arena; 1, 2 or 3 types with matching task counts.
+
+Two worlds hold these scenarios (`WORLDS`, chosen by `world(name, ...)` and the CLIs' `--world`):
+
+* `default` (`by_types`): 16 sphere-cast rays, one decision per physics step of dt 0.1 s,
+  episodes of 1000 steps;
+* `paper_scale` (`paper_scale`): our reading of the paper's Unity set-up (README, "The
+  paper_scale world") — the 40 x 40 x 5 grid sensor (Table II's 8,010 inputs), Unity's default
+  fixed timestep dt 0.02 s, ML-Agents' default decision period of 5 physics steps, episodes of
+  5000 physics steps (1000 decisions). Every other field is the default world's: speeds and turn
+  rates are per second and every length is in metres, so one decision is 0.1 s and one episode
+  100 s in both worlds and nothing else needs scaling.
+"""
 
 from __future__ import annotations
 
 from warp_het.sim.config import ArenaConfig
+
+DEFAULT_WORLD = "default"
+
+PAPER_SCALE = {"sensor": "grid", "dt": 0.02, "decision_period": 5, "episode_length": 5000}
+"""What `paper_scale` changes in a Table I preset (grid_shape and cell_size keep their
+defaults, 40 x 40 cells of 0.5 m)."""
 
 
 def one_type(mode: str = "het", encoding: str = "ste", **overrides) -> ArenaConfig:
@@ -32,3 +50,25 @@ def by_types(types: int, mode: str = "het", encoding: str = "ste", **overrides) 
     overrides.setdefault("arena_size", 20.0 * (types / 3) ** 0.5)
     return ArenaConfig(robots_per_type=(4,) * types, tasks_per_label=(20,) * types, mode=mode,
                        encoding=encoding, **overrides)
+
+
+def paper_scale(types: int, mode: str = "het", encoding: str = "ste", **overrides) -> ArenaConfig:
+    """The Table I preset of `types` types in the paper_scale world (`PAPER_SCALE`; see the module
+    docstring); `overrides` win over both (e.g. `grid_shape=(8, 8)` for a quick test)."""
+    return by_types(types, mode=mode, encoding=encoding, **{**PAPER_SCALE, **overrides})
+
+
+WORLDS = {DEFAULT_WORLD: by_types, "paper_scale": paper_scale}
+"""World name -> preset function (types, mode, encoding, **overrides) -> ArenaConfig."""
+
+
+def check_world(name: str, field: str = "world") -> str:
+    """`name` if it is a world, else ValueError naming `field`, the value and the allowed worlds."""
+    if not isinstance(name, str) or name not in WORLDS:
+        raise ValueError(f"{field} must be one of {', '.join(WORLDS)}, got {name!r}")
+    return name
+
+
+def world(name: str, types: int, mode: str = "het", encoding: str = "ste", **overrides) -> ArenaConfig:
+    """The Table I preset of `types` types in world `name` (a key of `WORLDS`)."""
+    return WORLDS[check_world(name)](types, mode=mode, encoding=encoding, **overrides)
