@@ -50,6 +50,7 @@ def build_parser() -> argparse.ArgumentParser:
                    help="robot types N (Table I presets for 1-3; 4 robots and 20 tasks per type beyond)")
     p.add_argument("--encoding", default=PipelineSettings.encoding, choices=options.ENCODINGS,
                    help="type encoding in the observation (Eq. 2-4)")
+    options.add_world(p)
     p.add_argument("--seed", type=int, default=PipelineSettings.seed, help="random seed (arena streams, policy init, sampling)")
     p.add_argument("--steps", action="append", default=[], metavar="STAGE=N",
                    help="agent-step budget of a stage, e.g. --steps het=20M --steps col=5M (repeatable); "
@@ -74,7 +75,8 @@ def build_parser() -> argparse.ArgumentParser:
 
 def settings_from_args(args: argparse.Namespace) -> PipelineSettings:
     stages = stage_lib.parse_stages(args.stages)
-    kwargs = dict(stages=stages, types=args.types, encoding=args.encoding, seed=args.seed, init_from=args.init_from,
+    kwargs = dict(stages=stages, types=args.types, encoding=args.encoding, world=args.world, seed=args.seed,
+                  init_from=args.init_from,
                   runners=args.runners, backend=args.backend, eval_arenas=args.eval_arenas,
                   experiment=args.experiment, checkpoint_dir=args.checkpoint_dir,
                   checkpoint_every_s=args.checkpoint_every, max_runner_restarts=args.max_runner_restarts)

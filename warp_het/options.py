@@ -2,8 +2,9 @@
 
 Defaults come from where the library defines them: `PipelineSettings` (runners, backend,
 checkpoints, evaluation arenas, restarts), `warp_het.curriculum.tracking` (the tracking URI and
-experiment), `warp_het.sim.config` (encodings, modes). This module imports nothing heavy, so
-`--help` stays fast; the pipeline's defaults are read when a parser that needs them is built.
+experiment), `warp_het.sim.config` (encodings, modes), `warp_het.sim.presets` (worlds). This
+module imports nothing heavy, so `--help` stays fast; the pipeline's defaults are read when a
+parser that needs them is built.
 """
 
 from __future__ import annotations
@@ -15,9 +16,10 @@ from typing import TypeVar
 from warp_het.cli import EXIT_CODES_HELP
 from warp_het.curriculum.tracking import DEFAULT_EXPERIMENT, DEFAULT_TRACKING_URI
 from warp_het.sim.config import ENCODINGS, MODES
+from warp_het.sim.presets import DEFAULT_WORLD, WORLDS
 
-__all__ = ["ENCODINGS", "MODES", "HelpFormatter", "new_parser", "add_tracking_uri", "add_experiment",
-           "add_runner_args", "add_checkpoint_args", "add_fault_args", "add_run_tail", "require_minimum",
+__all__ = ["ENCODINGS", "MODES", "WORLDS", "HelpFormatter", "new_parser", "add_tracking_uri", "add_experiment",
+           "add_world", "add_runner_args", "add_checkpoint_args", "add_fault_args", "add_run_tail", "require_minimum",
            "parse_or_exit"]
 
 T = TypeVar("T")
@@ -47,6 +49,15 @@ def add_tracking_uri(p: argparse.ArgumentParser, what: str = "MLflow tracking UR
 
 def add_experiment(p: argparse.ArgumentParser, help: str = "MLflow experiment name") -> None:
     p.add_argument("--experiment", default=DEFAULT_EXPERIMENT, help=help)
+
+
+def add_world(p: argparse.ArgumentParser) -> None:
+    """--world: the world every arena is built in (`warp_het.sim.presets.WORLDS`)."""
+    p.add_argument("--world", default=DEFAULT_WORLD, choices=tuple(WORLDS),
+                   help="default: 16 rays, dt 0.1 s, a decision every step, 1000-step episodes; paper_scale: our "
+                        "reading of the paper's Unity set-up, the 40x40x5 grid sensor (8,010 inputs for 3 types), "
+                        "dt 0.02 s, a decision every 5 physics steps, episodes of 5000 physics steps = 1000 "
+                        "decisions (README: the paper_scale world)")
 
 
 def add_runner_args(p: argparse.ArgumentParser, runners_help: str) -> None:

@@ -1,7 +1,7 @@
 """The curriculum pipeline (paper Algorithm 2): train het, fine-tune seq and col, track in MLflow.
 
 One MLflow parent run per pipeline and a nested run per stage. A stage run holds the full
-config as params, the tags `stage`, `encoding`, `types`, `seed`, `init_from` (the source
+config as params, the tags `stage`, `encoding`, `types`, `seed`, `world`, `init_from` (the source
 stage's run id), metrics per iteration (sent by a background thread), and artifacts: the final
 checkpoint, the evaluation table (JSON and markdown), the training curves (PNG) and a GIF of
 the evaluated policy in one arena.
@@ -51,6 +51,7 @@ from warp_het.curriculum.settings import (
     build_algorithm,
 )
 from warp_het.rl.evaluation import evaluate_policy
+from warp_het.sim import presets
 
 __all__ = ["BACKENDS", "PRESETS", "CurriculumPipeline", "NothingToResume", "PipelineSettings", "build_algorithm",
            "final_train_window", "load_policy_weights"]
@@ -62,7 +63,8 @@ FINAL_TRAIN_MIN_ITERATIONS = 5
 def final_train_window(episode_length: int, rollout_length: int) -> int:
     """Training iterations averaged into a stage's `final_train`: enough for every arena to run
     at least one whole episode (ceil(episode_length / rollout_length) iterations of
-    rollout_length steps), and at least FINAL_TRAIN_MIN_ITERATIONS."""
+    rollout_length steps), and at least FINAL_TRAIN_MIN_ITERATIONS. Both lengths count
+    decisions (with decision_period k, an episode of L physics steps is L / k decisions)."""
     return max(FINAL_TRAIN_MIN_ITERATIONS, math.ceil(episode_length / rollout_length))
 
 
@@ -103,13 +105,24 @@ class CurriculumPipeline:
     def _say(self, text: str) -> None:
         print(text, file=self.out, flush=True)
 
-    def _find_resumable(self) -> str:
+    def _unfinished(self, key: str) -> str | None:
         runs = self.client.search_runs(
-            [self.exp_id], filter_string=f"tags.`warp_het.pipeline_key` = '{self.settings.key()}'",
+            [self.exp_id], filter_string=f"tags.`warp_het.pipeline_key` = '{key}'",
             order_by=["attributes.start_time DESC"], max_results=20)
         for run in runs:
             if run.info.status != "FINISHED" and run.data.tags.get("mlflow.parentRunId") == self.outer_parent_id:
                 return run.info.run_id
+        return None
+
+    def _find_resumable(self) -> str:
+        found = self._unfinished(self.settings.key())
+        if found is not None:
+            return found
+        for world, key in self.settings.other_world_keys().items():  # a run cannot change worlds
+            if self._unfinished(key) is not None:
+                raise NothingToResume(
+                    f"--resume: the unfinished pipeline with these settings was run with --world {world}, not "
+                    f"--world {self.settings.world}; a run cannot change worlds: resume it with --world {world}")
         raise NothingToResume(
             f"--resume: no unfinished pipeline with these settings in experiment {self.settings.experiment!r} "
             f"at {self.uri}; run without --resume to start one")
@@ -147,13 +160,15 @@ class CurriculumPipeline:
             self._say(f"resuming pipeline run {self.parent_id}")
             return
         tags = {"pipeline": "curriculum", "stages": ",".join(s.stages), "encoding": s.encoding, "types": str(s.types),
-                "seed": str(s.seed), "preset": s.preset, "warp_het.pipeline_key": s.key(), **tracking.owner_tags()}
+                "seed": str(s.seed), "preset": s.preset, "world": s.world, "warp_het.pipeline_key": s.key(),
+                **tracking.owner_tags()}
         if self.outer_parent_id:
             tags["mlflow.parentRunId"] = self.outer_parent_id
         if self.argv is not None:
             tags["command"] = "python -m pipelines.curriculum " + shlex.join(self.argv)
         run = self.client.create_run(self.exp_id, tags=tags,
-                                     run_name=self.run_name or f"curriculum-{s.types}type-{s.encoding}-seed{s.seed}")
+                                     run_name=self.run_name or f"curriculum-{s.types}type-{s.encoding}-seed{s.seed}"
+                                     + ("" if s.world == presets.DEFAULT_WORLD else f"-{s.world}"))
         self.parent_id = run.info.run_id
         tracking.log_params(self.client, self.parent_id, tracking.flatten("", s.to_dict()))
 
@@ -222,7 +237,7 @@ class CurriculumPipeline:
         """Records a stage trained elsewhere (see `given`) as a finished child run."""
         s = self.settings
         tags = {"stage": spec.name, "encoding": s.encoding, "types": str(s.types), "seed": str(s.seed),
-                "init_from": "adopted", "init_from_stage": spec.init_from or "",
+                "world": s.world, "init_from": "adopted", "init_from_stage": spec.init_from or "",
                 "warp_het.adopted_from": str(result.get("run_id", "")), "warp_het.result": json.dumps(result),
                 "mlflow.parentRunId": self.parent_id, **tracking.owner_tags()}
         run = self.client.create_run(self.exp_id, tags=tags, run_name=f"{spec.name} (adopted)")
@@ -233,7 +248,7 @@ class CurriculumPipeline:
     def _run_stage(self, spec: stage_lib.StageSpec, run_id: str | None, logger: tracking.MetricLogger) -> str:
         s = self.settings
         config, algo = build_algorithm(s, spec.name, seed_offset=stage_lib.STAGES.index(spec.name))
-        arena = stage_lib.stage_config(s.types, spec.name, s.encoding)
+        arena = s.arena_config(spec.name)
         store = CheckpointStore(self._checkpoint_dir(spec.name))
         source = self.results.get(spec.init_from) if spec.init_from else None
         history: list[dict] = []
@@ -250,8 +265,9 @@ class CurriculumPipeline:
                 self._relog_missing(run_id, history, logger)
             else:
                 tags = {"stage": spec.name, "encoding": s.encoding, "types": str(s.types), "seed": str(s.seed),
-                        "init_from": source["run_id"] if source else "scratch", "init_from_stage": spec.init_from or "",
-                        "mlflow.parentRunId": self.parent_id, **tracking.owner_tags()}
+                        "world": s.world, "init_from": source["run_id"] if source else "scratch",
+                        "init_from_stage": spec.init_from or "", "mlflow.parentRunId": self.parent_id,
+                        **tracking.owner_tags()}
                 run = self.client.create_run(self.exp_id, tags=tags, run_name=f"{spec.name}")
                 run_id = run.info.run_id
                 self._current_child = run_id
@@ -377,7 +393,8 @@ class CurriculumPipeline:
         self.client.log_batch(run_id, metrics=[Metric(k, float(v), stamp, 0) for k, v in summary.items()],
                               synchronous=True)
         self._say(stage_lib.table_markdown(table, f"Evaluation: {title} (MLflow run {run_id})"))
-        tail = history[-final_train_window(arena.episode_length, algo.config.env_runners.rollout_length):]
+        decisions = arena.episode_length // arena.decision_period  # rollouts count decisions
+        tail = history[-final_train_window(decisions, algo.config.env_runners.rollout_length):]
         final_train = {key: float(np.nanmean([h.get(key, np.nan) for h in tail])) if tail else float("nan")
                        for key in ("cum_reward_per_1000", "task_completion_per_1000")}
         return {"run_id": run_id, "checkpoint": str(final.checkpoint.resolve()), "summary": table["summary"],

@@ -10,7 +10,8 @@ from dataclasses import dataclass
 from warp_het.curriculum import stages as stage_lib
 from warp_het.curriculum import tracking
 from warp_het.rl.runners.group import BACKENDS
-from warp_het.sim.config import ENCODINGS
+from warp_het.sim import presets
+from warp_het.sim.config import ENCODINGS, ArenaConfig
 
 __all__ = ["BACKENDS", "PRESETS", "NothingToResume", "PipelineSettings", "build_algorithm"]
 
@@ -43,12 +44,15 @@ class PipelineSettings:
     """Extra PPO settings (name, value) passed to `PPOConfig.training`."""
     max_runner_restarts: int = 3
     """Restarts allowed per runner when one dies or hangs (0: a runner failure stops the run)."""
+    world: str = presets.DEFAULT_WORLD
+    """The world every stage's arena is built in (`presets.WORLDS`: `default` or `paper_scale`)."""
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
             raise ValueError(f"--preset must be one of {PRESETS}, got {self.preset!r}")
         if self.backend not in BACKENDS:
             raise ValueError(f"--backend must be one of {BACKENDS}, got {self.backend!r}")
+        presets.check_world(self.world, "--world")
         if self.encoding not in ENCODINGS:
             raise ValueError(f"--encoding must be one of {ENCODINGS}, got {self.encoding!r}")
         if isinstance(self.types, bool) or not isinstance(self.types, int) or self.types < 1:
@@ -76,8 +80,16 @@ class PipelineSettings:
     def plan(self) -> list[stage_lib.StageSpec]:
         return stage_lib.plan(self.stages, self.types, self.init_from, dict(self.steps))
 
+    def arena_config(self, stage: str) -> ArenaConfig:
+        """The arena of `stage`: the Table I preset of `types` in this world, task mode and encoding."""
+        return stage_lib.stage_config(self.types, stage, self.encoding, world=self.world)
+
     def to_dict(self) -> dict:
+        """The settings as params; `world` only when it is not the default, so the dicts and keys
+        of default-world runs (checkpoints, --resume, study summaries) are what they were before it."""
         out = dataclasses.asdict(self)
+        if self.world == presets.DEFAULT_WORLD:
+            del out["world"]
         out["stages"] = ",".join(self.stages)
         out["steps"] = {s.name: s.steps for s in self.plan()}
         out["training"] = dict(self.training)
@@ -89,6 +101,11 @@ class PipelineSettings:
         for name in ("checkpoint_every_s", "experiment", "checkpoint_dir", "max_runner_restarts"):
             d.pop(name, None)
         return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+    def other_world_keys(self) -> dict[str, str]:
+        """{world: key} of these same settings in every other world (to name the world of a run
+        that --resume cannot continue)."""
+        return {w: dataclasses.replace(self, world=w).key() for w in presets.WORLDS if w != self.world}
 
 
 class NothingToResume(ValueError):
@@ -103,7 +120,7 @@ def build_algorithm(settings: PipelineSettings, stage: str, seed_offset: int = 0
     """The PPO algorithm of one stage (arena config of that stage's mode)."""
     from warp_het.rl.algorithm import PPOConfig
 
-    arena = stage_lib.stage_config(settings.types, stage, settings.encoding)
+    arena = settings.arena_config(stage)
     env_kwargs = {"config": arena, "seed": settings.seed + seed_offset}
     if settings.arenas is not None:
         env_kwargs["arena_count"] = settings.arenas

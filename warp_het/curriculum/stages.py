@@ -95,9 +95,10 @@ def plan(stages: tuple[str, ...], types: int, init_mode: str = "het", steps: dic
     return specs
 
 
-def stage_config(types: int, stage: str, encoding: str, **overrides) -> ArenaConfig:
-    """The Table I arena of `types` types in the task mode of `stage`."""
-    return presets.by_types(types, mode=stage, encoding=encoding, **overrides)
+def stage_config(types: int, stage: str, encoding: str, world: str = presets.DEFAULT_WORLD,
+                 **overrides) -> ArenaConfig:
+    """The Table I arena of `types` types in the task mode of `stage`, in `world` (`presets.WORLDS`)."""
+    return presets.world(world, types, mode=stage, encoding=encoding, **overrides)
 
 
 # Evaluation tables ---------------------------------------------------------------------------
@@ -146,7 +147,9 @@ def table_markdown(table: dict, title: str | None = None) -> str:
         std = "n/a" if not math.isfinite(row["std"]) else f"{row['std']:.1f}"
         lines.append(f"| {row['metric']} | {mean} | {std} | {row['unit']} |")
     s = table["summary"]
-    lines += ["", f"{s['arenas']} arenas x {s['steps_per_arena']} steps; right/wrong = {s['right_wrong_ratio']:.2f}."]
+    clock = f"{s['steps_per_arena']} steps" if "decisions_per_arena" not in s else \
+        f"{s['steps_per_arena']} physics steps ({s['decisions_per_arena']} decisions)"
+    lines += ["", f"{s['arenas']} arenas x {clock}; right/wrong = {s['right_wrong_ratio']:.2f}."]
     return "\n".join(lines)
 
 
