@@ -6,7 +6,8 @@ order under one MLflow parent run (tag `study=<name>`, reopened by later invocat
 grid so a study can grow seed by seed), each pipeline nested under it, and then writes the
 report. For every cell, first found wins:
 
-1. a finished-run summary with the same pipeline key anywhere under `results/*/runs/` (so the
+1. a finished-run summary with the same pipeline key anywhere under `results/*/runs/` (the
+   world's results: `results/` for the default world, `results/<world>/` for another; so the
    curriculum study reuses the encoding study's STE het runs, on any machine);
 2. a FINISHED pipeline with the same settings in the MLflow store (`finished_results()`);
 3. an unfinished one (interrupted, crashed): resumed from its last checkpoint;
@@ -69,7 +70,7 @@ def cell_settings(opts: StudyOptions, types: int, encoding: str, seed: int, stag
         gif_frames=opts.gif_frames if opts.gif_frames is not None else preset.gif_frames,
         preset=opts.preset, experiment=opts.experiment, checkpoint_dir=opts.checkpoint_dir,
         checkpoint_every_s=min(opts.checkpoint_every_s, preset.checkpoint_every_s) if smoke else opts.checkpoint_every_s,
-        max_runner_restarts=opts.max_runner_restarts)
+        max_runner_restarts=opts.max_runner_restarts, world=opts.world)
 
 
 @dataclass(frozen=True, eq=False)
@@ -125,8 +126,8 @@ class Study:
         self.argv = argv
         self.out = out
         self.command = command or f"python -m pipelines.{name}"
-        self.study_dir = Path(options.results_dir) / name
-        self.index = SummaryIndex(Path(options.results_dir))
+        self.study_dir = options.study_root / name
+        self.index = SummaryIndex(options.study_root)
         self.summaries: dict[str, dict | None] = {}
         self.failures: dict[str, str] = {}
         self.sources: dict[str, str] = {}
@@ -156,7 +157,7 @@ class Study:
         tracking.close_stale_runs(self.client, self.exp_id)
         runs = self.client.search_runs([self.exp_id], filter_string=f"tags.`warp_het.study_key` = '{self.study_key}'",
                                        order_by=["attributes.start_time DESC"], max_results=1)
-        tags = {"seeds": ",".join(map(str, self.opts.seeds)), **tracking.owner_tags()}
+        tags = {"seeds": ",".join(map(str, self.opts.seeds)), "world": self.opts.world, **tracking.owner_tags()}
         if self.argv is not None:
             tags["command"] = f"{self.command} {shlex.join(self.argv)}"
         if runs:

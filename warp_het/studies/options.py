@@ -10,10 +10,12 @@ from __future__ import annotations
 import argparse
 import math
 from dataclasses import dataclass
+from pathlib import Path
 
 from warp_het import options
 from warp_het.curriculum.pipeline import PRESETS, PipelineSettings
 from warp_het.curriculum.tracking import DEFAULT_EXPERIMENT, DEFAULT_TRACKING_URI
+from warp_het.sim import presets
 from warp_het.sim.config import ENCODINGS
 from warp_het.studies.summaries import RESULTS_DIR
 
@@ -44,12 +46,29 @@ class StudyOptions:
     progress: bool = True
     max_runner_restarts: int = PipelineSettings.max_runner_restarts
     """Restarts allowed per env runner that dies or hangs (0: a runner failure fails the cell)."""
+    world: str = presets.DEFAULT_WORLD
+    """The world of every cell's arenas (`presets.WORLDS`); part of each cell's pipeline key."""
+
+    def __post_init__(self) -> None:
+        presets.check_world(self.world, "--world")
+
+    @property
+    def study_root(self) -> Path:
+        """Where results/<study>/ of this world go: `results_dir` for the default world (where
+        the committed results are), `results_dir/<world>` for any other, so no world reads or
+        overwrites another's reports and summaries."""
+        root = Path(self.results_dir)
+        return root if self.world == presets.DEFAULT_WORLD else root / self.world
 
     def grid_dict(self) -> dict:
-        """The options that change what a cell trains (not seeds, reuse, paths or output)."""
-        return {"types": list(self.types), "steps_scale": self.steps_scale, "runners": self.runners,
-                "backend": self.backend, "arenas": self.arenas, "eval_arenas": self.eval_arenas,
-                "preset": self.preset, "gif_frames": self.gif_frames, "experiment": self.experiment}
+        """The options that change what a cell trains (not seeds, reuse, paths or output); `world`
+        only when it is not the default (so default-world study keys are what they were)."""
+        out = {"types": list(self.types), "steps_scale": self.steps_scale, "runners": self.runners,
+               "backend": self.backend, "arenas": self.arenas, "eval_arenas": self.eval_arenas,
+               "preset": self.preset, "gif_frames": self.gif_frames, "experiment": self.experiment}
+        if self.world != presets.DEFAULT_WORLD:
+            out["world"] = self.world
+        return out
 
 
 def _int_list(text: str, flag: str, minimum: int) -> tuple[int, ...]:
@@ -105,7 +124,10 @@ def add_study_args(p: argparse.ArgumentParser, default_types: str = "2,3") -> No
                         "interrupted ones; --no-reuse trains every cell anew")
     p.add_argument("--report-only", action="store_true",
                    help="train nothing and open no MLflow store: rebuild report.md from results/*/runs/*.json")
-    p.add_argument("--results-dir", default=StudyOptions.results_dir, help="where results/<study>/ (report, plots, runs/) is written")
+    p.add_argument("--results-dir", default=StudyOptions.results_dir,
+                   help="where results/<study>/ (report, plots, runs/) is written; a --world other than default "
+                        "writes under <results-dir>/<world>/<study>/")
+    options.add_world(p)
     options.add_tracking_uri(p)
     options.add_experiment(p, "MLflow experiment (keep one for all studies)")
     options.add_runner_args(p, "EnvRunners per run (runs are sequential)")
@@ -151,5 +173,5 @@ def options_from_args(args: argparse.Namespace) -> StudyOptions:
                         experiment=args.experiment, checkpoint_dir=args.checkpoint_dir,
                         checkpoint_every_s=args.checkpoint_every, reuse=args.reuse, results_dir=args.results_dir,
                         tracking_uri=args.tracking_uri, progress=not args.no_progress,
-                        max_runner_restarts=args.max_runner_restarts)
+                        max_runner_restarts=args.max_runner_restarts, world=args.world)
 

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 
+from warp_het.sim.presets import DEFAULT_WORLD
 from warp_het.studies.engine import Cell, StudyContext
 from warp_het.studies.paper_numbers import DEFINITIONS
 from warp_het.studies.report import fmt, fmt_p, stage_value
@@ -52,7 +53,9 @@ def het_end(summary: dict) -> float:
 def our_row(summary: dict, stage: str) -> dict:
     """A best run's evaluation in the paper's row keys (delay and waiting in seconds)."""
     st = summary["stages"][stage]
-    rows = {r["metric"]: r["mean"] for r in st["rows"]}
+    rows: dict = {}
+    for r in st["rows"]:  # with decision_period > 1 a rate has two rows: keep the first, per 1000 decisions
+        rows.setdefault(r["metric"], r["mean"])
     dt = st.get("dt") or 0.1
     out = {}
     for letter in "ABC":
@@ -93,10 +96,13 @@ def significance(test: dict | None, better: bool = True) -> str:
 def header(ctx: StudyContext, title: str, what: str) -> list[str]:
     o = ctx.options
     done = sum(1 for c in ctx.cells if ctx.summaries.get(c.name) is not None)
+    world = "" if o.world == DEFAULT_WORLD else (
+        f" World `{o.world}` (`--world {o.world}`, README): rates are per 1000 decisions, delays and waiting "
+        f"in physics steps converted to seconds.")
     return [f"# {title}", "", what, "",
             f"Seeds {', '.join(map(str, o.seeds))}; type setups {', '.join(map(str, o.types))}; budgets = the paper's × "
             f"{o.steps_scale:g}; preset `{o.preset}`; {done}/{len(ctx.cells)} runs available. Regenerate with "
-            f"`--report-only` (from `runs/*.json` alone).", "", DEFINITIONS, ""]
+            f"`--report-only` (from `runs/*.json` alone).{world}", "", DEFINITIONS, ""]
 
 
 def img(name: str, alt: str) -> str:

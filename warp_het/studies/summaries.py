@@ -106,8 +106,6 @@ def _run_wall_s(client, run_id: str) -> float | None:
 def make_summary(study: str, cell: Cell, results: dict[str, dict], client, pipeline_run_id: str | None,
                  study_run_id: str | None, source: str, wall_s: float | None) -> dict:
     """The committed record of one finished cell (see the module docstring)."""
-    from warp_het.curriculum import stages as stage_lib
-
     s = cell.settings
     adopted = {stage for stage, _ in cell.given}
     out_stages = {}
@@ -118,7 +116,7 @@ def make_summary(study: str, cell: Cell, results: dict[str, dict], client, pipel
             "run_id": r["run_id"], "steps": spec.steps, "init_from": spec.init_from, "adopted": spec.name in adopted,
             "summary": r.get("summary", {}), "final_train": r.get("final_train", {}),
             "rows": table.get("rows", []), "type_names": table.get("types"), "mode": table.get("mode", spec.name),
-            "dt": stage_lib.stage_config(s.types, spec.name, s.encoding).dt,
+            "dt": s.arena_config(spec.name).dt,
             "curve": _load_curve(client, r), "wall_s": None if spec.name in adopted else _run_wall_s(client, r["run_id"]),
             "result": r,
         }
