@@ -1,0 +1,157 @@
+"""Worlds (`warp_het.sim.presets.WORLDS`): the paper_scale preset, the registry, `--world` in the
+curriculum and study CLIs, the keys and results directories it changes and the ones it must not,
+and one tiny paper_scale pipeline end to end (with --resume across worlds)."""
+
+from __future__ import annotations
+
+import io
+import json
+from dataclasses import fields
+from pathlib import Path
+
+import pytest
+
+from pipelines import compare_encodings, curriculum, curriculum_study, scratch_vs_curriculum
+from warp_het.curriculum import stages as stage_lib
+from warp_het.curriculum.settings import PipelineSettings
+from warp_het.sim import presets
+from warp_het.sim.config import ENCODINGS
+from warp_het.studies.cells import curriculum_cells, encoding_cells, scratch_cells
+from warp_het.studies.options import StudyOptions, options_from_args
+from warp_het.studies.summaries import SummaryIndex
+
+ROOT = Path(__file__).resolve().parent.parent
+PAPER_SCALE_FIELDS = {"sensor": "grid", "dt": 0.02, "decision_period": 5, "episode_length": 5000}
+
+
+@pytest.mark.parametrize("types, width", [(1, 8008), (2, 8009), (3, 8010)])
+def test_paper_scale_is_the_table_i_preset_with_four_fields_changed(types, width):
+    for mode in ("het", "col"):
+        cfg = presets.paper_scale(types, mode=mode, encoding="ohe")
+        base = presets.by_types(types, mode=mode, encoding="ohe")
+        assert cfg.obs_dim == width  # Table II: 8,010 = 40 * 40 * 5 + 10 for 3 types
+        assert (cfg.grid_shape, cfg.cell_size, cfg.grid_tag_count) == ((40, 40), 0.5, 5)
+        assert cfg.episode_length // cfg.decision_period == 1000  # 1000 decisions per episode
+        assert cfg.episode_length * cfg.dt == pytest.approx(base.episode_length * base.dt)  # 100 s both
+        assert cfg.decision_period * cfg.dt == pytest.approx(base.dt)  # a decision is 0.1 s in both
+        changed = {f.name for f in fields(cfg) if getattr(cfg, f.name) != getattr(base, f.name)}
+        assert changed == set(PAPER_SCALE_FIELDS), changed
+        assert {k: getattr(cfg, k) for k in PAPER_SCALE_FIELDS} == PAPER_SCALE_FIELDS
+    assert presets.paper_scale(types, grid_shape=(8, 8)).grid_shape == (8, 8)  # overrides win
+
+
+def test_world_registry():
+    assert tuple(presets.WORLDS) == ("default", "paper_scale") and presets.DEFAULT_WORLD == "default"
+    assert presets.world("default", 2, "seq", "none") == presets.two_type("seq", "none")
+    assert presets.world("paper_scale", 3, mode="col") == presets.paper_scale(3, mode="col")
+    assert stage_lib.stage_config(3, "het", "ste") == presets.three_type()
+    assert stage_lib.stage_config(3, "seq", "ste", world="paper_scale") == presets.paper_scale(3, "seq")
+    for bad in ("foo", None, "Default"):
+        with pytest.raises(ValueError, match=r"world must be one of default, paper_scale, got "):
+            presets.world(bad, 3)
+    with pytest.raises(ValueError, match=r"--world must be one of default, paper_scale, got 'foo'"):
+        PipelineSettings(world="foo")
+    with pytest.raises(ValueError, match=r"--world must be one of default, paper_scale, got 'foo'"):
+        StudyOptions(world="foo")
+
+
+def test_world_is_parsed_into_the_pipeline_settings():
+    parser = curriculum.build_parser()
+    assert curriculum.settings_from_args(parser.parse_args([])).world == "default"
+    for argv in (["--world", "paper_scale"], ["--world", "paper_scale", "--preset", "smoke", "--arenas", "4"]):
+        settings = curriculum.settings_from_args(parser.parse_args(argv))
+        assert settings.world == "paper_scale"
+        assert settings.arena_config("col") == presets.paper_scale(3, mode="col")
+    assert PipelineSettings().arena_config("het") == presets.three_type()
+
+
+@pytest.mark.parametrize("module", [curriculum, compare_encodings, curriculum_study, scratch_vs_curriculum])
+def test_unknown_world_exits_2_naming_the_worlds(module, capsys):
+    with pytest.raises(SystemExit) as exit_info:
+        module.main(["--world", "foo"])
+    assert exit_info.value.code == 2
+    err = capsys.readouterr().err
+    assert "--world" in err and "'default', 'paper_scale'" in err and "Traceback" not in err
+
+
+def test_default_world_leaves_dicts_and_keys_unchanged():
+    default, paper = PipelineSettings(), PipelineSettings(world="paper_scale")
+    assert "world" not in default.to_dict() and paper.to_dict()["world"] == "paper_scale"
+    assert {k: v for k, v in paper.to_dict().items() if k != "world"} == default.to_dict()
+    assert default.key() != paper.key()
+    assert default.other_world_keys() == {"paper_scale": paper.key()}
+    assert "world" not in StudyOptions().grid_dict()
+    # The committed summaries are found under the keys the default world's cells have today.
+    index = SummaryIndex(ROOT / "results")
+    for study, cells in (("compare_encodings", lambda o: encoding_cells(o, ENCODINGS)),
+                         ("curriculum_study", curriculum_cells), ("scratch_vs_curriculum", scratch_cells)):
+        path = ROOT / "results" / study / "invocations.json"
+        if not path.exists():
+            continue
+        options = json.loads(path.read_text())[-1]["options"]
+        opts = StudyOptions(**{**options, "types": tuple(options["types"]), "seeds": tuple(options["seeds"])})
+        missing = [c.name for c in cells(opts) if index.get(c.key) is None]
+        assert not missing, (study, missing[:5])
+
+
+def test_world_is_part_of_every_study_cell():
+    parser = compare_encodings.build_parser()
+    opts = options_from_args(parser.parse_args(["--world", "paper_scale", "--results-dir", "out"]))
+    assert opts.world == "paper_scale" and opts.grid_dict()["world"] == "paper_scale"
+    assert opts.study_root == Path("out") / "paper_scale"
+    assert options_from_args(parser.parse_args(["--results-dir", "out"])).study_root == Path("out")
+    default = StudyOptions(seeds=(0, 1), types=(2, 3))
+    paper = StudyOptions(seeds=(0, 1), types=(2, 3), world="paper_scale")
+    for build in (lambda o: encoding_cells(o, ("ste",)), curriculum_cells, scratch_cells):
+        a, b = build(default), build(paper)
+        assert [c.name for c in a] == [c.name for c in b]
+        assert all(c.settings.world == "paper_scale" for c in b)
+        assert not {c.key for c in a} & {c.key for c in b}
+
+
+def test_paper_scale_study_writes_under_its_world(tmp_path):
+    out = io.StringIO()
+    code = compare_encodings.main(["--world", "paper_scale", "--report-only", "--results-dir", str(tmp_path),
+                                   "--seeds", "2", "--types", "2", "--encodings", "ste"], out=out)
+    assert code == 0, out.getvalue()[-2000:]
+    report = tmp_path / "paper_scale" / "compare_encodings" / "report.md"
+    assert report.is_file() and not (tmp_path / "compare_encodings").exists()
+    assert "World `paper_scale`" in report.read_text()
+    assert json.loads(report.with_suffix(".json").read_text())["options"]["world"] == "paper_scale"
+
+
+def test_paper_scale_pipeline_end_to_end_and_resume_across_worlds(tmp_path):
+    """A tiny paper_scale het stage (4 arenas, 1,536 agent-steps) in process; its MLflow records;
+    then --resume of its (killed) run: refused in the default world, naming paper_scale; done in it."""
+    import torch
+    from mlflow.tracking import MlflowClient
+
+    from warp_het.curriculum.pipeline import CurriculumPipeline, NothingToResume
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    uri = f"sqlite:///{tmp_path}/mlflow.db"
+    settings = PipelineSettings(world="paper_scale", stages=("het",), steps=(("het", 1500),), arenas=4,
+                                eval_arenas=1, gif_frames=0, backend="inline", runners=1, preset="smoke",
+                                checkpoint_dir=str(tmp_path / "checkpoints"))
+    try:
+        out = io.StringIO()
+        pipeline = CurriculumPipeline(settings, tracking_uri=uri, progress=False, out=out)
+        result = pipeline.run()["het"]
+    finally:
+        torch.set_num_threads(threads)
+    assert result["summary"]["steps_per_arena"] == 5000 and result["summary"]["decisions_per_arena"] == 1000
+    assert "1 arenas x 5000 physics steps (1000 decisions)" in out.getvalue()
+    client = MlflowClient(tracking_uri=uri)
+    parent = client.get_run(pipeline.parent_id)
+    stage = client.get_run(result["run_id"])
+    assert parent.data.tags["world"] == stage.data.tags["world"] == "paper_scale"
+    assert parent.data.params["world"] == stage.data.params["pipeline.world"] == "paper_scale"
+    client.set_terminated(pipeline.parent_id, status="KILLED")
+    other = PipelineSettings(**{**settings.__dict__, "world": "default"})
+    with pytest.raises(NothingToResume, match="was run with --world paper_scale, not --world default"):
+        CurriculumPipeline(other, tracking_uri=uri, progress=False, out=io.StringIO(), resume=True).run()
+    out = io.StringIO()
+    CurriculumPipeline(settings, tracking_uri=uri, progress=False, out=out, resume=True).run()
+    assert "[het] finished earlier" in out.getvalue()
+    assert client.get_run(pipeline.parent_id).info.status == "FINISHED"
