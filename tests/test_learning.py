@@ -19,6 +19,12 @@ Measured (BUDGET = 1.2M agent-steps, default settings: 512 arenas x 16 steps, 32
 (float32 matmuls gave ste 395/387/388 right, ratio 15.1-15.5; none ratio 0.97-1.42.)
 (At ~1.0M, STE is already near ratio 5-8.) Each run takes ~11 s on an idle 2-core machine,
 ~30 s on a busy one; the module ~3 minutes busy.
+
+The grid sensor (issue 11): the same 2-type STE run with `sensor="grid"` (40 x 40 cells x 5
+tags + 9 = 8,009 inputs, Table II's width less the third type's encoding bit), one seed, the
+same budget, the same thresholds against the random policy of the grid world. Measured: right
+235.5, wrong 34.2, ratio 6.9, completion 235.5 (6.7x random) at 1.2M agent-steps, ~110 s on a
+busy machine (~11k agent-steps/s: 8,009-input first layer, docs/DESIGN.md §3).
 """
 
 import functools
@@ -32,25 +38,25 @@ BUDGET = 1_200_000
 SEEDS = (0, 1, 2)
 
 
-def config(encoding: str, seed: int) -> PPOConfig:
+def config(encoding: str, seed: int, sensor: str = "rays") -> PPOConfig:
     return (PPOConfig()
-            .environment(config=presets.two_type(encoding=encoding), seed=seed)
+            .environment(config=presets.two_type(encoding=encoding, sensor=sensor), seed=seed)
             .env_runners(num_env_runners=2, backend="process"))
 
 
 @functools.lru_cache(maxsize=None)
-def learned(encoding: str, seed: int) -> dict:
-    with config(encoding, seed).build() as algo:
+def learned(encoding: str, seed: int, sensor: str = "rays") -> dict:
+    with config(encoding, seed, sensor).build() as algo:
         algo.train_steps(BUDGET, progress=False)
         result = summarize_metrics(algo.evaluate(steps=1000, arena_count=64), algo.type_names)
-    print(f"\n{encoding} seed {seed}: right {result['right_per_1000']:.1f} wrong {result['wrong_per_1000']:.1f} "
+    print(f"\n{encoding} {sensor} seed {seed}: right {result['right_per_1000']:.1f} wrong {result['wrong_per_1000']:.1f} "
           f"ratio {result['right_wrong_ratio']:.2f} completion {result['task_completion_per_1000']:.1f}")
     return result
 
 
 @functools.lru_cache(maxsize=None)
-def random_policy() -> dict:
-    with config("ste", 0).env_runners(backend="inline", num_env_runners=1).build() as algo:
+def random_policy(sensor: str = "rays") -> dict:
+    with config("ste", 0, sensor).env_runners(backend="inline", num_env_runners=1).build() as algo:
         result = summarize_metrics(algo.evaluate(steps=1000, arena_count=64), algo.type_names)
     print(f"\nrandom: right {result['right_per_1000']:.1f} wrong {result['wrong_per_1000']:.1f}")
     return result
@@ -75,3 +81,9 @@ def test_none_encoding_separates_clearly_less(seed):
     none, ste = learned("none", seed), learned("ste", seed)
     assert none["right_wrong_ratio"] < 2.0  # docs/DESIGN.md §2: never above 1.4
     assert none["right_wrong_ratio"] < ste["right_wrong_ratio"] / 2.5
+
+
+def test_ste_learns_with_the_grid_sensor():
+    result, baseline = learned("ste", 0, "grid"), random_policy("grid")
+    assert result["task_completion_per_1000"] >= 5 * baseline["task_completion_per_1000"]
+    assert result["right_wrong_ratio"] >= 5

@@ -1,7 +1,9 @@
 """End-to-end training throughput: `python -m warp_het.bench --train` (or `-m warp_het.bench.training`).
 
-Default PPO settings and default algorithm layout (3-type het, Table I), measured for the
-inline backend, 1 process runner and 2 process runners. A figure is all agent-steps of
+Default PPO settings and default algorithm layout (3-type het, Table I; `--world paper_scale`:
+the grid sensor's 8,010-input policy, decision period 5, agent-steps = decisions), measured for
+the inline backend, 1 process runner and 2 process runners; `--grid-layers` measures each
+first-layer method of the grid policy (`PolicyConfig.grid_layer`) side by side. A figure is all agent-steps of
 `--iterations` training iterations (sample + update + weight push) over their wall time, after
 one untimed warm-up iteration; each is the median of `--repeats` such windows. The time split
 says where an iteration goes: sampling (of which the runners' policy inference and simulator
@@ -16,6 +18,11 @@ import statistics
 import sys
 
 from warp_het.bench.common import bench_parser, machine_load, publish
+from warp_het.rl.grid_input import GRID_LAYERS
+from warp_het.sim.presets import WORLDS
+
+WORLD_NAMES = tuple(WORLDS)
+GRID_LAYER_NAMES = tuple(m for m in GRID_LAYERS if m != "auto")
 
 DEFAULT_LAYOUTS = (("inline", 1, False), ("process", 1, False), ("process", 2, False), ("process", 1, True),
                    ("process", 2, True))
@@ -36,12 +43,12 @@ def _layouts(text: str) -> tuple[tuple[str, int, bool], ...]:
 
 
 def make_config(backend: str = "process", runners: int = 2, arenas: int | None = None, types: int = 3,
-                async_sampling: bool = False, **training):
-    """The default PPOConfig with the benchmark's layout (3-type het Table I preset by default)."""
+                async_sampling: bool = False, world: str = "default", **training):
+    """The default PPOConfig with the benchmark's layout (3-type het Table I preset of `world`)."""
     from warp_het.sim import presets
     from warp_het.rl.algorithm import PPOConfig
 
-    config = PPOConfig().environment(config=presets.by_types(types)).env_runners(
+    config = PPOConfig().environment(config=presets.world(world, types)).env_runners(
         num_env_runners=runners, backend=backend, async_sampling=async_sampling)
     if arenas is not None:
         config = config.environment(arena_count=arenas)
@@ -51,9 +58,10 @@ def make_config(backend: str = "process", runners: int = 2, arenas: int | None =
 
 
 def measure(backend: str, runners: int, iterations: int = 5, repeats: int = 3, arenas: int | None = None,
-            types: int = 3, progress: bool = False, async_sampling: bool = False, **training) -> dict:
+            types: int = 3, progress: bool = False, async_sampling: bool = False, world: str = "default",
+            **training) -> dict:
     """Median end-to-end agent-steps/s of one layout and the mean time split per iteration."""
-    config = make_config(backend, runners, arenas, types, async_sampling, **training)
+    config = make_config(backend, runners, arenas, types, async_sampling, world, **training)
     settings = config.validate()
     mode = "overlapped" if settings.env_runners.async_sampling else "sync"
     rates, results = [], []
@@ -64,13 +72,13 @@ def measure(backend: str, runners: int, iterations: int = 5, repeats: int = 3, a
             results += window
             rates.append(sum(settings.batch_size for _ in window) / sum(r["time_iteration_s"] for r in window))
             if progress:
-                print(f"  {backend} x{runners} {mode}: {rates[-1]:,.0f} agent-steps/s", file=sys.stderr)
+                print(f"  {backend} x{runners} {mode} {training}: {rates[-1]:,.0f} agent-steps/s", file=sys.stderr)
 
     def mean(key):
         return statistics.fmean(r[key] for r in results)
 
     return {
-        "backend": backend, "runners": runners, "mode": mode, "arenas": settings.environment.arena_count,
+        "backend": backend, "runners": runners, "mode": mode, "grid_layer": training.get("grid_layer", ""), "arenas": settings.environment.arena_count,
         "batch_size": settings.batch_size, "agent_steps_per_s": statistics.median(rates),
         "rates": rates, "iteration_s": mean("time_iteration_s"), "sample_s": mean("time_sample_s"),
         "inference_s": mean("time_inference_s"), "sim_s": mean("time_sim_s"), "update_s": mean("time_update_s"),
@@ -79,23 +87,28 @@ def measure(backend: str, runners: int, iterations: int = 5, repeats: int = 3, a
 
 
 def run(layouts=DEFAULT_LAYOUTS, iterations: int = 5, repeats: int = 3, arenas: int | None = None,
-        types: int = 3, progress: bool = False, **training) -> list[dict]:
-    """`measure` for each (backend, runners, async_sampling) layout."""
-    return [measure(backend, runners, iterations, repeats, arenas, types, progress, mode, **training)
-            for backend, runners, mode in layouts]
+        types: int = 3, progress: bool = False, world: str = "default", grid_layers=(None,), **training) -> list[dict]:
+    """`measure` for each (backend, runners, async_sampling) layout, and each first-layer method
+    in `grid_layers` (None: the default)."""
+    return [measure(backend, runners, iterations, repeats, arenas, types, progress, mode, world,
+                    **training, **({} if layer is None else {"grid_layer": layer}))
+            for backend, runners, mode in layouts for layer in grid_layers]
 
 
 def format_table(rows: list[dict]) -> str:
-    lines = ["| backend | runners | sampling | arenas | batch | agent-steps/s | iteration | wait for rollout "
-             "| (inference) | (simulator) | update | push |",
-             "| --- | ---: | --- | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    layers = any(r["grid_layer"] for r in rows)
+    lines = ["| backend | runners | sampling | " + ("first layer | " if layers else "") + "arenas | batch | "
+             "agent-steps/s | iteration | wait for rollout | (inference) | (simulator) | update | push |",
+             "| --- | ---: | --- | " + ("--- | " if layers else "") + "---: | ---: | ---: | ---: | ---: | ---: | ---: "
+             "| ---: | ---: |"]
     for r in rows:
         it = r["iteration_s"]
 
         def part(key):
             return f"{r[key]:.3f} s ({100 * r[key] / it:.0f}%)"
 
-        lines.append(f"| {r['backend']} | {r['runners']} | {r['mode']} | {r['arenas']} | {r['batch_size']:,} | "
+        layer = f"{r['grid_layer']} | " if layers else ""
+        lines.append(f"| {r['backend']} | {r['runners']} | {r['mode']} | {layer}{r['arenas']} | {r['batch_size']:,} | "
                      f"{r['agent_steps_per_s']:,.0f} | {it:.3f} s | {part('sample_s')} | {part('inference_s')} | "
                      f"{part('sim_s')} | {part('update_s')} | {part('push_s')} |")
     return "\n".join(lines)
@@ -109,6 +122,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--repeats", type=int, default=3, help="timed windows per layout; the median is reported")
     parser.add_argument("--arenas", type=int, default=None, help="arenas in total (default: the algorithm's)")
     parser.add_argument("--types", type=int, default=3, help="robot types of the Table I preset")
+    parser.add_argument("--world", default="default", choices=WORLD_NAMES,
+                        help="the world: default (16 rays) or paper_scale (the grid's 8,010 inputs, decision period 5)")
+    parser.add_argument("--grid-layers", default=None, metavar="M,M",
+                        help=f"comma-separated first-layer methods of the grid policy to measure side by side, of "
+                             f"{', '.join(GRID_LAYER_NAMES)} (default: the default method only)")
     parser.add_argument("--layouts", type=_layouts, default=DEFAULT_LAYOUTS,
                         help="comma-separated backend[:runners[:sync|async]] (async: async_sampling=True; "
                              "default: inline,process:1,process:2,process:1:async,process:2:async)")
@@ -124,18 +142,27 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--{name} must be >= 1, got {getattr(args, name)}")
     if args.arenas is not None and args.arenas < 1:
         parser.error(f"--arenas must be >= 1, got {args.arenas}")
+    layers = (None,) if args.grid_layers is None else tuple(m.strip() for m in args.grid_layers.split(","))
+    bad = [m for m in layers if m is not None and m not in GRID_LAYER_NAMES]
+    if bad:
+        parser.error(f"--grid-layers must name methods of {', '.join(GRID_LAYER_NAMES)}, got {bad[0]!r}")
     try:
         for backend, runners, mode in args.layouts:
-            make_config(backend, runners, args.arenas, args.types, mode).validate()
+            make_config(backend, runners, args.arenas, args.types, mode, args.world).validate()
     except ValueError as error:
         parser.error(str(error))
     load_start = machine_load()
-    rows = run(args.layouts, args.iterations, args.repeats, args.arenas, args.types, progress=True)
+    rows = run(args.layouts, args.iterations, args.repeats, args.arenas, args.types, progress=True, world=args.world,
+               grid_layers=layers)
     load_end = machine_load()
-    defaults = make_config(arenas=args.arenas, types=args.types).validate()
+    defaults = make_config(arenas=args.arenas, types=args.types, world=args.world).validate()
     ppo = defaults.training.ppo
     body = format_table(rows)
-    body += (f"\n\n{args.types}-type het, {ppo.epochs} epochs x {ppo.minibatch_count} minibatches, rollout_length "
+    world = "" if args.world == "default" else (
+        f"world {args.world} (obs_dim {defaults.environment.config.obs_dim}, stored as "
+        f"{defaults.environment.config.obs_layout.width} words; agent-steps are decisions of "
+        f"{defaults.environment.config.decision_period} physics steps), ")
+    body += (f"\n\n{world}{args.types}-type het, {ppo.epochs} epochs x {ppo.minibatch_count} minibatches, rollout_length "
              f"{defaults.env_runners.rollout_length}, policy {defaults.training.policy.hidden_sizes}. "
              f"agent-steps/s: median of {args.repeats} windows of {args.iterations} iterations (after one warm-up); "
              f"times are means per iteration. sync: the learner waits for the rollout (wait = sampling), "
