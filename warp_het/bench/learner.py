@@ -4,10 +4,13 @@ Times one full `Learner.update` (epochs x minibatches of Adam steps, with its ba
 its snapshot for the rollback) on a realistic batch: the 3-type observation width (155 floats),
 98,304 samples (16 steps x 512 arenas x 12 robots), the default 3 epochs x 32 minibatches and
 Table II's network. Observations are uniform in [0, 1], actions, log-probs and values come from
-the policy, advantages and returns are standard normal. The implementations run interleaved
-(A, B, A, B, ...) after one untimed update each, so a change in the load of a shared machine
-hits them alike; the median per implementation is reported. The table is printed and appended
-to BENCHMARKS.md under "Learner update by implementation".
+the policy, advantages and returns are standard normal. With `--sensor grid` the policy is Table
+II's 8,010-input network on packed grid rows (`--grid-layer` picks the first layer's method) and
+the observations are real: 512 arenas of the 3-type grid preset stepped with random actions
+(`warp_het.bench.grid_layer.arena_rows`). The implementations run interleaved (A, B, A, B, ...)
+after one untimed update each, so a change in the load of a shared machine hits them alike;
+the median per implementation is reported. The table is printed and appended to BENCHMARKS.md
+under "Learner update by implementation" (" (grid sensor, 8,010 inputs)" with the grid).
 """
 
 from __future__ import annotations
@@ -20,14 +23,17 @@ import time
 import torch
 
 from warp_het.bench.common import bench_parser, machine_load, publish
+from warp_het.rl.grid_input import GRID_LAYERS, resolve_grid_layer
 from warp_het.rl.policy import PolicyConfig, SharedPolicy
 from warp_het.rl.ppo import IMPLEMENTATIONS, Learner, PPOSettings
 
 
-def make_batch(policy: SharedPolicy, samples: int, seed: int = 0) -> dict[str, torch.Tensor]:
-    """A flat batch of `samples` rows for `policy` (see the module doc)."""
+def make_batch(policy: SharedPolicy, samples: int, seed: int = 0, obs: torch.Tensor | None = None
+               ) -> dict[str, torch.Tensor]:
+    """A flat batch of `samples` rows for `policy` (see the module doc); `obs` if given."""
     gen = torch.Generator().manual_seed(seed)
-    obs = torch.rand(samples, policy.obs_dim, generator=gen)
+    if obs is None:
+        obs = torch.rand(samples, policy.obs_dim, generator=gen)
     actions, logprobs, values = policy.act(obs, generator=gen)
     return {"obs": obs, "actions": actions, "logprobs": logprobs, "values": values,
             "advantages": torch.randn(samples, generator=gen), "returns": torch.randn(samples, generator=gen)}
@@ -35,15 +41,22 @@ def make_batch(policy: SharedPolicy, samples: int, seed: int = 0) -> dict[str, t
 
 def measure(implementations=IMPLEMENTATIONS, repeats: int = 5, samples: int = 98_304, obs_dim: int = 155,
             epochs: int = 3, minibatches: int = 32, hidden: tuple[int, ...] = (256,), compute_dtype: str = "auto",
-            progress: bool = False) -> dict[str, list[float]]:
-    """{implementation: [seconds per update, one per repeat]}, measured interleaved."""
+            progress: bool = False, sensor: str = "rays", grid_layer: str = "auto") -> dict[str, list[float]]:
+    """{implementation: [seconds per update, one per repeat]}, measured interleaved. With
+    `sensor="grid"` the policy takes packed grid rows of real arenas (`obs_dim` is ignored)."""
+    obs = None
+    if sensor == "grid":
+        from warp_het.bench.grid_layer import arena_rows
+
+        obs_dim, obs = arena_rows(samples, arenas=512)
     learners = {}
     for implementation in implementations:
         torch.manual_seed(0)
-        policy = SharedPolicy(obs_dim, PolicyConfig(hidden_sizes=hidden, compute_dtype=compute_dtype))
+        policy = SharedPolicy(obs_dim, PolicyConfig(hidden_sizes=hidden, compute_dtype=compute_dtype,
+                                                    grid_layer=grid_layer))
         settings = PPOSettings(epochs=epochs, minibatch_count=minibatches, implementation=implementation)
         learners[implementation] = Learner(policy, settings, seed=0)
-    batch = make_batch(next(iter(learners.values())).policy, samples)
+    batch = make_batch(next(iter(learners.values())).policy, samples, obs=obs)
     for learner in learners.values():
         learner.update(batch)  # warm-up: allocator, caches, oneDNN kernels
     times = {implementation: [] for implementation in implementations}
@@ -74,7 +87,12 @@ def build_parser() -> argparse.ArgumentParser:
                         help=f"comma-separated, of {list(IMPLEMENTATIONS)}")
     parser.add_argument("--repeats", type=int, default=5, help="timed updates per implementation")
     parser.add_argument("--samples", type=int, default=98_304, help="batch size")
-    parser.add_argument("--obs-dim", type=int, default=155, help="observation width")
+    parser.add_argument("--obs-dim", type=int, default=155, help="observation width (rays)")
+    parser.add_argument("--sensor", default="rays", choices=("rays", "grid"),
+                        help="rays: uniform random rows of --obs-dim floats; grid: Table II's 8,010-input policy on "
+                             "packed grid rows of real arenas")
+    parser.add_argument("--grid-layer", default="auto", choices=GRID_LAYERS,
+                        help="the first layer's method on packed grid rows (warp_het.rl.grid_input)")
     parser.add_argument("--epochs", type=int, default=3, help="PPO epochs")
     parser.add_argument("--minibatches", type=int, default=32, help="minibatches per epoch")
     parser.add_argument("--hidden", default="256", help="comma-separated hidden sizes")
@@ -109,16 +127,21 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--hidden must be comma-separated ints, got {args.hidden!r}")
     load_start = machine_load()
     times = measure(implementations, args.repeats, args.samples, args.obs_dim, args.epochs, args.minibatches,
-                    hidden, args.compute_dtype, progress=True)
+                    hidden, args.compute_dtype, progress=True, sensor=args.sensor, grid_layer=args.grid_layer)
     load_end = machine_load()
     dtype = PolicyConfig(compute_dtype=args.compute_dtype).resolved_dtype()
     body = format_table(times)
-    body += (f"\n\nOne full `Learner.update` of {args.samples:,} samples x {args.obs_dim} floats, {args.epochs} epochs x "
+    rows = f"{args.obs_dim} floats"
+    if args.sensor == "grid":
+        rows = (f"8,010 inputs (packed grid rows of 410 words from real arenas; first layer "
+                f"{resolve_grid_layer(args.grid_layer)!r})")
+    body += (f"\n\nOne full `Learner.update` of {args.samples:,} samples x {rows}, {args.epochs} epochs x "
              f"{args.minibatches} minibatches, hidden {hidden}, matmuls in {str(dtype).removeprefix('torch.')}, "
              f"up to {torch.get_num_threads()} torch thread(s); "
              f"median of {args.repeats} updates per implementation, run interleaved after one warm-up update each. "
              f"Machine load at start: {load_start}; at end: {load_end} (other engineers share these cores).")
-    publish(args, "--learner", argv, "Learner update by implementation", body)
+    title = "Learner update by implementation" + (" (grid sensor, 8,010 inputs)" if args.sensor == "grid" else "")
+    publish(args, "--learner", argv, title, body)
     return 0
 
 

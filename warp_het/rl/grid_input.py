@@ -136,6 +136,7 @@ def _expand_by_tag(rows: torch.Tensor, codes: torch.Tensor, layout: ObsLayout, o
 
 def _by_tag(matrix: torch.Tensor, layout: ObsLayout, dtype: torch.dtype) -> torch.Tensor:
     """[H, dim] with the grid columns cell-major (the weight's order) -> tag-major, in dtype."""
+    matrix = matrix.detach().to(dtype)  # cast first: the strided pass then reads half the bytes
     out = torch.empty(matrix.shape, dtype=dtype)
     out[:, :layout.vector] = matrix[:, :layout.vector]
     out[:, layout.vector:].view(-1, layout.tags, layout.cells).copy_(
@@ -207,7 +208,7 @@ class _DenseByTag(torch.autograd.Function):
             grid = grad_weight[:, vector:].view(-1, layout.cells, layout.tags)  # the weight's cell-major order
             for lo in range(0, count, BACKWARD_ROWS):
                 hi = min(lo + BACKWARD_ROWS, count)
-                g = grad_out[lo:hi].t()
+                g = grad_out[lo:hi].t().contiguous()  # one copy: the matmuls below run faster on it
                 levels = codes[lo:hi].to(dtype)
                 mask = torch.empty(levels.shape, dtype=dtype)
                 _put(grad_weight[:, :vector], g.mm(rows[lo:hi, :vector].to(dtype)), lo == 0)
