@@ -268,16 +268,34 @@ def test_batch_checks_of_packed_rows():
         check_batch(dict(batch, obs=batch["obs"].double()), packed, settings)
     bad = batch["obs"].clone()
     bad.view(torch.uint8)[0, LAYOUT.code_offset] = 9
-    with pytest.raises(ValueError, match="cell codes must lie in"):
+    with pytest.raises(ValueError, match=r"batch\['obs'\]: cell codes must lie in \[0, 5\]"):
         check_batch(dict(batch, obs=bad), packed, settings)
     bad = batch["obs"].clone()
     bad[3, 2] = float("nan")
     with pytest.raises(FloatingPointError, match=r"batch\['obs'\] contains 1 non-finite"):
         check_batch(dict(batch, obs=bad), packed, settings)
-    # Code bytes are not floats: a word whose bytes read as NaN is still a valid row.
-    odd = batch["obs"].clone()
-    odd[:, LAYOUT.vector:] = 0.0
-    assert check_batch(dict(batch, obs=odd), packed, settings) == 16
+
+
+def test_code_words_are_never_read_as_floats():
+    """With 255 tags, four cells of code 255 make a word whose bits are a float32 NaN: the
+    batch check, the policy and the update read it as bytes, never as a number."""
+    layout = ObsLayout(dim=2 + 8 * 255, vector=2, cells=8, tags=255)
+    codes = np.full((8, 8), 255, np.uint8)
+    codes[::2, 3] = 0
+    dense = torch.from_numpy(dense_rows(codes, np.ones((8, 2)), layout))
+    rows = torch.from_numpy(layout.pack(dense.numpy()))
+    assert bool(torch.isnan(rows[:, 2:]).any())
+    torch.manual_seed(0)
+    policy = SharedPolicy(layout, PolicyConfig(hidden_sizes=(8,), compute_dtype="float32"))
+    reference = SharedPolicy(layout.dim, PolicyConfig(hidden_sizes=(8,), compute_dtype="float32"))
+    reference.load_state_dict(policy.state_dict())
+    with torch.no_grad():
+        torch.testing.assert_close(policy.heads(rows), reference.heads(dense), rtol=1e-5, atol=1e-6)
+        actions, logprobs, values = policy.act(rows)
+    batch = {"obs": rows, "actions": actions, "logprobs": logprobs, "values": values,
+             "advantages": torch.randn(8), "returns": torch.randn(8)}
+    metrics = Learner(policy, PPOSettings(minibatch_count=2)).update(batch)
+    assert np.isfinite(metrics["policy_loss"])
 
 
 def test_real_arena_rows():

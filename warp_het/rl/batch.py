@@ -2,8 +2,9 @@
 
 obs [N, obs_width] float (the policy's stored rows; of packed grid rows only the vector part is
 a float, the rest are cell codes, checked to be in range), actions [N] int, logprobs [N], values
-[N] (the rollout's), advantages [N] and returns [N] floats, every float finite. A malformed batch raises ValueError / KeyError,
-a non-finite one FloatingPointError, naming the key; no parameter has moved yet.
+[N] (the rollout's), advantages [N] and returns [N] floats, every float finite. A malformed
+batch raises ValueError / KeyError, a non-finite one FloatingPointError, naming the key; no
+parameter has moved yet.
 """
 
 from __future__ import annotations
@@ -35,7 +36,10 @@ def check_batch(batch: dict[str, torch.Tensor], policy, settings) -> int:
     if layout.packed:
         if obs.dtype != torch.float32:
             raise ValueError(f"batch['obs'] holds packed grid rows and must stay float32, got {obs.dtype}")
-        cell_codes(obs, layout)  # ValueError for a code out of range
+        try:
+            cell_codes(obs, layout)
+        except ValueError as error:  # a code out of range
+            raise ValueError(f"batch['obs']: {error}") from None
     for key in BATCH_KEYS[1:]:
         if list(batch[key].shape) != [size]:
             raise ValueError(f"batch[{key!r}] must be flat with shape [{size}] like obs, "
