@@ -100,7 +100,7 @@ def test_dense_methods_in_bfloat16_are_the_bfloat16_linear(method):
 
 
 @settings(max_examples=40, deadline=None)
-@given(codes=hnp.arrays(np.uint8, st.tuples(st.integers(1, 9), st.just(13)), elements=st.integers(0, 5)),
+@given(codes=hnp.arrays(np.uint8, st.tuples(st.integers(0, 9), st.just(13)), elements=st.integers(0, 5)),
        method=st.sampled_from(METHODS), seed=st.integers(0, 2**16))
 @example(codes=np.zeros((3, 13), np.uint8), method="csr", seed=0)
 @example(codes=np.zeros((3, 13), np.uint8), method="embedding_bag", seed=0)
@@ -108,8 +108,12 @@ def test_dense_methods_in_bfloat16_are_the_bfloat16_linear(method):
 @example(codes=np.full((2, 13), 5, np.uint8), method="csr", seed=0)
 @example(codes=np.full((2, 13), 1, np.uint8), method="dense", seed=0)
 @example(codes=np.full((2, 13), 3, np.uint8), method="embedding_bag", seed=0)
+@example(codes=np.zeros((0, 13), np.uint8), method="dense_by_tag", seed=0)
+@example(codes=np.zeros((0, 13), np.uint8), method="csr", seed=0)
+@example(codes=np.zeros((0, 13), np.uint8), method="embedding_bag", seed=0)
+@example(codes=np.zeros((0, 13), np.uint8), method="dense", seed=0)
 def test_any_codes_give_the_dense_linear(codes, method, seed):
-    """Any cell codes (all empty, all full, one row) through any method: the dense Linear."""
+    """Any cell codes (all empty, all full, one row, no rows) through any method: the dense Linear."""
     layout = ObsLayout(dim=3 + 13 * 5, vector=3, cells=13, tags=5)
     rng = np.random.default_rng(seed)
     dense = torch.from_numpy(dense_rows(codes, rng.normal(size=(len(codes), 3)), layout))

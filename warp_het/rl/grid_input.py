@@ -67,6 +67,8 @@ def cell_codes(rows: torch.Tensor, layout: ObsLayout) -> torch.Tensor:
     the rows' bytes; ValueError for a wrong shape or dtype, or a code above `layout.tags`)."""
     if rows.ndim != 2 or rows.shape[1] != layout.width or rows.dtype != torch.float32:
         raise ValueError(f"packed rows must be float32 [B, {layout.width}], got {rows.dtype} {list(rows.shape)}")
+    if rows.shape[0] == 0:
+        return torch.empty(0, layout.cells, dtype=torch.uint8)
     if rows.stride(-1) != 1:
         rows = rows.contiguous()
     codes = rows.view(torch.uint8)[:, layout.code_offset:layout.code_offset + layout.cells]
@@ -204,7 +206,7 @@ class _DenseByTag(torch.autograd.Function):
         grad_weight = None
         if ctx.needs_input_grad[4]:
             count, vector = rows.shape[0], layout.vector
-            grad_weight = torch.empty(grad_out.shape[1], layout.dim)
+            grad_weight = (torch.empty if count else torch.zeros)(grad_out.shape[1], layout.dim)
             grid = grad_weight[:, vector:].view(-1, layout.cells, layout.tags)  # the weight's cell-major order
             for lo in range(0, count, BACKWARD_ROWS):
                 hi = min(lo + BACKWARD_ROWS, count)
