@@ -26,14 +26,17 @@ sparse ones. The dense methods run in the compute dtype (bfloat16 where the CPU 
 one-hot is exact, the weight and the vector features are rounded as in the dense policy); the
 sparse ones in float32.
 
-Why "auto" is "dense_by_tag" (forward + backward of the layer on 3,072 rows of a real 3-type
-arena, 64 arenas stepped with random actions, about 1,030 of the 1,600 cells non-empty: roughly
-790 wall cells, 240 robot and task cells; samples/s on one / two torch threads of a shared 2-core
-AMX Xeon, medians of `python -m warp_het.bench --grid-layer`, BENCHMARKS.md "Grid input layer"):
-dense_by_tag ~59k / ~71k, dense ~33k / ~46k, csr ~5k / ~7k, embedding_bag ~5k / ~6k; the
-float32 nn.Linear on dense rows ~18k / ~29k. At this density the sparse methods move a
-1 KB weight row per active cell (over 3 GB per minibatch), while AMX does the dense 13%-full
-matmul at near its peak. (The sparse ones win only below a few hundred active cells per row.)
+Why "auto" is "dense_by_tag": forward + backward of the layer on 3,072 rows of a real 3-type
+arena (64 arenas stepped with random actions; about 1,030 of the 1,600 cells non-empty, some 790
+of them walls), samples/s at one / two torch threads, medians of four quieter runs of
+`python -m warp_het.bench --grid-layer` on a shared 2-core AMX Xeon: dense_by_tag 48k / 83k,
+dense 22k / 34k, csr 4.4k / 7.1k, embedding_bag 4.7k / 6.2k, and the float32 nn.Linear on rows
+already dense 17k / 30k. At this density a sparse method moves a 1 KB weight row per active
+cell (3 GB per minibatch, and csr's transposed backward is slower still), while AMX runs the
+13%-full dense matmul near its peak. The sparse methods' time grows with the active cells, the
+dense ones' does not (a probe on random rows of 300 active cells: csr about 3x faster than here,
+still far below dense_by_tag). dense_by_tag beats dense by its contiguous expansion and its
+unaccumulated backward.
 
 Pure torch (never imports warp); the packed words are only copied and reinterpreted as bytes.
 """
