@@ -149,22 +149,26 @@ def _by_tag(matrix: torch.Tensor, layout: ObsLayout, dtype: torch.dtype) -> torc
     return out
 
 
+def _chunked_forward(rows, codes, layout: ObsLayout, w: torch.Tensor, b: torch.Tensor, expand) -> torch.Tensor:
+    """X W^T + b in the weight's dtype, X expanded by `expand` EXPAND_ROWS rows at a time (w's
+    columns in the order `expand` writes them)."""
+    count = rows.shape[0]
+    out = torch.empty(count, w.shape[0], dtype=w.dtype)
+    chunk = torch.empty(min(count, EXPAND_ROWS), layout.dim, dtype=w.dtype)
+    for lo in range(0, count, EXPAND_ROWS):
+        hi = min(lo + EXPAND_ROWS, count)
+        torch.addmm(b, expand(rows[lo:hi], codes[lo:hi], layout, chunk[:hi - lo]), w.t(), out=out[lo:hi])
+    return out
+
+
 class _DenseByCell(torch.autograd.Function):
     """"dense": row chunks of the one-hot rows in dtype, in both passes."""
 
     @staticmethod
     def forward(ctx, rows, codes, layout, dtype, weight, bias):
-        count = rows.shape[0]
-        w, b = weight.to(dtype), bias.to(dtype)
-        out = torch.empty(count, weight.shape[0], dtype=dtype)
-        chunk = torch.empty(min(count, EXPAND_ROWS), layout.dim, dtype=dtype)
-        for lo in range(0, count, EXPAND_ROWS):
-            hi = min(lo + EXPAND_ROWS, count)
-            x = _expand_by_cell(rows[lo:hi], codes[lo:hi], layout, chunk[:hi - lo])
-            torch.addmm(b, x, w.t(), out=out[lo:hi])
         ctx.save_for_backward(rows, codes)
         ctx.layout, ctx.dtype = layout, dtype
-        return out
+        return _chunked_forward(rows, codes, layout, weight.to(dtype), bias.to(dtype), _expand_by_cell)
 
     @staticmethod
     def backward(ctx, grad_out):
@@ -189,17 +193,9 @@ class _DenseByTag(torch.autograd.Function):
 
     @staticmethod
     def forward(ctx, rows, codes, layout, dtype, weight, bias):
-        count = rows.shape[0]
-        w, b = _by_tag(weight, layout, dtype), bias.to(dtype)
-        out = torch.empty(count, weight.shape[0], dtype=dtype)
-        chunk = torch.empty(min(count, EXPAND_ROWS), layout.dim, dtype=dtype)
-        for lo in range(0, count, EXPAND_ROWS):
-            hi = min(lo + EXPAND_ROWS, count)
-            x = _expand_by_tag(rows[lo:hi], codes[lo:hi], layout, chunk[:hi - lo])
-            torch.addmm(b, x, w.t(), out=out[lo:hi])
         ctx.save_for_backward(rows, codes)
         ctx.layout, ctx.dtype = layout, dtype
-        return out
+        return _chunked_forward(rows, codes, layout, _by_tag(weight, layout, dtype), bias.to(dtype), _expand_by_tag)
 
     @staticmethod
     def backward(ctx, grad_out):
