@@ -110,9 +110,10 @@ class ArenaBatch:
         self._launch(spawn.seed_arenas, self.arena_count, self.seed, self.first_arena, self.sim_state)
 
     # Buffers -------------------------------------------------------------------------------
-    def _wrap(self, array: np.ndarray, codes: bool = False) -> wp.array:
+    def _wrap(self, array: np.ndarray, codes: str = "") -> wp.array:
         """A Warp view of a checked C-contiguous numpy array, cached by (pointer, shape, dtype);
-        with `codes`, the uint8 [rows, cells] view of the cell-code bytes of packed rows `array`.
+        with `codes="bytes"`, the uint8 [rows, cells] view of the cell codes of packed rows
+        `array`, with `codes="words"` the same memory as uint32 [rows, cells // 4].
 
         The view does not own or keep alive the memory: it is only launched while `array`
         (or a later array with the same pointer, shape and dtype, i.e. the same memory) is
@@ -124,8 +125,10 @@ class ArenaBatch:
             if len(self._wrappers) >= _WRAPPER_CACHE_SIZE:
                 self._wrappers.clear()
             if codes:
-                wrapped = wp.array(ptr=array.ctypes.data + self.layout.code_offset, dtype=wp.uint8,
-                                   shape=(self.rows, self.layout.cells), strides=(array.strides[0], 1),
+                size = 1 if codes == "bytes" else 4
+                wrapped = wp.array(ptr=array.ctypes.data + self.layout.code_offset,
+                                   dtype=wp.uint8 if size == 1 else wp.uint32,
+                                   shape=(self.rows, self.layout.cells // size), strides=(array.strides[0], size),
                                    device=sim_model.DEVICE)
             else:
                 wrapped = wp.array(ptr=array.ctypes.data, dtype=wp.dtype_from_numpy(array.dtype), shape=array.shape,
@@ -183,7 +186,8 @@ class ArenaBatch:
                     self._episode_step_np >= from_step, :, vector:] = 0.0
             else:
                 obs[:, vector:] = 0.0
-            self._launch(grid.write_grid, dim2, self.model, self.sim_state, from_step, self._wrap(obs, codes=True))
+            self._launch(grid.write_grid, dim2, self.model, self.sim_state, from_step, self._wrap(obs, "bytes"),
+                         self._wrap(obs, "words"))
         else:
             self._launch(self._cast_rays, dim2, self.model, self.sim_state, from_step, obs_wp)
 
