@@ -58,7 +58,7 @@ class BufferLayout:
 class RolloutBuffers:
     """The arrays of one rollout (numpy views of one flat block, local or shared memory).
 
-    obs float32 [T, rows, obs_dim]; actions int32 [T, rows]; logprobs, values, rewards float32
+    obs float32 [T, rows, obs_width] (stored rows); actions int32 [T, rows]; logprobs, values, rewards float32
     [T, rows]; truncated bool [T, rows] (episode truncated after step t); bootstrap_values
     float32 [T, rows] (value of the final observation where truncated, else 0); last_value
     float32 [rows] (value of the observation after the last step).
