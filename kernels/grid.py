@@ -99,6 +99,8 @@ def paint_disc(codes: wp.array2d(dtype=wp.uint8), row: int, u: float, v: float, 
     so no mispredicted branch per cell (2x faster here than the loop below, same cells)."""
     ri = disc_cell_range(u, q, s, rows)
     rj = disc_cell_range(v, q, s, cols)
+    if ri[0] > ri[1] or rj[0] > rj[1]:
+        return  # off the grid (about 40% of the tasks of a 20 m arena for a robot off its centre)
     if ri[1] - ri[0] <= 2 and rj[1] - rj[0] <= 2:
         code = wp.uint8(tag + 1)
         for di in range(3):
