@@ -73,10 +73,7 @@ class PolicyConfig:
             raise ValueError(
                 f"compute_dtype must be one of {list(_COMPUTE_DTYPES)}, got {self.compute_dtype!r}"
             )
-        if self.grid_layer not in grid_input.GRID_LAYERS:
-            raise ValueError(
-                f"grid_layer must be one of {list(grid_input.GRID_LAYERS)}, got {self.grid_layer!r}"
-            )
+        grid_input.resolve_grid_layer(self.grid_layer)  # validates: field, value, allowed values
 
     def resolved_dtype(self) -> torch.dtype:
         """The torch dtype `compute_dtype` stands for on this machine."""
