@@ -97,6 +97,66 @@ def measure(methods, threads=(1, 2), repeats: int = 5, samples: int = 3072, dtyp
     return rates, active
 
 
+def _median_ms(run, repeats: int) -> float:
+    run()
+    times = []
+    for _ in range(repeats):
+        start = time.perf_counter()
+        run()
+        times.append(time.perf_counter() - start)
+    return 1e3 * statistics.median(times)
+
+
+def floor(threads: int, repeats: int = 7, samples: int = 3072, hidden: int = 256, cells: int = 1600,
+          tags: int = 5, vector: int = 10) -> dict[str, float]:
+    """ms per minibatch of `samples` rows at `threads` torch threads for the parts no method of the
+    first layer can skip: its forward and weight-gradient matmuls (bfloat16, each in the fastest
+    layout found: five [n, cells] x [cells, hidden] products, and X^T G with X^T stored), one write
+    of the bfloat16 one-hot (tag-major, torch.eq from uint8 codes), and the fused Adam step of the
+    policy's parameters (hidden, hidden) after it."""
+    before = torch.get_num_threads()
+    torch.set_num_threads(threads)
+    try:
+        gen = torch.Generator().manual_seed(0)
+        dim = vector + cells * tags
+        x = (torch.rand(samples, dim, generator=gen) < 0.13).to(torch.bfloat16)
+        xt = x.t().contiguous()
+        w = torch.randn(dim, hidden, generator=gen).to(torch.bfloat16)
+        g = torch.randn(samples, hidden, generator=gen).to(torch.bfloat16)
+        blocks = [x[:, vector + t * cells:vector + (t + 1) * cells].contiguous() for t in range(tags)]
+        parts = [w[vector + t * cells:vector + (t + 1) * cells] for t in range(tags)]
+        codes = torch.randint(0, tags + 1, (samples, cells), dtype=torch.uint8, generator=gen)
+        masks = torch.empty(samples, tags, cells, dtype=torch.bfloat16)
+        params = [torch.nn.Parameter(torch.randn(*shape, generator=gen)) for shape in
+                  ((hidden, dim), (hidden,), (hidden, hidden), (hidden,), (4, hidden), (4,))]
+        for p in params:
+            p.grad = torch.randn(p.shape, generator=gen)
+        adam = torch.optim.Adam(params, lr=1e-9, fused=True)
+
+        def expand():
+            for t in range(tags):
+                torch.eq(codes, t + 1, out=masks[:, t])
+
+        return {"forward matmul": _median_ms(lambda: [b @ p for b, p in zip(blocks, parts)], repeats),
+                "weight-gradient matmul": _median_ms(lambda: xt @ g, repeats),
+                "one-hot write": _median_ms(expand, repeats),
+                "Adam step (fused)": _median_ms(adam.step, repeats)}
+    finally:
+        torch.set_num_threads(before)
+
+
+def format_floor(parts: dict[int, dict[str, float]], minibatches: int, samples: int) -> str:
+    threads = sorted(parts)
+    head = " | ".join(f"{count} thread{'s' if count > 1 else ''}" for count in threads)
+    lines = [f"| part (per minibatch of {samples:,} rows) | {head} |", "| --- | " + "---: | " * len(threads)]
+    for name in parts[threads[0]]:
+        lines.append(f"| {name} | " + " | ".join(f"{parts[c][name]:.1f} ms" for c in threads) + " |")
+    lines.append("| sum | " + " | ".join(f"{sum(parts[c].values()):.1f} ms" for c in threads) + " |")
+    lines.append(f"| x {minibatches} minibatches (one update) | "
+                 + " | ".join(f"{sum(parts[c].values()) * minibatches / 1e3:.2f} s" for c in threads) + " |")
+    return "\n".join(lines)
+
+
 def format_table(rates: dict[tuple[str, int], list[float]], dtype: torch.dtype) -> str:
     methods = list(dict.fromkeys(method for method, _ in rates))
     threads = sorted({count for _, count in rates})
@@ -124,6 +184,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--compute-dtype", default="auto", choices=("auto", "float32", "bfloat16"),
                         help="matmul dtype of the dense methods")
     parser.add_argument("--no-reference", action="store_true", help="skip the dense float32 nn.Linear reference")
+    parser.add_argument("--floor", action="store_true",
+                        help="instead: the arithmetic floor of a PPO update's minibatch (the first layer's two "
+                             "matmuls in their fastest layouts, one one-hot write, the fused Adam step)")
+    parser.add_argument("--minibatches", type=int, default=96,
+                        help="with --floor: minibatches per update (epochs x minibatch_count; 3 x 32 in paper_scale)")
     return parser
 
 
@@ -144,6 +209,18 @@ def main(argv: list[str] | None = None) -> int:
         parser.error("--threads, --repeats and --samples must be >= 1")
     dtype = PolicyConfig(compute_dtype=args.compute_dtype).resolved_dtype()
     load_start = os.getloadavg()[0]
+    if args.floor:
+        if args.minibatches < 1:
+            parser.error("--minibatches must be >= 1")
+        parts = {count: floor(count, max(args.repeats, 3), args.samples) for count in threads}
+        body = format_floor(parts, args.minibatches, args.samples)
+        body += (f"\n\nWhat a PPO update of Linear(8010, 256) costs before anything else runs: the forward and "
+                 f"weight-gradient matmuls in bfloat16 in the fastest layouts measured here, one write of the "
+                 f"bfloat16 one-hot per minibatch (methods that keep it for the backward write it once), and the "
+                 f"fused Adam step; the rest of the network, the loss and the gradient clip come on top. Median "
+                 f"of {max(args.repeats, 3)} per figure. {load_note(load_start, os.getloadavg()[0])}")
+        publish(args, "--grid-layer", argv, "Floor of a grid-policy update", body)
+        return 0
     rates, active = measure(methods + (() if args.no_reference else (REFERENCE,)), threads, args.repeats,
                             args.samples, dtype, progress=True)
     load_end = os.getloadavg()[0]
