@@ -27,7 +27,8 @@ def build_parser():
         encoding x seed with the paper's budgets (2-type 10M, 3-type 20M agent-steps, x --steps-scale); report with
         Tables III-V (mean, std, t-based 95% CI; STE vs each baseline: Student and Welch t-tests, Cohen's d; IQM
         with stratified-bootstrap CIs and probability of improvement) and Fig. 3 curves.""",
-                        ("--encodings", ",".join(ENCODINGS), "type encodings to compare, any of none,ohe,ste"))
+                        ("--encodings", ",".join(ENCODINGS), f"type encodings to compare, any of {','.join(ENCODINGS)} "
+                         "(ohe_centered = one-hot - 1/N and ohe_scaled = 2 one-hot: STE's shift and scale apart)"))
 
 
 main = functools.partial(study_cli, "compare_encodings", build_parser, plan)

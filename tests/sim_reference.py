@@ -75,6 +75,11 @@ def paper_encoding(kind: str, type_index: int, n: int) -> np.ndarray:
         t[type_index] = 1.0
     elif kind == "ohe":
         t[type_index] = 1.0
+    elif kind == "ohe_centered":  # one-hot minus its mean
+        t[:] = -1.0 / n
+        t[type_index] = 1.0 - 1.0 / n
+    elif kind == "ohe_scaled":
+        t[type_index] = 2.0
     return np.concatenate([[0.0], t, [0.0, 0.0, 0.0]])
 
 

@@ -80,7 +80,7 @@ BAD = [
     (dict(tasks_per_label=(0, 0, 0)), r"tasks_per_label must hold at least one task"),
     (dict(tasks_per_label=(-1, 5, 5)), r"tasks_per_label must hold non-negative ints"),
     (dict(mode="coop"), r"mode must be one of \('het', 'seq', 'col'\), got 'coop'"),
-    (dict(encoding="onehot"), r"encoding must be one of \('none', 'ohe', 'ste'\), got 'onehot'"),
+    (dict(encoding="onehot"), r"encoding must be one of \('none', 'ohe', 'ste', 'ohe_centered', 'ohe_scaled'\), got 'onehot'"),
     (dict(robot_radius=-0.3), r"robot_radius must be positive, got -0.3"),
     (dict(robot_radius=(0.3, 0.0, 0.3)), r"robot_radius must be positive"),
     (dict(robot_radius=(0.3, 0.3)), r"robot_radius must be a number or one entry per robot type \(3\)"),
@@ -180,13 +180,15 @@ def test_ste_matches_eq_4_for_three_types():
 def test_encoding_tables(n):
     eye = np.eye(n)
     pad = lambda t: np.concatenate([np.zeros((n, 1)), t, np.zeros((n, 3))], axis=1)  # noqa: E731
-    expected = {"ste": pad(2 * eye - 1), "ohe": pad(eye), "none": pad(np.zeros((n, n)))}
+    expected = {"ste": pad(2 * eye - 1), "ohe": pad(eye), "none": pad(np.zeros((n, n))),
+                "ohe_centered": pad(eye - 1.0 / n), "ohe_scaled": pad(2 * eye)}
+    assert set(expected) == set(ENCODINGS)
     for kind, table in expected.items():
         got = encoding_table(kind, n)
         assert got.dtype == np.float32 and got.shape == (n, 1 + n + 3)
-        np.testing.assert_array_equal(got, table)
+        np.testing.assert_allclose(got, table, rtol=0, atol=1e-7)
         for i in range(n):
-            np.testing.assert_array_equal(type_component(kind, i, n), table[i, 1:1 + n])
+            np.testing.assert_array_equal(type_component(kind, i, n), got[i, 1:1 + n])
     ste = encoding_table("ste", n)
     # STE is dense: every entry of the type block is +-1, one +1 per row.
     assert set(np.unique(ste[:, 1:1 + n]).tolist()) <= {-1.0, 1.0}
@@ -198,7 +200,7 @@ def test_encoding_tables(n):
 
 
 def test_encoding_bad_input():
-    with pytest.raises(ValueError, match=r"encoding must be one of \('none', 'ohe', 'ste'\), got 'signed'"):
+    with pytest.raises(ValueError, match=r"encoding must be one of \('none', 'ohe', 'ste', 'ohe_centered', 'ohe_scaled'\), got 'signed'"):
         encode("signed", 0, 3)
     with pytest.raises(ValueError, match=r"type_index must be in \[0, 3\), got 3"):
         encode("ste", 3, 3)

@@ -20,7 +20,7 @@ from hypothesis import HealthCheck, given, settings, strategies as st
 from sim_reference import grid_cells_ref, grid_obs_ref
 from test_kernels import TURN, greedy_actions, scatter
 from warp_het.sim.arena import ArenaBatch
-from warp_het.sim.config import GRID_TAG_ROBOT as ROBOT, GRID_TAG_TASK as TASK, GRID_TAG_WALL as WALL, ArenaConfig
+from warp_het.sim.config import ENCODINGS, GRID_TAG_ROBOT as ROBOT, GRID_TAG_TASK as TASK, GRID_TAG_WALL as WALL, ArenaConfig
 
 
 def obs_cells(batch: ArenaBatch, obs: np.ndarray | None = None) -> np.ndarray:
@@ -97,7 +97,7 @@ def test_three_types_give_table_ii_8010_inputs():
     assert (cfg.grid_shape, cfg.cell_size, cfg.grid_tag_count) == ((40, 40), 0.5, 5)
     assert (cfg.encoding_width, cfg.motion_width, cfg.sensor_offset) == (7, 3, 10)
     assert cfg.obs_dim == 40 * 40 * 5 + 10 == 8010
-    assert {cfg.replace(encoding=e).obs_dim for e in ("none", "ohe", "ste")} == {8010}
+    assert {cfg.replace(encoding=e).obs_dim for e in ENCODINGS} == {8010}
     assert ArenaConfig().obs_dim == 155 and ArenaConfig().motion_width == 4  # rays unchanged
 
 

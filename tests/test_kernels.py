@@ -244,7 +244,7 @@ def test_apply_actions_differential_drive_per_type():
     assert st["robot_heading"][1, 3] == pytest.approx(-3.1 - math.radians(6.0) + 2 * math.pi, abs=1e-5)
 
 
-@pytest.mark.parametrize("kind", ["ste", "ohe", "none"])
+@pytest.mark.parametrize("kind", ["ste", "ohe", "none", "ohe_centered", "ohe_scaled"])
 def test_write_self_obs_encoding_rows(kind):
     cfg = open_floor(types=(1, 1, 1), encoding=kind)
     batch = ArenaBatch(cfg, 1, seed=0)
@@ -252,7 +252,7 @@ def test_write_self_obs_encoding_rows(kind):
     E = cfg.encoding_width
     assert E == 1 + 3 + 3
     expected = np.stack([paper_encoding(kind, t, 3) for t in range(3)])
-    np.testing.assert_array_equal(obs[:, :E], expected)
+    np.testing.assert_allclose(obs[:, :E], expected, rtol=0, atol=1e-7)  # 1/3 rounds in float32
     # Own motion after a reset: nothing achieved yet, heading as sin/cos.
     h = batch.state()["robot_heading"][0]
     np.testing.assert_array_equal(obs[:, E:E + 2], 0.0)

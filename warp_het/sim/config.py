@@ -13,7 +13,9 @@ from dataclasses import dataclass, fields, replace
 from warp_het.sim.layout import ObsLayout
 
 MODES = ("het", "seq", "col")
-ENCODINGS = ("none", "ohe", "ste")
+ENCODINGS = ("none", "ohe", "ste", "ohe_centered", "ohe_scaled")
+"""Type encodings (warp_het.sim.encoding): the paper's three, then the two ablations of STE =
+2 * one-hot - 1 (sign: one-hot - 1/N; scale: 2 * one-hot)."""
 SENSORS = ("rays", "grid")
 
 # Ray tags: what the first thing hit by a ray is. Task tags follow: TAG_TASK + label.

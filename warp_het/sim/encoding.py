@@ -1,7 +1,10 @@
 """Type encodings (Eq. 2-4): e = [0, t, 0, 0, 0] with t the N-wide type component.
 
-`ste`: t = +1 at the robot's type, -1 elsewhere; `ohe`: one-hot; `none`: zeros. All three
-have the same width 1 + N + 3, so runs with different encodings compare fairly.
+`ste`: t = +1 at the robot's type, -1 elsewhere; `ohe`: one-hot; `none`: zeros. STE is
+2 * one-hot - 1, so it differs from one-hot by a scale and a shift; two ablations tell which of
+them matters: `ohe_centered` = one-hot - 1/N (the shift: entries of both signs, mean 0, spread 1
+like one-hot's) and `ohe_scaled` = 2 * one-hot (the scale: STE's spread, no negative entries).
+All have the same width 1 + N + 3, so runs with different encodings compare fairly.
 """
 
 from __future__ import annotations
@@ -19,12 +22,15 @@ def type_component(kind: str, type_index: int, type_count: int) -> np.ndarray:
         raise ValueError(f"type_index must be in [0, {type_count}), got {type_index}")
     if kind == "none":
         return np.zeros(type_count, np.float32)
+    one_hot = np.zeros(type_count, np.float32)
+    one_hot[type_index] = 1.0
     if kind == "ohe":
-        t = np.zeros(type_count, np.float32)
-    else:
-        t = -np.ones(type_count, np.float32)
-    t[type_index] = 1.0
-    return t
+        return one_hot
+    if kind == "ohe_centered":
+        return (one_hot - np.float32(1.0 / type_count)).astype(np.float32)
+    if kind == "ohe_scaled":
+        return 2.0 * one_hot
+    return 2.0 * one_hot - 1.0  # ste
 
 
 def encode(kind: str, type_index: int, type_count: int) -> np.ndarray:
