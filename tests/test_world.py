@@ -13,6 +13,7 @@ import pytest
 
 from pipelines import compare_encodings, curriculum, curriculum_study, scratch_vs_curriculum
 from warp_het.curriculum import stages as stage_lib
+from warp_het.curriculum import settings as settings_module
 from warp_het.curriculum.settings import PipelineSettings
 from warp_het.sim import presets
 from warp_het.sim.config import ENCODINGS
@@ -74,24 +75,39 @@ def test_unknown_world_exits_2_naming_the_worlds(module, capsys):
     assert "--world" in err and "'default', 'paper_scale'" in err and "Traceback" not in err
 
 
-def test_default_world_leaves_dicts_and_keys_unchanged():
+def test_keys_hold_the_world_and_the_protocol(monkeypatch):
     default, paper = PipelineSettings(), PipelineSettings(world="paper_scale")
-    assert "world" not in default.to_dict() and paper.to_dict()["world"] == "paper_scale"
-    assert {k: v for k, v in paper.to_dict().items() if k != "world"} == default.to_dict()
+    assert default.to_dict()["world"] == "default" and paper.to_dict()["world"] == "paper_scale"
+    assert {k: v for k, v in paper.to_dict().items() if k != "world"} == \
+        {k: v for k, v in default.to_dict().items() if k != "world"}
     assert default.key() != paper.key()
     assert default.other_world_keys() == {"paper_scale": paper.key()}
-    assert "world" not in StudyOptions().grid_dict()
-    # The committed summaries are found under the keys the default world's cells have today.
-    index = SummaryIndex(ROOT / "results")
-    for study, cells in (("compare_encodings", lambda o: encoding_cells(o, ENCODINGS)),
-                         ("curriculum_study", curriculum_cells), ("scratch_vs_curriculum", scratch_cells)):
-        path = ROOT / "results" / study / "invocations.json"
-        if not path.exists():
-            continue
-        options = json.loads(path.read_text())[-1]["options"]
-        opts = StudyOptions(**{**options, "types": tuple(options["types"]), "seeds": tuple(options["seeds"])})
-        missing = [c.name for c in cells(opts) if index.get(c.key) is None]
-        assert not missing, (study, missing[:5])
+    assert StudyOptions().grid_dict()["world"] == "default"
+    assert StudyOptions().grid_dict()["protocol"] == settings_module.PROTOCOL
+    # The same settings under older code (another protocol) are another pipeline: never reused.
+    key = default.key()
+    monkeypatch.setattr(settings_module, "PROTOCOL", settings_module.PROTOCOL - 1)
+    assert PipelineSettings().key() != key
+
+
+def test_committed_summaries_have_the_keys_of_their_cells():
+    """Every study's committed summaries are found under the keys its cells have today (so a
+    rerun of the recorded command reuses them)."""
+    builders = {"compare_encodings": lambda o: encoding_cells(o, ENCODINGS), "curriculum_study": curriculum_cells,
+                "scratch_vs_curriculum": scratch_cells}
+    for world in presets.WORLDS:
+        index = SummaryIndex(ROOT / "results" / world)
+        for study, cells in builders.items():
+            path = ROOT / "results" / world / study / "invocations.json"
+            if not path.exists():
+                continue
+            options = json.loads(path.read_text())[-1]["options"]
+            options.pop("protocol", None)
+            opts = StudyOptions(**{**options, "types": tuple(options["types"]), "seeds": tuple(options["seeds"])})
+            keys = {c.key for c in cells(opts)}
+            stray = [summary["cell"] for _, summary in index.by_key.values()
+                     if summary["study"] == study and summary["key"] not in keys]
+            assert not stray, (world, study, stray[:5])
 
 
 def test_world_is_part_of_every_study_cell():
@@ -99,7 +115,7 @@ def test_world_is_part_of_every_study_cell():
     opts = options_from_args(parser.parse_args(["--world", "paper_scale", "--results-dir", "out"]))
     assert opts.world == "paper_scale" and opts.grid_dict()["world"] == "paper_scale"
     assert opts.study_root == Path("out") / "paper_scale"
-    assert options_from_args(parser.parse_args(["--results-dir", "out"])).study_root == Path("out")
+    assert options_from_args(parser.parse_args(["--results-dir", "out"])).study_root == Path("out") / "default"
     default = StudyOptions(seeds=(0, 1), types=(2, 3))
     paper = StudyOptions(seeds=(0, 1), types=(2, 3), world="paper_scale")
     for build in (lambda o: encoding_cells(o, ("ste",)), curriculum_cells, scratch_cells):

@@ -49,8 +49,9 @@ from warp_het.curriculum.settings import (
     NothingToResume,
     PipelineSettings,
     build_algorithm,
+    stage_seed_offset,
 )
-from warp_het.rl.evaluation import evaluate_policy
+from warp_het.rl.evaluation import UniformPolicy, evaluate_policy
 from warp_het.sim import presets
 
 __all__ = ["BACKENDS", "PRESETS", "CurriculumPipeline", "NothingToResume", "PipelineSettings", "build_algorithm",
@@ -74,14 +75,20 @@ class CurriculumPipeline:
     def __init__(self, settings: PipelineSettings, tracking_uri: str | None = None, resume: bool = False,
                  progress: bool = True, argv: list[str] | None = None, out=sys.stdout,
                  parent_run_id: str | None = None, run_name: str | None = None,
-                 given: dict[str, dict] | None = None):
+                 given: dict[str, dict] | None = None, start: dict | None = None):
         """parent_run_id: nest this pipeline's run under another (e.g. a study's parent run).
 
         given: {stage: result} of stages already trained elsewhere with these same settings (a
         study passes the het result of its encoding runs): each is recorded as a FINISHED child
         run tagged `warp_het.adopted_from` and is not retrained; later stages start from its
         checkpoint.
+
+        start: the result (run_id, checkpoint) named by `settings.start_from`, whose weights the
+        first stage starts from; needed to train that stage, not to find finished results.
         """
+        if start is not None and not settings.start_from:
+            raise ValueError("start: given, but settings.start_from names no run to start from")
+        self.start = start
         unknown = sorted(set(given or {}) - set(settings.stages))
         if unknown:
             raise ValueError(f"given: stage(s) {unknown} are not in the pipeline's stages {','.join(settings.stages)}")
@@ -247,10 +254,16 @@ class CurriculumPipeline:
 
     def _run_stage(self, spec: stage_lib.StageSpec, run_id: str | None, logger: tracking.MetricLogger) -> str:
         s = self.settings
-        config, algo = build_algorithm(s, spec.name, seed_offset=stage_lib.STAGES.index(spec.name))
+        starts = bool(s.start_from) and spec.name == s.plan()[0].name
+        if starts and self.start is None:
+            raise ValueError(f"stage {spec.name} starts from run {s.start_from} (start_from), whose result was not "
+                             f"given (CurriculumPipeline(start=...))")
+        config, algo = build_algorithm(s, spec.name, seed_offset=stage_seed_offset(s, spec.name))
         arena = s.arena_config(spec.name)
         store = CheckpointStore(self._checkpoint_dir(spec.name))
         source = self.results.get(spec.init_from) if spec.init_from else None
+        if starts:
+            source = self.start  # another run's het
         history: list[dict] = []
         ready = False  # a stop before the weights are in place saves nothing (the older set stays)
         try:
@@ -366,11 +379,35 @@ class CurriculumPipeline:
         finally:
             bar.close()
 
+    def _evaluate_also(self, policy, stage: str) -> dict:
+        """`settings.also_evaluate_in`: {"policy": {mode: table}} of the stage's policy in the
+        other modes and {"random": {mode: table}} of a uniform-random policy in those and its
+        own, all on the evaluation arenas of the stage's own evaluation (seed, count, steps)."""
+        s = self.settings
+        if not s.also_evaluate_in:
+            return {}
+        out: dict[str, dict] = {"policy": {}, "random": {}}
+        random = UniformPolicy(policy.config.action_count)
+        for mode in (stage, *[m for m in s.also_evaluate_in if m != stage]):
+            config = s.arena_config(mode)
+            for who, actor in (("policy", policy), ("random", random)):
+                if who == "policy" and mode == stage:
+                    continue  # the stage's own evaluation
+                metrics, _ = evaluate_policy(actor, config, arena_count=s.eval_arenas, steps=s.eval_steps, seed=s.seed)
+                out[who][mode] = stage_lib.evaluation_table(metrics, config)
+                self._say(f"[{stage}] {'policy' if who == 'policy' else 'random policy'} in {mode}: task completion "
+                          f"{out[who][mode]['summary']['task_completion']:.1f}, cumulative reward "
+                          f"{out[who][mode]['summary']['cum_reward']:.1f} per 1000 steps")
+        return out
+
     def _finish_stage(self, algo, spec, arena, run_id, store: CheckpointStore, history: list[dict]) -> dict:
         s = self.settings
         metrics, frames = evaluate_policy(algo.policy, arena, arena_count=s.eval_arenas, steps=s.eval_steps,
                                           seed=s.seed, record_frames=s.gif_frames)
         table = stage_lib.evaluation_table(metrics, arena)
+        also = self._evaluate_also(algo.policy, spec.name)
+        if also:
+            table["also"] = also
         title = f"{s.types}-type {spec.name} ({s.encoding}, seed {s.seed})"
         final = store.save(algo, history, evaluation_json=stage_lib.table_json(table))
         with tempfile.TemporaryDirectory() as tmp:
@@ -384,6 +421,10 @@ class CurriculumPipeline:
             self.client.log_artifacts(run_id, str(tmp))
         self.client.log_artifact(run_id, str(final.checkpoint), artifact_path="checkpoint")
         summary = {f"eval_{k}": v for k, v in table["summary"].items() if isinstance(v, (int, float)) and np.isfinite(v)}
+        for who, tables in also.items():  # eval_in_seq_task_completion, random_in_het_cum_reward, ...
+            for mode, other in tables.items():
+                summary.update({f"{'eval' if who == 'policy' else who}_in_{mode}_{k}": v
+                                for k, v in other["summary"].items() if isinstance(v, (int, float)) and np.isfinite(v)})
         for row in table["rows"]:
             if np.isfinite(row["mean"]):
                 summary["eval." + row["metric"].replace(" ", "_").replace("(", "").replace(")", "")] = row["mean"]

@@ -13,9 +13,15 @@ from warp_het.rl.runners.group import BACKENDS
 from warp_het.sim import presets
 from warp_het.sim.config import ENCODINGS, ArenaConfig
 
-__all__ = ["BACKENDS", "PRESETS", "NothingToResume", "PipelineSettings", "build_algorithm"]
+__all__ = ["BACKENDS", "PRESETS", "PROTOCOL", "NothingToResume", "PipelineSettings", "build_algorithm",
+           "stage_seed_offset"]
 
 PRESETS = ("paper", "smoke")
+PROTOCOL = 2
+"""Part of every pipeline key beside the settings: bumped when the code changes what the same
+settings train, so a result of older code is never reused as a current one (1: every training
+arena started its first episode at step 0; 2: training arenas stagger their first episodes,
+docs/DESIGN.md §2)."""
 
 
 @dataclass(frozen=True)
@@ -46,6 +52,14 @@ class PipelineSettings:
     """Restarts allowed per runner when one dies or hangs (0: a runner failure stops the run)."""
     world: str = presets.DEFAULT_WORLD
     """The world every stage's arena is built in (`presets.WORLDS`: `default` or `paper_scale`)."""
+    also_evaluate_in: tuple[str, ...] = ()
+    """Task modes in which each stage's final policy is evaluated too, on the same evaluation
+    arenas (seed and count) as its own mode, with a uniform-random policy beside it in each of
+    these modes and its own: e.g. ("seq", "col") for het, the transferred policy of Section III.B."""
+    start_from: str = ""
+    """The pipeline key of the run whose het result the first stage starts from ("": from
+    scratch); the pipeline is given that result (`CurriculumPipeline(start=...)`). A het stage
+    started from het is the compute-matched control of fine-tuning: pi_het trained on in het."""
 
     def __post_init__(self) -> None:
         if self.preset not in PRESETS:
@@ -67,6 +81,10 @@ class PipelineSettings:
         if self.eval_arenas < 1 or self.eval_steps < 1:
             raise ValueError("--eval-arenas and eval steps must be >= 1")
         stage_lib.plan(self.stages, self.types, self.init_from, dict(self.steps))  # validates
+        unknown = [m for m in self.also_evaluate_in if m not in stage_lib.STAGES]
+        if unknown or len(set(self.also_evaluate_in)) != len(self.also_evaluate_in):
+            raise ValueError(f"also_evaluate_in must name distinct modes of {stage_lib.STAGES}, got "
+                             f"{self.also_evaluate_in!r}")
 
     @classmethod
     def smoke(cls, **changes) -> "PipelineSettings":
@@ -85,19 +103,22 @@ class PipelineSettings:
         return stage_lib.stage_config(self.types, stage, self.encoding, world=self.world)
 
     def to_dict(self) -> dict:
-        """The settings as params; `world` only when it is not the default, so the dicts and keys
-        of default-world runs (checkpoints, --resume, study summaries) are what they were before it."""
+        """The settings as params (stages joined, steps per stage, training as a dict)."""
         out = dataclasses.asdict(self)
-        if self.world == presets.DEFAULT_WORLD:
-            del out["world"]
         out["stages"] = ",".join(self.stages)
         out["steps"] = {s.name: s.steps for s in self.plan()}
         out["training"] = dict(self.training)
+        for name in ("also_evaluate_in", "start_from"):  # keys of runs without them stay what they were
+            if not out[name]:
+                del out[name]
+        if self.also_evaluate_in:
+            out["also_evaluate_in"] = ",".join(self.also_evaluate_in)
         return out
 
     def key(self) -> str:
-        """Identifies 'the same pipeline' for --resume (everything that changes the result)."""
-        d = self.to_dict()
+        """Identifies 'the same pipeline' for --resume and reuse: everything that changes the
+        result, and `PROTOCOL`."""
+        d = {**self.to_dict(), "protocol": PROTOCOL}
         for name in ("checkpoint_every_s", "experiment", "checkpoint_dir", "max_runner_restarts"):
             d.pop(name, None)
         return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
@@ -114,6 +135,13 @@ class NothingToResume(ValueError):
 
 def _training_kwargs(settings: PipelineSettings) -> dict:
     return dict(settings.training)
+
+
+def stage_seed_offset(settings: PipelineSettings, stage: str) -> int:
+    """The training seed offset of `stage`: its index in STAGES, so het, seq and col train on
+    different arenas; a stage started from another run's het (`start_from`) adds len(STAGES), so
+    the control does not replay the arenas its source trained on."""
+    return stage_lib.STAGES.index(stage) + (len(stage_lib.STAGES) if settings.start_from else 0)
 
 
 def build_algorithm(settings: PipelineSettings, stage: str, seed_offset: int = 0):

@@ -112,13 +112,15 @@ def evaluation_table(metrics: dict[str, np.ndarray], config: ArenaConfig) -> dic
 
     Returns {"mode", "types", "rows": [{"metric", "unit", "mean", "std"}...], "summary": {...}}
     where summary holds the headline numbers (cum_reward, task_completion, full_completions,
-    right_wrong_ratio, arenas, steps_per_arena [physics steps]; with decision_period > 1 the
+    right_wrong_ratio, wrong [all wrong interactions, per 1000 steps], arenas, steps_per_arena [physics steps]; with decision_period > 1 the
     headline rates are per 1000 decisions and decisions_per_arena is added).
     """
     names = config.type_names
-    rows = [row for row in metric_rows(metrics, names, dt=config.dt, waiting=config.mode == "col")
-            if row.key not in _TRAINING_ONLY]
+    every = metric_rows(metrics, names, dt=config.dt, waiting=config.mode == "col")
+    rows = [row for row in every if row.key not in _TRAINING_ONLY]
     means = {row.key: row.mean for row in rows}
+    means["wrong_per_1000"] = next((r.mean for r in every if r.key == "wrong_per_1000"),
+                                   next((r.mean for r in every if r.key == "wrong_per_1000_decisions"), math.nan))
     for key in ("cum_reward_per_1000", "task_completion_per_1000", "full_completions_per_1000"):
         means.setdefault(key, means.get(f"{key}_decisions"))  # decision_period > 1: per 1000 decisions
     steps = metrics["steps"]
@@ -127,6 +129,7 @@ def evaluation_table(metrics: dict[str, np.ndarray], config: ArenaConfig) -> dic
         "task_completion": means["task_completion_per_1000"],
         "full_completions": means["full_completions_per_1000"],
         "right_wrong_ratio": right_wrong_ratio(metrics),
+        "wrong": means["wrong_per_1000"],
         "arenas": int(len(steps)),
         "steps_per_arena": int(steps.max()) if len(steps) else 0,
     }
@@ -154,11 +157,14 @@ def table_markdown(table: dict, title: str | None = None) -> str:
 
 
 def table_json(table: dict) -> str:
+    """The table as JSON, non-finite numbers as null (strict JSON), nested tables (`also`) too."""
     def clean(value):
+        if isinstance(value, dict):
+            return {k: clean(v) for k, v in value.items()}
+        if isinstance(value, (list, tuple)):
+            return [clean(v) for v in value]
         if isinstance(value, float) and not math.isfinite(value):
             return None
         return value
 
-    rows = [{k: clean(v) for k, v in row.items()} for row in table["rows"]]
-    summary = {k: clean(v) for k, v in table["summary"].items()}
-    return json.dumps({**table, "rows": rows, "summary": summary}, indent=2)
+    return json.dumps(clean(table), indent=2)

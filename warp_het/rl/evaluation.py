@@ -65,6 +65,19 @@ def sample_actions(logits: torch.Tensor, uniforms: np.ndarray) -> torch.Tensor:
     return (cdf < draw).sum(-1).clamp_(max=logits.shape[-1] - 1)
 
 
+class UniformPolicy(torch.nn.Module):
+    """The random baseline: every one of `action_count` actions equally likely (zero logits),
+    evaluated through the same sampler and seed rule as a trained policy."""
+
+    def __init__(self, action_count: int):
+        super().__init__()
+        self.action_count = int(action_count)
+
+    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        rows = obs.shape[0]
+        return torch.zeros(rows, self.action_count), torch.zeros(rows)
+
+
 def evaluate_policy(
     policy,
     config: ArenaConfig,

@@ -4,8 +4,12 @@ Cells are built by `engine.cell_settings`, so the same (types, encoding, seed, s
 same pipeline in every study: the curriculum study adopts the encoding study's STE het runs and
 the scratch study reuses the curriculum study's col runs.
 
-* `encoding_cells`: het from scratch for types x encodings x seeds (Tables III-V, Fig. 3);
-* `curriculum_cells`: seq and col fine-tuned from the STE het runs (Table VI, Fig. 4);
+* `encoding_cells`: het from scratch for types x encodings x seeds (Tables III-V, Fig. 3); the
+  STE het runs also evaluate their final policy in seq and col (the transferred policy, Section
+  III.B) and a uniform-random policy in all three modes, on the same evaluation arenas;
+* `curriculum_cells`: seq and col fine-tuned from the STE het runs (Table VI, Fig. 4), and the
+  compute-matched control of that fine-tuning: the STE het policy trained the fine-tuning budget
+  more in het, evaluated in het, seq and col;
 * `scratch_cells`: col from scratch for het+col's budget vs het then col (Fig. 7).
 """
 
@@ -14,9 +18,29 @@ from __future__ import annotations
 from warp_het.studies.engine import Cell, cell_settings, scaled
 from warp_het.studies.options import StudyOptions
 
+TRANSFER_MODES = ("seq", "col")
+"""Where the STE het policy is evaluated beside het: the modes the curriculum fine-tunes."""
+
+
 def het_cell(opts: StudyOptions, types: int, encoding: str, seed: int) -> Cell:
-    return Cell(f"het-{types}type-{encoding}-seed{seed}", cell_settings(opts, types, encoding, seed, ("het",)),
+    also = TRANSFER_MODES if encoding == "ste" else ()
+    return Cell(f"het-{types}type-{encoding}-seed{seed}",
+                cell_settings(opts, types, encoding, seed, ("het",), also_evaluate_in=also),
                 {"types": types, "encoding": encoding, "seed": seed, "stage": "het"})
+
+
+def control_cell(opts: StudyOptions, types: int, seed: int) -> Cell:
+    """The STE het policy of `seed` trained on in het for the fine-tuning budget (seq's and col's
+    are the same, the paper's 10M x steps_scale): the compute-matched control of seq and col."""
+    from warp_het.curriculum.stages import paper_steps
+
+    source = het_cell(opts, types, "ste", seed)
+    budget = scaled(paper_steps(types, TRANSFER_MODES[0]), opts.steps_scale)
+    return Cell(f"hetcontrol-{types}type-ste-seed{seed}",
+                cell_settings(opts, types, "ste", seed, ("het",), steps={"het": budget}, also_evaluate_in=TRANSFER_MODES,
+                              start_from=source.key),
+                {"types": types, "encoding": "ste", "seed": seed, "stage": "het", "arm": "control"},
+                start=source.name)
 
 
 def fine_tune_cell(opts: StudyOptions, types: int, stage: str, seed: int) -> Cell:
@@ -40,12 +64,15 @@ def encoding_cells(opts: StudyOptions, encodings: tuple[str, ...]) -> list[Cell]
     return [het_cell(opts, t, e, s) for s in opts.seeds for t in opts.types for e in encodings]
 
 
-def curriculum_cells(opts: StudyOptions, fine_tune: tuple[str, ...] = ("seq", "col")) -> list[Cell]:
+def curriculum_cells(opts: StudyOptions, fine_tune: tuple[str, ...] = ("seq", "col"),
+                     control: bool = True) -> list[Cell]:
     cells = []
     for s in opts.seeds:
         for t in opts.types:
             cells.append(het_cell(opts, t, "ste", s))
             cells += [fine_tune_cell(opts, t, stage, s) for stage in fine_tune]
+            if control:
+                cells.append(control_cell(opts, t, s))
     return cells
 
 

@@ -52,7 +52,8 @@ def scaled(steps: int, scale: float) -> int:
 
 
 def cell_settings(opts: StudyOptions, types: int, encoding: str, seed: int, stages: tuple[str, ...],
-                  steps: dict[str, int] | None = None) -> PipelineSettings:
+                  steps: dict[str, int] | None = None, also_evaluate_in: tuple[str, ...] = (),
+                  start_from: str = "") -> PipelineSettings:
     """The pipeline of one cell; the same inputs give the same settings (and key) in every study.
 
     Budgets: `steps` where given, else the paper's (stages.paper_steps) times `steps_scale`;
@@ -70,7 +71,8 @@ def cell_settings(opts: StudyOptions, types: int, encoding: str, seed: int, stag
         gif_frames=opts.gif_frames if opts.gif_frames is not None else preset.gif_frames,
         preset=opts.preset, experiment=opts.experiment, checkpoint_dir=opts.checkpoint_dir,
         checkpoint_every_s=min(opts.checkpoint_every_s, preset.checkpoint_every_s) if smoke else opts.checkpoint_every_s,
-        max_runner_restarts=opts.max_runner_restarts, world=opts.world)
+        max_runner_restarts=opts.max_runner_restarts, world=opts.world, also_evaluate_in=also_evaluate_in,
+        start_from=start_from)
 
 
 @dataclass(frozen=True, eq=False)
@@ -84,6 +86,9 @@ class Cell:
     """types, encoding, seed, arm... for grouping in the report."""
     given: tuple[tuple[str, str], ...] = ()
     """(stage, cell name): stages adopted from that (earlier) cell's result instead of trained."""
+    start: str = ""
+    """The (earlier) cell whose het result the first stage starts from (`settings.start_from`
+    holds that cell's key)."""
 
     @property
     def key(self) -> str:
@@ -186,34 +191,40 @@ class Study:
         return CurriculumPipeline(cell.settings, tracking_uri=self.uri, progress=self.opts.progress, out=self.out,
                                   run_name=cell.name, **kw)
 
-    def _given(self, cell: Cell, by_name: dict[str, Cell]) -> dict[str, dict]:
-        """Results of the stages `cell` adopts; a dependency whose checkpoint is gone is retrained."""
-        given = {}
-        for stage, dep_name in cell.given:
-            dep = self.summaries.get(dep_name)
-            if dep is None:
-                raise CellSkipped(f"needs {dep_name}, which {'failed' if dep_name in self.failures else 'has no result'}")
+    def _dependency(self, cell: Cell, stage: str, dep_name: str, by_name: dict[str, Cell]) -> dict:
+        """The result of `stage` of the earlier cell `dep_name`; a dependency whose checkpoint is
+        gone is retrained."""
+        dep = self.summaries.get(dep_name)
+        if dep is None:
+            raise CellSkipped(f"needs {dep_name}, which {'failed' if dep_name in self.failures else 'has no result'}")
+        result = dep["stages"][stage]["result"]
+        try:
+            verify_file(result.get("checkpoint", ""))
+        except (FileNotFoundError, DamagedCheckpoint) as error:
+            self._say(f"[{cell.name}] checkpoint of {dep_name} cannot be used ({error}); "
+                      f"training {dep_name} again")
+            dep = self._train(by_name[dep_name], {}, fresh=True)
+            self.summaries[dep_name] = dep
             result = dep["stages"][stage]["result"]
-            try:
-                verify_file(result.get("checkpoint", ""))
-            except (FileNotFoundError, DamagedCheckpoint) as error:
-                self._say(f"[{cell.name}] checkpoint of {dep_name} cannot be used ({error}); "
-                          f"training {dep_name} again")
-                dep = self._train(by_name[dep_name], {}, fresh=True)
-                self.summaries[dep_name] = dep
-                result = dep["stages"][stage]["result"]
-            given[stage] = result
-        return given
+        return result
 
-    def _train(self, cell: Cell, given: dict[str, dict], fresh: bool = False) -> dict:
+    def _given(self, cell: Cell, by_name: dict[str, Cell]) -> dict[str, dict]:
+        """Results of the stages `cell` adopts."""
+        return {stage: self._dependency(cell, stage, dep_name, by_name) for stage, dep_name in cell.given}
+
+    def _start(self, cell: Cell, by_name: dict[str, Cell]) -> dict | None:
+        """The het result `cell` starts from (`Cell.start`), or None."""
+        return self._dependency(cell, "het", cell.start, by_name) if cell.start else None
+
+    def _train(self, cell: Cell, given: dict[str, dict], fresh: bool = False, start: dict | None = None) -> dict:
         t0 = time.monotonic()
         resumable, parent = (False, None) if fresh or not self.opts.reuse else self._unfinished_parent(cell.key)
         if resumable:
             self._say(f"[{cell.name}] resuming its unfinished pipeline")
-            pipeline = self._pipeline(cell, resume=True, parent_run_id=parent, given=given)
+            pipeline = self._pipeline(cell, resume=True, parent_run_id=parent, given=given, start=start)
             source = "resumed"
         else:
-            pipeline = self._pipeline(cell, parent_run_id=self.study_run_id, given=given)
+            pipeline = self._pipeline(cell, parent_run_id=self.study_run_id, given=given, start=start)
             source = "trained"
         results = pipeline.run()
         summary = make_summary(self.name, cell, results, self.client, pipeline.parent_id, self.study_run_id, source,
@@ -239,7 +250,7 @@ class Study:
                 self.index.add(self.study_dir / "runs" / f"{cell.name}-{cell.key}.json", summary)
                 self.sources[cell.name] = "store"
                 return summary
-        return self._train(cell, self._given(cell, by_name), fresh=not self.opts.reuse)
+        return self._train(cell, self._given(cell, by_name), fresh=not self.opts.reuse, start=self._start(cell, by_name))
 
     # The study -----------------------------------------------------------------------------
     def run(self, report_only: bool = False) -> int:

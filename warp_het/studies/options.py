@@ -14,6 +14,7 @@ from pathlib import Path
 
 from warp_het import options
 from warp_het.curriculum.pipeline import PRESETS, PipelineSettings
+from warp_het.curriculum.settings import PROTOCOL
 from warp_het.curriculum.tracking import DEFAULT_EXPERIMENT, DEFAULT_TRACKING_URI
 from warp_het.sim import presets
 from warp_het.sim.config import ENCODINGS
@@ -54,21 +55,17 @@ class StudyOptions:
 
     @property
     def study_root(self) -> Path:
-        """Where results/<study>/ of this world go: `results_dir` for the default world (where
-        the committed results are), `results_dir/<world>` for any other, so no world reads or
-        overwrites another's reports and summaries."""
-        root = Path(self.results_dir)
-        return root if self.world == presets.DEFAULT_WORLD else root / self.world
+        """Where <study>/ of this world goes: `results_dir/<world>` (results/default/,
+        results/paper_scale/), so no world reads or overwrites another's reports and summaries."""
+        return Path(self.results_dir) / self.world
 
     def grid_dict(self) -> dict:
-        """The options that change what a cell trains (not seeds, reuse, paths or output); `world`
-        only when it is not the default (so default-world study keys are what they were)."""
-        out = {"types": list(self.types), "steps_scale": self.steps_scale, "runners": self.runners,
-               "backend": self.backend, "arenas": self.arenas, "eval_arenas": self.eval_arenas,
-               "preset": self.preset, "gif_frames": self.gif_frames, "experiment": self.experiment}
-        if self.world != presets.DEFAULT_WORLD:
-            out["world"] = self.world
-        return out
+        """The options that change what a cell trains (not seeds, reuse, paths or output), and
+        the pipelines' `PROTOCOL`."""
+        return {"types": list(self.types), "steps_scale": self.steps_scale, "runners": self.runners,
+                "backend": self.backend, "arenas": self.arenas, "eval_arenas": self.eval_arenas,
+                "preset": self.preset, "gif_frames": self.gif_frames, "experiment": self.experiment,
+                "world": self.world, "protocol": PROTOCOL}
 
 
 def _int_list(text: str, flag: str, minimum: int) -> tuple[int, ...]:
@@ -125,8 +122,8 @@ def add_study_args(p: argparse.ArgumentParser, default_types: str = "2,3") -> No
     p.add_argument("--report-only", action="store_true",
                    help="train nothing and open no MLflow store: rebuild report.md from results/*/runs/*.json")
     p.add_argument("--results-dir", default=StudyOptions.results_dir,
-                   help="where results/<study>/ (report, plots, runs/) is written; a --world other than default "
-                        "writes under <results-dir>/<world>/<study>/")
+                   help="where <world>/<study>/ (report, plots, runs/) is written: results/default/compare_encodings/, "
+                        "results/paper_scale/compare_encodings/, ...")
     options.add_world(p)
     options.add_tracking_uri(p)
     options.add_experiment(p, "MLflow experiment (keep one for all studies)")

@@ -1,9 +1,10 @@
 """Study summaries: the committed JSON record of each finished cell, and the index that finds them.
 
-Each finished cell leaves `results/<study>/runs/<cell>-<key>.json` (settings, run ids, final
-metrics, evaluation rows, training curve subsampled to <= 200 points, wall time): small,
-committed, and enough to rebuild a report anywhere (`--report-only`). `SummaryIndex` finds them
-under `results/*/runs/` by pipeline key, so one study reuses another's runs.
+Each finished cell leaves `results/<world>/<study>/runs/<cell>-<key>.json` (settings, run ids,
+final metrics, evaluation rows, the evaluations in other modes and of the random policy
+(`also`), training curve subsampled to <= 200 points, wall time): small, committed, and enough
+to rebuild a report anywhere (`--report-only`). `SummaryIndex` finds them under
+`results/<world>/*/runs/` by pipeline key, so one study reuses another's runs.
 """
 
 from __future__ import annotations
@@ -116,6 +117,7 @@ def make_summary(study: str, cell: Cell, results: dict[str, dict], client, pipel
             "run_id": r["run_id"], "steps": spec.steps, "init_from": spec.init_from, "adopted": spec.name in adopted,
             "summary": r.get("summary", {}), "final_train": r.get("final_train", {}),
             "rows": table.get("rows", []), "type_names": table.get("types"), "mode": table.get("mode", spec.name),
+            "also": table.get("also", {}),
             "dt": s.arena_config(spec.name).dt,
             "curve": _load_curve(client, r), "wall_s": None if spec.name in adopted else _run_wall_s(client, r["run_id"]),
             "result": r,
