@@ -215,7 +215,7 @@ def test_sigterm_stops_a_study_like_ctrl_c(tmp_path):
     c = store(tmp_path)
     runs = c.search_runs([c.get_experiment_by_name("warp-het-curriculum").experiment_id], max_results=50)
     assert runs and {r.info.status for r in runs} == {"KILLED"}
-    invocations = json.loads((tmp_path / "results" / "compare_encodings" / "invocations.json").read_text())
+    invocations = json.loads((tmp_path / "results" / "default" / "compare_encodings" / "invocations.json").read_text())
     assert [i["status"] for i in invocations] == ["interrupted"]
     again = subprocess.run(command, cwd=tmp_path, env=env_for(tmp_path), capture_output=True, text=True,
                            timeout=WAIT_S)
@@ -354,7 +354,7 @@ def test_unreachable_tracking_uri_fails_a_study_fast_naming_it(tmp_path):
                           cwd=tmp_path, env=env_for(tmp_path), capture_output=True, text=True, timeout=120)
     assert proc.returncode == 2, proc.stderr[-3000:]
     assert uri in proc.stderr and "Traceback" not in proc.stderr
-    assert not (tmp_path / "results" / "compare_encodings").exists()  # nothing written
+    assert not (tmp_path / "results" / "default" / "compare_encodings").exists()  # nothing written
 
 
 def _mlflow_server(tmp_path: Path, port: int) -> subprocess.Popen:

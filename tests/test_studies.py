@@ -66,7 +66,7 @@ def all_runs(uri):
 
 
 def summaries(results: Path, study: str) -> dict[str, dict]:
-    return {json.loads(p.read_text())["cell"]: json.loads(p.read_text()) for p in (results / study / "runs").glob("*.json")}
+    return {json.loads(p.read_text())["cell"]: json.loads(p.read_text()) for p in (results / "default" / study / "runs").glob("*.json")}
 
 
 def table_rows(markdown: str, heading: str) -> list[list[str]]:
@@ -111,7 +111,7 @@ def scratch_done(env, curriculum_done):
 
 # ------------------------------------------------------------------------------- encoding study
 def test_encoding_study_report_has_every_table(env, encoding_done):
-    study_dir = env["results"] / "compare_encodings"
+    study_dir = env["results"] / "default" / "compare_encodings"
     report = (study_dir / "report.md").read_text()
     for heading in ("## Table III", "## Table IV", "## Table V", "## Fig. 3", "## Runs"):
         assert heading in report, heading
@@ -163,7 +163,7 @@ def test_second_invocation_reuses_everything(env, encoding_done):
     assert "(0 trained now, 6 reused)" in out
     assert {k: v["stages"]["het"]["run_id"] for k, v in summaries(env["results"], "compare_encodings").items()} == old
     assert {r.info.run_id for r in all_runs(env["uri"])} == before  # nothing new in the store
-    invocations = json.loads((env["results"] / "compare_encodings" / "invocations.json").read_text())
+    invocations = json.loads((env["results"] / "default" / "compare_encodings" / "invocations.json").read_text())
     assert len(invocations) >= 2 and invocations[-1]["trained"] == [] and len(invocations[-1]["reused"]) == 6
 
 
@@ -188,7 +188,7 @@ def test_failing_cell_is_isolated(env, encoding_done, tmp_path, monkeypatch):
     code, out = run(compare_encodings, flags)
     assert code == 1
     assert "het-2type-ohe-seed1: failed: RuntimeError: injected failure" in out
-    report = (results / "compare_encodings" / "report.md").read_text()
+    report = (results / "default" / "compare_encodings" / "report.md").read_text()
     assert "## Failed or missing runs" in report
     failed = {r[0]: r[1] for r in table_rows(report, "## Failed or missing runs")}
     assert list(failed) == ["het-2type-ohe-seed1"] and "injected failure" in failed["het-2type-ohe-seed1"]
@@ -230,14 +230,14 @@ def test_failed_dependency_skips_its_dependants(env, encoding_done, tmp_path, mo
     assert code == 1
     assert "seq-2type-ste-seed0: skipped: CellSkipped: needs het-2type-ste-seed0, which failed" in out
     assert "(0 trained now" in out
-    failed = {r[0]: r[1] for r in table_rows((tmp_path / "results" / "curriculum_study" / "report.md").read_text(),
+    failed = {r[0]: r[1] for r in table_rows((tmp_path / "results" / "default" / "curriculum_study" / "report.md").read_text(),
                                              "## Failed or missing runs")}
     assert set(failed) == {f"{stage}-2type-ste-seed{s}" for stage in ("het", "seq") for s in (0, 1)}
 
 
 # ------------------------------------------------------------------------------- curriculum and scratch
 def test_curriculum_study_adopts_het_runs(env, curriculum_done):
-    report = (env["results"] / "curriculum_study" / "report.md").read_text()
+    report = (env["results"] / "default" / "curriculum_study" / "report.md").read_text()
     for heading in ("## Before and after fine-tuning", "### Task completion before and after seq",
                     "### Collaboration: waiting", "## Table VI", "## Fig. 4"):
         assert heading in report, heading
@@ -260,13 +260,13 @@ def test_curriculum_study_adopts_het_runs(env, curriculum_done):
     assert {r[0] for r in table_vi} == {"Heterogeneous", "Sequential", "Collaborative"}
     col_ours = next(r for r in table_vi if r[0] == "Collaborative" and r[2].startswith("ours"))
     assert finite(col_ours[12])  # waiting A [s]
-    assert (env["results"] / "curriculum_study" / "fig4_2type.png").exists()
+    assert (env["results"] / "default" / "curriculum_study" / "fig4_2type.png").exists()
 
 
 def test_scratch_vs_curriculum(env, scratch_done):
     assert "(2 trained now, 4 reused)" in scratch_done
-    report = (env["results"] / "scratch_vs_curriculum" / "report.md").read_text()
-    assert "## Fig. 7" in report and (env["results"] / "scratch_vs_curriculum" / "fig7_2type.png").exists()
+    report = (env["results"] / "default" / "scratch_vs_curriculum" / "report.md").read_text()
+    assert "## Fig. 7" in report and (env["results"] / "default" / "scratch_vs_curriculum" / "fig7_2type.png").exists()
     arms = table_rows(report, "# Scratch vs curriculum")
     assert [r[1] for r in arms[:2]] == ["scratch", "curriculum"] and all(finite(r[3]) for r in arms[:2])
     test = table_rows(report, "Test of curriculum vs scratch")
@@ -281,7 +281,7 @@ def test_scratch_vs_curriculum(env, scratch_done):
 def test_report_only_rebuilds_from_json(env, scratch_done):
     for study, module in (("compare_encodings", compare_encodings), ("curriculum_study", curriculum_study),
                           ("scratch_vs_curriculum", scratch_vs_curriculum)):
-        study_dir = env["results"] / study
+        study_dir = env["results"] / "default" / study
         before = (study_dir / "report.md").read_text().split("## Runs")[0]
         for png in study_dir.glob("*.png"):
             png.unlink()
@@ -355,7 +355,7 @@ def test_interrupted_study_resumes(env, tmp_path):
     assert "[het-2type-ste-seed5] resuming its unfinished pipeline" in out
     runs = summaries(tmp_path / "results", "compare_encodings")
     assert runs["het-2type-ste-seed5"]["source"] == "resumed" and runs["het-2type-ste-seed6"]["source"] == "trained"
-    invocations = json.loads((tmp_path / "results" / "compare_encodings" / "invocations.json").read_text())
+    invocations = json.loads((tmp_path / "results" / "default" / "compare_encodings" / "invocations.json").read_text())
     assert [i["status"] for i in invocations] == ["interrupted", "finished"]
 
 

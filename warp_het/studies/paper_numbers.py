@@ -2,7 +2,9 @@
 
 from __future__ import annotations
 
-ENC_NAMES = {"none": "No Type", "ohe": "One Hot", "ste": "Signed Type"}
+ENC_NAMES = {"none": "No Type", "ohe": "One Hot", "ste": "Signed Type", "ohe_centered": "Centred One Hot",
+             "ohe_scaled": "Scaled One Hot"}
+"""Display names of the encodings (warp_het.sim.config.ENCODINGS); the last two are our ablations."""
 
 
 # Transcribed from the paper (Section V). Table III/IV: final cumulative reward of training over
