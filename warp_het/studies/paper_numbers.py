@@ -70,9 +70,9 @@ PAPER_SCRATCH = {3: {"scratch": "≈ 0 throughout 30M steps (Fig. 7)", "curricul
 DEFINITIONS = (
     "**Quantities.** *Ours, primary*: cumulative reward per arena per 1000 steps in a 1000-step evaluation of the "
     "final policy on fresh arenas (`summary.cum_reward`, sampled actions). *Ours, training*: the same rate over the "
-    "last 5 training iterations (`final_train`). *Paper*: Tables III/IV and Fig. 4d/h are the final cumulative reward "
+    "last training iterations, at least one episode long (`final_train`). *Paper*: Tables III/IV and Fig. 4d/h are the final cumulative reward "
     "of ML-Agents training (12 robots, their Unity scene); Tables V/VI are one 1000-step evaluation of the best run. "
-    "The worlds differ (ours is a 2-D Warp abstraction, DESIGN.md §2), so absolute values are not expected to match; "
+    "The worlds differ (ours is a 2-D Warp abstraction, docs/DESIGN.md §2), so absolute values are not expected to match; "
     "the comparisons (which encoding wins, by how much relative to the spread, what fine-tuning does) are what is "
     "reproduced. Interaction delay and waiting: ours in seconds (steps × dt); the paper's Table V/VI delay unit is "
     "not stated (its text says steps; its waiting times are in seconds).")

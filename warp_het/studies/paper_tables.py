@@ -7,7 +7,8 @@ import math
 from warp_het.sim.presets import DEFAULT_WORLD
 from warp_het.studies.engine import Cell, StudyContext
 from warp_het.studies.paper_numbers import DEFINITIONS
-from warp_het.studies.report import fmt, fmt_p, stage_value
+from warp_het.studies import stats
+from warp_het.studies.report import curve_arrays, fmt, fmt_p, stage_value
 
 PRIMARY = "eval:cum_reward"
 
@@ -29,13 +30,46 @@ def values_of(ctx: StudyContext, stage: str, metric: str, **labels) -> list[floa
     return out
 
 
+def speed_values(ctx: StudyContext, stage: str, threshold: float | None,
+                 **labels) -> tuple[list[float | None], list[float | None]]:
+    """Per seed (as `values_of`): the training curve's mean over the stage's budget
+    (`stats.curve_mean`: the area under the curve) and the agent-steps its trailing mean first
+    reaches `threshold` (`stats.steps_to_reach`; inf: never; None: no threshold or no curve)."""
+    means, reach = [], []
+    for seed in ctx.options.seeds:
+        cell = next((c for c in cells_of(ctx, stage, **labels) if c.labels.get("seed") == seed), None)
+        summary = ctx.summaries.get(cell.name) if cell else None
+        curve = curve_arrays(summary, stage)
+        if curve is None or len(curve[0]) < 2:
+            means.append(None)
+            reach.append(None)
+            continue
+        budget = summary["stages"][stage]["steps"]
+        means.append(stats.curve_mean(*curve, budget))
+        reach.append(None if threshold is None else stats.steps_to_reach(*curve, threshold))
+    return means, reach
+
+
+def speed_test(a: list[float | None], b: list[float | None]) -> dict | None:
+    """`stats.rank_test` of steps-to-threshold a vs b on the values present (None if < 2 a side)."""
+    a, b = [v for v in a if v is not None], [v for v in b if v is not None]
+    return stats.rank_test(a, b) if len(a) >= 2 and len(b) >= 2 else None
+
+
 def cells_of(ctx: StudyContext, stage: str, **labels) -> list[Cell]:
     return [c for c in ctx.cells if c.labels.get("stage") == stage and all(c.labels.get(k) == v for k, v in labels.items())
             and ("arm" in labels or "arm" not in c.labels)]
 
 
+SELECT_BY = SECONDARY
+"""The best run of Tables V-VI is the seed with the highest training-curve end, as the paper
+picks it; its evaluation (fresh arenas of the evaluation seed, never trained on) is then
+reported: the table's numbers never choose the run they come from."""
+
+
 def best_run(ctx: StudyContext, cells: list[Cell], stage: str) -> tuple[Cell, dict] | None:
-    scored = [(stage_value(ctx.summaries.get(c.name), stage, PRIMARY), c) for c in cells]
+    """The cell of `cells` with the highest `SELECT_BY` value of `stage`, and its summary."""
+    scored = [(stage_value(ctx.summaries.get(c.name), stage, SELECT_BY), c) for c in cells]
     scored = [(v, c) for v, c in scored if v is not None]
     if not scored:
         return None

@@ -11,8 +11,10 @@ import numpy as np
 from warp_het.studies.engine import StudyContext
 from warp_het.studies.paper_numbers import (ENC_NAMES, PAPER_BEFORE_AFTER, PAPER_RANGES, PAPER_SCRATCH,
                                             PAPER_TABLE_III, PAPER_TABLE_IV, PAPER_TABLE_V, PAPER_TABLE_VI, ROW_KEYS)
+from warp_het.studies import stats
 from warp_het.studies.paper_tables import (PRIMARY, SECONDARY, SETTING, best_run, cells_of, header, het_end, img,
-                                           our_row, row_cells, significance, stats_cell, tp, values_of)
+                                           our_row, row_cells, significance, speed_test, speed_values, stats_cell, tp,
+                                           values_of)
 from warp_het.studies.report import (compare_groups, curve_arrays, fmt, fmt_ci, fmt_p, group_stats, new_figure,
                                      paired_test, plot_band, save_figure, stage_value)
 
@@ -92,11 +94,14 @@ def encoding_report(encodings: tuple[str, ...]):
                       "| Welch t / p | " + " | ".join(f"{fmt(r['welch_t'], '.2f')} / {fmt_p(r['welch_p'])}" if (r := train_tests.get(f'{t}/{e}')) else "–" for t, e in tcols) + " |",
                       ""]
 
+        speed, speed_tests, ablation = _speed_section(ctx, lines, types, encodings, groups, train_groups)
+
         keys = ("right A", "right B", "right C", "wrong A", "wrong B", "wrong C", "delay A", "delay B", "delay C",
                 "task completion", "cumulative reward")
         lines += ["## Table V: best run of each configuration, per 1000 evaluation steps", "",
-                  "Best run = highest primary value among the seeds; its 1000-step evaluation (mean over the "
-                  "evaluation arenas). Delay in seconds.", "",
+                  "Best run = the seed with the highest training-curve end (as the paper picks it); its 1000-step "
+                  "evaluation on fresh arenas of the evaluation seed (mean over the evaluation arenas), so the "
+                  "numbers shown never chose the run. Delay in seconds.", "",
                   "| setup | encoding | source | " + " | ".join(keys) + " |",
                   "|" + " --- |" * 3 + " ---: |" * len(keys)]
         for t in types:
@@ -133,9 +138,188 @@ def encoding_report(encodings: tuple[str, ...]):
             name = save_figure(fig, ctx.study_dir / f"fig3_{t}type.png")
             lines += [img(name, f"Fig. 3, {t}-type"), ""]
         data = {"primary": PRIMARY, "secondary": SECONDARY, "encodings": list(encodings), "groups": groups,
-                "train_groups": train_groups, "tests": tests, "train_tests": train_tests, "best": best}
+                "train_groups": train_groups, "tests": tests, "train_tests": train_tests, "best": best,
+                "speed": speed, "speed_tests": speed_tests, "ablation": ablation}
         return "\n".join(lines), data
     return build
+
+
+ABLATIONS = ("ohe_centered", "ohe_scaled")
+
+
+def _speed_section(ctx: StudyContext, lines: list[str], types, encodings, groups, train_groups):
+    """Learning speed per configuration (the paper's Section V.A.3: STE converges faster), its
+    tests of STE vs each baseline, and the ablation table; appends the markdown to `lines`.
+
+    Pre-registered measures, per seed, from the training curve (cumulative reward per 1000 steps):
+    its mean over the budget (the area under the curve / the budget) and the agent-steps at which
+    its trailing mean of `stats.REACH_WINDOW` points first reaches 90% of STE's mean final
+    training reward of that type setup (inf: never). Tests: Welch t on the curve means, two-sided
+    Mann–Whitney U on the steps (a run that never reaches ranks last)."""
+    speed, tests, ablation = {}, {}, {}
+    for t in types:
+        ste_end = train_groups.get(f"{t}/ste", {}).get("mean")
+        threshold = 0.9 * ste_end if ste_end is not None else None
+        for e in encodings:
+            means, reach = speed_values(ctx, "het", threshold, types=t, encoding=e)
+            speed[f"{t}/{e}"] = {"curve_mean": group_stats(means), "reach": [r for r in reach if r is not None],
+                                 "reach_by_seed": reach, "threshold": threshold}
+        for e in encodings:
+            if e != "ste" and "ste" in encodings:
+                tests[f"{t}/{e}"] = {"curve_mean": compare_groups(speed[f"{t}/ste"]["curve_mean"]["values"],
+                                                                  speed[f"{t}/{e}"]["curve_mean"]["values"]),
+                                     "reach": speed_test(speed[f"{t}/ste"]["reach"], speed[f"{t}/{e}"]["reach"])}
+        for e in ABLATIONS:
+            if e in encodings:
+                for other in ("ste", "ohe"):
+                    if other in encodings:
+                        ablation[f"{t}/{e}/{other}"] = {
+                            "final": compare_groups(groups[f"{t}/{e}"]["values"], groups[f"{t}/{other}"]["values"]),
+                            "curve_mean": compare_groups(speed[f"{t}/{e}"]["curve_mean"]["values"],
+                                                         speed[f"{t}/{other}"]["curve_mean"]["values"]),
+                            "reach": speed_test(speed[f"{t}/{e}"]["reach"], speed[f"{t}/{other}"]["reach"])}
+
+    def steps_cell(values: list[float]) -> str:
+        if not values:
+            return "–"
+        reached = [v for v in values if np.isfinite(v)]
+        median = float(np.median(values))
+        shown = f"{median / 1e6:.2f}M" if np.isfinite(median) else "never"
+        return f"{shown} ({len(reached)}/{len(values)} reach)"
+
+    lines += ["## Learning speed (Section V.A.3)", "",
+              "Pre-registered beside the final reward: per seed, the training curve's mean over the budget (the area "
+              "under the curve divided by the budget) and the agent-steps until the trailing mean of "
+              f"{stats.REACH_WINDOW} curve points first reaches 90% of STE's mean final training reward of the setup "
+              "(threshold in the table; runs that never reach it are counted as never). Tests vs STE: Welch t on "
+              "the curve means; two-sided Mann–Whitney U on the steps (never ranks last); P(STE faster) = P(STE's "
+              "steps < the other's).", "",
+              "| setup | encoding | curve mean: mean ± std | median steps to 90% of STE's end | threshold | "
+              "curve mean: Welch t / p vs STE | steps: U p vs STE | P(STE faster) |",
+              "| --- | --- | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for t in types:
+        for e in encodings:
+            s, r = speed[f"{t}/{e}"], tests.get(f"{t}/{e}", {})
+            lines.append(f"| {t}-Type | {ENC_NAMES[e]} | {stats_cell(s['curve_mean'])} | {steps_cell(s['reach'])} | "
+                         f"{fmt(s['threshold'])} | {tp(r.get('curve_mean'), 'welch') if r else '–'} | "
+                         f"{fmt_p(r['reach']['p']) if r.get('reach') else '–'} | "
+                         f"{fmt(r['reach']['p_a_smaller'], '.2f') if r.get('reach') else '–'} |")
+    lines.append("")
+    if ablation:
+        lines += ["### Where STE's advantage comes from: sign or scale", "",
+                  "STE = 2 · one-hot − 1 on the type dimensions: one-hot scaled by 2 and shifted by −1. The ablations "
+                  "take the two apart: centred one-hot (one-hot − 1/N: the shift, entries of both signs, one-hot's "
+                  "scale) and scaled one-hot (2 · one-hot: STE's scale, no negative entries). Each against STE and "
+                  "against one-hot (Δ = ablation − other; speed in steps: P(ablation faster)).", "",
+                  "| setup | ablation | vs | final: Δ, Welch p | curve mean: Δ, Welch p | steps: P(faster), U p |",
+                  "| --- | --- | --- | ---: | ---: | ---: |"]
+        for key, r in ablation.items():
+            t, e, other = key.split("/")
+
+            def delta(x):
+                return f"{fmt(x['mean_diff'])}, {fmt_p(x['welch_p'])}" if x else "–"
+            lines.append(f"| {t}-Type | {ENC_NAMES[e]} | {ENC_NAMES[other]} | {delta(r['final'])} | "
+                         f"{delta(r['curve_mean'])} | "
+                         f"{(fmt(r['reach']['p_a_smaller'], '.2f') + ', ' + fmt_p(r['reach']['p'])) if r['reach'] else '–'} |")
+        lines.append("")
+    return speed, tests, ablation
+
+
+def also_value(summary: dict | None, stage: str, who: str, mode: str, key: str) -> float | None:
+    """A headline number of the evaluation of `stage`'s final policy (`who` "policy") or of the
+    random policy (`who` "random") in `mode` (`PipelineSettings.also_evaluate_in`)."""
+    if summary is None or stage not in summary.get("stages", {}):
+        return None
+    v = summary["stages"][stage].get("also", {}).get(who, {}).get(mode, {}).get("summary", {}).get(key)
+    return float(v) if isinstance(v, (int, float)) and np.isfinite(v) else None
+
+
+TRANSFER_METRICS = {"a": "full_completions", "b": "task_completion"}
+"""(a) the transferred policy performs the mode's whole chains / col tasks; (b) fine-tuning
+raises the mode's task completion (the paper's Table VI metric)."""
+
+
+def _transfer_section(ctx: StudyContext, lines: list[str], types, fine_tune) -> dict:
+    """Transfer, then refinement (Section III.B), per setup and fine-tuned mode: on the same
+    evaluation arenas of each seed, the random policy, pi_het (transferred, zero-shot), the
+    control (pi_het trained the fine-tuning budget more in het) and the fine-tuned policy; paired
+    t-tests over seeds: (a) transferred vs random, (b) fine-tuned vs transferred, (b') fine-tuned
+    vs control."""
+    out = {}
+    for t in types:
+        het = {c.labels["seed"]: ctx.summaries.get(c.name) for c in cells_of(ctx, "het", types=t, encoding="ste")}
+        control = {c.labels["seed"]: ctx.summaries.get(c.name)
+                   for c in cells_of(ctx, "het", types=t, encoding="ste", arm="control")}
+        for m in fine_tune:
+            tuned = {c.labels["seed"]: ctx.summaries.get(c.name) for c in cells_of(ctx, m, types=t)}
+            arms = {}
+            for key in sorted(set(TRANSFER_METRICS.values())):
+                arms[key] = {
+                    "random": [also_value(het.get(s), "het", "random", m, key) for s in ctx.options.seeds],
+                    "transferred": [also_value(het.get(s), "het", "policy", m, key) for s in ctx.options.seeds],
+                    "control": [also_value(control.get(s), "het", "policy", m, key) for s in ctx.options.seeds],
+                    "tuned": [stage_value(tuned.get(s), m, f"eval:{key}") for s in ctx.options.seeds]}
+            a, b = arms[TRANSFER_METRICS["a"]], arms[TRANSFER_METRICS["b"]]
+            out[f"{t}/{m}"] = {
+                "metrics": TRANSFER_METRICS,
+                "groups": {key: {arm: group_stats(v) for arm, v in by_arm.items()} for key, by_arm in arms.items()},
+                "a": paired_test(a["transferred"], a["random"]),
+                "b": paired_test(b["tuned"], b["transferred"]),
+                "b_control": paired_test(b["tuned"], b["control"])}
+    if not out:
+        return out
+    lines += ["", "## Transfer, then refinement (Section III.B)", "",
+              "The paper: “after confirming that the agents could perform the sequential steps using the transferred "
+              "policy, we conducted additional fine-tuning … more efficient and reliable multi-step execution”. On the "
+              "same fresh evaluation arenas of each seed: a uniform-random policy; π_het zero-shot (the transferred "
+              "policy); the control, π_het trained the fine-tuning budget more in het (compute-matched); and the "
+              "fine-tuned policy. Per 1000 steps, mean ± std over seeds; paired t-tests over seeds (Δ = first − "
+              "second). (a) uses full completions (whole seq chains / col tasks), (b) task completion (Table VI's "
+              "metric).", "",
+              "| setup | mode | metric | random | π_het (transferred) | control (het + budget) | fine-tuned |",
+              "| --- | --- | --- | ---: | ---: | ---: | ---: |"]
+    for key, r in out.items():
+        t, m = key.split("/")
+        for metric in sorted(r["groups"]):
+            g = r["groups"][metric]
+            lines.append(f"| {t}-Type | {m} | {metric.replace('_', ' ')} | {stats_cell(g['random'])} | "
+                         f"{stats_cell(g['transferred'])} | {stats_cell(g['control'])} | {stats_cell(g['tuned'])} |")
+    lines += ["", "| setup | mode | (a) transferred − random: Δ, paired p | (b) fine-tuned − transferred: Δ, paired p | "
+              "(b') fine-tuned − control: Δ, paired p |", "| --- | --- | ---: | ---: | ---: |"]
+
+    def cell(p):
+        return f"{fmt(p['mean_diff'])}, {fmt_p(p['p'])} (n={p['n_pairs']})" if p else "–"
+    for key, r in out.items():
+        t, m = key.split("/")
+        lines.append(f"| {t}-Type | {m} | {cell(r['a'])} | {cell(r['b'])} | {cell(r['b_control'])} |")
+    return out
+
+
+def paper_units(summary: dict | None, stage: str) -> float | None:
+    """Table VI's col reward, 2 x task completion - wrong interactions (the paper's 78.0 = 2 x 43.5
+    - 9.0), from a stage's evaluation summary."""
+    c, w = stage_value(summary, stage, "eval:task_completion"), stage_value(summary, stage, "eval:wrong")
+    return 2.0 * c - w if c is not None and w is not None else None
+
+
+def _col_units_section(ctx: StudyContext, lines: list[str], types) -> dict:
+    """col's reward in the paper's units beside ours (the asymmetric +2/+4/+6 per stage)."""
+    out = {}
+    lines += ["", "### col in the paper's units", "",
+              "Table VI's col rewards equal 2 · task completion − wrong interactions (78.0 = 2 · 43.5 − 9.0); ours pay "
+              "+2/+4/+6 by the type that completes a stage (docs/DESIGN.md §2). Both, per 1000 evaluation steps, mean ± "
+              "std over seeds:", "", "| setup | ours: cumulative reward | paper's units: 2 · completion − wrong | "
+              "paper: Fig. 4 training reward, mean (std) | paper: Table VI best run |", "| --- | ---: | ---: | ---: | ---: |"]
+    for t in types:
+        cells = cells_of(ctx, "col", types=t)
+        ours = group_stats([stage_value(ctx.summaries.get(c.name), "col", PRIMARY) for c in cells])
+        units = group_stats([paper_units(ctx.summaries.get(c.name), "col") for c in cells])
+        out[str(t)] = {"ours": ours, "paper_units": units}
+        paper = PAPER_BEFORE_AFTER.get(("col", t))
+        best = PAPER_TABLE_VI.get(("col", t), {}).get("cumulative reward")
+        lines.append(f"| {t}-Type | {stats_cell(ours)} | {stats_cell(units)} | "
+                     f"{f'{paper[0]} ({paper[1]})' if paper else '–'} | {fmt(best)} |")
+    return out
 
 
 def curriculum_report(fine_tune: tuple[str, ...]):
@@ -220,9 +404,13 @@ def curriculum_report(fine_tune: tuple[str, ...]):
                 lines.append(f"| {t}-Type | {stats_cell(full[str(t)])} | " + " | ".join(
                     stats_cell(waiting[f"{t}/{l}"], ".2f") if f"{t}/{l}" in waiting else "–" for l in "ABC") + " |")
 
+        transfer = _transfer_section(ctx, lines, types, fine_tune)
+        units = _col_units_section(ctx, lines, types) if "col" in fine_tune else {}
+
         keys = ROW_KEYS
         lines += ["", "## Table VI: best run per task setting, per 1000 evaluation steps", "",
-                  "Best run = highest primary value among the seeds. Delay and waiting in seconds.", "",
+                  "Best run = the seed with the highest training-curve end; its evaluation on fresh arenas (the "
+                  "numbers shown never chose the run). Delay and waiting in seconds.", "",
                   "| task setting | setup | source | " + " | ".join(keys) + " |", "|" + " --- |" * 3 + " ---: |" * len(keys)]
         best = {}
         for st in stages:
@@ -266,7 +454,8 @@ def curriculum_report(fine_tune: tuple[str, ...]):
             name = save_figure(fig, ctx.study_dir / f"fig4_{t}type.png")
             lines += [img(name, f"Fig. 4, {t}-type"), ""]
         data = {"primary": PRIMARY, "stages": list(stages), "groups": groups, "train_groups": train_groups,
-                "tests": tests, "completion": completion, "waiting": waiting, "full_completions": full, "best": best}
+                "tests": tests, "completion": completion, "waiting": waiting, "full_completions": full, "best": best,
+                "transfer": transfer, "col_units": units}
         return "\n".join(lines), data
     return build
 

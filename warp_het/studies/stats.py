@@ -31,7 +31,7 @@ from scipy import special
 from scipy import stats as _sps
 
 __all__ = ["summary", "t_test", "hedges_correction", "iqm", "stratified_bootstrap_ci",
-           "probability_of_improvement", "probability_of_improvement_ci"]
+           "probability_of_improvement", "probability_of_improvement_ci", "curve_mean", "steps_to_reach", "rank_test"]
 
 
 def _as_1d(values: Any, name: str, min_n: int = 1) -> np.ndarray:
@@ -255,3 +255,63 @@ def probability_of_improvement_ci(x: Any, y: Any, reps: int = 2000, confidence: 
 
     point = probability_of_improvement(xm, ym)
     return (point, *_percentile_ci((*xm.T, *ym.T), replicates, reps, confidence, seed))
+
+
+# Learning speed (pre-registered for the STE vs one-hot claim, docs/DESIGN.md §2) ---------------
+REACH_WINDOW = 5
+"""Curve points averaged (trailing) before a threshold counts as reached: one noisy iteration is
+not enough."""
+
+
+def _curve(steps: Any, values: Any) -> tuple[np.ndarray, np.ndarray]:
+    x, y = np.asarray(steps, float), np.asarray(values, float)
+    if x.ndim != 1 or x.shape != y.shape or len(x) < 2:
+        raise ValueError(f"a curve needs >= 2 (step, value) points of equal length, got {x.shape} and {y.shape}")
+    if np.any(np.diff(x) <= 0) or not np.all(np.isfinite(x)) or not np.all(np.isfinite(y)):
+        raise ValueError("a curve's steps must increase and its values be finite")
+    return x, y
+
+
+def curve_mean(steps: Any, values: Any, budget: float) -> float:
+    """The area under a training curve over [its first point, budget] divided by that span: the
+    curve's mean value over the budget (trapezoids; points past the budget are cut at it by
+    linear interpolation; the first point is where the curve starts, after one iteration)."""
+    x, y = _curve(steps, values)
+    end = min(float(budget), float(x[-1]))
+    if end <= x[0]:
+        raise ValueError(f"budget {budget} ends before the curve's first point {x[0]}")
+    keep = x < end
+    xs = np.append(x[keep], end)
+    ys = np.append(y[keep], np.interp(end, x, y))
+    return float(np.trapezoid(ys, xs) / (end - x[0]))
+
+
+def steps_to_reach(steps: Any, values: Any, threshold: float, window: int = REACH_WINDOW) -> float:
+    """The first step at which the trailing mean of `window` curve points is >= threshold (the
+    step of the window's last point); inf when the curve never gets there."""
+    x, y = _curve(steps, values)
+    window = max(1, min(int(window), len(y)))
+    means = np.convolve(y, np.ones(window) / window, mode="valid")
+    hit = np.nonzero(means >= threshold)[0]
+    return float(x[hit[0] + window - 1]) if len(hit) else math.inf
+
+
+def rank_test(a: Sequence[float], b: Sequence[float]) -> dict[str, float]:
+    """Two-sided Mann–Whitney U test of a vs b (inf allowed: a run that never reached a threshold
+    ranks last), with the median of each side and P(a < b) (ties 1/2): for steps-to-threshold,
+    where smaller is faster and some runs are censored."""
+    a, b = np.asarray(a, float), np.asarray(b, float)
+    if len(a) < 2 or len(b) < 2 or np.isnan(a).any() or np.isnan(b).any():
+        raise ValueError(f"rank_test needs >= 2 non-NaN values per side, got {len(a)} and {len(b)}")
+    both_inf = np.isinf(a).all() and np.isinf(b).all()
+    if both_inf:
+        u, p = 0.5 * len(a) * len(b), 1.0
+    else:
+        finite = np.concatenate([a, b])
+        cap = np.max(finite[np.isfinite(finite)]) * 2 + 1  # ranks only: inf -> a value above every finite one
+        res = _sps.mannwhitneyu(np.where(np.isinf(a), cap, a), np.where(np.isinf(b), cap, b),
+                                alternative="two-sided", method="auto")
+        u, p = float(res.statistic), float(res.pvalue)
+    return {"u": u, "p": p, "p_a_smaller": 1.0 - u / (len(a) * len(b)), "median_a": float(np.median(a)),
+            "median_b": float(np.median(b)), "reached_a": int(np.isfinite(a).sum()),
+            "reached_b": int(np.isfinite(b).sum()), "n_a": len(a), "n_b": len(b)}
