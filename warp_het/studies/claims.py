@@ -1,35 +1,61 @@
-"""The paper's claims judged from the studies' report.json files: REPRODUCTION.md.
+"""The paper's claims judged from the studies' report.json files of every world: REPRODUCTION.md.
 
-Each claim has a test over every type setup studied (`CLAIMS`): reproduced when it holds in
-all, partly in some, not reproduced in none, not yet run when its study has no results.
+A claim (`CLAIMS`: C1-C5 of docs/DESIGN.md §2) is a list of rows, each a test over every type
+setup studied; the rows marked *defining* make the verdict: reproduced when every defining row
+holds in every setup, not reproduced when none holds anywhere, partly otherwise, not yet run when
+nothing is known. Other rows are reported beside them (e.g. Table VI's own framing of seq). Every
+claim is judged in each world (`presets.WORLDS`) from `results/<world>/<study>/report.json`.
+
+`results/discussion.md` is hand-written prose whose numbers are references, filled in here
+from the same report files (`render_discussion`): `{{default:compare_encodings:groups.2/ste.mean}}`
+is the value at that path of that world's report.json (`|.2f`, `|p` or `|M` to format it), so no
+number in it is typed by hand.
 """
 
 from __future__ import annotations
 
 import json
+import math
+import re
+from dataclasses import dataclass, field
 from pathlib import Path
 
-from warp_het.studies.paper_numbers import ENC_NAMES, PAPER_BEFORE_AFTER, PAPER_TABLE_III, PAPER_TABLE_IV, PAPER_TABLE_VI
+from warp_het.sim.presets import DEFAULT_WORLD, WORLDS
+from warp_het.studies.paper_numbers import (ENC_NAMES, PAPER_BEFORE_AFTER, PAPER_TABLE_III, PAPER_TABLE_IV,
+                                            PAPER_TABLE_VI)
 from warp_het.studies.paper_tables import ALPHA
 from warp_het.studies.report import fmt, fmt_ci, fmt_p, hms
 from warp_het.studies.summaries import RESULTS_DIR
 
-STUDIES = ("compare_encodings", "curriculum_study", "scratch_vs_curriculum")
-
-
+STUDIES = ("compare_encodings", "curriculum_study", "scratch_vs_curriculum", "type_scaling")
 REPRODUCED, PARTLY, NOT, NOT_RUN = "reproduced", "partly reproduced", "not reproduced", "not yet run"
 
 
-def _load_report(results_dir: Path, study: str) -> dict | None:
-    path = Path(results_dir) / study / "report.json"
+def load_report(results_dir: Path, world: str, study: str) -> dict | None:
+    """results/<world>/<study>/report.json, or None."""
+    path = Path(results_dir) / world / study / "report.json"
     try:
         return json.loads(path.read_text())
     except (OSError, ValueError):
         return None
 
 
-def _combine(verdicts: list[bool | None]) -> str:
-    """One verdict per type setup (None: not enough runs yet) -> the claim's verdict."""
+@dataclass
+class Row:
+    """One test of a claim: its verdict per type setup (None: not known) and its evidence lines."""
+
+    label: str
+    defining: bool = True
+    verdicts: list[bool | None] = field(default_factory=list)
+    lines: list[str] = field(default_factory=list)
+
+    @property
+    def verdict(self) -> str:
+        return combine(self.verdicts)
+
+
+def combine(verdicts: list[bool | None]) -> str:
+    """Verdicts per setup (None: not enough runs yet) -> reproduced / partly / not / not yet run."""
     known = [v for v in verdicts if v is not None]
     if not known:
         return NOT_RUN
@@ -40,179 +66,355 @@ def _combine(verdicts: list[bool | None]) -> str:
     return PARTLY
 
 
-def _sig_better(test: dict | None) -> bool | None:
+def claim_verdict(rows: list[Row]) -> str:
+    return combine([v for row in rows if row.defining for v in row.verdicts])
+
+
+def _better(test: dict | None, key: str = "welch_p", lower: bool = False) -> bool | None:
+    """Significant (p < ALPHA) and in the claimed direction; None without a test."""
     if not test:
         return None
-    p = test.get("welch_p")
-    return bool(p is not None and p < ALPHA and test["mean_diff"] > 0)
+    p = test.get(key)
+    diff = test.get("mean_diff", 0.0)
+    return bool(p is not None and math.isfinite(p) and p < ALPHA and (diff < 0 if lower else diff > 0))
 
 
-def _claim_encoding(report: dict | None, baseline: str) -> tuple[str, list[str]]:
-    if report is None or baseline not in report.get("encodings", []) or "ste" not in report.get("encodings", []):
-        return NOT_RUN, ["the encoding study has not been run with STE and this baseline"]
-    verdicts, lines = [], []
-    for t in report["options"]["types"]:
+def _faster(test: dict | None) -> bool | None:
+    """STE reaches the threshold in fewer steps: U-test p < ALPHA and P(STE faster) > 1/2."""
+    if not test:
+        return None
+    return bool(test["p"] < ALPHA and test["p_a_smaller"] > 0.5)
+
+
+def _types(report: dict) -> list[int]:
+    return list(report["options"]["types"])
+
+
+# C1, C2 -----------------------------------------------------------------------------------------
+def claim_encoding(report: dict | None, baseline: str) -> list[Row]:
+    """STE vs `baseline`: final reward (Tables III-IV), then learning speed (Section V.A.3) as the
+    curve's mean over the budget and as agent-steps to 90% of STE's final training reward."""
+    rows = [Row("final reward (Tables III–IV): STE above, Welch p < 0.05"),
+            Row("learning speed: training-curve mean over the budget (area under the curve) above, Welch p < 0.05"),
+            Row("learning speed: agent-steps to 90% of STE's final training reward fewer, Mann–Whitney p < 0.05")]
+    encodings = (report or {}).get("encodings", [])
+    if report is None or baseline not in encodings or "ste" not in encodings:
+        for row in rows:
+            row.lines.append("the encoding study has not been run with STE and this baseline")
+        return rows
+    name = ENC_NAMES[baseline]
+    for t in _types(report):
         test = report["tests"].get(f"{t}/{baseline}")
         g_ste, g_b = report["groups"][f"{t}/ste"], report["groups"][f"{t}/{baseline}"]
-        verdicts.append(_sig_better(test))
-        paper = PAPER_TABLE_III.get((t, "ste")), PAPER_TABLE_III.get((t, baseline)), PAPER_TABLE_IV.get((t, baseline))
+        rows[0].verdicts.append(_better(test))
         if test is None:
-            lines.append(f"{t}-type: too few seeds (STE n={g_ste['n']}, {baseline} n={g_b['n']})")
+            rows[0].lines.append(f"{t}-type: too few seeds (STE n={g_ste['n']}, {baseline} n={g_b['n']})")
+        else:
+            paper = PAPER_TABLE_III.get((t, "ste")), PAPER_TABLE_III.get((t, baseline)), PAPER_TABLE_IV.get((t, baseline))
+            line = (f"{t}-type: STE {fmt(g_ste.get('mean'))} ± {fmt(g_ste.get('std'))} vs {name} "
+                    f"{fmt(g_b.get('mean'))} ± {fmt(g_b.get('std'))} (n = {g_ste['n']}, {g_b['n']}); Δ = "
+                    f"{fmt(test['mean_diff'])}, Student t = {fmt(test['student_t'], '.2f')}, p = "
+                    f"{fmt_p(test['student_p'])}; Welch p = {fmt_p(test['welch_p'])}; d = {fmt(test['cohens_d'], '.2f')}; "
+                    f"P(STE > {baseline}) = {fmt(test['poi'], '.2f')}.")
+            if all(paper):
+                line += (f" Paper: {paper[0][0]} ± {paper[0][1]} vs {paper[1][0]} ± {paper[1][1]}, t = {paper[2][0]}, "
+                         f"p = {paper[2][1]}.")
+            rows[0].lines.append(line)
+        speed = report.get("speed_tests", {}).get(f"{t}/{baseline}", {})
+        s_ste, s_b = report.get("speed", {}).get(f"{t}/ste", {}), report.get("speed", {}).get(f"{t}/{baseline}", {})
+        auc = speed.get("curve_mean")
+        rows[1].verdicts.append(_better(auc))
+        rows[1].lines.append(
+            f"{t}-type: curve mean STE {fmt(s_ste.get('curve_mean', {}).get('mean'))} vs {name} "
+            f"{fmt(s_b.get('curve_mean', {}).get('mean'))}; Δ = {fmt(auc['mean_diff'])}, Welch p = {fmt_p(auc['welch_p'])}."
+            if auc else f"{t}-type: too few curves")
+        reach = speed.get("reach")
+        rows[2].verdicts.append(_faster(reach))
+        rows[2].lines.append(
+            f"{t}-type: threshold {fmt(s_ste.get('threshold'))}; median agent-steps STE {_steps(reach['median_a'])} "
+            f"({reach['reached_a']}/{reach['n_a']} reach it) vs {name} {_steps(reach['median_b'])} "
+            f"({reach['reached_b']}/{reach['n_b']}); P(STE faster) = {fmt(reach['p_a_smaller'], '.2f')}, "
+            f"Mann–Whitney p = {fmt_p(reach['p'])}." if reach else f"{t}-type: too few curves")
+    return rows
+
+
+def _steps(value: float | None) -> str:
+    if value is None:
+        return "–"
+    return f"{value / 1e6:.2f}M" if math.isfinite(value) else "never"
+
+
+# C3, C4 -----------------------------------------------------------------------------------------
+def _transfer_rows(report: dict | None, mode: str, defining: tuple[bool, bool, bool]) -> list[Row]:
+    """(a) the transferred pi_het performs `mode` above a random policy; (b) fine-tuning raises
+    the mode's task completion over the transferred policy; (b') and over the compute-matched
+    control (pi_het trained the fine-tuning budget more in het). Paired t-tests over seeds."""
+    what = "seq chains" if mode == "seq" else "col tasks"
+    rows = [Row(f"(a) the transferred π_het completes {what} above a random policy (full completions, paired p < 0.05)",
+                defining[0]),
+            Row(f"(b) {mode} fine-tuning raises {mode} task completion over the transferred π_het (paired p < 0.05)",
+                defining[1]),
+            Row("(b') … and over the compute-matched control, π_het trained as long more in het (paired p < 0.05)",
+                defining[2])]
+    transfer = (report or {}).get("transfer", {})
+    if not any(k.endswith(f"/{mode}") for k in transfer):
+        for row in rows:
+            row.lines.append(f"the curriculum study has no transfer evaluations for {mode} yet")
+        return rows
+    for t in _types(report):
+        r = transfer.get(f"{t}/{mode}")
+        if r is None:
+            for row in rows:
+                row.verdicts.append(None)
             continue
-        ours = (f"{t}-type: STE {fmt(g_ste.get('mean'))} ± {fmt(g_ste.get('std'))} vs {ENC_NAMES[baseline]} "
-                f"{fmt(g_b.get('mean'))} ± {fmt(g_b.get('std'))} (n = {g_ste['n']}, {g_b['n']}); Δ = "
-                f"{fmt(test['mean_diff'])}, Student t = {fmt(test['student_t'], '.2f')}, p = {fmt_p(test['student_p'])}; "
-                f"Welch p = {fmt_p(test['welch_p'])}; d = {fmt(test['cohens_d'], '.2f')}; P(STE > {baseline}) = "
-                f"{fmt(test['poi'], '.2f')}.")
-        if all(paper):
-            ours += (f" Paper: {paper[0][0]} ± {paper[0][1]} vs {paper[1][0]} ± {paper[1][1]}, t = {paper[2][0]}, "
-                     f"p = {paper[2][1]}.")
-        lines.append(ours)
-    return _combine(verdicts), lines
+        groups = r["groups"]
+        full, comp = groups[r["metrics"]["a"]], groups[r["metrics"]["b"]]
+        for row, test, (first, second), g in ((rows[0], r["a"], ("transferred", "random"), full),
+                                              (rows[1], r["b"], ("tuned", "transferred"), comp),
+                                              (rows[2], r["b_control"], ("tuned", "control"), comp)):
+            row.verdicts.append(_better(test, "p"))
+            names = {"transferred": "π_het", "random": "random", "tuned": f"π_{mode}", "control": "control"}
+            row.lines.append(f"{t}-type: {names[first]} {fmt(g[first].get('mean'))} vs {names[second]} "
+                             f"{fmt(g[second].get('mean'))} per 1000 steps; Δ = {fmt(test['mean_diff'])}, paired p = "
+                             f"{fmt_p(test['p'])} (n = {test['n_pairs']})." if test else f"{t}-type: too few seeds")
+    return rows
 
 
-def _claim_seq(report: dict | None) -> tuple[str, list[str]]:
+def claim_seq(report: dict | None) -> list[Row]:
+    rows = _transfer_rows(report, "seq", (True, True, True))
+    framing = Row("(c) Table VI's framing: task completion of seq in seq above het in het (paired p < 0.05)",
+                  defining=False)
     if report is None or "seq" not in report.get("stages", []):
-        return NOT_RUN, ["the curriculum study has not been run with seq"]
-    verdicts, lines = [], []
-    for t in report["options"]["types"]:
+        framing.lines.append("the curriculum study has not been run with seq")
+        return rows + [framing]
+    for t in _types(report):
         c = report["completion"].get(f"{t}/seq")
         paired = c and c["paired"]
         if not c or c["independent"] is None:
-            verdicts.append(None)
-            lines.append(f"{t}-type: too few seeds")
+            framing.verdicts.append(None)
+            framing.lines.append(f"{t}-type: too few seeds")
             continue
         p = paired["p"] if paired and paired["p"] is not None else c["independent"]["welch_p"]
-        ok = c["seq"]["mean"] > c["het"]["mean"] and p is not None and p < ALPHA
-        verdicts.append(bool(ok))
+        framing.verdicts.append(bool(c["seq"]["mean"] > c["het"]["mean"] and p is not None and p < ALPHA))
         r = report["groups"][f"{t}/seq"], report["groups"][f"{t}/het"]
         paper = PAPER_TABLE_VI[("het", t)]["task completion"], PAPER_TABLE_VI[("seq", t)]["task completion"]
         pb = PAPER_BEFORE_AFTER[("het", t)][0], PAPER_BEFORE_AFTER[("seq", t)][0]
-        lines.append(f"{t}-type: task completion het {fmt(c['het']['mean'])} → seq {fmt(c['seq']['mean'])} per 1000 "
-                     f"steps (n = {c['seq']['n']}; paired p = {fmt_p(paired and paired['p'])}, Welch p = "
-                     f"{fmt_p(c['independent']['welch_p'])}); cumulative reward {fmt(r[1].get('mean'))} → "
-                     f"{fmt(r[0].get('mean'))}. Paper (best run): completion {paper[0]} → {paper[1]}; training reward "
-                     f"{pb[0]} → {pb[1]}.")
-    return _combine(verdicts), lines
+        framing.lines.append(
+            f"{t}-type: task completion het {fmt(c['het']['mean'])} → seq {fmt(c['seq']['mean'])} per 1000 steps "
+            f"(n = {c['seq']['n']}; paired p = {fmt_p(paired and paired['p'])}, Welch p = "
+            f"{fmt_p(c['independent']['welch_p'])}); cumulative reward {fmt(r[1].get('mean'))} → {fmt(r[0].get('mean'))}. "
+            f"Paper (best run): completion {paper[0]} → {paper[1]}; training reward {pb[0]} → {pb[1]}.")
+    return rows + [framing]
 
 
-def _claim_col(report: dict | None) -> tuple[str, list[str]]:
+def claim_col(report: dict | None) -> list[Row]:
+    learned = Row("col is learned and the earlier robots wait: 95% CI of col's full completions and cumulative reward "
+                  "above 0; every type but the last waits, the last never does")
+    transfer = _transfer_rows(report, "col", (False, True, False))
     if report is None or "col" not in report.get("stages", []):
-        return NOT_RUN, ["the curriculum study has not been run with col"]
-    verdicts, lines = [], []
-    for t in report["options"]["types"]:
+        learned.lines.append("the curriculum study has not been run with col")
+        return [learned] + transfer
+    units = report.get("col_units", {})
+    for t in _types(report):
         full, g = report["full_completions"].get(str(t), {}), report["groups"].get(f"{t}/col", {})
-        waits = [report["waiting"].get(f"{t}/{l}", {}) for l in "ABC"[:t]]
+        waits = [report["waiting"].get(f"{t}/{letter}", {}) for letter in "ABC"[:t]]
         if full.get("n", 0) < 2:
-            verdicts.append(None)
-            lines.append(f"{t}-type: too few seeds")
+            learned.verdicts.append(None)
+            learned.lines.append(f"{t}-type: too few seeds")
             continue
-        learned = full["ci_low"] > 0 and g.get("ci_low", -1) > 0
-        earlier = [w for w in waits[:-1]]
-        wait_ok = all(w.get("n", 0) >= 1 and w.get("mean", 0) > 0 for w in earlier) and not waits[-1].get("mean")
-        verdicts.append(bool(learned and wait_ok))
+        done = full["ci_low"] > 0 and g.get("ci_low", -1) > 0
+        wait_ok = all(w.get("n", 0) >= 1 and w.get("mean", 0) > 0 for w in waits[:-1]) and not waits[-1].get("mean")
+        learned.verdicts.append(bool(done and wait_ok))
         paper_wait = {2: "A 1.45 s", 3: "A 3.7 s, B 3.2 s"}.get(t, "")
-        lines.append(f"{t}-type: col cumulative reward {fmt(g.get('mean'))} (95% CI {fmt_ci(g.get('ci_low'), g.get('ci_high'))}), "
-                     f"full completions {fmt(full.get('mean'))} per 1000 steps (95% CI {fmt_ci(full.get('ci_low'), full.get('ci_high'))}); "
-                     "waiting " + ", ".join(f"{l} {fmt(w.get('mean'), '.2f')} s" for l, w in zip("ABC", waits))
-                     + f". Paper: {PAPER_BEFORE_AFTER[('col', t)][0]} ({PAPER_BEFORE_AFTER[('col', t)][1]}); waiting {paper_wait}, last type none.")
-    return _combine(verdicts), lines
+        in_units = units.get(str(t), {}).get("paper_units", {})
+        learned.lines.append(
+            f"{t}-type: col cumulative reward {fmt(g.get('mean'))} (95% CI {fmt_ci(g.get('ci_low'), g.get('ci_high'))}; "
+            f"in the paper's units, 2 · completion − wrong: {fmt(in_units.get('mean'))}), full completions "
+            f"{fmt(full.get('mean'))} per 1000 steps (95% CI {fmt_ci(full.get('ci_low'), full.get('ci_high'))}); waiting "
+            + ", ".join(f"{letter} {fmt(w.get('mean'), '.2f')} s" for letter, w in zip("ABC", waits))
+            + f". Paper: {PAPER_BEFORE_AFTER[('col', t)][0]} ({PAPER_BEFORE_AFTER[('col', t)][1]}); waiting {paper_wait}, "
+              "last type none.")
+    return [learned] + transfer
 
 
-def _claim_scratch(report: dict | None) -> tuple[str, list[str]]:
+# C5 ---------------------------------------------------------------------------------------------
+def claim_scratch(report: dict | None) -> list[Row]:
+    fails = Row("curriculum col above col from scratch (Welch p < 0.05) and scratch's mean below a quarter of the "
+                "curriculum's")
+    seeds = Row("every seed: how many scratch runs learn something (full completions ≥ 1 and ≥ 2 × random's)",
+                defining=False)
     if report is None:
-        return NOT_RUN, ["the scratch-vs-curriculum study has not been run"]
-    verdicts, lines = [], []
-    for t in report["options"]["types"]:
+        fails.lines.append("the scratch-vs-curriculum study has not been run")
+        return [fails, seeds]
+    for t in _types(report):
         test, s, c = report["tests"].get(str(t)), report["arms"][f"{t}/scratch"], report["arms"][f"{t}/curriculum"]
         if test is None:
-            verdicts.append(None)
-            lines.append(f"{t}-type: too few seeds (scratch n={s['n']}, curriculum n={c['n']})")
-            continue
-        fails = _sig_better(test) and s["mean"] < 0.25 * c["mean"]
-        verdicts.append(bool(fails))
-        lines.append(f"{t}-type: col from scratch {fmt(s['mean'])} ± {fmt(s['std'])} vs curriculum {fmt(c['mean'])} ± "
-                     f"{fmt(c['std'])} (n = {s['n']}, {c['n']}); Δ = {fmt(test['mean_diff'])}, Welch t = "
-                     f"{fmt(test['welch_t'], '.2f')}, p = {fmt_p(test['welch_p'])}; Student p = {fmt_p(test['student_p'])}; "
-                     f"P(curriculum > scratch) = {fmt(test['poi'], '.2f')}. Paper (3-type): scratch ≈ 0, curriculum ≈ 66.16.")
-    return _combine(verdicts), lines
+            fails.verdicts.append(None)
+            fails.lines.append(f"{t}-type: too few seeds (scratch n={s['n']}, curriculum n={c['n']})")
+        else:
+            fails.verdicts.append(bool(_better(test) and s["mean"] < 0.25 * c["mean"]))
+            fails.lines.append(
+                f"{t}-type: col from scratch {fmt(s['mean'])} ± {fmt(s['std'])} vs curriculum {fmt(c['mean'])} ± "
+                f"{fmt(c['std'])} (n = {s['n']}, {c['n']}); Δ = {fmt(test['mean_diff'])}, Welch t = "
+                f"{fmt(test['welch_t'], '.2f')}, p = {fmt_p(test['welch_p'])}; Student p = {fmt_p(test['student_p'])}; "
+                f"P(curriculum > scratch) = {fmt(test['poi'], '.2f')}. Paper (3-type): scratch ≈ 0, curriculum ≈ 66.16.")
+        per_seed = report.get("per_seed", {}).get(str(t))
+        if per_seed:
+            seeds.verdicts.append(per_seed["learned"] == 0 if per_seed["known"] else None)
+            values = ", ".join(f"seed {r['seed']}: {fmt(r['scratch'])}" for r in per_seed["rows"])
+            seeds.lines.append(f"{t}-type: {per_seed['learned']} of {per_seed['known']} scratch runs learn something; "
+                               f"cumulative reward per seed {values}.")
+    return [fails, seeds]
+
+
+@dataclass(frozen=True)
+class Claim:
+    key: str
+    title: str
+    study: str
+    judge: object  # (report of `study` | None) -> list[Row]
 
 
 CLAIMS = (
-    ("STE beats no type encoding (Tables III–IV)", "compare_encodings",
-     "for every type setup: mean final cumulative reward of STE above no encoding, Welch p < 0.05",
-     lambda reps: _claim_encoding(reps["compare_encodings"], "none")),
-    ("STE beats one-hot encoding (Tables III–IV)", "compare_encodings",
-     "for every type setup: mean final cumulative reward of STE above one-hot, Welch p < 0.05",
-     lambda reps: _claim_encoding(reps["compare_encodings"], "ohe")),
-    ("seq fine-tuning raises task completion (Section V.B, Table VI)", "curriculum_study",
-     "for every type setup: mean evaluation task completion after seq above het's, paired t-test over seeds "
-     "p < 0.05 (Welch's if the paired test is undefined)",
-     lambda reps: _claim_seq(reps["curriculum_study"])),
-    ("col is learned with the curriculum and earlier robots wait (Section V.C, Table VI)", "curriculum_study",
-     "for every type setup: 95% CI of col's full completions and of its cumulative reward above 0; every type but "
-     "the last waits (mean > 0), the last never does", lambda reps: _claim_col(reps["curriculum_study"])),
-    ("col from scratch fails (Section V.D, Fig. 7)", "scratch_vs_curriculum",
-     "for every type setup: curriculum col above col from scratch with Welch p < 0.05 and scratch's mean below a "
-     "quarter of the curriculum's", lambda reps: _claim_scratch(reps["scratch_vs_curriculum"])),
+    Claim("C1", "STE beats no type encoding, in final reward and in learning speed (Tables III–IV, Section V.A.3)",
+          "compare_encodings", lambda rep: claim_encoding(rep, "none")),
+    Claim("C2", "STE beats one-hot encoding, in final reward and in learning speed (Tables III–IV, Section V.A.3)",
+          "compare_encodings", lambda rep: claim_encoding(rep, "ohe")),
+    Claim("C3", "the het policy transfers to seq and seq fine-tuning refines it (Section III.B, V.B, Table VI)",
+          "curriculum_study", claim_seq),
+    Claim("C4", "col is learned from het with the curriculum and earlier robots wait (Section V.C, Table VI)",
+          "curriculum_study", claim_col),
+    Claim("C5", "col from scratch fails (Section V.D, Fig. 7)", "scratch_vs_curriculum", claim_scratch),
 )
 
 
 DISCUSSION_FILE = "discussion.md"
+_REFERENCE = re.compile(r"\{\{\s*([a-z_]+):([a-z_]+):([^|}]+?)\s*(?:\|\s*([^}]+?)\s*)?\}\}")
+
+
+def _lookup(report: dict, path: str):
+    value = report
+    for part in path.split("."):
+        if isinstance(value, list):
+            value = value[int(part)]
+        else:
+            value = value[part]
+    return value
+
+
+def render_discussion(text: str, results_dir: Path) -> str:
+    """`text` with every {{world:study:path|format}} replaced by the value in
+    results/<world>/<study>/report.json (format: a Python spec such as .1f, `p` for a p-value,
+    `M` for agent-steps in millions); a reference that does not resolve becomes "n/a (world:study:path)"."""
+    cache: dict[tuple[str, str], dict | None] = {}
+
+    def value(match: re.Match) -> str:
+        world, study, path, spec = match.groups()
+        if (world, study) not in cache:
+            cache[world, study] = load_report(results_dir, world, study)
+        report = cache[world, study]
+        try:
+            found = _lookup(report, path) if report is not None else None
+        except (KeyError, IndexError, ValueError, TypeError):
+            found = None
+        if not isinstance(found, (int, float)) or isinstance(found, bool):
+            return f"n/a ({world}:{study}:{path})" if found is None else str(found)
+        if spec == "p":
+            return fmt_p(float(found))
+        if spec == "M":
+            return _steps(float(found))
+        return fmt(float(found), spec or ".1f")
+
+    return _REFERENCE.sub(value, text)
 
 
 def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, dict]:
-    """REPRODUCTION.md from results/<study>/report.json: every claim with its verdict and evidence,
-    then results/discussion.md (hand-written reasons, if present) and the wall times."""
+    """REPRODUCTION.md from results/<world>/<study>/report.json: every claim with its verdict in
+    each world and the evidence row by row, the type-scaling summary, results/discussion.md (its
+    references filled in) and the wall time of every study in every world."""
     results_dir = Path(results_dir)
-    reports = {s: _load_report(results_dir, s) for s in STUDIES}
+    worlds = tuple(WORLDS)
+    reports = {w: {s: load_report(results_dir, w, s) for s in STUDIES} for w in worlds}
+    judged = {w: {c.key: c.judge(reports[w][c.study]) for c in CLAIMS} for w in worlds}
+    verdicts = {w: {c.key: claim_verdict(judged[w][c.key]) for c in CLAIMS} for w in worlds}
     lines = ["# Reproduction of the paper's claims", "",
-             "Generated by `python -m pipelines.reproduction` from `results/<study>/report.json` (each study's "
-             "`report.md` has the full tables and plots). A claim is *reproduced* when its test below holds in every "
-             "type setup studied, *partly* when in some, *not reproduced* when in none, *not yet run* when its study "
-             "has no results. Numbers: final cumulative reward per arena per 1000 steps in a 1000-step evaluation "
-             "of each seed's final policy (mean ± sample std over seeds); p-values two-sided. Our world is a 2-D "
-             "Warp abstraction of the paper's Unity scene (DESIGN.md §2), so absolute numbers are not expected to "
-             "match the paper's; the claims are comparisons, and those are what is tested.", ""]
-    verdicts = {}
-    lines += ["| claim | verdict | study | budget |", "| --- | --- | --- | --- |"]
-    details = []
-    for title, study, rule, fn in CLAIMS:
-        verdict, evidence = fn(reports)
-        verdicts[title] = verdict
-        rep = reports[study]
-        budget = "–" if rep is None else (f"paper × {rep['options']['steps_scale']:g}, seeds "
-                                          f"{','.join(map(str, rep['options']['seeds']))}")
-        reduced = rep is not None and rep["options"]["steps_scale"] != 1 and verdict != NOT_RUN
-        shown = f"**{verdict}**" + (" (reduced budget)" if reduced else "")
-        lines.append(f"| {title} | {shown} | [{study}](results/{study}/report.md) | {budget} |")
-        details += [f"### {title}: {verdict}", "", f"Test: {rule}.", ""] + [f"- {e}" for e in evidence if e] + [""]
-        if rep is not None and rep["options"]["steps_scale"] != 1:
-            details += [f"*Reduced budget (× {rep['options']['steps_scale']:g} of the paper's): not the paper's "
-                        "experiment yet.*", ""]
-    lines += ["", "## Evidence", ""] + details
+             "Generated by `python -m pipelines.reproduction` from `results/<world>/<study>/report.json` (each study's "
+             "`report.md` has the full tables and plots), in both worlds: `default` (16 rays, one decision per 0.1 s "
+             "step) and `paper_scale` (Table II's 8,010-input grid observation, 0.02 s physics steps, a decision every "
+             "5; README). A claim is a list of tests; those marked *defining* give its verdict: *reproduced* when "
+             "each holds in every type setup studied, *not reproduced* when none holds in any, *partly* otherwise, "
+             "*not yet run* without results. Numbers: per arena per 1000 steps (paper_scale: per 1000 decisions) in "
+             "a 1000-step evaluation of each seed's final policy on fresh arenas (mean ± sample std over seeds); "
+             "p-values two-sided. Our worlds are 2-D Warp abstractions of the paper's Unity scene (docs/DESIGN.md "
+             "§2): absolute numbers are not expected to match the paper's; the comparisons are what is tested.", "",
+             "| claim | " + " | ".join(f"`{w}` world" for w in worlds) + " |",
+             "| --- | " + " | ".join("---" for _ in worlds) + " |"]
+    for c in CLAIMS:
+        cells = []
+        for w in worlds:
+            rep = reports[w][c.study]
+            shown = f"**{verdicts[w][c.key]}**"
+            if rep is not None:
+                o = rep["options"]
+                reduced = " (reduced budget)" if o["steps_scale"] != 1 else ""
+                shown += (f"{reduced} — [{c.study}](results/{w}/{c.study}/report.md), seeds "
+                          f"{','.join(map(str, o['seeds']))}")
+            cells.append(shown)
+        lines.append(f"| {c.key}: {c.title} | " + " | ".join(cells) + " |")
+    lines += ["", "## Evidence", ""]
+    for c in CLAIMS:
+        lines += [f"### {c.key}: {c.title}", ""]
+        for w in worlds:
+            rep = reports[w][c.study]
+            budget = "" if rep is None else (f" (paper's budgets × {rep['options']['steps_scale']:g}, seeds "
+                                             f"{','.join(map(str, rep['options']['seeds']))})")
+            lines += [f"**`{w}` world: {verdicts[w][c.key]}**{budget}", ""]
+            if rep is None:
+                flag = "" if w == DEFAULT_WORLD else f" --world {w}"
+                lines += [f"- not yet run: `python -m pipelines.{c.study}{flag}`", ""]
+                continue
+            for row in judged[w][c.key]:
+                role = "" if row.defining else " *(reported, not part of the verdict)*"
+                lines.append(f"- {row.label}: **{row.verdict}**{role}")
+                lines += [f"  - {e}" for e in row.lines if e]
+            lines.append("")
+    lines += _type_scaling_section(reports)
     discussion = results_dir / DISCUSSION_FILE
-    if discussion.is_file():  # hand-written: why a claim does or does not hold here
-        lines += ["## Discussion", "", discussion.read_text().strip(), ""]
+    if discussion.is_file():
+        lines += ["## Discussion", "", render_discussion(discussion.read_text(), results_dir).strip(), ""]
     lines += ["## Wall time on this machine", "",
-              "| study | runs available | compute wall time of the runs it trained | invocations | their wall time | failed or missing |",
-              "| --- | ---: | ---: | ---: | ---: | --- |"]
-    total = 0.0
-    for study in STUDIES:
-        rep = reports[study]
-        if rep is None:
-            lines.append(f"| {study} | – | – | – | – | not yet run |")
-            continue
-        w = rep["wall"]
-        cells = rep["cells"]
-        available = sum(1 for c in cells.values() if c["available"])
-        missing = [n for n, c in cells.items() if not c["available"]]
-        total += w.get("cells_wall_s") or 0.0
-        lines.append(f"| {study} | {available}/{len(cells)} | {hms(w.get('cells_wall_s'))} | {w.get('invocations')} | "
-                     f"{hms(w.get('invocations_wall_s'))} | {', '.join(missing) if missing else 'none'} |")
-    lines += [f"| **all studies** | | **{hms(total)}** | | | |", "",
-              "A run shared by studies (the STE het runs, the curriculum col runs) is counted once, in the study "
+              "| world | study | runs available | compute wall time of the runs it trained | invocations | their wall "
+              "time | failed or missing |", "| --- | --- | ---: | ---: | ---: | ---: | --- |"]
+    for w in worlds:
+        total = 0.0
+        for study in STUDIES:
+            rep = reports[w][study]
+            if rep is None:
+                lines.append(f"| {w} | {study} | – | – | – | – | not yet run |")
+                continue
+            wall, cells = rep["wall"], rep["cells"]
+            available = sum(1 for cell in cells.values() if cell["available"])
+            missing = [n for n, cell in cells.items() if not cell["available"]]
+            total += wall.get("cells_wall_s") or 0.0
+            shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
+            lines.append(f"| {w} | {study} | {available}/{len(cells)} | {hms(wall.get('cells_wall_s'))} | "
+                         f"{wall.get('invocations')} | {hms(wall.get('invocations_wall_s'))} | {shown or 'none'} |")
+        lines.append(f"| {w} | **all studies** | | **{hms(total)}** | | | |")
+    lines += ["", "A run shared by studies (the STE het runs, the curriculum col runs) is counted once, in the study "
               "that trained it; wall time is measured from the start of a run's pipeline to its end (evaluation, "
               "plots and MLflow logging included)."]
-    return "\n".join(lines) + "\n", {"verdicts": verdicts}
+    data = {"verdicts": verdicts, "rows": {w: {k: [{"label": r.label, "defining": r.defining, "verdict": r.verdict}
+                                                   for r in rows] for k, rows in judged[w].items()} for w in worlds}}
+    return "\n".join(lines) + "\n", data
 
+
+def _type_scaling_section(reports: dict) -> list[str]:
+    """Beyond the paper: STE vs one-hot as the number of types grows (its summary lines)."""
+    rep = reports.get(DEFAULT_WORLD, {}).get("type_scaling")
+    lines = ["## Beyond the paper: more robot types", ""]
+    if rep is None:
+        return lines + ["`python -m pipelines.type_scaling` has not been run yet.", ""]
+    lines += [f"From [type_scaling](results/{DEFAULT_WORLD}/type_scaling/report.md) (het, STE vs one-hot, seeds "
+              f"{','.join(map(str, rep['options']['seeds']))}):", ""]
+    lines += rep.get("summary_lines", [])
+    return lines + [""]

@@ -460,6 +460,53 @@ def curriculum_report(fine_tune: tuple[str, ...]):
     return build
 
 
+LEARNED_MIN = 1.0
+LEARNED_TIMES_RANDOM = 2.0
+
+
+def learned(full: float | None, random: float | None) -> bool | None:
+    """Whether a col run learned anything: evaluation full completions at least LEARNED_MIN per
+    1000 steps and LEARNED_TIMES_RANDOM x the random policy's on the same arenas."""
+    if full is None or random is None:
+        return None
+    return full >= LEARNED_MIN and full >= LEARNED_TIMES_RANDOM * random
+
+
+def _scratch_seeds(ctx: StudyContext, lines: list[str], types) -> dict:
+    """Every seed's scratch and curriculum col result, and how many scratch runs learn anything
+    (a mean over seeds hides the one or two that do)."""
+    out = {}
+    lines += ["", "### Every seed", "",
+              f"col per 1000 evaluation steps. A run *learns something* when its full completions are ≥ {LEARNED_MIN:g} "
+              f"and ≥ {LEARNED_TIMES_RANDOM:g} × the random policy's on the same arenas (the STE het run's random "
+              "baseline of the seed).", "",
+              "| setup | seed | scratch: cum. reward | scratch: full completions | random: full completions | "
+              "scratch learns something | curriculum: cum. reward | curriculum: full completions |",
+              "| --- | ---: | ---: | ---: | ---: | --- | ---: | ---: |"]
+    for t in types:
+        rows = []
+        for seed in ctx.options.seeds:
+            pick = lambda **kw: next((ctx.summaries.get(c.name) for c in cells_of(ctx, **kw)  # noqa: E731
+                                      if c.labels.get("seed") == seed), None)
+            scratch, curriculum = pick(stage="col", types=t, arm="scratch"), pick(stage="col", types=t)
+            het = pick(stage="het", types=t, encoding="ste")
+            row = {"seed": seed, "scratch": stage_value(scratch, "col", PRIMARY),
+                   "scratch_full": stage_value(scratch, "col", "eval:full_completions"),
+                   "random_full": also_value(het, "het", "random", "col", "full_completions"),
+                   "curriculum": stage_value(curriculum, "col", PRIMARY),
+                   "curriculum_full": stage_value(curriculum, "col", "eval:full_completions")}
+            row["learned"] = learned(row["scratch_full"], row["random_full"])
+            rows.append(row)
+            shown = {True: "yes", False: "no", None: "–"}[row["learned"]]
+            lines.append(f"| {t}-Type | {seed} | {fmt(row['scratch'])} | {fmt(row['scratch_full'])} | "
+                         f"{fmt(row['random_full'])} | {shown} | {fmt(row['curriculum'])} | {fmt(row['curriculum_full'])} |")
+        known = [r["learned"] for r in rows if r["learned"] is not None]
+        out[str(t)] = {"rows": rows, "learned": sum(known), "known": len(known)}
+    lines += ["", "Scratch runs that learn something: " + "; ".join(
+        f"{t}-type {out[str(t)]['learned']} of {out[str(t)]['known']}" for t in types) + "."]
+    return out
+
+
 def scratch_report(ctx: StudyContext) -> tuple[str, dict]:
     types = ctx.options.types
     lines = header(ctx, "Scratch vs curriculum on collaborative tasks (Section V.D, Fig. 7)",
@@ -491,6 +538,7 @@ def scratch_report(ctx: StudyContext) -> tuple[str, dict]:
         lines.append(f"| {t}-Type | {fmt(r and r['mean_diff'])} | {tp(r, 'student')} | {tp(r, 'welch')} | "
                      f"{fmt(r and r['cohens_d'], '.2f')} | "
                      f"{(fmt(r['poi'], '.2f') + ' ' + fmt_ci(r['poi_low'], r['poi_high'], '.2f')) if r else '–'} |")
+    per_seed = _scratch_seeds(ctx, lines, types)
     lines += ["", "## Fig. 7: training with and without curriculum", "",
               "Mean training curve over seeds with a t-based 95% CI band: col from scratch vs het then col "
               "(col drawn from het's last step on).", ""]
@@ -514,5 +562,5 @@ def scratch_report(ctx: StudyContext) -> tuple[str, dict]:
         name = save_figure(fig, ctx.study_dir / f"fig7_{t}type.png")
         lines += [img(name, f"Fig. 7, {t}-type"), ""]
     return "\n".join(lines), {"primary": PRIMARY, "arms": arms, "train_arms": train_arms, "full_completions": full,
-                              "tests": tests}
+                              "tests": tests, "per_seed": per_seed}
 
