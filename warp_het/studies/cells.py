@@ -22,11 +22,42 @@ TRANSFER_MODES = ("seq", "col")
 """Where the STE het policy is evaluated beside het: the modes the curriculum fine-tunes."""
 
 
-def het_cell(opts: StudyOptions, types: int, encoding: str, seed: int) -> Cell:
-    also = TRANSFER_MODES if encoding == "ste" else ()
+def het_cell(opts: StudyOptions, types: int, encoding: str, seed: int, steps: int | None = None,
+             transfer: bool = True) -> Cell:
+    """het from scratch (`steps`: the budget, default the paper's x steps_scale); an STE run with
+    `transfer` also evaluates its policy in TRANSFER_MODES and the random policy."""
+    also = TRANSFER_MODES if encoding == "ste" and transfer else ()
     return Cell(f"het-{types}type-{encoding}-seed{seed}",
-                cell_settings(opts, types, encoding, seed, ("het",), also_evaluate_in=also),
+                cell_settings(opts, types, encoding, seed, ("het",), also_evaluate_in=also,
+                              steps=None if steps is None else {"het": steps}),
                 {"types": types, "encoding": encoding, "seed": seed, "stage": "het"})
+
+
+SCALING_STEPS_PER_OTHER_TYPE = 10_000_000
+"""Type scaling's het budget: 10M agent-steps per other type a robot must tell apart, 10M x (N - 1):
+the paper's 10M for 2 types and 20M for 3, continued the same way."""
+
+
+def scaling_steps(types: int) -> int:
+    return SCALING_STEPS_PER_OTHER_TYPE * (types - 1)
+
+
+def scaling_cells(opts: StudyOptions, encodings: tuple[str, ...] = ("ohe", "ste")) -> list[Cell]:
+    """het from scratch for N = opts.types (2..6) x encodings x seeds, budget `scaling_steps(N)` x
+    steps_scale; the 2- and 3-type cells are the encoding study's (same keys: reused)."""
+    from warp_het.curriculum.stages import paper_steps
+
+    cells = []
+    for s in opts.seeds:
+        for t in opts.types:
+            for e in encodings:
+                if t <= 3:
+                    assert scaling_steps(t) == paper_steps(t, "het")
+                    cells.append(het_cell(opts, t, e, s))
+                else:
+                    cells.append(het_cell(opts, t, e, s, steps=scaled(scaling_steps(t), opts.steps_scale),
+                                          transfer=False))
+    return cells
 
 
 def control_cell(opts: StudyOptions, types: int, seed: int) -> Cell:

@@ -12,7 +12,7 @@ from warp_het.studies.engine import StudyContext
 from warp_het.studies.paper_numbers import (ENC_NAMES, PAPER_BEFORE_AFTER, PAPER_RANGES, PAPER_SCRATCH,
                                             PAPER_TABLE_III, PAPER_TABLE_IV, PAPER_TABLE_V, PAPER_TABLE_VI, ROW_KEYS)
 from warp_het.studies import stats
-from warp_het.studies.paper_tables import (PRIMARY, SECONDARY, SETTING, best_run, cells_of, header, het_end, img,
+from warp_het.studies.paper_tables import (ALPHA, PRIMARY, SECONDARY, SETTING, best_run, cells_of, header, het_end, img,
                                            our_row, row_cells, significance, speed_test, speed_values, stats_cell, tp,
                                            values_of)
 from warp_het.studies.report import (compare_groups, curve_arrays, fmt, fmt_ci, fmt_p, group_stats, new_figure,
@@ -564,3 +564,118 @@ def scratch_report(ctx: StudyContext) -> tuple[str, dict]:
     return "\n".join(lines), {"primary": PRIMARY, "arms": arms, "train_arms": train_arms, "full_completions": full,
                               "tests": tests, "per_seed": per_seed}
 
+
+
+def scaling_report(encodings: tuple[str, ...] = ("ohe", "ste")):
+    """Beyond the paper: STE vs one-hot as the number of robot types N grows (het from scratch)."""
+
+    def build(ctx: StudyContext) -> tuple[str, dict]:
+        from scipy import stats as sps
+
+        types = ctx.options.types
+        lines = header(ctx, "Type scaling: STE vs one-hot as the number of robot types grows (beyond the paper)",
+                       "het trained from scratch for N robot types (Table I's presets for 2 and 3; beyond, 4 robots "
+                       "and 20 tasks per type in an arena grown to keep the density), budget 10M × (N − 1) agent-steps "
+                       "(the paper's 10M and 20M, continued), STE vs one-hot (`python -m pipelines.type_scaling`). The "
+                       "paper's argument (Section III.A: one-hot's gradient reaches one weight column per type, STE's "
+                       "all of them) predicts that STE's advantage grows with N.")
+        per_n, advantage = {}, {}
+        for t in types:
+            groups = {e: group_stats(values_of(ctx, "het", PRIMARY, types=t, encoding=e)) for e in encodings}
+            end = group_stats(values_of(ctx, "het", SECONDARY, types=t, encoding="ste"))
+            threshold = 0.9 * end["mean"] if end.get("n") else None
+            speed = {e: speed_values(ctx, "het", threshold, types=t, encoding=e) for e in encodings}
+            curve = {e: group_stats(speed[e][0]) for e in encodings}
+            reach = {e: [r for r in speed[e][1] if r is not None] for e in encodings}
+            tests = {"final": compare_groups(groups["ste"]["values"], groups["ohe"]["values"]),
+                     "curve_mean": compare_groups(curve["ste"]["values"], curve["ohe"]["values"]),
+                     "reach": speed_test(reach["ste"], reach["ohe"])}
+            per_n[str(t)] = {"groups": groups, "curve_mean": curve, "reach": reach, "threshold": threshold,
+                             "tests": tests}
+            if groups["ste"].get("n") and groups["ohe"].get("n") and curve["ste"].get("n") and curve["ohe"].get("n"):
+                advantage[str(t)] = {
+                    "final": groups["ste"]["mean"] - groups["ohe"]["mean"],
+                    "final_rel": (groups["ste"]["mean"] - groups["ohe"]["mean"]) / abs(groups["ste"]["mean"] or 1.0),
+                    "curve_mean": curve["ste"]["mean"] - curve["ohe"]["mean"],
+                    "curve_rel": (curve["ste"]["mean"] - curve["ohe"]["mean"]) / abs(curve["ste"]["mean"] or 1.0)}
+        trend = {}
+        ns = [int(t) for t in advantage]
+        for key in ("final_rel", "curve_rel"):
+            ys = [advantage[str(t)][key] for t in ns]
+            if len(ns) >= 3:
+                fit = sps.linregress(ns, ys)
+                rho = sps.spearmanr(ns, ys)
+                trend[key] = {"slope": float(fit.slope), "p": float(fit.pvalue), "spearman": float(rho.statistic),
+                              "spearman_p": float(rho.pvalue), "n": len(ns)}
+        lines += ["## STE vs one-hot per number of types", "",
+                  "Per N over seeds: final evaluation reward (mean ± std), the training curve's mean over the budget "
+                  "(learning speed), median agent-steps to 90% of STE's final training reward; tests STE vs one-hot "
+                  "(Welch p on final and curve mean, Mann–Whitney p on the steps). Relative advantage = (STE − "
+                  "one-hot) / STE.", "",
+                  "| N | budget | final: one-hot | final: STE | Welch p | curve mean: one-hot | curve mean: STE | Welch p | "
+                  "steps to 90%: one-hot | STE | U p | relative advantage: final / curve mean |",
+                  "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+
+        def med(values):
+            return _steps_text(float(np.median(values)) if values else None) + (
+                f" ({sum(np.isfinite(values))}/{len(values)})" if values else "")
+        for t in types:
+            r = per_n[str(t)]
+            cells = cells_of(ctx, "het", types=t, encoding="ste")
+            budget = cells[0].settings.plan()[0].steps if cells else None
+            a = advantage.get(str(t))
+            lines.append(
+                f"| {t} | {f'{budget / 1e6:g}M' if budget else '–'} | {stats_cell(r['groups']['ohe'])} | "
+                f"{stats_cell(r['groups']['ste'])} | {fmt_p(r['tests']['final'] and r['tests']['final']['welch_p'])} | "
+                f"{stats_cell(r['curve_mean']['ohe'])} | {stats_cell(r['curve_mean']['ste'])} | "
+                f"{fmt_p(r['tests']['curve_mean'] and r['tests']['curve_mean']['welch_p'])} | {med(r['reach']['ohe'])} | "
+                f"{med(r['reach']['ste'])} | {fmt_p(r['tests']['reach'] and r['tests']['reach']['p'])} | "
+                f"{(fmt(100 * a['final_rel'], '.1f') + '% / ' + fmt(100 * a['curve_rel'], '.1f') + '%') if a else '–'} |")
+        summary = []
+        for key, what in (("curve_rel", "learning speed (curve mean)"), ("final_rel", "final reward")):
+            tr = trend.get(key)
+            if tr is None:
+                summary.append(f"- STE's relative advantage in {what} vs N: needs results for at least 3 values of N.")
+                continue
+            grows = tr["slope"] > 0 and tr["p"] < ALPHA
+            summary.append(f"- STE's relative advantage in {what} {'grows' if grows else 'does not measurably grow'} "
+                           f"with N: slope {fmt(100 * tr['slope'], '.2f')} percentage points per type (linear fit over "
+                           f"N = {', '.join(map(str, ns))}, p = {fmt_p(tr['p'])}; Spearman ρ = "
+                           f"{fmt(tr['spearman'], '.2f')}, p = {fmt_p(tr['spearman_p'])}).")
+        lines += ["", "## Does STE's advantage grow with N?", "", *summary, ""]
+        fig, axes = new_figure(3, width=4.4)
+        xs = np.array(types, float)
+        for e, color in zip(encodings, ("tab:orange", "tab:blue")):
+            for ax, source in ((axes[0], "groups"), (axes[1], "curve_mean")):
+                g = [per_n[str(t)][source][e] for t in types]
+                mean = np.array([x.get("mean", np.nan) for x in g])
+                low = np.array([x.get("ci_low", x.get("mean", np.nan)) for x in g])
+                high = np.array([x.get("ci_high", x.get("mean", np.nan)) for x in g])
+                ax.errorbar(xs, mean, yerr=[mean - low, high - mean], marker="o", capsize=4, color=color,
+                            label=ENC_NAMES[e])
+        axes[0].set_title("final evaluation reward")
+        axes[1].set_title("training-curve mean over the budget")
+        for ax in axes[:2]:
+            ax.set_ylabel("cum. reward / 1000 steps")
+        for key, style in (("final_rel", "s--"), ("curve_rel", "o-")):
+            axes[2].plot(ns, [100 * advantage[str(t)][key] for t in ns], style,
+                         label="final" if key == "final_rel" else "curve mean")
+        axes[2].axhline(0, color="k", lw=0.8)
+        axes[2].set_title("STE's relative advantage")
+        axes[2].set_ylabel("(STE − one-hot) / STE [%]")
+        for ax in axes:
+            ax.set_xlabel("robot types N")
+            ax.set_xticks(xs)
+            ax.grid(alpha=0.3)
+            ax.legend(fontsize=8)
+        name = save_figure(fig, ctx.study_dir / "type_scaling.png")
+        lines += [img(name, "STE vs one-hot against the number of types"), ""]
+        return "\n".join(lines), {"primary": PRIMARY, "encodings": list(encodings), "per_n": per_n,
+                                  "advantage": advantage, "trend": trend, "summary_lines": summary}
+    return build
+
+
+def _steps_text(value: float | None) -> str:
+    if value is None:
+        return "–"
+    return f"{value / 1e6:.2f}M" if np.isfinite(value) else "never"
