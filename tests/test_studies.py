@@ -23,8 +23,9 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipelines import compare_encodings, curriculum_study, evaluate, reproduction, scratch_vs_curriculum
+from pipelines import compare_encodings, curriculum_study, evaluate, reproduction, scratch_vs_curriculum, type_scaling
 from warp_het.faults import FAIL_ENV
+from warp_het.sim.config import ENCODINGS
 from warp_het.studies import report as study_report
 from warp_het.studies import summaries as study_summaries
 from warp_het.studies.options import StudyOptions
@@ -113,25 +114,32 @@ def scratch_done(env, curriculum_done):
 def test_encoding_study_report_has_every_table(env, encoding_done):
     study_dir = env["results"] / "default" / "compare_encodings"
     report = (study_dir / "report.md").read_text()
-    for heading in ("## Table III", "## Table IV", "## Table V", "## Fig. 3", "## Runs"):
+    for heading in ("## Table III", "## Table IV", "## Learning speed", "### Where STE's advantage comes from",
+                    "## Table V", "## Fig. 3", "## Runs"):
         assert heading in report, heading
     rows = {r[0]: r[1:] for r in table_rows(report, "## Table III")}
-    for label in ("Cum. Reward — ours", "Std. Dev. — ours", "Cum. Reward — paper"):
-        assert len(rows[label]) == 3 and all(finite(v) for v in rows[label]), (label, rows[label])
-    assert rows["Cum. Reward — paper"] == ["41.8", "77.2", "182.9"]
+    for label in ("Cum. Reward — ours", "Std. Dev. — ours"):
+        assert len(rows[label]) == 5 and all(finite(v) for v in rows[label]), (label, rows[label])
+    assert rows["Cum. Reward — paper"] == ["41.8", "77.2", "182.9", "–", "–"]  # no paper numbers for the ablations
     assert all(v.startswith("(") for v in rows["95% CI — ours"])
     tests = {r[0]: r[1:] for r in table_rows(report, "## Table IV")}
-    assert list(tests["p-value — paper"]) == ["0.0007", "0.003"]
+    assert list(tests["p-value — paper"]) == ["0.0007", "0.003", "–", "–"]
     for label in ("T-Statistic (Student) — ours", "Welch p", "p-value (Student) — ours"):
         assert all(finite(v) for v in tests[label]), (label, tests[label])
+    speed = table_rows(report, "## Learning speed")
+    assert [r[1] for r in speed] == ["No Type", "One Hot", "Signed Type", "Centred One Hot", "Scaled One Hot"]
+    assert all(finite(r[2]) for r in speed) and all(r[3] == "–" or "reach)" in r[3] for r in speed)
+    ablation = table_rows(report, "### Where STE's advantage comes from")
+    assert [(r[1], r[2]) for r in ablation] == [(a, b) for a in ("Centred One Hot", "Scaled One Hot")
+                                                for b in ("Signed Type", "One Hot")]
     table_v = table_rows(report, "## Table V")
     ours = [r for r in table_v if r[2].startswith("ours")]
-    assert len(ours) == 3 and all(finite(v) for r in ours for v in (r[3], r[4], r[-2], r[-1]))
+    assert len(ours) == 5 and all(finite(v) for r in ours for v in (r[3], r[4], r[-2], r[-1]))
     assert (study_dir / "fig3_2type.png").stat().st_size > 1000
     assert "](fig3_2type.png)" in report
 
     runs = summaries(env["results"], "compare_encodings")
-    assert sorted(runs) == [f"het-2type-{e}-seed{s}" for e in ("none", "ohe", "ste") for s in (0, 1)]
+    assert sorted(runs) == sorted(f"het-2type-{e}-seed{s}" for e in ENCODINGS for s in (0, 1))
     for s in runs.values():
         het = s["stages"]["het"]
         assert s["source"] == "trained" and s["wall_s"] > 0
@@ -141,7 +149,16 @@ def test_encoding_study_report_has_every_table(env, encoding_done):
         assert s["settings"]["steps"] == {"het": 10_000}
 
     data = json.loads((study_dir / "report.json").read_text())
-    assert set(data["tests"]) == {"2/none", "2/ohe"} and data["groups"]["2/ste"]["n"] == 2
+    assert set(data["tests"]) == {f"2/{e}" for e in ENCODINGS if e != "ste"} and data["groups"]["2/ste"]["n"] == 2
+    assert set(data["speed_tests"]) == set(data["tests"]) and data["speed"]["2/ste"]["threshold"] is not None
+    # The STE runs evaluated their policy in seq and col, and the random policy in every mode.
+    ste = runs["het-2type-ste-seed0"]["stages"]["het"]["also"]
+    assert set(ste["policy"]) == {"seq", "col"} and set(ste["random"]) == {"het", "seq", "col"}
+    assert runs["het-2type-ohe-seed0"]["stages"]["het"]["also"] == {}
+    # The best run of Table V is the seed with the highest training-curve end.
+    for e in ENCODINGS:
+        ends = {s: runs[f"het-2type-{e}-seed{s}"]["stages"]["het"]["final_train"]["cum_reward_per_1000"] for s in (0, 1)}
+        assert data["best"][f"2/{e}"]["cell"] == f"het-2type-{e}-seed{max(ends, key=ends.get)}"
 
 
 def test_encoding_study_mlflow_layout(env, encoding_done):
@@ -160,11 +177,11 @@ def test_second_invocation_reuses_everything(env, encoding_done):
     old = {k: v["stages"]["het"]["run_id"] for k, v in summaries(env["results"], "compare_encodings").items()}
     code, out = run(compare_encodings, env["flags"])
     assert code == 0
-    assert "(0 trained now, 6 reused)" in out
+    assert "(0 trained now, 10 reused)" in out
     assert {k: v["stages"]["het"]["run_id"] for k, v in summaries(env["results"], "compare_encodings").items()} == old
     assert {r.info.run_id for r in all_runs(env["uri"])} == before  # nothing new in the store
     invocations = json.loads((env["results"] / "default" / "compare_encodings" / "invocations.json").read_text())
-    assert len(invocations) >= 2 and invocations[-1]["trained"] == [] and len(invocations[-1]["reused"]) == 6
+    assert len(invocations) >= 2 and invocations[-1]["trained"] == [] and len(invocations[-1]["reused"]) == 10
 
 
 def test_reuse_from_the_store_when_summaries_are_gone(env, encoding_done, tmp_path):
@@ -193,7 +210,7 @@ def test_failing_cell_is_isolated(env, encoding_done, tmp_path, monkeypatch):
     failed = {r[0]: r[1] for r in table_rows(report, "## Failed or missing runs")}
     assert list(failed) == ["het-2type-ohe-seed1"] and "injected failure" in failed["het-2type-ohe-seed1"]
     rows = {r[0]: r[1:] for r in table_rows(report, "## Table III")}
-    assert rows["seeds (n) — ours"] == ["2", "1", "2"]  # the others finished; ohe has one seed left
+    assert rows["seeds (n) — ours"] == ["2", "1", "2", "2", "2"]  # the others finished; ohe has one seed left
     tests = {r[0]: r[1:] for r in table_rows(report, "## Table IV")}
     assert tests["Stat. significance — ours"][1].startswith("n/a")
     study = [r for r in all_runs(env["uri"]) if r.data.tags.get("study") == "compare_encodings"][0]
@@ -232,24 +249,42 @@ def test_failed_dependency_skips_its_dependants(env, encoding_done, tmp_path, mo
     assert "(0 trained now" in out
     failed = {r[0]: r[1] for r in table_rows((tmp_path / "results" / "default" / "curriculum_study" / "report.md").read_text(),
                                              "## Failed or missing runs")}
-    assert set(failed) == {f"{stage}-2type-ste-seed{s}" for stage in ("het", "seq") for s in (0, 1)}
+    assert set(failed) == {f"{stage}-2type-ste-seed{s}" for stage in ("het", "seq", "hetcontrol") for s in (0, 1)}
+    assert "hetcontrol-2type-ste-seed0: skipped: CellSkipped: needs het-2type-ste-seed0, which failed" in out
 
 
 # ------------------------------------------------------------------------------- curriculum and scratch
 def test_curriculum_study_adopts_het_runs(env, curriculum_done):
     report = (env["results"] / "default" / "curriculum_study" / "report.md").read_text()
     for heading in ("## Before and after fine-tuning", "### Task completion before and after seq",
-                    "### Collaboration: waiting", "## Table VI", "## Fig. 4"):
+                    "### Collaboration: waiting", "## Transfer, then refinement", "### col in the paper's units",
+                    "## Table VI", "## Fig. 4"):
         assert heading in report, heading
-    assert "(4 trained now, 2 reused)" in curriculum_done and "adopted from run" in curriculum_done
+    assert "(6 trained now, 2 reused)" in curriculum_done and "adopted from run" in curriculum_done
     het = summaries(env["results"], "compare_encodings")
     runs = summaries(env["results"], "curriculum_study")
-    assert sorted(runs) == ["col-2type-ste-seed0", "col-2type-ste-seed1", "seq-2type-ste-seed0", "seq-2type-ste-seed1"]
+    assert sorted(runs) == [f"{stage}-2type-ste-seed{s}" for stage in ("col", "hetcontrol", "seq") for s in (0, 1)]
     for name, s in runs.items():
         stage, seed = name.split("-")[0], name[-1]
         source = het[f"het-2type-ste-seed{seed}"]["stages"]["het"]
+        if stage == "hetcontrol":  # pi_het trained the fine-tuning budget more in het, from its checkpoint
+            assert list(s["stages"]) == ["het"] and s["settings"]["start_from"] == het[f"het-2type-ste-seed{seed}"]["key"]
+            assert s["stages"]["het"]["steps"] == 10_000 and set(s["stages"]["het"]["also"]["policy"]) == {"seq", "col"}
+            assert client(env["uri"]).get_run(s["stages"]["het"]["run_id"]).data.tags["init_from"] == source["run_id"]
+            continue
         assert s["stages"]["het"]["adopted"] and s["stages"]["het"]["run_id"] == source["run_id"]
         assert s["stages"][stage]["init_from"] == "het" and s["stages"][stage]["curve"]
+    transfer = table_rows(report, "## Transfer, then refinement")
+    assert [(r[1], r[2]) for r in transfer] == [(m, k) for m in ("seq", "col") for k in ("full completions",
+                                                                                         "task completion")]
+    assert all(finite(v) for r in transfer for v in r[3:])
+    # The random policy (same arenas) is the same whichever run evaluated it: the het run or its control.
+    control = runs["hetcontrol-2type-ste-seed0"]["stages"]["het"]["also"]["random"]
+    assert control == het["het-2type-ste-seed0"]["stages"]["het"]["also"]["random"]
+    units = table_rows(report, "### col in the paper's units")
+    col = runs["col-2type-ste-seed0"]["stages"]["col"]["summary"], runs["col-2type-ste-seed1"]["stages"]["col"]["summary"]
+    expected = np.mean([2 * s["task_completion"] - s["wrong"] for s in col])
+    assert units[0][2].startswith(f"{expected:.1f} ±")
     c = client(env["uri"])
     col = c.get_run(runs["col-2type-ste-seed0"]["stages"]["col"]["run_id"])
     assert col.data.tags["init_from"] == het["het-2type-ste-seed0"]["stages"]["het"]["run_id"]
@@ -265,6 +300,10 @@ def test_curriculum_study_adopts_het_runs(env, curriculum_done):
 
 def test_scratch_vs_curriculum(env, scratch_done):
     assert "(2 trained now, 4 reused)" in scratch_done
+    seeds = table_rows(report := (env["results"] / "default" / "scratch_vs_curriculum" / "report.md").read_text(),
+                       "### Every seed")
+    assert [r[1] for r in seeds] == ["0", "1"] and all(r[5] in ("yes", "no") for r in seeds)
+    assert re.search(r"Scratch runs that learn something: 2-type \d of 2\.", report)
     report = (env["results"] / "default" / "scratch_vs_curriculum" / "report.md").read_text()
     assert "## Fig. 7" in report and (env["results"] / "default" / "scratch_vs_curriculum" / "fig7_2type.png").exists()
     arms = table_rows(report, "# Scratch vs curriculum")
@@ -295,27 +334,73 @@ def test_report_only_rebuilds_from_json(env, scratch_done):
     assert not (env["tmp"] / "never").exists()  # no MLflow store was opened
 
 
-def test_reproduction_markdown(env, scratch_done, tmp_path):
+@pytest.fixture(scope="module")
+def paper_scale_done(env, encoding_done):
+    """The encoding study of one-hot vs STE in the paper_scale world (grid sensor, decision period 5)."""
+    code, out = run(compare_encodings, env["flags"] + ["--world", "paper_scale", "--encodings", "ohe,ste"])
+    assert code == 0, out[-3000:]
+    return out
+
+
+@pytest.fixture(scope="module")
+def scaling_done(env, encoding_done):
+    code, out = run(type_scaling, env["flags"] + ["--types", "2,4"])
+    assert code == 0, out[-3000:]
+    return out
+
+
+def test_type_scaling_reuses_the_encoding_runs(env, scaling_done):
+    assert "(4 trained now, 4 reused)" in scaling_done  # 2-type: the encoding study's runs
+    study_dir = env["results"] / "default" / "type_scaling"
+    report = (study_dir / "report.md").read_text()
+    rows = table_rows(report, "## STE vs one-hot per number of types")
+    assert [r[0] for r in rows] == ["2", "4"] and [r[1] for r in rows] == ["0.01M", "0.03M"]  # 10M x (N - 1) x 0.001
+    assert all(finite(v) for r in rows for v in (r[2], r[3], r[5], r[6]))
+    assert "## Does STE's advantage grow with N?" in report and (study_dir / "type_scaling.png").stat().st_size > 1000
+    runs = summaries(env["results"], "type_scaling")
+    assert sorted(runs) == [f"het-4type-{e}-seed{s}" for e in ("ohe", "ste") for s in (0, 1)]
+    assert all(r["stages"]["het"]["also"] == {} for r in runs.values())  # no transfer evaluations beyond 3 types
+
+
+def test_reproduction_markdown(env, scratch_done, paper_scale_done, scaling_done, tmp_path):
     out_file = tmp_path / "REPRODUCTION.md"
     code, out = run(reproduction, ["--results-dir", str(env["results"]), "--out", str(out_file)])
     assert code == 0
     text = out_file.read_text()
     rows = table_rows(text, "# Reproduction")
-    assert len(rows) == 5
-    for title in ("STE beats no type encoding", "STE beats one-hot", "seq fine-tuning raises", "col is learned",
-                  "col from scratch fails"):
-        row = next(r for r in rows if r[0].startswith(title))
-        assert re.match(r"\*\*(reproduced|partly reproduced|not reproduced)\*\* \(reduced budget\)", row[1]), row
-    assert "p = " in text and "## Wall time on this machine" in text and "**all studies**" in text
+    assert [r[0][:3] for r in rows] == ["C1:", "C2:", "C3:", "C4:", "C5:"]
+    verdict = r"\*\*(reproduced|partly reproduced|not reproduced)\*\* \(reduced budget\) — \["
+    for row in rows:
+        assert re.match(verdict, row[1]), row  # default world: every study ran
+    assert re.match(verdict, rows[1][2]) and "results/paper_scale/compare_encodings/report.md" in rows[1][2]
+    assert all(r[2].startswith("**not yet run**") and "reduced" not in r[2] for r in (rows[0], rows[2], rows[3], rows[4]))
+    assert "- not yet run: `python -m pipelines.curriculum_study --world paper_scale`" in text
+    for line in ("learning speed: training-curve mean over the budget", "(a) the transferred π_het completes seq",
+                 "(b') … and over the compute-matched control", "(c) Table VI's framing",
+                 "every seed: how many scratch runs learn something"):
+        assert line in text, line
+    assert "*(reported, not part of the verdict)*" in text and "p = " in text
+    assert "## Beyond the paper: more robot types" in text and "STE's relative advantage in final reward" in text
+    walls = table_rows(text, "## Wall time on this machine")
+    assert {r[0] for r in walls} == {"default", "paper_scale"} and "**all studies**" in walls[-1][1]
     assert "## Discussion" not in text
+    # The discussion's numbers are references into the report files, filled in here.
+    results = tmp_path / "results"
+    shutil.copytree(env["results"], results)
+    (results / "discussion.md").write_text(
+        "STE ends at {{default:compare_encodings:groups.2/ste.mean|.2f}}; {{default:compare_encodings:nope.x}}; "
+        "p {{default:compare_encodings:tests.2/ohe.welch_p|p}}.\n")
+    code, _ = run(reproduction, ["--results-dir", str(results), "--out", str(out_file)])
+    data = json.loads((results / "default" / "compare_encodings" / "report.json").read_text())
+    text = out_file.read_text()
+    assert code == 0 and f"STE ends at {data['groups']['2/ste']['mean']:.2f}; " in text
+    assert "n/a (default:compare_encodings:nope.x)" in text
+    assert f"p {study_report.fmt_p(data['tests']['2/ohe']['welch_p'])}." in text
+    assert text.index("## Discussion") < text.index("## Wall time on this machine")
     empty = tmp_path / "empty"
     empty.mkdir()
-    (empty / "discussion.md").write_text("Why 3-type seq lags: a hand-written note.\n")
     code, _ = run(reproduction, ["--results-dir", str(empty), "--out", str(out_file)])
-    text = out_file.read_text()
-    assert code == 0 and text.count("**not yet run**") == 5
-    assert "## Discussion\n\nWhy 3-type seq lags: a hand-written note.\n" in text
-    assert text.index("## Discussion") < text.index("## Wall time on this machine")
+    assert code == 0 and out_file.read_text().count("**not yet run**") == 10
 
 
 def test_evaluate_checkpoint_and_run_id(env, curriculum_done, tmp_path):

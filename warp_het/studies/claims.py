@@ -356,7 +356,7 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
             shown = f"**{verdicts[w][c.key]}**"
             if rep is not None:
                 o = rep["options"]
-                reduced = " (reduced budget)" if o["steps_scale"] != 1 else ""
+                reduced = " (reduced budget)" if o["steps_scale"] != 1 and verdicts[w][c.key] != NOT_RUN else ""
                 shown += (f"{reduced} — [{c.study}](results/{w}/{c.study}/report.md), seeds "
                           f"{','.join(map(str, o['seeds']))}")
             cells.append(shown)
