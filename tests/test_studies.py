@@ -394,7 +394,7 @@ def test_reproduction_markdown(env, scratch_done, paper_scale_done, scaling_done
     data = json.loads((results / "default" / "compare_encodings" / "report.json").read_text())
     text = out_file.read_text()
     assert code == 0 and f"STE ends at {data['groups']['2/ste']['mean']:.2f}; " in text
-    assert "n/a (default:compare_encodings:nope.x)" in text
+    assert "; n/a; " in text and "*Not (yet) in the reports: `default:compare_encodings:nope.x`.*" in text
     assert f"p {study_report.fmt_p(data['tests']['2/ohe']['welch_p'])}." in text
     assert text.index("## Discussion") < text.index("## Wall time on this machine")
     empty = tmp_path / "empty"

@@ -305,8 +305,10 @@ def _lookup(report: dict, path: str):
 def render_discussion(text: str, results_dir: Path) -> str:
     """`text` with every {{world:study:path|format}} replaced by the value in
     results/<world>/<study>/report.json (format: a Python spec such as .1f, `p` for a p-value,
-    `M` for agent-steps in millions); a reference that does not resolve becomes "n/a (world:study:path)"."""
+    `M` for agent-steps in millions); a reference that does not resolve becomes "n/a" and is
+    listed in a last line (a study not finished yet, or a typo)."""
     cache: dict[tuple[str, str], dict | None] = {}
+    missing: list[str] = []
 
     def value(match: re.Match) -> str:
         world, study, path, spec = match.groups()
@@ -318,14 +320,20 @@ def render_discussion(text: str, results_dir: Path) -> str:
         except (KeyError, IndexError, ValueError, TypeError):
             found = None
         if not isinstance(found, (int, float)) or isinstance(found, bool):
-            return f"n/a ({world}:{study}:{path})" if found is None else str(found)
+            if found is None:
+                missing.append(f"`{world}:{study}:{path}`")
+                return "n/a"
+            return str(found)
         if spec == "p":
             return fmt_p(float(found))
         if spec == "M":
             return _steps(float(found))
         return fmt(float(found), spec or ".1f")
 
-    return _REFERENCE.sub(value, text)
+    out = _REFERENCE.sub(value, text)
+    if missing:
+        out = out.rstrip() + f"\n\n*Not (yet) in the reports: {', '.join(dict.fromkeys(missing))}.*\n"
+    return out
 
 
 def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, dict]:
