@@ -213,8 +213,10 @@ def test_sigterm_stops_a_study_like_ctrl_c(tmp_path):
     assert_quiet(err)
     assert "rerun the same command" in out
     c = store(tmp_path)
-    runs = c.search_runs([c.get_experiment_by_name("warp-het-curriculum").experiment_id], max_results=50)
+    experiment = c.get_experiment_by_name("compare_encodings (default world)")
+    runs = c.search_runs([experiment.experiment_id], max_results=50)
     assert runs and {r.info.status for r in runs} == {"KILLED"}
+    assert experiment.tags["warp_het.study_status"] == "KILLED"
     invocations = json.loads((tmp_path / "results" / "default" / "compare_encodings" / "invocations.json").read_text())
     assert [i["status"] for i in invocations] == ["interrupted"]
     again = subprocess.run(command, cwd=tmp_path, env=env_for(tmp_path), capture_output=True, text=True,

@@ -62,8 +62,7 @@ def client(uri):
 
 def all_runs(uri):
     c = client(uri)
-    exp = c.get_experiment_by_name("warp-het-curriculum")
-    return c.search_runs([exp.experiment_id], max_results=1000)
+    return c.search_runs([e.experiment_id for e in c.search_experiments()], max_results=1000)
 
 
 def summaries(results: Path, study: str) -> dict[str, dict]:
@@ -162,14 +161,29 @@ def test_encoding_study_report_has_every_table(env, encoding_done):
 
 
 def test_encoding_study_mlflow_layout(env, encoding_done):
-    runs = all_runs(env["uri"])
-    study = [r for r in runs if r.data.tags.get("study") == "compare_encodings"]
-    assert len(study) == 1 and study[0].info.status == "FINISHED"
-    pipelines = [r for r in runs if r.data.tags.get("mlflow.parentRunId") == study[0].info.run_id]
-    assert sorted(r.info.run_name for r in pipelines) == sorted(summaries(env["results"], "compare_encodings"))
-    assert all(r.info.status == "FINISHED" for r in pipelines)
-    names = {a.path for a in client(env["uri"]).list_artifacts(study[0].info.run_id, "report")}
-    assert "report/report.md" in names and "report/fig3_2type.png" in names
+    """One experiment per study (opened on its runs), one top-level run per cell named by the cell,
+    with a tag per axis and the training curve and final metrics on the run itself."""
+    c = client(env["uri"])
+    experiment = c.get_experiment_by_name("compare_encodings (default world)")
+    tags = experiment.tags
+    assert tags["mlflow.experimentKind"] == "custom_model_development" and tags["study"] == "compare_encodings"
+    assert tags["world"] == "default" and tags["warp_het.study_status"] == "FINISHED" and tags["warp_het.cells_done"] == "10/10"
+    runs = c.search_runs([experiment.experiment_id], max_results=1000)
+    top = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]
+    assert sorted(r.info.run_name for r in top) == sorted(summaries(env["results"], "compare_encodings"))
+    stage_runs = [r for r in runs if "mlflow.parentRunId" in r.data.tags]
+    assert {r.data.tags["mlflow.parentRunId"] for r in stage_runs} == {r.info.run_id for r in top}
+    by_name = summaries(env["results"], "compare_encodings")
+    for run in top:
+        t, s = run.data.tags, by_name[run.info.run_name]
+        assert run.info.status == "FINISHED"
+        assert {k: t[k] for k in ("world", "types", "encoding", "seed", "stage", "arm", "study")} == {
+            "world": "default", "types": "2", "encoding": s["labels"]["encoding"], "seed": str(s["labels"]["seed"]),
+            "stage": "het", "arm": "main", "study": "compare_encodings"}
+        curve = c.get_metric_history(run.info.run_id, "cum_reward_per_1000")
+        assert len(curve) >= 2 and [m.step for m in curve] == sorted(m.step for m in curve)
+        assert run.data.metrics["eval_cum_reward"] == pytest.approx(s["stages"]["het"]["summary"]["cum_reward"])
+    assert not [r for r in runs if r.info.run_name.startswith("study-")]  # the study is the experiment
 
 
 def test_second_invocation_reuses_everything(env, encoding_done):
@@ -213,8 +227,8 @@ def test_failing_cell_is_isolated(env, encoding_done, tmp_path, monkeypatch):
     assert rows["seeds (n) — ours"] == ["2", "1", "2", "2", "2"]  # the others finished; ohe has one seed left
     tests = {r[0]: r[1:] for r in table_rows(report, "## Table IV")}
     assert tests["Stat. significance — ours"][1].startswith("n/a")
-    study = [r for r in all_runs(env["uri"]) if r.data.tags.get("study") == "compare_encodings"][0]
-    assert client(env["uri"]).get_run(study.info.run_id).info.status == "FAILED"
+    experiment = client(env["uri"]).get_experiment_by_name("compare_encodings (default world)")
+    assert experiment.tags["warp_het.study_status"] == "FAILED" and experiment.tags["warp_het.cells_failed"] == "1"
     monkeypatch.delenv(FAIL_ENV)
 
 

@@ -47,8 +47,9 @@ def add_tracking_uri(p: argparse.ArgumentParser, what: str = "MLflow tracking UR
                    help=f"{what} (default: $MLFLOW_TRACKING_URI or {DEFAULT_TRACKING_URI})")
 
 
-def add_experiment(p: argparse.ArgumentParser, help: str = "MLflow experiment name") -> None:
-    p.add_argument("--experiment", default=DEFAULT_EXPERIMENT, help=help)
+def add_experiment(p: argparse.ArgumentParser, help: str = "MLflow experiment name",
+                   default: str | None = DEFAULT_EXPERIMENT) -> None:
+    p.add_argument("--experiment", default=default, help=help)
 
 
 def add_world(p: argparse.ArgumentParser) -> None:

@@ -75,7 +75,8 @@ class CurriculumPipeline:
     def __init__(self, settings: PipelineSettings, tracking_uri: str | None = None, resume: bool = False,
                  progress: bool = True, argv: list[str] | None = None, out=sys.stdout,
                  parent_run_id: str | None = None, run_name: str | None = None,
-                 given: dict[str, dict] | None = None, start: dict | None = None):
+                 given: dict[str, dict] | None = None, start: dict | None = None,
+                 tags: dict[str, str] | None = None, cell_metrics: bool = False):
         """parent_run_id: nest this pipeline's run under another (e.g. a study's parent run).
 
         given: {stage: result} of stages already trained elsewhere with these same settings (a
@@ -85,10 +86,17 @@ class CurriculumPipeline:
 
         start: the result (run_id, checkpoint) named by `settings.start_from`, whose weights the
         first stage starts from; needed to train that stage, not to find finished results.
+
+        tags: more tags of the pipeline run (a study's cell: study, cell, stage, arm...).
+        cell_metrics: also log the trained stages' per-iteration and evaluation metrics to the
+        pipeline run itself (a study cell, which trains one stage: its run then carries the
+        curve and the final numbers where the MLflow UI's runs table and chart view look).
         """
         if start is not None and not settings.start_from:
             raise ValueError("start: given, but settings.start_from names no run to start from")
         self.start = start
+        self.tags = {k: str(v) for k, v in (tags or {}).items()}
+        self.cell_metrics = cell_metrics
         unknown = sorted(set(given or {}) - set(settings.stages))
         if unknown:
             raise ValueError(f"given: stage(s) {unknown} are not in the pipeline's stages {','.join(settings.stages)}")
@@ -168,7 +176,7 @@ class CurriculumPipeline:
             return
         tags = {"pipeline": "curriculum", "stages": ",".join(s.stages), "encoding": s.encoding, "types": str(s.types),
                 "seed": str(s.seed), "preset": s.preset, "world": s.world, "warp_het.pipeline_key": s.key(),
-                **tracking.owner_tags()}
+                **self.tags, **tracking.owner_tags()}
         if self.outer_parent_id:
             tags["mlflow.parentRunId"] = self.outer_parent_id
         if self.argv is not None:
@@ -275,7 +283,8 @@ class CurriculumPipeline:
                 self.client.update_run(run_id, status="RUNNING")
                 self.client.set_tag(run_id, "warp_het.pid", str(os.getpid()))
                 resumed, history = self._restore(spec, algo, store)
-                self._relog_missing(run_id, history, logger)
+                for target in (run_id, self.parent_id) if self.cell_metrics else (run_id,):
+                    self._relog_missing(target, history, logger)
             else:
                 tags = {"stage": spec.name, "encoding": s.encoding, "types": str(s.types), "seed": str(s.seed),
                         "world": s.world, "init_from": source["run_id"] if source else "scratch",
@@ -369,6 +378,8 @@ class CurriculumPipeline:
                 scalar = {k: float(v) for k, v in metrics.items() if isinstance(v, (int, float, np.floating, np.integer))}
                 history.append({**scalar, "wall_time": time.time()})  # wall_time: for bench_concurrent
                 logger.log(run_id, done, scalar)
+                if self.cell_metrics:
+                    logger.log(self.parent_id, done, scalar)
                 held = faults.hold_requested(spec.name, algo.iteration)
                 if held or time.monotonic() - last_save >= self.settings.checkpoint_every_s:
                     store.save(algo, history)
@@ -431,8 +442,9 @@ class CurriculumPipeline:
         from mlflow.entities import Metric
 
         stamp = int(time.time() * 1000)
-        self.client.log_batch(run_id, metrics=[Metric(k, float(v), stamp, 0) for k, v in summary.items()],
-                              synchronous=True)
+        for target in (run_id, self.parent_id) if self.cell_metrics else (run_id,):
+            self.client.log_batch(target, metrics=[Metric(k, float(v), stamp, 0) for k, v in summary.items()],
+                                  synchronous=True)
         self._say(stage_lib.table_markdown(table, f"Evaluation: {title} (MLflow run {run_id})"))
         decisions = arena.episode_length // arena.decision_period  # rollouts count decisions
         tail = history[-final_train_window(decisions, algo.config.env_runners.rollout_length):]

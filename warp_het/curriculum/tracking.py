@@ -231,12 +231,23 @@ def client_for(uri: str):
     return MlflowClient(tracking_uri=uri)
 
 
+EXPERIMENT_KIND_TAG, MODEL_TRAINING = "mlflow.experimentKind", "custom_model_development"
+"""MLflow 3's experiment type: "Machine learning model training" opens an experiment on its runs
+(table and chart view); an experiment without the tag asks the user or opens on the GenAI overview."""
+
+
 def experiment_id(client, name: str, uri: str) -> str:
-    """The id of experiment `name`, created (with artifacts beside a sqlite store) if missing."""
+    """The id of experiment `name`, created (with artifacts beside a sqlite store) if missing, and
+    marked a model-training experiment (`EXPERIMENT_KIND_TAG`) so the UI opens on its runs."""
     experiment = client.get_experiment_by_name(name)
-    if experiment is not None:
-        return experiment.experiment_id
-    return client.create_experiment(name, artifact_location=artifact_root(uri))
+    if experiment is None:
+        exp_id = client.create_experiment(name, artifact_location=artifact_root(uri),
+                                          tags={EXPERIMENT_KIND_TAG: MODEL_TRAINING})
+    else:
+        exp_id = experiment.experiment_id
+        if EXPERIMENT_KIND_TAG not in experiment.tags:
+            client.set_experiment_tag(exp_id, EXPERIMENT_KIND_TAG, MODEL_TRAINING)
+    return exp_id
 
 
 def close_stale_runs(client, exp_id: str) -> list[str]:

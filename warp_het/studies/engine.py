@@ -2,20 +2,22 @@
 
 A study is a list of `Cell`s; a cell is one `CurriculumPipeline` (its `PipelineSettings`) plus
 labels (types, encoding, seed, stage) for the report. `Study.run()` works through the cells in
-order under one MLflow parent run (tag `study=<name>`, reopened by later invocations of the same
-grid so a study can grow seed by seed), each pipeline nested under it, and then writes the
-report. For every cell, first found wins:
+order and then writes the report. MLflow: one experiment per study and world (`StudyOptions.
+experiment_for`, e.g. "compare_encodings (default world)", opened on its runs), holding the
+study's state as experiment tags and one top-level run per cell, named by the cell, tagged with
+every label (types, encoding, seed, stage, arm, world) and carrying the trained stage's curves
+and final metrics (its stage runs nested under it): the runs table and chart view show the
+study's cells and can group them by any tag. For every cell, first found wins:
 
-1. a finished-run summary with the same pipeline key anywhere under `results/*/runs/` (the
-   world's results: `results/` for the default world, `results/<world>/` for another; so the
-   curriculum study reuses the encoding study's STE het runs, on any machine);
-2. a FINISHED pipeline with the same settings in the MLflow store (`finished_results()`);
+1. a finished-run summary with the same pipeline key anywhere under `results/<world>/*/runs/`
+   (so the curriculum study reuses the encoding study's STE het runs, on any machine);
+2. a FINISHED pipeline with the same settings in the study's experiment (`finished_results()`);
 3. an unfinished one (interrupted, crashed): resumed from its last checkpoint;
 4. otherwise it is trained. Stages named in `Cell.given` are adopted from another cell's result
    (their checkpoint) instead of being trained again.
 
 A cell that raises is recorded (cell, error) and the study goes on; its dependants are skipped
-and the exit status is 1. Ctrl-C, SIGTERM or SIGHUP marks the study run KILLED (exit 130 / 143 / 129);
+and the exit status is 1. Ctrl-C, SIGTERM or SIGHUP marks the cell's runs KILLED (exit 130 / 143 / 129);
 the same command continues. Checkpoints and the sqlite store stay in `mlruns/` (ignored by git);
 the summaries (`warp_het.studies.summaries`) are committed.
 """
@@ -24,6 +26,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import dataclasses
 import fnmatch
 import hashlib
 import json
@@ -47,6 +50,13 @@ from warp_het.studies.options import StudyOptions, add_study_args, options_from_
 from warp_het.studies.report import hms, runs_section, wall_times
 from warp_het.studies.summaries import SummaryIndex, atomic_write, clean, make_summary, now
 
+def cell_tags(study: str, cell: Cell) -> dict[str, str]:
+    """MLflow tags of a cell's run: the study, the cell and one per label (types, encoding, seed,
+    stage, arm; world comes with the pipeline), so the UI can group and filter by any axis."""
+    return {"study": study, "cell": cell.name, **{k: str(v) for k, v in cell.labels.items()},
+            "arm": str(cell.labels.get("arm", "main"))}
+
+
 def scaled(steps: int, scale: float) -> int:
     return max(1, int(round(steps * scale)))
 
@@ -69,7 +79,7 @@ def cell_settings(opts: StudyOptions, types: int, encoding: str, seed: int, stag
         arenas=opts.arenas if opts.arenas is not None else preset.arenas,
         eval_arenas=opts.eval_arenas if opts.eval_arenas is not None else preset.eval_arenas,
         gif_frames=opts.gif_frames if opts.gif_frames is not None else preset.gif_frames,
-        preset=opts.preset, experiment=opts.experiment, checkpoint_dir=opts.checkpoint_dir,
+        preset=opts.preset, experiment=opts.experiment or PipelineSettings.experiment, checkpoint_dir=opts.checkpoint_dir,
         checkpoint_every_s=min(opts.checkpoint_every_s, preset.checkpoint_every_s) if smoke else opts.checkpoint_every_s,
         max_runner_restarts=opts.max_runner_restarts, world=opts.world, also_evaluate_in=also_evaluate_in,
         start_from=start_from)
@@ -138,7 +148,7 @@ class Study:
         self.sources: dict[str, str] = {}
         self.client = None
         self.exp_id = None
-        self.study_run_id: str | None = None
+        self.experiment = options.experiment_for(name)
         self.stop_code = 130
         """Exit status after a stop: 128 + the signal (warp_het.signals)."""
 
@@ -158,24 +168,16 @@ class Study:
         tracking.check_tracking_uri(uri)  # a server that does not answer fails here, in seconds
         self.uri = uri
         self.client = tracking.client_for(uri)
-        self.exp_id = tracking.experiment_id(self.client, self.opts.experiment, uri)
+        self.exp_id = tracking.experiment_id(self.client, self.experiment, uri)
         tracking.close_stale_runs(self.client, self.exp_id)
-        runs = self.client.search_runs([self.exp_id], filter_string=f"tags.`warp_het.study_key` = '{self.study_key}'",
-                                       order_by=["attributes.start_time DESC"], max_results=1)
-        tags = {"seeds": ",".join(map(str, self.opts.seeds)), "world": self.opts.world, **tracking.owner_tags()}
+        # The study itself is the experiment: no run of its own (the chart view then shows cells only).
+        tags = {"study": self.name, "world": self.opts.world, "warp_het.study_key": self.study_key,
+                "warp_het.study_status": "RUNNING", "seeds": ",".join(map(str, self.opts.seeds))}
         if self.argv is not None:
             tags["command"] = f"{self.command} {shlex.join(self.argv)}"
-        if runs:
-            self.study_run_id = runs[0].info.run_id
-            self.client.update_run(self.study_run_id, status="RUNNING")
-            self._say(f"study {self.name}: continuing MLflow study run {self.study_run_id}")
-        else:
-            run = self.client.create_run(self.exp_id, run_name=f"study-{self.name}",
-                                         tags={"study": self.name, "warp_het.study_key": self.study_key, **tags})
-            self.study_run_id = run.info.run_id
-            tracking.log_params(self.client, self.study_run_id, tracking.flatten("", self.opts.grid_dict()))
         for k, v in tags.items():
-            self.client.set_tag(self.study_run_id, k, v)
+            self.client.set_experiment_tag(self.exp_id, k, v)
+        self._say(f"study {self.name}: MLflow experiment {self.experiment!r} ({self.exp_id}) at {uri}")
 
     def _unfinished_parent(self, key: str) -> tuple[bool, str | None]:
         """(True, its parent run id) if an unfinished pipeline with this key can be resumed."""
@@ -188,8 +190,11 @@ class Study:
 
     # Cells ---------------------------------------------------------------------------------
     def _pipeline(self, cell: Cell, **kw) -> CurriculumPipeline:
-        return CurriculumPipeline(cell.settings, tracking_uri=self.uri, progress=self.opts.progress, out=self.out,
-                                  run_name=cell.name, **kw)
+        """The cell's pipeline, in the study's experiment, as a top-level run named by the cell with
+        a tag per label and the trained stage's metrics (`cell_metrics`)."""
+        settings = dataclasses.replace(cell.settings, experiment=self.experiment)  # not part of the key
+        return CurriculumPipeline(settings, tracking_uri=self.uri, progress=self.opts.progress, out=self.out,
+                                  run_name=cell.name, tags=cell_tags(self.name, cell), cell_metrics=True, **kw)
 
     def _dependency(self, cell: Cell, stage: str, dep_name: str, by_name: dict[str, Cell]) -> dict:
         """The result of `stage` of the earlier cell `dep_name`; a dependency whose checkpoint is
@@ -224,10 +229,10 @@ class Study:
             pipeline = self._pipeline(cell, resume=True, parent_run_id=parent, given=given, start=start)
             source = "resumed"
         else:
-            pipeline = self._pipeline(cell, parent_run_id=self.study_run_id, given=given, start=start)
+            pipeline = self._pipeline(cell, given=given, start=start)
             source = "trained"
         results = pipeline.run()
-        summary = make_summary(self.name, cell, results, self.client, pipeline.parent_id, self.study_run_id, source,
+        summary = make_summary(self.name, cell, results, self.client, pipeline.parent_id, self.exp_id, source,
                                time.monotonic() - t0)
         self.index.add(self.study_dir / "runs" / f"{cell.name}-{cell.key}.json", summary)
         self.sources[cell.name] = source
@@ -245,7 +250,7 @@ class Study:
             pipeline = self._pipeline(cell)
             results = pipeline.finished_results()
             if results is not None:
-                summary = make_summary(self.name, cell, results, self.client, pipeline.parent_id, self.study_run_id,
+                summary = make_summary(self.name, cell, results, self.client, pipeline.parent_id, self.exp_id,
                                        "store", None)
                 self.index.add(self.study_dir / "runs" / f"{cell.name}-{cell.key}.json", summary)
                 self.sources[cell.name] = "store"
@@ -295,7 +300,7 @@ class Study:
         if not report_only:
             self._record_invocation(started, wall, status)
         self._write_report(report_only)
-        if self.client is not None and self.study_run_id is not None:
+        if self.client is not None and self.exp_id is not None:
             self._finish_tracking(status)
         done = sum(1 for v in self.summaries.values() if v is not None)
         trained = sum(1 for v in self.sources.values() if v in ("trained", "resumed"))
@@ -315,7 +320,8 @@ class Study:
         history = json.loads(path.read_text()) if path.exists() else []
         history.append(clean({
             "started": started, "wall_s": round(wall, 1), "status": status, "host": socket.gethostname(),
-            "command": f"{self.command} {shlex.join(self.argv or [])}", "study_run_id": self.study_run_id,
+            "command": f"{self.command} {shlex.join(self.argv or [])}", "experiment": self.experiment,
+            "experiment_id": self.exp_id,
             "trained": [n for n, s in self.sources.items() if s in ("trained", "resumed")],
             "reused": [n for n, s in self.sources.items() if s in ("results", "store")],
             "failed": self.failures, "options": {**self.opts.grid_dict(), "seeds": list(self.opts.seeds)},
@@ -346,17 +352,13 @@ class Study:
         atomic_write(self.study_dir / "report.json", json.dumps(clean(data), indent=1))
 
     def _finish_tracking(self, status: str) -> None:
-        try:
-            self.client.log_artifacts(self.study_run_id, str(self.study_dir), artifact_path="report")
-            from mlflow.entities import Metric
-
-            stamp = int(time.time() * 1000)
-            done = sum(1 for v in self.summaries.values() if v is not None)
-            self.client.log_batch(self.study_run_id, metrics=[Metric("cells_done", done, stamp, 0),
-                                                              Metric("cells_failed", len(self.failures), stamp, 0)])
-        finally:
-            mlflow_status = {"finished": "FINISHED", "failed": "FAILED", "interrupted": "KILLED"}[status]
-            self.client.set_terminated(self.study_run_id, status=mlflow_status)
+        """The study's state as tags of its experiment (the report itself is in results/)."""
+        done = sum(1 for v in self.summaries.values() if v is not None)
+        tags = {"warp_het.study_status": {"finished": "FINISHED", "failed": "FAILED", "interrupted": "KILLED"}[status],
+                "warp_het.cells_done": f"{done}/{len(self.cells)}", "warp_het.cells_failed": str(len(self.failures)),
+                "warp_het.report": str(self.study_dir.resolve() / "report.md")}
+        for k, v in tags.items():
+            self.client.set_experiment_tag(self.exp_id, k, v)
 
 
 def study_parser(name: str, description: str, own_flag: tuple[str, str, str] | None = None,

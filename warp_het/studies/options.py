@@ -15,7 +15,7 @@ from pathlib import Path
 from warp_het import options
 from warp_het.curriculum.pipeline import PRESETS, PipelineSettings
 from warp_het.curriculum.settings import PROTOCOL
-from warp_het.curriculum.tracking import DEFAULT_EXPERIMENT, DEFAULT_TRACKING_URI
+from warp_het.curriculum.tracking import DEFAULT_TRACKING_URI
 from warp_het.sim import presets
 from warp_het.sim.config import ENCODINGS
 from warp_het.studies.summaries import RESULTS_DIR
@@ -38,7 +38,8 @@ class StudyOptions:
     eval_arenas: int | None = None
     preset: str = PipelineSettings.preset
     gif_frames: int | None = None
-    experiment: str = DEFAULT_EXPERIMENT
+    experiment: str | None = None
+    """The MLflow experiment of the study's runs; None: one per study and world (`experiment_for`)."""
     checkpoint_dir: str = PipelineSettings.checkpoint_dir
     checkpoint_every_s: float = PipelineSettings.checkpoint_every_s
     reuse: bool = True
@@ -58,6 +59,11 @@ class StudyOptions:
         """Where <study>/ of this world goes: `results_dir/<world>` (results/default/,
         results/paper_scale/), so no world reads or overwrites another's reports and summaries."""
         return Path(self.results_dir) / self.world
+
+    def experiment_for(self, study: str) -> str:
+        """The MLflow experiment of `study`'s runs: `experiment` if given, else one per study and
+        world, so the UI's runs table and chart view show that study's cells and nothing else."""
+        return self.experiment or f"{study} ({self.world} world)"
 
     def grid_dict(self) -> dict:
         """The options that change what a cell trains (not seeds, reuse, paths or output), and
@@ -126,7 +132,8 @@ def add_study_args(p: argparse.ArgumentParser, default_types: str = "2,3") -> No
                         "results/paper_scale/compare_encodings/, ...")
     options.add_world(p)
     options.add_tracking_uri(p)
-    options.add_experiment(p, "MLflow experiment (keep one for all studies)")
+    options.add_experiment(p, "MLflow experiment of the study's runs (default: one per study and world, e.g. "
+                              "'compare_encodings (default world)')", default=None)
     options.add_runner_args(p, "EnvRunners per run (runs are sequential)")
     p.add_argument("--arenas", type=int, default=None,
                    help="training arenas per run (default: the algorithm's; 32 with --preset smoke)")

@@ -105,7 +105,7 @@ def _run_wall_s(client, run_id: str) -> float | None:
 
 
 def make_summary(study: str, cell: Cell, results: dict[str, dict], client, pipeline_run_id: str | None,
-                 study_run_id: str | None, source: str, wall_s: float | None) -> dict:
+                 experiment_id: str | None, source: str, wall_s: float | None) -> dict:
     """The committed record of one finished cell (see the module docstring)."""
     s = cell.settings
     adopted = {stage for stage, _ in cell.given}
@@ -128,7 +128,7 @@ def make_summary(study: str, cell: Cell, results: dict[str, dict], client, pipel
     return clean({
         "format": SUMMARY_FORMAT, "study": study, "cell": cell.name, "key": cell.key, "labels": cell.labels,
         "settings": s.to_dict(), "given": {stage: name for stage, name in cell.given},
-        "pipeline_run_id": pipeline_run_id, "study_run_id": study_run_id, "source": source,
+        "pipeline_run_id": pipeline_run_id, "experiment_id": experiment_id, "source": source,
         "wall_s": wall_s, "host": socket.gethostname(), "finished_at": now(), "stages": out_stages,
     })
 
