@@ -9,6 +9,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -50,6 +51,9 @@ class StudyOptions:
     """Restarts allowed per env runner that dies or hangs (0: a runner failure fails the cell)."""
     world: str = presets.DEFAULT_WORLD
     """The world of every cell's arenas (`presets.WORLDS`); part of each cell's pipeline key."""
+    ray_address: str | None = None
+    """Run the cells as Ray tasks on the cluster at this address ("host:port" or "auto";
+    `warp_het.studies.ray_cells`); None: one after another in this process."""
 
     def __post_init__(self) -> None:
         presets.check_world(self.world, "--world")
@@ -131,6 +135,11 @@ def add_study_args(p: argparse.ArgumentParser, default_types: str = "2,3") -> No
                    help="where <world>/<study>/ (report, plots, runs/) is written: results/default/compare_encodings/, "
                         "results/paper_scale/compare_encodings/, ...")
     options.add_world(p)
+    p.add_argument("--ray-address", default=None, metavar="HOST:PORT|auto",
+                   help="run the cells as Ray tasks on the Ray cluster whose head is at HOST:PORT (or auto: the "
+                        "one `ray start` left on this machine), as many at once as its CPUs allow (a cell asks for "
+                        "one CPU per env runner); needs --tracking-uri http://... of an MLflow server every node "
+                        "reaches. Default: the cells one after another here")
     options.add_tracking_uri(p)
     options.add_experiment(p, "MLflow experiment of the study's runs (default: one per study and world, e.g. "
                               "'compare_encodings (default world)')", default=None)
@@ -165,6 +174,13 @@ def options_from_args(args: argparse.Namespace) -> StudyOptions:
         raise ValueError(f"--arenas must be >= --runners ({args.runners}), got {args.arenas}")
     if args.eval_arenas is not None and args.eval_arenas < 1:
         raise ValueError(f"--eval-arenas must be >= 1, got {args.eval_arenas}")
+    if args.ray_address is not None:
+        uri = args.tracking_uri or os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI
+        if not uri.startswith(("http://", "https://")):
+            raise ValueError(f"--ray-address: Ray workers log to MLflow, so give --tracking-uri http://host:port of a "
+                             f"tracking server every node reaches (`mlflow server --host 0.0.0.0`), got {uri!r}")
+        if not args.ray_address.strip():
+            raise ValueError("--ray-address must be host:port of a Ray head or auto, got ''")
     if args.tracking_uri is not None and "://" not in args.tracking_uri:
         raise ValueError(f"--tracking-uri must be a URI such as {DEFAULT_TRACKING_URI} or http://host:port, "
                          f"got {args.tracking_uri!r}")
@@ -177,5 +193,5 @@ def options_from_args(args: argparse.Namespace) -> StudyOptions:
                         experiment=args.experiment, checkpoint_dir=args.checkpoint_dir,
                         checkpoint_every_s=args.checkpoint_every, reuse=args.reuse, results_dir=args.results_dir,
                         tracking_uri=args.tracking_uri, progress=not args.no_progress,
-                        max_runner_restarts=args.max_runner_restarts, world=args.world)
+                        max_runner_restarts=args.max_runner_restarts, world=args.world, ray_address=args.ray_address)
 
