@@ -108,6 +108,7 @@ def test_combine_rules():
     assert claims.combine([False, False]) == claims.NOT
     assert claims.combine([True, False]) == claims.PARTLY
     assert claims.combine([True, None]) == claims.PARTLY  # a setup not known yet: not all of it holds
+    assert claims.combine([False, None]) == claims.NOT  # no known setup holds
     assert claims.claim_verdict([claims.Row("x", True, [True]), claims.Row("y", False, [False])]) == claims.REPRODUCED
 
 

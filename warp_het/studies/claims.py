@@ -55,15 +55,14 @@ class Row:
 
 
 def combine(verdicts: list[bool | None]) -> str:
-    """Verdicts per setup (None: not enough runs yet) -> reproduced / partly / not / not yet run."""
+    """Verdicts per setup (None: not enough runs yet) -> reproduced (every setup holds), partly
+    (some hold), not reproduced (none of the known ones holds), not yet run (none known)."""
     known = [v for v in verdicts if v is not None]
     if not known:
         return NOT_RUN
     if len(known) == len(verdicts) and all(known):
         return REPRODUCED
-    if len(known) == len(verdicts) and not any(known):
-        return NOT
-    return PARTLY
+    return PARTLY if any(known) else NOT
 
 
 def claim_verdict(rows: list[Row]) -> str:
@@ -84,6 +83,14 @@ def _faster(test: dict | None) -> bool | None:
     if not test:
         return None
     return bool(test["p"] < ALPHA and test["p_a_smaller"] > 0.5)
+
+
+def runs_note(report: dict) -> str:
+    """"paper's budgets x s, seeds ...; k/n runs available"."""
+    o, cells = report["options"], report.get("cells", {})
+    available = sum(1 for c in cells.values() if c.get("available"))
+    return (f"paper's budgets × {o['steps_scale']:g}, seeds {','.join(map(str, o['seeds']))}; {available}/{len(cells)} "
+            f"runs available")
 
 
 def _types(report: dict) -> list[int]:
@@ -365,8 +372,7 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
             if rep is not None:
                 o = rep["options"]
                 reduced = " (reduced budget)" if o["steps_scale"] != 1 and verdicts[w][c.key] != NOT_RUN else ""
-                shown += (f"{reduced} — [{c.study}](results/{w}/{c.study}/report.md), seeds "
-                          f"{','.join(map(str, o['seeds']))}")
+                shown += f"{reduced} — [{c.study}](results/{w}/{c.study}/report.md), {runs_note(rep)}"
             cells.append(shown)
         lines.append(f"| {c.key}: {c.title} | " + " | ".join(cells) + " |")
     lines += ["", "## Evidence", ""]
@@ -374,8 +380,7 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
         lines += [f"### {c.key}: {c.title}", ""]
         for w in worlds:
             rep = reports[w][c.study]
-            budget = "" if rep is None else (f" (paper's budgets × {rep['options']['steps_scale']:g}, seeds "
-                                             f"{','.join(map(str, rep['options']['seeds']))})")
+            budget = "" if rep is None else f" ({runs_note(rep)})"
             lines += [f"**`{w}` world: {verdicts[w][c.key]}**{budget}", ""]
             if rep is None:
                 flag = "" if w == DEFAULT_WORLD else f" --world {w}"
