@@ -103,11 +103,25 @@ def test_committed_summaries_have_the_keys_of_their_cells():
                 continue
             options = json.loads(path.read_text())[-1]["options"]
             options.pop("protocol", None)
-            opts = StudyOptions(**{**options, "types": tuple(options["types"]), "seeds": tuple(options["seeds"])})
+            seeds_for = tuple((int(t), n) for t, n in options.pop("seeds_for", {}).items())
+            opts = StudyOptions(**{**options, "types": tuple(options["types"]), "seeds": tuple(options["seeds"]),
+                                   "seeds_for": seeds_for})
             keys = {c.key for c in cells(opts)}
             stray = [summary["cell"] for _, summary in index.by_key.values()
                      if summary["study"] == study and summary["key"] not in keys]
             assert not stray, (world, study, stray[:5])
+
+
+def test_seeds_for_cuts_one_type_setup():
+    parser = compare_encodings.build_parser()
+    opts = options_from_args(parser.parse_args(["--seeds", "7", "--seeds-for", "3:3", "--encodings", "ste"]))
+    names = [c.name for c in encoding_cells(opts, ("ste",))]
+    assert sorted(names) == sorted([f"het-2type-ste-seed{s}" for s in range(7)] + [f"het-3type-ste-seed{s}" for s in range(3)])
+    assert len(curriculum_cells(opts)) == 7 * 4 + 3 * 4 and len(scratch_cells(opts)) == 7 * 3 + 3 * 3
+    assert opts.grid_dict()["seeds_for"] == {3: 3} and "seeds_for" not in StudyOptions().grid_dict()
+    for bad in ("4:2", "3:1", "3"):
+        with pytest.raises(ValueError, match="--seeds-for"):
+            options_from_args(parser.parse_args(["--seeds-for", bad]))
 
 
 def test_world_is_part_of_every_study_cell():

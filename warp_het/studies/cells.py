@@ -49,7 +49,7 @@ def scaling_cells(opts: StudyOptions, encodings: tuple[str, ...] = ("ohe", "ste"
 
     cells = []
     for s in opts.seeds:
-        for t in opts.types:
+        for t in [t for t in opts.types if s in opts.seeds_of(t)]:
             for e in encodings:
                 if t <= 3:
                     assert scaling_steps(t) == paper_steps(t, "het")
@@ -92,14 +92,14 @@ def scratch_cell(opts: StudyOptions, types: int, seed: int) -> Cell:
 
 # Seed-major order: a study stopped half-way has every configuration at the first seeds.
 def encoding_cells(opts: StudyOptions, encodings: tuple[str, ...]) -> list[Cell]:
-    return [het_cell(opts, t, e, s) for s in opts.seeds for t in opts.types for e in encodings]
+    return [het_cell(opts, t, e, s) for s in opts.seeds for t in opts.types if s in opts.seeds_of(t) for e in encodings]
 
 
 def curriculum_cells(opts: StudyOptions, fine_tune: tuple[str, ...] = ("seq", "col"),
                      control: bool = True) -> list[Cell]:
     cells = []
     for s in opts.seeds:
-        for t in opts.types:
+        for t in [t for t in opts.types if s in opts.seeds_of(t)]:
             cells.append(het_cell(opts, t, "ste", s))
             cells += [fine_tune_cell(opts, t, stage, s) for stage in fine_tune]
             if control:
@@ -110,7 +110,7 @@ def curriculum_cells(opts: StudyOptions, fine_tune: tuple[str, ...] = ("seq", "c
 def scratch_cells(opts: StudyOptions) -> list[Cell]:
     cells = []
     for s in opts.seeds:
-        for t in opts.types:
+        for t in [t for t in opts.types if s in opts.seeds_of(t)]:
             cells += [scratch_cell(opts, t, s), het_cell(opts, t, "ste", s), fine_tune_cell(opts, t, "col", s)]
     return cells
 

@@ -51,6 +51,9 @@ class StudyOptions:
     """Restarts allowed per env runner that dies or hangs (0: a runner failure fails the cell)."""
     world: str = presets.DEFAULT_WORLD
     """The world of every cell's arenas (`presets.WORLDS`); part of each cell's pipeline key."""
+    seeds_for: tuple[tuple[int, int], ...] = ()
+    """(types, n): only the first n of `seeds` for that type setup (`--seeds-for 3:3`), e.g. where a
+    world's 3-type runs cost too much for every seed."""
     ray_address: str | None = None
     """Run the cells as Ray tasks on the cluster at this address ("host:port" or "auto";
     `warp_het.studies.ray_cells`); None: one after another in this process."""
@@ -64,6 +67,11 @@ class StudyOptions:
         results/paper_scale/), so no world reads or overwrites another's reports and summaries."""
         return Path(self.results_dir) / self.world
 
+    def seeds_of(self, types: int) -> tuple[int, ...]:
+        """The seeds of type setup `types` (`seeds`, cut by `seeds_for`)."""
+        limit = dict(self.seeds_for).get(types)
+        return self.seeds if limit is None else self.seeds[:limit]
+
     def experiment_for(self, study: str) -> str:
         """The MLflow experiment of `study`'s runs: `experiment` if given, else one per study and
         world, so the UI's runs table and chart view show that study's cells and nothing else."""
@@ -75,7 +83,7 @@ class StudyOptions:
         return {"types": list(self.types), "steps_scale": self.steps_scale, "runners": self.runners,
                 "backend": self.backend, "arenas": self.arenas, "eval_arenas": self.eval_arenas,
                 "preset": self.preset, "gif_frames": self.gif_frames, "experiment": self.experiment,
-                "world": self.world, "protocol": PROTOCOL}
+                "world": self.world, "protocol": PROTOCOL, **({"seeds_for": dict(self.seeds_for)} if self.seeds_for else {})}
 
 
 def _int_list(text: str, flag: str, minimum: int) -> tuple[int, ...]:
@@ -123,6 +131,9 @@ def add_study_args(p: argparse.ArgumentParser, default_types: str = "2,3") -> No
     p.add_argument("--seed-list", default=None, metavar="S,S,...",
                    help="explicit seeds instead of --seeds (default: 0..N-1), e.g. 7,8 to extend a study seed by seed")
     p.add_argument("--types", default=default_types, help="robot-type setups, comma-separated (>= 2)")
+    p.add_argument("--seeds-for", default=None, metavar="TYPES:N,...",
+                   help="fewer seeds for some type setups: the first N of the seeds, e.g. 3:3 (the paper_scale grid's "
+                        "3-type runs at 3 seeds, 2-type at all)")
     p.add_argument("--steps-scale", type=float, default=None,
                    help=f"multiplies the paper's budgets (0.1: 10x shorter); default 1 with --preset paper, "
                         f"{SMOKE_SCALE} with --preset smoke")
@@ -165,6 +176,16 @@ def options_from_args(args: argparse.Namespace) -> StudyOptions:
             raise ValueError(f"--seeds: the t-tests need at least 2 seeds per configuration, got {args.seeds}")
         seeds = tuple(range(args.seeds))
     types = _int_list(args.types, "--types", 2)
+    seeds_for = ()
+    if args.seeds_for:
+        try:
+            seeds_for = tuple((int(t), int(n)) for t, n in (item.split(":") for item in args.seeds_for.split(",")))
+        except ValueError:
+            raise ValueError(f"--seeds-for: expected TYPES:N pairs such as 3:3, got {args.seeds_for!r}") from None
+        bad = [(t, n) for t, n in seeds_for if t not in types or n < 2]
+        if bad:
+            raise ValueError(f"--seeds-for: each TYPES must be one of --types {args.types} and N >= 2 (the t-tests), "
+                             f"got {args.seeds_for!r}")
     scale = args.steps_scale if args.steps_scale is not None else (SMOKE_SCALE if args.preset == "smoke" else 1.0)
     if not (math.isfinite(scale) and scale > 0):
         raise ValueError(f"--steps-scale must be a positive number, got {args.steps_scale}")
@@ -193,5 +214,6 @@ def options_from_args(args: argparse.Namespace) -> StudyOptions:
                         experiment=args.experiment, checkpoint_dir=args.checkpoint_dir,
                         checkpoint_every_s=args.checkpoint_every, reuse=args.reuse, results_dir=args.results_dir,
                         tracking_uri=args.tracking_uri, progress=not args.no_progress,
-                        max_runner_restarts=args.max_runner_restarts, world=args.world, ray_address=args.ray_address)
+                        max_runner_restarts=args.max_runner_restarts, world=args.world, ray_address=args.ray_address,
+                        seeds_for=seeds_for)
 
