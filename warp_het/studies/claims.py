@@ -89,8 +89,9 @@ def runs_note(report: dict) -> str:
     """"paper's budgets x s, seeds ...; k/n runs available"."""
     o, cells = report["options"], report.get("cells", {})
     available = sum(1 for c in cells.values() if c.get("available"))
-    return (f"paper's budgets × {o['steps_scale']:g}, seeds {','.join(map(str, o['seeds']))}; {available}/{len(cells)} "
-            f"runs available")
+    cut = "".join(f" ({t}-type: the first {n})" for t, n in (o.get("seeds_for") or {}).items())
+    return (f"paper's budgets × {o['steps_scale']:g}, seeds {','.join(map(str, o['seeds']))}{cut}; "
+            f"{available}/{len(cells)} runs available")
 
 
 def _types(report: dict) -> list[int]:
