@@ -169,10 +169,9 @@ def test_encoding_study_mlflow_layout(env, encoding_done):
     assert tags["mlflow.experimentKind"] == "custom_model_development" and tags["study"] == "compare_encodings"
     assert tags["world"] == "default" and tags["warp_het.study_status"] == "FINISHED" and tags["warp_het.cells_done"] == "10/10"
     runs = c.search_runs([experiment.experiment_id], max_results=1000)
-    top = [r for r in runs if "mlflow.parentRunId" not in r.data.tags]
+    assert not [r for r in runs if "mlflow.parentRunId" in r.data.tags]  # nothing nested: one run per cell
+    top = runs
     assert sorted(r.info.run_name for r in top) == sorted(summaries(env["results"], "compare_encodings"))
-    stage_runs = [r for r in runs if "mlflow.parentRunId" in r.data.tags]
-    assert {r.data.tags["mlflow.parentRunId"] for r in stage_runs} == {r.info.run_id for r in top}
     by_name = summaries(env["results"], "compare_encodings")
     for run in top:
         t, s = run.data.tags, by_name[run.info.run_name]
@@ -183,6 +182,8 @@ def test_encoding_study_mlflow_layout(env, encoding_done):
         curve = c.get_metric_history(run.info.run_id, "cum_reward_per_1000")
         assert len(curve) >= 2 and [m.step for m in curve] == sorted(m.step for m in curve)
         assert run.data.metrics["eval_cum_reward"] == pytest.approx(s["stages"]["het"]["summary"]["cum_reward"])
+        assert s["stages"]["het"]["run_id"] == run.info.run_id and json.loads(t["warp_het.result.het"])["checkpoint"]
+        assert {a.path for a in c.list_artifacts(run.info.run_id, "het")} >= {"het/evaluation.json", "het/checkpoint"}
     assert not [r for r in runs if r.info.run_name.startswith("study-")]  # the study is the experiment
 
 

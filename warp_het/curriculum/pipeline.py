@@ -59,6 +59,11 @@ __all__ = ["BACKENDS", "PRESETS", "CurriculumPipeline", "NothingToResume", "Pipe
 from warp_het.signals import shielded, signal_name
 
 FINAL_TRAIN_MIN_ITERATIONS = 5
+RESULT_TAG = "warp_het.result"
+"""A stage run's result (run id, checkpoint, evaluation summary...) as JSON; with `single_run`
+one tag per stage, `warp_het.result.<stage>`."""
+RUNNING_STAGE_TAG = "warp_het.stage"
+"""`single_run`: the stage being trained (found unfinished by --resume)."""
 
 
 def final_train_window(episode_length: int, rollout_length: int) -> int:
@@ -76,7 +81,7 @@ class CurriculumPipeline:
                  progress: bool = True, argv: list[str] | None = None, out=sys.stdout,
                  parent_run_id: str | None = None, run_name: str | None = None,
                  given: dict[str, dict] | None = None, start: dict | None = None,
-                 tags: dict[str, str] | None = None, cell_metrics: bool = False):
+                 tags: dict[str, str] | None = None, single_run: bool = False):
         """parent_run_id: nest this pipeline's run under another (e.g. a study's parent run).
 
         given: {stage: result} of stages already trained elsewhere with these same settings (a
@@ -88,15 +93,17 @@ class CurriculumPipeline:
         first stage starts from; needed to train that stage, not to find finished results.
 
         tags: more tags of the pipeline run (a study's cell: study, cell, stage, arm...).
-        cell_metrics: also log the trained stages' per-iteration and evaluation metrics to the
-        pipeline run itself (a study cell, which trains one stage: its run then carries the
-        curve and the final numbers where the MLflow UI's runs table and chart view look).
+        single_run: one MLflow run holds the whole pipeline (a study cell, which trains one
+        stage): its stages log their params (`stage.*`, `algorithm.*`), per-iteration and
+        evaluation metrics into it, their artifacts under `<stage>/`, and their results as tags
+        `warp_het.result.<stage>` (an adopted stage: that tag and `warp_het.adopted_from.<stage>`),
+        so the MLflow UI's runs table and chart view show one run per cell and nothing nested.
         """
         if start is not None and not settings.start_from:
             raise ValueError("start: given, but settings.start_from names no run to start from")
         self.start = start
         self.tags = {k: str(v) for k, v in (tags or {}).items()}
-        self.cell_metrics = cell_metrics
+        self.single_run = single_run
         unknown = sorted(set(given or {}) - set(settings.stages))
         if unknown:
             raise ValueError(f"given: stage(s) {unknown} are not in the pipeline's stages {','.join(settings.stages)}")
@@ -152,18 +159,29 @@ class CurriculumPipeline:
         if not runs:
             return None
         self.parent_id = runs[0].info.run_id
-        results = {}
-        for stage, child in self._children().items():
-            if child.info.status == "FINISHED" and "warp_het.result" in child.data.tags:
-                results[stage] = json.loads(child.data.tags["warp_het.result"])
+        results = {stage: rec[2] for stage, rec in self._stage_records().items() if rec[0] == "FINISHED" and rec[2]}
         return results if set(results) == set(self.settings.stages) else None
 
-    def _children(self) -> dict[str, object]:
+    def _stage_records(self) -> dict[str, tuple[str, str, dict | None]]:
+        """{stage: (status, run id, result or None)} of this pipeline's stages so far: its child
+        runs, or with `single_run` the tags of its one run."""
+        if self.single_run:
+            run = self.client.get_run(self.parent_id)
+            out = {}
+            for key, value in run.data.tags.items():
+                if key.startswith(RESULT_TAG + "."):
+                    out[key[len(RESULT_TAG) + 1:]] = ("FINISHED", self.parent_id, json.loads(value))
+            running = run.data.tags.get(RUNNING_STAGE_TAG)
+            if running and running not in out:
+                out[running] = ("RUNNING", self.parent_id, None)
+            return out
         runs = self.client.search_runs([self.exp_id], filter_string=f"tags.`mlflow.parentRunId` = '{self.parent_id}'",
                                        order_by=["attributes.start_time DESC"], max_results=100)
         out = {}
         for run in runs:
-            out.setdefault(run.data.tags.get("stage"), run)
+            result = run.data.tags.get(RESULT_TAG)
+            out.setdefault(run.data.tags.get("stage"), (run.info.status, run.info.run_id,
+                                                        json.loads(result) if result else None))
         return out
 
     def _start_parent(self) -> None:
@@ -208,26 +226,25 @@ class CurriculumPipeline:
     def run(self) -> dict[str, dict]:
         """Runs every stage; returns {stage: {"run_id", "table", "checkpoint"}}."""
         self._start_parent()
-        children = self._children() if self.resume else {}
+        records = self._stage_records() if self.resume else {}
         logger = tracking.MetricLogger(self.client)
         try:
             for spec in self.settings.plan():
-                child = children.get(spec.name)
-                if child is not None and child.info.status == "FINISHED":
-                    result = json.loads(child.data.tags["warp_het.result"])
+                status, record_id, result = records.get(spec.name, (None, None, None))
+                if status == "FINISHED" and result is not None:
                     try:
                         verify_file(result["checkpoint"])
                     except (FileNotFoundError, DamagedCheckpoint) as error:
-                        self._say(f"[{spec.name}] finished earlier in run {child.info.run_id}, but its checkpoint "
+                        self._say(f"[{spec.name}] finished earlier in run {record_id}, but its checkpoint "
                                   f"cannot be used ({error}); the stage runs again")
                     else:
                         self.results[spec.name] = result
-                        self._say(f"[{spec.name}] finished earlier in run {child.info.run_id}; reused")
+                        self._say(f"[{spec.name}] finished earlier in run {record_id}; reused")
                         continue
                 if spec.name in self.given:
                     self._adopt(spec, self.given[spec.name])
                     continue
-                self._run_stage(spec, child.info.run_id if child is not None else None, logger)
+                self._run_stage(spec, record_id, logger)
             if not logger.close():
                 self._say(f"warning: {logger.unsent} metric points could not be sent to {self.uri} "
                           f"({logger.last_error})")
@@ -249,8 +266,15 @@ class CurriculumPipeline:
     _current_child: str | None = None
 
     def _adopt(self, spec: stage_lib.StageSpec, result: dict) -> None:
-        """Records a stage trained elsewhere (see `given`) as a finished child run."""
+        """Records a stage trained elsewhere (see `given`) as a finished child run (`single_run`:
+        as tags of the pipeline's run)."""
         s = self.settings
+        if self.single_run:
+            self.client.set_tag(self.parent_id, f"warp_het.adopted_from.{spec.name}", str(result.get("run_id", "")))
+            self.client.set_tag(self.parent_id, f"{RESULT_TAG}.{spec.name}", json.dumps(result))
+            self.results[spec.name] = result
+            self._say(f"[{spec.name}] adopted from run {result.get('run_id')} (trained elsewhere with these settings)")
+            return
         tags = {"stage": spec.name, "encoding": s.encoding, "types": str(s.types), "seed": str(s.seed),
                 "world": s.world, "init_from": "adopted", "init_from_stage": spec.init_from or "",
                 "warp_het.adopted_from": str(result.get("run_id", "")), "warp_het.result": json.dumps(result),
@@ -279,12 +303,19 @@ class CurriculumPipeline:
                 raise RuntimeError(f"stage {spec.name} starts from {spec.init_from}, which has no result")
             resumed = False
             if run_id is not None:
-                self._current_child = run_id
-                self.client.update_run(run_id, status="RUNNING")
-                self.client.set_tag(run_id, "warp_het.pid", str(os.getpid()))
+                if not self.single_run:
+                    self._current_child = run_id
+                    self.client.update_run(run_id, status="RUNNING")
+                    self.client.set_tag(run_id, "warp_het.pid", str(os.getpid()))
                 resumed, history = self._restore(spec, algo, store)
-                for target in (run_id, self.parent_id) if self.cell_metrics else (run_id,):
-                    self._relog_missing(target, history, logger)
+                self._relog_missing(run_id, history, logger)
+            elif self.single_run:
+                run_id = self.parent_id
+                for key, value in {"init_from": source["run_id"] if source else "scratch",
+                                   "init_from_stage": spec.init_from or "", RUNNING_STAGE_TAG: spec.name}.items():
+                    self.client.set_tag(run_id, key, value)
+                tracking.log_params(self.client, run_id, tracking.flatten("", {"stage": spec.to_dict(),
+                                                                              "algorithm": config.to_dict()}))
             else:
                 tags = {"stage": spec.name, "encoding": s.encoding, "types": str(s.types), "seed": str(s.seed),
                         "world": s.world, "init_from": source["run_id"] if source else "scratch",
@@ -296,15 +327,19 @@ class CurriculumPipeline:
                 params = tracking.flatten("", {"pipeline": s.to_dict(), "stage": spec.to_dict(),
                                                "algorithm": config.to_dict()})
                 tracking.log_params(self.client, run_id, params)
-            self._current_child = run_id
+            if not self.single_run:
+                self._current_child = run_id
             if not resumed and source is not None:
                 algo.set_weights(load_policy_weights(source["checkpoint"]))
             ready = True
             self._train(algo, spec, run_id, logger, store, history)
             result = self._finish_stage(algo, spec, arena, run_id, store, history)
             self.results[spec.name] = result
-            self.client.set_tag(run_id, "warp_het.result", json.dumps(result))
-            self.client.set_terminated(run_id, status="FINISHED")
+            if self.single_run:
+                self.client.set_tag(run_id, f"{RESULT_TAG}.{spec.name}", json.dumps(result))
+            else:
+                self.client.set_tag(run_id, RESULT_TAG, json.dumps(result))
+                self.client.set_terminated(run_id, status="FINISHED")
             self._current_child = None
             return run_id
         except KeyboardInterrupt:
@@ -378,8 +413,6 @@ class CurriculumPipeline:
                 scalar = {k: float(v) for k, v in metrics.items() if isinstance(v, (int, float, np.floating, np.integer))}
                 history.append({**scalar, "wall_time": time.time()})  # wall_time: for bench_concurrent
                 logger.log(run_id, done, scalar)
-                if self.cell_metrics:
-                    logger.log(self.parent_id, done, scalar)
                 held = faults.hold_requested(spec.name, algo.iteration)
                 if held or time.monotonic() - last_save >= self.settings.checkpoint_every_s:
                     store.save(algo, history)
@@ -429,8 +462,9 @@ class CurriculumPipeline:
                 plot_curves(history, tmp / "training_curves.png", title)
             if frames:
                 make_gif(frames, arena, tmp / f"{spec.name}_policy.gif", title)
-            self.client.log_artifacts(run_id, str(tmp))
-        self.client.log_artifact(run_id, str(final.checkpoint), artifact_path="checkpoint")
+            self.client.log_artifacts(run_id, str(tmp), artifact_path=spec.name if self.single_run else None)
+        prefix = f"{spec.name}/" if self.single_run else ""
+        self.client.log_artifact(run_id, str(final.checkpoint), artifact_path=f"{prefix}checkpoint")
         summary = {f"eval_{k}": v for k, v in table["summary"].items() if isinstance(v, (int, float)) and np.isfinite(v)}
         for who, tables in also.items():  # eval_in_seq_task_completion, random_in_het_cum_reward, ...
             for mode, other in tables.items():
@@ -442,15 +476,14 @@ class CurriculumPipeline:
         from mlflow.entities import Metric
 
         stamp = int(time.time() * 1000)
-        for target in (run_id, self.parent_id) if self.cell_metrics else (run_id,):
-            self.client.log_batch(target, metrics=[Metric(k, float(v), stamp, 0) for k, v in summary.items()],
-                                  synchronous=True)
+        self.client.log_batch(run_id, metrics=[Metric(k, float(v), stamp, 0) for k, v in summary.items()],
+                              synchronous=True)
         self._say(stage_lib.table_markdown(table, f"Evaluation: {title} (MLflow run {run_id})"))
         decisions = arena.episode_length // arena.decision_period  # rollouts count decisions
         tail = history[-final_train_window(decisions, algo.config.env_runners.rollout_length):]
         final_train = {key: float(np.nanmean([h.get(key, np.nan) for h in tail])) if tail else float("nan")
                        for key in ("cum_reward_per_1000", "task_completion_per_1000")}
-        return {"run_id": run_id, "checkpoint": str(final.checkpoint.resolve()), "summary": table["summary"],
+        return {"run_id": run_id, "artifacts": prefix, "checkpoint": str(final.checkpoint.resolve()), "summary": table["summary"],
                 "final_train": final_train, "history": str(final.history.resolve()),
                 "table": str(final.evaluation.resolve())}
 

@@ -232,13 +232,14 @@ def client_for(uri: str):
 
 
 EXPERIMENT_KIND_TAG, MODEL_TRAINING = "mlflow.experimentKind", "custom_model_development"
-"""MLflow 3's experiment type: "Machine learning model training" opens an experiment on its runs
-(table and chart view); an experiment without the tag asks the user or opens on the GenAI overview."""
+"""MLflow 3's experiment type, "Machine learning model training" (no "choose the type" prompt).
+MLflow 3.18 still opens an experiment in the view of the sidebar's GenAI / Model training switch
+(a fresh browser: GenAI); the README's route says to pick Model training (`workflowType=machine_learning`)."""
 
 
 def experiment_id(client, name: str, uri: str) -> str:
     """The id of experiment `name`, created (with artifacts beside a sqlite store) if missing, and
-    marked a model-training experiment (`EXPERIMENT_KIND_TAG`) so the UI opens on its runs."""
+    marked a model-training experiment (`EXPERIMENT_KIND_TAG`)."""
     experiment = client.get_experiment_by_name(name)
     if experiment is None:
         exp_id = client.create_experiment(name, artifact_location=artifact_root(uri),
@@ -302,6 +303,22 @@ def stage_checkpoint(run_id: str, stage: str | None, tracking_uri: str | None) -
     except Exception as error:  # MlflowException: unknown id
         raise ValueError(f"source: {run_id!r} is neither a checkpoint file nor a run in the MLflow store "
                          f"({type(error).__name__})") from None
+    single = {k.split(".", 2)[2]: v for k, v in run.data.tags.items() if k.startswith("warp_het.result.")}
+    if single:  # one run holds the pipeline (a study cell): a result tag per stage
+        if stage is None:
+            stage = max(single, key=MODES.index)
+        if stage not in single:
+            raise ValueError(f"--stage: run {run_id} has stages {sorted(single, key=MODES.index)}, not {stage!r}")
+        result = json.loads(single[stage])
+        path = result.get("checkpoint")
+        if path and os.path.isfile(path):
+            return path, f"run {result.get('run_id', run_id)} ({stage})"
+        try:
+            local = client.download_artifacts(result.get("run_id", run_id),
+                                              f"{result.get('artifacts', '')}checkpoint/checkpoint.pt")
+        except Exception:
+            raise ValueError(f"source: run {run_id} has no checkpoint of stage {stage} (not finished?)") from None
+        return local, f"run {run_id} ({stage})"
     if "stage" not in run.data.tags:
         children = client.search_runs([run.info.experiment_id],
                                       filter_string=f"tags.`mlflow.parentRunId` = '{run_id}'", max_results=100)

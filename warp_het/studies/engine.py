@@ -3,10 +3,10 @@
 A study is a list of `Cell`s; a cell is one `CurriculumPipeline` (its `PipelineSettings`) plus
 labels (types, encoding, seed, stage) for the report. `Study.run()` works through the cells in
 order and then writes the report. MLflow: one experiment per study and world (`StudyOptions.
-experiment_for`, e.g. "compare_encodings (default world)", opened on its runs), holding the
+experiment_for`, e.g. "compare_encodings (default world)", a model-training experiment), holding the
 study's state as experiment tags and one top-level run per cell, named by the cell, tagged with
 every label (types, encoding, seed, stage, arm, world) and carrying the trained stage's curves
-and final metrics (its stage runs nested under it): the runs table and chart view show the
+and final metrics (`single_run`: nothing nested): the runs table and chart view show the
 study's cells and can group them by any tag. For every cell, first found wins:
 
 1. a finished-run summary with the same pipeline key anywhere under `results/<world>/*/runs/`
@@ -191,11 +191,11 @@ class Study:
 
     # Cells ---------------------------------------------------------------------------------
     def _pipeline(self, cell: Cell, **kw) -> CurriculumPipeline:
-        """The cell's pipeline, in the study's experiment, as a top-level run named by the cell with
-        a tag per label and the trained stage's metrics (`cell_metrics`)."""
+        """The cell's pipeline, in the study's experiment, as one top-level run named by the cell
+        with a tag per label, holding its stages (`single_run`)."""
         settings = dataclasses.replace(cell.settings, experiment=self.experiment)  # not part of the key
         return CurriculumPipeline(settings, tracking_uri=self.uri, progress=self.opts.progress, out=self.out,
-                                  run_name=cell.name, tags=cell_tags(self.name, cell), cell_metrics=True, **kw)
+                                  run_name=cell.name, tags=cell_tags(self.name, cell), single_run=True, **kw)
 
     def _dependency(self, cell: Cell, stage: str, dep_name: str, by_name: dict[str, Cell]) -> dict:
         """The result of `stage` of the earlier cell `dep_name`; a dependency whose checkpoint is

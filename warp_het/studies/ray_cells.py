@@ -76,7 +76,7 @@ def train_cell(settings: PipelineSettings, tracking_uri: str, run_name: str, tag
     t0 = time.monotonic()
     pipeline = CurriculumPipeline(settings, tracking_uri=tracking_uri, resume=resume, progress=False, out=out,
                                   parent_run_id=parent_run_id, run_name=run_name, given=given, start=start,
-                                  tags=tags, cell_metrics=True)
+                                  tags=tags, single_run=True)
     results = pipeline.run()
     return {"results": results, "pipeline_run_id": pipeline.parent_id, "wall_s": time.monotonic() - t0,
             "log": out.getvalue()[-4000:]}

@@ -91,7 +91,7 @@ def _load_table(client, result: dict) -> dict:
         return json.loads(Path(path).read_text())
     if client is None:
         return {"rows": []}
-    local = client.download_artifacts(result["run_id"], "evaluation.json")
+    local = client.download_artifacts(result["run_id"], f"{result.get('artifacts', '')}evaluation.json")
     return json.loads(Path(local).read_text())
 
 
