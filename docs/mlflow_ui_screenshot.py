@@ -4,7 +4,7 @@ Not part of the package (nothing imports it): a helper that drives a headless Ch
 the same clicks a user makes in `mlflow ui` (see docs/mlflow_ui.md):
 
     experiment list -> "Model training" -> the study's experiment -> Runs -> chart view
-    -> runs filter `tags.study = '<study>'` -> Group by -> tag `encoding` -> charts filter
+    -> (optional runs filter `tags.study = '<study>'`) -> Group by -> tag `encoding` -> charts filter
 
 and saves a PNG of the page. Needs Chromium and its driver (Debian: `apt-get install chromium
 chromium-driver`, giving /usr/bin/chromium and /usr/bin/chromedriver) and `pip install selenium`.
@@ -13,7 +13,7 @@ Run it against a running UI, e.g. after a small study in a scratch folder:
 
     mlflow ui --backend-store-uri sqlite:////tmp/shot/mlruns/mlflow.db --host 127.0.0.1 --port 5055 &
     python docs/mlflow_ui_screenshot.py --url http://127.0.0.1:5055 \\
-        --experiment "compare_encodings (default world)" --study compare_encodings \\
+        --experiment "compare_encodings (default world)" --study "" \\
         --group-by encoding --out docs/mlflow_chart_view.png
 
 It prints the page's URL at the end. `--save-view NAME` also saves the grouped view in the
@@ -47,9 +47,8 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     p.add_argument("--url", default="http://127.0.0.1:5000", help="the MLflow UI (default: %(default)s)")
     p.add_argument("--experiment", default="compare_encodings (default world)", help="experiment name to click")
-    p.add_argument("--study", default="compare_encodings",
-                   help="runs filter tags.study = STUDY (the cells' runs only, not their nested stage runs); "
-                        "'' for no filter")
+    p.add_argument("--study", default="",
+                   help="runs filter tags.study = STUDY ('' for none: every run of a study's experiment is a cell)")
     p.add_argument("--group-by", default="encoding", help="tag to group the runs by (default: %(default)s)")
     p.add_argument("--charts", default=DEFAULT_CHARTS,
                    help="'Search metric charts' filter (a regular expression; default: %(default)s)")
