@@ -1,7 +1,8 @@
 """`python -m pipelines.compare_encodings`: the paper's encoding study (Tables III-V, Fig. 3).
 
-het from scratch for every --types x --encodings x seed under one MLflow study run; writes
-results/compare_encodings/report.md (tables beside the paper's numbers, tests, plots). Finished
+het from scratch for every --types x --encodings x seed, in one MLflow experiment per study and
+world (a run per cell); writes results/<world>/compare_encodings/report.md (tables beside the
+paper's numbers, tests, plots). Finished
 runs are reused, interrupted ones resumed: rerun the same command to continue or add seeds.
 """
 

@@ -1,7 +1,7 @@
 """`python -m pipelines.curriculum_study`: seq and col fine-tuned from het over seeds (Table VI, Fig. 4).
 
 Every STE het run is the encoding study's (same settings: adopted, not retrained); each seed
-gets a seq and a col pipeline starting from it. Writes results/curriculum_study/report.md.
+gets a seq and a col pipeline starting from it. Writes results/<world>/curriculum_study/report.md.
 """
 
 from __future__ import annotations

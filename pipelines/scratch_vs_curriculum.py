@@ -2,7 +2,7 @@
 
 The curriculum arm is the curriculum study's het and col runs (reused when they exist); the
 scratch arm trains col from scratch for het's + col's budget. Writes
-results/scratch_vs_curriculum/report.md.
+results/<world>/scratch_vs_curriculum/report.md.
 """
 
 from __future__ import annotations

@@ -82,7 +82,7 @@ class CurriculumPipeline:
                  parent_run_id: str | None = None, run_name: str | None = None,
                  given: dict[str, dict] | None = None, start: dict | None = None,
                  tags: dict[str, str] | None = None, single_run: bool = False):
-        """parent_run_id: nest this pipeline's run under another (e.g. a study's parent run).
+        """parent_run_id: nest this pipeline's run under another (a Ray task passes the run it resumes under).
 
         given: {stage: result} of stages already trained elsewhere with these same settings (a
         study passes the het result of its encoding runs): each is recorded as a FINISHED child

@@ -386,7 +386,7 @@ class Study:
             return self._close(status, started, t0, report_only)
 
     def _close(self, status: str, started: str, t0: float, report_only: bool) -> int:
-        """Records the invocation, writes the report, closes the study run; the exit status."""
+        """Records the invocation, writes the report, sets the study experiment's status tags; the exit status."""
         wall = time.monotonic() - t0
         if not report_only:
             self._record_invocation(started, wall, status)

@@ -25,7 +25,7 @@ if TYPE_CHECKING:
     from warp_het.studies.engine import Cell
 
 RESULTS_DIR = "results"
-"""Where results/<study>/ (report, plots, runs/) is written by default."""
+"""Where results/<world>/<study>/ (report, plots, runs/) is written by default."""
 SUMMARY_FORMAT = 1
 
 
