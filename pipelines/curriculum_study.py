@@ -1,7 +1,8 @@
 """`python -m pipelines.curriculum_study`: seq and col fine-tuned from het over seeds (Table VI, Fig. 4).
 
 Every STE het run is the encoding study's (same settings: adopted, not retrained); each seed
-gets a seq and a col pipeline starting from it. Writes results/<world>/curriculum_study/report.md.
+gets a seq and a col pipeline starting from it, and the control: het trained on in het for the
+same budget (Section III.B's transfer, then refinement). Writes results/<world>/curriculum_study/report.md.
 """
 
 from __future__ import annotations
@@ -19,9 +20,11 @@ def build_parser():
     return study_parser("curriculum_study", """The curriculum study: for each type setup and seed, the STE het run
         (shared with compare_encodings: run both with the same
         --steps-scale/--arenas/--runners/--backend/--preset/--eval-arenas so het is reused) fine-tuned on seq and on
-        col for 10M agent-steps each (x --steps-scale). Report: cumulative reward and task completion before and
-        after fine-tuning with t-tests (independent and paired), col waiting times, Table VI from the best runs,
-        Fig. 4.""", ("--fine-tune", ",".join(FINE_TUNE), "stages fine-tuned from het, any of seq,col"))
+        col for 10M agent-steps each (x --steps-scale), and the compute-matched control: the same het run trained
+        10M more in het. Report: cumulative reward and task completion before and after fine-tuning with t-tests
+        (independent and paired), transfer then refinement (random vs the zero-shot het policy vs the control vs
+        the fine-tuned policy on the same evaluation arenas, paired tests), col waiting times and col in the
+        paper's units, Table VI from the best runs, Fig. 4.""", ("--fine-tune", ",".join(FINE_TUNE), "stages fine-tuned from het, any of seq,col"))
 
 
 def plan(opts, args):
