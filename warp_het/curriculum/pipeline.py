@@ -23,11 +23,9 @@ Faults (docs/faults.md):
 from __future__ import annotations
 
 import json
-import math
 import os
 import shlex
 import sys
-import tempfile
 import time
 from pathlib import Path
 
@@ -36,7 +34,6 @@ import numpy as np
 from warp_het import faults
 from warp_het.curriculum import stages as stage_lib
 from warp_het.curriculum import tracking
-from warp_het.curriculum.artifacts import make_gif, plot_curves
 from warp_het.curriculum.checkpoints import (
     CheckpointStore,
     DamagedCheckpoint,
@@ -51,27 +48,18 @@ from warp_het.curriculum.settings import (
     build_algorithm,
     stage_seed_offset,
 )
-from warp_het.rl.evaluation import UniformPolicy, evaluate_policy
+from warp_het.curriculum.finish import final_train_window, finish_stage
 from warp_het.sim import presets
 
 __all__ = ["BACKENDS", "PRESETS", "CurriculumPipeline", "NothingToResume", "PipelineSettings", "build_algorithm",
            "final_train_window", "load_policy_weights"]
 from warp_het.signals import shielded, signal_name
 
-FINAL_TRAIN_MIN_ITERATIONS = 5
 RESULT_TAG = "warp_het.result"
 """A stage run's result (run id, checkpoint, evaluation summary...) as JSON; with `single_run`
 one tag per stage, `warp_het.result.<stage>`."""
 RUNNING_STAGE_TAG = "warp_het.stage"
 """`single_run`: the stage being trained (found unfinished by --resume)."""
-
-
-def final_train_window(episode_length: int, rollout_length: int) -> int:
-    """Training iterations averaged into a stage's `final_train`: enough for every arena to run
-    at least one whole episode (ceil(episode_length / rollout_length) iterations of
-    rollout_length steps), and at least FINAL_TRAIN_MIN_ITERATIONS. Both lengths count
-    decisions (with decision_period k, an episode of L physics steps is L / k decisions)."""
-    return max(FINAL_TRAIN_MIN_ITERATIONS, math.ceil(episode_length / rollout_length))
 
 
 class CurriculumPipeline:
@@ -423,68 +411,5 @@ class CurriculumPipeline:
         finally:
             bar.close()
 
-    def _evaluate_also(self, policy, stage: str) -> dict:
-        """`settings.also_evaluate_in`: {"policy": {mode: table}} of the stage's policy in the
-        other modes and {"random": {mode: table}} of a uniform-random policy in those and its
-        own, all on the evaluation arenas of the stage's own evaluation (seed, count, steps)."""
-        s = self.settings
-        if not s.also_evaluate_in:
-            return {}
-        out: dict[str, dict] = {"policy": {}, "random": {}}
-        random = UniformPolicy(policy.config.action_count)
-        for mode in (stage, *[m for m in s.also_evaluate_in if m != stage]):
-            config = s.arena_config(mode)
-            for who, actor in (("policy", policy), ("random", random)):
-                if who == "policy" and mode == stage:
-                    continue  # the stage's own evaluation
-                metrics, _ = evaluate_policy(actor, config, arena_count=s.eval_arenas, steps=s.eval_steps, seed=s.seed)
-                out[who][mode] = stage_lib.evaluation_table(metrics, config)
-                self._say(f"[{stage}] {'policy' if who == 'policy' else 'random policy'} in {mode}: task completion "
-                          f"{out[who][mode]['summary']['task_completion']:.1f}, cumulative reward "
-                          f"{out[who][mode]['summary']['cum_reward']:.1f} per 1000 steps")
-        return out
-
     def _finish_stage(self, algo, spec, arena, run_id, store: CheckpointStore, history: list[dict]) -> dict:
-        s = self.settings
-        metrics, frames = evaluate_policy(algo.policy, arena, arena_count=s.eval_arenas, steps=s.eval_steps,
-                                          seed=s.seed, record_frames=s.gif_frames)
-        table = stage_lib.evaluation_table(metrics, arena)
-        also = self._evaluate_also(algo.policy, spec.name)
-        if also:
-            table["also"] = also
-        title = f"{s.types}-type {spec.name} ({s.encoding}, seed {s.seed})"
-        final = store.save(algo, history, evaluation_json=stage_lib.table_json(table))
-        with tempfile.TemporaryDirectory() as tmp:
-            tmp = Path(tmp)
-            (tmp / "evaluation.json").write_text(stage_lib.table_json(table))
-            (tmp / "evaluation.md").write_text(stage_lib.table_markdown(table, f"Evaluation: {title}") + "\n")
-            if history:
-                plot_curves(history, tmp / "training_curves.png", title)
-            if frames:
-                make_gif(frames, arena, tmp / f"{spec.name}_policy.gif", title)
-            self.client.log_artifacts(run_id, str(tmp), artifact_path=spec.name if self.single_run else None)
-        prefix = f"{spec.name}/" if self.single_run else ""
-        self.client.log_artifact(run_id, str(final.checkpoint), artifact_path=f"{prefix}checkpoint")
-        summary = {f"eval_{k}": v for k, v in table["summary"].items() if isinstance(v, (int, float)) and np.isfinite(v)}
-        for who, tables in also.items():  # eval_in_seq_task_completion, random_in_het_cum_reward, ...
-            for mode, other in tables.items():
-                summary.update({f"{'eval' if who == 'policy' else who}_in_{mode}_{k}": v
-                                for k, v in other["summary"].items() if isinstance(v, (int, float)) and np.isfinite(v)})
-        for row in table["rows"]:
-            if np.isfinite(row["mean"]):
-                summary["eval." + row["metric"].replace(" ", "_").replace("(", "").replace(")", "")] = row["mean"]
-        from mlflow.entities import Metric
-
-        stamp = int(time.time() * 1000)
-        self.client.log_batch(run_id, metrics=[Metric(k, float(v), stamp, 0) for k, v in summary.items()],
-                              synchronous=True)
-        self._say(stage_lib.table_markdown(table, f"Evaluation: {title} (MLflow run {run_id})"))
-        decisions = arena.episode_length // arena.decision_period  # rollouts count decisions
-        tail = history[-final_train_window(decisions, algo.config.env_runners.rollout_length):]
-        final_train = {key: float(np.nanmean([h.get(key, np.nan) for h in tail])) if tail else float("nan")
-                       for key in ("cum_reward_per_1000", "task_completion_per_1000")}
-        return {"run_id": run_id, "artifacts": prefix, "checkpoint": str(final.checkpoint.resolve()), "summary": table["summary"],
-                "final_train": final_train, "history": str(final.history.resolve()),
-                "table": str(final.evaluation.resolve())}
-
-
+        return finish_stage(self, algo, spec, arena, run_id, store, history)

@@ -6,23 +6,21 @@ holds in every setup, not reproduced when none holds anywhere, partly otherwise,
 nothing is known. Other rows are reported beside them (e.g. Table VI's own framing of seq). Every
 claim is judged in each world (`presets.WORLDS`) from `results/<world>/<study>/report.json`.
 
-`results/discussion.md` is hand-written prose whose numbers are references, filled in here
-from the same report files (`render_discussion`): `{{default:compare_encodings:groups.2/ste.mean}}`
-is the value at that path of that world's report.json (`|.2f`, `|p` or `|M` to format it), so no
-number in it is typed by hand.
+`results/discussion.md` is hand-written prose whose numbers are references into the same report
+files, filled in by `warp_het.studies.discussion.render_discussion`.
 """
 
 from __future__ import annotations
 
 import json
 import math
-import re
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from warp_het.sim.presets import DEFAULT_WORLD, WORLDS
 from warp_het.studies.paper_numbers import (ENC_NAMES, PAPER_BEFORE_AFTER, PAPER_TABLE_III, PAPER_TABLE_IV,
                                             PAPER_TABLE_VI)
+from warp_het.studies.discussion import render_discussion
 from warp_het.studies.paper_tables import ALPHA
 from warp_het.studies.report import fmt, fmt_ci, fmt_p, hms
 from warp_het.studies.summaries import RESULTS_DIR
@@ -297,51 +295,6 @@ CLAIMS = (
 
 
 DISCUSSION_FILE = "discussion.md"
-_REFERENCE = re.compile(r"\{\{\s*([a-z_]+):([a-z_]+):([^|}]+?)\s*(?:\|\s*([^}]+?)\s*)?\}\}")
-
-
-def _lookup(report: dict, path: str):
-    value = report
-    for part in path.split("."):
-        if isinstance(value, list):
-            value = value[int(part)]
-        else:
-            value = value[part]
-    return value
-
-
-def render_discussion(text: str, results_dir: Path) -> str:
-    """`text` with every {{world:study:path|format}} replaced by the value in
-    results/<world>/<study>/report.json (format: a Python spec such as .1f, `p` for a p-value,
-    `M` for agent-steps in millions); a reference that does not resolve becomes "n/a" and is
-    listed in a last line (a study not finished yet, or a typo)."""
-    cache: dict[tuple[str, str], dict | None] = {}
-    missing: list[str] = []
-
-    def value(match: re.Match) -> str:
-        world, study, path, spec = match.groups()
-        if (world, study) not in cache:
-            cache[world, study] = load_report(results_dir, world, study)
-        report = cache[world, study]
-        try:
-            found = _lookup(report, path) if report is not None else None
-        except (KeyError, IndexError, ValueError, TypeError):
-            found = None
-        if not isinstance(found, (int, float)) or isinstance(found, bool):
-            if found is None:
-                missing.append(f"`{world}:{study}:{path}`")
-                return "n/a"
-            return str(found)
-        if spec == "p":
-            return fmt_p(float(found))
-        if spec == "M":
-            return _steps(float(found))
-        return fmt(float(found), spec or ".1f")
-
-    out = _REFERENCE.sub(value, text)
-    if missing:
-        out = out.rstrip() + f"\n\n*Not (yet) in the reports: {', '.join(dict.fromkeys(missing))}.*\n"
-    return out
 
 
 def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, dict]:

@@ -47,6 +47,7 @@ from warp_het.curriculum.tracking import TrackingUnreachable
 from warp_het.faults import FAIL_ENV  # test hook: cell-name patterns that raise instead of running
 from warp_het.signals import shielded
 from warp_het.studies.options import StudyOptions, add_study_args, options_from_args
+from warp_het.studies import ray_cells
 from warp_het.studies.ray_cells import RayUnreachable
 from warp_het.studies.report import hms, runs_section, wall_times
 from warp_het.studies.summaries import SummaryIndex, atomic_write, clean, make_summary, now
@@ -277,78 +278,6 @@ class Study:
         if kind == "failed" and not fault:
             self._say("".join(traceback.format_exception(error))[-3000:])
 
-    # Ray (--ray-address) -------------------------------------------------------------------
-    def _run_on_ray(self, by_name: dict[str, Cell]) -> None:
-        """Every cell as a Ray task (`warp_het.studies.ray_cells`), as many at once as the
-        cluster's CPUs allow; a cell waits for the cells it starts from. Reuse, summaries and the
-        report are the driver's, as in the sequential loop."""
-        from warp_het.studies import ray_cells
-
-        ray = ray_cells.connect(self.opts.ray_address)
-        task = ray.remote(ray_cells.train_cell)
-        pending, running = list(self.cells), {}
-        try:
-            while pending or running:
-                progress = True
-                while progress:  # submit every cell whose dependencies are done (reused ones free others)
-                    waiting = {c.name for c in pending} | {c.name for c, _ in running.values()}
-                    ready = [c for c in pending if not ({d for _, d in c.given} | {c.start} - {""}) & waiting]
-                    progress = bool(ready)
-                    for cell in ready:
-                        pending.remove(cell)
-                        try:
-                            ref = self._submit(task, cell, by_name)
-                        except KeyboardInterrupt:
-                            raise
-                        except Exception as error:
-                            self._failed(cell, error)
-                            continue
-                        if ref is not None:
-                            running[ref] = (cell, self.sources.get(cell.name, "trained"))
-                if not running:
-                    if pending:  # every pending cell waits for another pending one: a cycle
-                        for cell in pending:
-                            self._failed(cell, CellSkipped("waits for cells that never finish"))
-                    break
-                done, _ = ray.wait(list(running), num_returns=1)
-                for ref in done:
-                    cell, source = running.pop(ref)
-                    try:
-                        out = ray.get(ref)
-                    except KeyboardInterrupt:
-                        raise
-                    except Exception as error:
-                        self._failed(cell, getattr(error, "cause", None) or error)
-                        continue
-                    summary = make_summary(self.name, cell, out["results"], self.client, out["pipeline_run_id"],
-                                           self.exp_id, source, out["wall_s"])
-                    self.index.add(self.study_dir / "runs" / f"{cell.name}-{cell.key}.json", summary)
-                    self.summaries[cell.name] = summary
-                    self._say(f"[{cell.name}] {source} on Ray in {hms(out['wall_s'])}")
-        except KeyboardInterrupt:
-            for ref in running:
-                ray.cancel(ref, force=True)
-            raise
-
-    def _submit(self, task, cell: Cell, by_name: dict[str, Cell]):
-        """The cell's reused summary (returns None), or its pipeline submitted as a Ray task."""
-        from warp_het.studies import ray_cells
-
-        found = self._reused(cell)
-        if found is not None:
-            self.summaries[cell.name] = found
-            self._say(f"[{cell.name}] {self.sources[cell.name]}")
-            return None
-        given, start = self._given(cell, by_name), self._start(cell, by_name)
-        resumable, parent = self._unfinished_parent(cell.key) if self.opts.reuse else (False, None)
-        self.sources[cell.name] = "resumed" if resumable else "trained"
-        settings = dataclasses.replace(cell.settings, experiment=self.experiment,
-                                       checkpoint_dir=str(Path(cell.settings.checkpoint_dir).resolve()))
-        cpus = ray_cells.cell_cpus(settings)
-        self._say(f"[{cell.name}] {'resuming' if resumable else 'submitted'} on Ray ({cpus} CPU{'s' * (cpus > 1)})")
-        return task.options(num_cpus=cpus, name=cell.name).remote(
-            settings, self.uri, cell.name, cell_tags(self.name, cell), given, start, resumable, parent)
-
     # The study -----------------------------------------------------------------------------
     def run(self, report_only: bool = False) -> int:
         """Exit status: 0 all cells done, 1 some failed, 130 interrupted."""
@@ -362,13 +291,11 @@ class Study:
                         self.sources[cell.name] = "results"
             else:
                 if self.opts.ray_address:
-                    from warp_het.studies import ray_cells
-
                     ray_cells.connect(self.opts.ray_address)  # a wrong address fails here, in seconds
                 self._open_tracking()
                 by_name = {c.name: c for c in self.cells}
                 if self.opts.ray_address:
-                    self._run_on_ray(by_name)
+                    ray_cells.run_on_ray(self, by_name)
                 for i, cell in enumerate(self.cells if not self.opts.ray_address else []):
                     self._say(f"\n== study {self.name}: cell {i + 1}/{len(self.cells)} {cell.name} ==")
                     try:

@@ -1,6 +1,6 @@
 """A study's cells as Ray tasks on a Ray cluster (`--ray-address ADDRESS | auto`).
 
-`connect(address)` joins a running cluster, failing in seconds with a one-line `RayUnreachable`
+`run_on_ray(study, ...)` is `Study.run`'s loop on a cluster. `connect(address)` joins a running cluster, failing in seconds with a one-line `RayUnreachable`
 naming the address (nothing answers at host:port, or `auto` finds no cluster); it never starts a
 local Ray. `train_cell` is the task: one cell's `CurriculumPipeline` run in a Ray worker, asking
 for the cell's CPUs (`cell_cpus`: its env runners), logging to the study's MLflow tracking
@@ -80,3 +80,79 @@ def train_cell(settings: PipelineSettings, tracking_uri: str, run_name: str, tag
     results = pipeline.run()
     return {"results": results, "pipeline_run_id": pipeline.parent_id, "wall_s": time.monotonic() - t0,
             "log": out.getvalue()[-4000:]}
+
+
+def run_on_ray(study, by_name: dict) -> None:
+    """Every cell of `study` (a `warp_het.studies.engine.Study`) as a Ray task, as many at once as
+    the cluster's CPUs allow; a cell waits for the cells it starts from. Reuse, summaries and the
+    report are the driver's, as in the sequential loop."""
+    from warp_het.studies.engine import CellSkipped
+    from warp_het.studies.report import hms
+    from warp_het.studies.summaries import make_summary
+
+    ray = connect(study.opts.ray_address)
+    task = ray.remote(train_cell)
+    pending, running = list(study.cells), {}
+    try:
+        while pending or running:
+            progress = True
+            while progress:  # submit every cell whose dependencies are done (reused ones free others)
+                waiting = {c.name for c in pending} | {c.name for c, _ in running.values()}
+                ready = [c for c in pending if not ({d for _, d in c.given} | {c.start} - {""}) & waiting]
+                progress = bool(ready)
+                for cell in ready:
+                    pending.remove(cell)
+                    try:
+                        ref = _submit(study, task, cell, by_name)
+                    except KeyboardInterrupt:
+                        raise
+                    except Exception as error:
+                        study._failed(cell, error)
+                        continue
+                    if ref is not None:
+                        running[ref] = (cell, study.sources.get(cell.name, "trained"))
+            if not running:
+                if pending:  # every pending cell waits for another pending one: a cycle
+                    for cell in pending:
+                        study._failed(cell, CellSkipped("waits for cells that never finish"))
+                break
+            done, _ = ray.wait(list(running), num_returns=1)
+            for ref in done:
+                cell, source = running.pop(ref)
+                try:
+                    out = ray.get(ref)
+                except KeyboardInterrupt:
+                    raise
+                except Exception as error:
+                    study._failed(cell, getattr(error, "cause", None) or error)
+                    continue
+                summary = make_summary(study.name, cell, out["results"], study.client, out["pipeline_run_id"],
+                                       study.exp_id, source, out["wall_s"])
+                study.index.add(study.study_dir / "runs" / f"{cell.name}-{cell.key}.json", summary)
+                study.summaries[cell.name] = summary
+                study._say(f"[{cell.name}] {source} on Ray in {hms(out['wall_s'])}")
+    except KeyboardInterrupt:
+        for ref in running:
+            ray.cancel(ref, force=True)
+        raise
+
+def _submit(study, task, cell, by_name: dict):
+    """The cell's reused summary (returns None), or its pipeline submitted as a Ray task."""
+    import dataclasses
+
+    from warp_het.studies.engine import cell_tags
+
+    found = study._reused(cell)
+    if found is not None:
+        study.summaries[cell.name] = found
+        study._say(f"[{cell.name}] {study.sources[cell.name]}")
+        return None
+    given, start = study._given(cell, by_name), study._start(cell, by_name)
+    resumable, parent = study._unfinished_parent(cell.key) if study.opts.reuse else (False, None)
+    study.sources[cell.name] = "resumed" if resumable else "trained"
+    settings = dataclasses.replace(cell.settings, experiment=study.experiment,
+                                   checkpoint_dir=str(Path(cell.settings.checkpoint_dir).resolve()))
+    cpus = cell_cpus(settings)
+    study._say(f"[{cell.name}] {'resuming' if resumable else 'submitted'} on Ray ({cpus} CPU{'s' * (cpus > 1)})")
+    return task.options(num_cpus=cpus, name=cell.name).remote(
+        settings, study.uri, cell.name, cell_tags(study.name, cell), given, start, resumable, parent)
