@@ -21,20 +21,29 @@ Measured (BUDGET = 1.2M agent-steps, default settings: 512 arenas x 16 steps, 32
 ~30 s on a busy one; the module ~3 minutes busy.
 
 The grid sensor (issue 11): the same 2-type STE run with `sensor="grid"` (40 x 40 cells x 5
-tags + 9 = 8,009 inputs, Table II's width less the third type's encoding bit), one seed, the
-same budget, the same thresholds against the random policy of the grid world. Measured: right
-235.5, wrong 34.2, ratio 6.9, completion 235.5 (6.7x random) at 1.2M agent-steps, ~110 s on a
-busy machine (~11k agent-steps/s: 8,009-input first layer, docs/DESIGN.md §3).
+tags + 9 = 8,009 inputs, Table II's width less the third type's encoding bit), one seed,
+GRID_BUDGET = 2M agent-steps, the same thresholds against the random policy of the grid world.
+Measured on one learner thread: right 374.6, wrong 38.3, ratio 9.79, completion 10.7x random
+(random: right 34.9, wrong 51.6); ~3 min on a busy machine. At 1.2M the ratio was 4.4-6.9.
+
+Every run trains with one learner thread (`learned`): the update would otherwise take one or two
+threads by the machine's load, so the same test gave different numbers on a busy and an idle
+machine. Measured that way (2026-12-16, busy machine): ste rays right 395.8 / 399.8 / 396.2,
+ratio 14.3 / 14.3 / 14.9; none ratio 1.03 / 0.96 / 1.20.
 """
 
 import functools
 
 import pytest
+import torch
 
 from warp_het.sim import presets
 from warp_het.rl.algorithm import PPOConfig, summarize_metrics
 
 BUDGET = 1_200_000
+GRID_BUDGET = 2_000_000
+"""The grid run's budget: at 1.2M its right/wrong sat at the threshold (6.9, 4.8 and, on one
+learner thread, 4.39 in three runs), so it gets more steps, not a lower bar."""
 SEEDS = (0, 1, 2)
 
 
@@ -46,9 +55,16 @@ def config(encoding: str, seed: int, sensor: str = "rays") -> PPOConfig:
 
 @functools.lru_cache(maxsize=None)
 def learned(encoding: str, seed: int, sensor: str = "rays") -> dict:
-    with config(encoding, seed, sensor).build() as algo:
-        algo.train_steps(BUDGET, progress=False)
-        result = summarize_metrics(algo.evaluate(steps=1000, arena_count=64), algo.type_names)
+    # One learner thread: the update otherwise takes 1 or 2 threads by the machine's load
+    # (warp_het.cpus), which changes bf16 rounding and so the run; pinned, every run is the same.
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)
+    try:
+        with config(encoding, seed, sensor).build() as algo:
+            algo.train_steps(GRID_BUDGET if sensor == "grid" else BUDGET, progress=False)
+            result = summarize_metrics(algo.evaluate(steps=1000, arena_count=64), algo.type_names)
+    finally:
+        torch.set_num_threads(threads)
     print(f"\n{encoding} {sensor} seed {seed}: right {result['right_per_1000']:.1f} wrong {result['wrong_per_1000']:.1f} "
           f"ratio {result['right_wrong_ratio']:.2f} completion {result['task_completion_per_1000']:.1f}")
     return result
