@@ -22,7 +22,7 @@ from warp_het.studies.paper_numbers import (ENC_NAMES, PAPER_BEFORE_AFTER, PAPER
                                             PAPER_TABLE_VI)
 from warp_het.studies.discussion import render_discussion
 from warp_het.studies.paper_tables import ALPHA
-from warp_het.studies.report import fmt, fmt_ci, fmt_p, hms
+from warp_het.studies.report import fmt, fmt_ci, fmt_p, fmt_steps, hms
 from warp_het.studies.summaries import RESULTS_DIR
 
 STUDIES = ("compare_encodings", "curriculum_study", "scratch_vs_curriculum", "type_scaling")
@@ -137,17 +137,11 @@ def claim_encoding(report: dict | None, baseline: str) -> list[Row]:
         reach = speed.get("reach")
         rows[2].verdicts.append(_faster(reach))
         rows[2].lines.append(
-            f"{t}-type: threshold {fmt(s_ste.get('threshold'))}; median agent-steps STE {_steps(reach['median_a'])} "
-            f"({reach['reached_a']}/{reach['n_a']} reach it) vs {name} {_steps(reach['median_b'])} "
+            f"{t}-type: threshold {fmt(s_ste.get('threshold'))}; median agent-steps STE {fmt_steps(reach['median_a'])} "
+            f"({reach['reached_a']}/{reach['n_a']} reach it) vs {name} {fmt_steps(reach['median_b'])} "
             f"({reach['reached_b']}/{reach['n_b']}); P(STE faster) = {fmt(reach['p_a_smaller'], '.2f')}, "
             f"Mann–Whitney p = {fmt_p(reach['p'])}." if reach else f"{t}-type: too few curves")
     return rows
-
-
-def _steps(value: float | None) -> str:
-    if value is None:
-        return "–"
-    return f"{value / 1e6:.2f}M" if math.isfinite(value) else "never"
 
 
 # C3, C4 -----------------------------------------------------------------------------------------

@@ -11,17 +11,13 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from warp_het.studies.report import fmt, fmt_p
+from warp_het.studies.report import fmt, fmt_p, fmt_steps
 
 
 def _load(results_dir: Path, world: str, study: str) -> dict | None:
     from warp_het.studies.claims import load_report
 
     return load_report(results_dir, world, study)
-
-
-def _steps(value: float) -> str:
-    return f"{value / 1e6:.2f}M" if value == value and abs(value) != float("inf") else "never"
 
 
 _REFERENCE = re.compile(r"\{\{\s*([a-z_]+):([a-z_]+):([^|}]+?)\s*(?:\|\s*([^}]+?)\s*)?\}\}")
@@ -62,7 +58,7 @@ def render_discussion(text: str, results_dir: Path) -> str:
         if spec == "p":
             return fmt_p(float(found))
         if spec == "M":
-            return _steps(float(found))
+            return fmt_steps(float(found))
         return fmt(float(found), spec or ".1f")
 
     out = _REFERENCE.sub(value, text)

@@ -136,6 +136,13 @@ def fmt_p(p) -> str:
     return f"{p:.2e}" if p < 1e-3 else f"{p:.4f}"
 
 
+def fmt_steps(value: float | None) -> str:
+    """Agent-steps in millions ("2.46M"), "never" for an infinite or NaN count, "–" for None."""
+    if value is None:
+        return "–"
+    return f"{value / 1e6:.2f}M" if math.isfinite(value) else "never"
+
+
 def fmt_ci(low, high, spec: str = ".1f") -> str:
     if low is None or high is None:
         return "–"

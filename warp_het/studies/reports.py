@@ -14,7 +14,7 @@ from warp_het.studies.paper_tables import (ALPHA, PRIMARY, SECONDARY, cells_of, 
                                            speed_test, speed_values, stats_cell, tp,
                                            values_of)
 from warp_het.studies.report import (compare_groups, curve_arrays, fmt, fmt_ci, fmt_p, group_stats, new_figure,
-                                     plot_band, save_figure, stage_value)
+                                     plot_band, save_figure, stage_value, fmt_steps)
 from warp_het.studies.reports_curriculum import also_value
 
 
@@ -175,7 +175,7 @@ def scaling_report(encodings: tuple[str, ...] = ("ohe", "ste")):
                   "| ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
 
         def med(values):
-            return _steps_text(float(np.median(values)) if values else None) + (
+            return fmt_steps(float(np.median(values)) if values else None) + (
                 f" ({sum(np.isfinite(values))}/{len(values)})" if values else "")
         for t in types:
             r = per_n[str(t)]
@@ -232,8 +232,3 @@ def scaling_report(encodings: tuple[str, ...] = ("ohe", "ste")):
                                   "advantage": advantage, "trend": trend, "summary_lines": summary}
     return build
 
-
-def _steps_text(value: float | None) -> str:
-    if value is None:
-        return "–"
-    return f"{value / 1e6:.2f}M" if np.isfinite(value) else "never"

@@ -11,7 +11,7 @@ from warp_het.studies.paper_tables import (PRIMARY, SECONDARY, best_run, cells_o
                                            our_row, row_cells, significance, speed_test, speed_values, stats_cell, tp,
                                            values_of)
 from warp_het.studies.report import (compare_groups, curve_arrays, fmt, fmt_ci, fmt_p, group_stats, new_figure,
-                                     plot_band, save_figure)
+                                     plot_band, save_figure, fmt_steps)
 
 def encoding_report(encodings: tuple[str, ...]):
     def build(ctx: StudyContext) -> tuple[str, dict]:
@@ -179,7 +179,7 @@ def _speed_section(ctx: StudyContext, lines: list[str], types, encodings, groups
             return "–"
         reached = [v for v in values if np.isfinite(v)]
         median = float(np.median(values))
-        shown = f"{median / 1e6:.2f}M" if np.isfinite(median) else "never"
+        shown = fmt_steps(median)
         return f"{shown} ({len(reached)}/{len(values)} reach)"
 
     lines += ["## Learning speed (Section V.A.3)", "",
