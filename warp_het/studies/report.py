@@ -185,6 +185,12 @@ def plot_band(ax, curves, label: str, color=None, points: int = 100) -> None:
     ax.fill_between(grid / 1e6, low, high, alpha=0.25, color=line.get_color())
 
 
+def legend(ax, fontsize: int = 8) -> None:
+    """A legend when the axes has labelled artists (a study with one seed has no band to label)."""
+    if ax.get_legend_handles_labels()[0]:
+        ax.legend(fontsize=fontsize)
+
+
 def new_figure(ncols: int, width: float = 4.2, height: float = 3.4):
     import matplotlib
 

@@ -13,7 +13,7 @@ from warp_het.studies.paper_numbers import ENC_NAMES, PAPER_SCRATCH
 from warp_het.studies.paper_tables import (ALPHA, PRIMARY, SECONDARY, cells_of, header, het_end, img,
                                            speed_test, speed_values, stats_cell, tp,
                                            values_of)
-from warp_het.studies.report import (compare_groups, curve_arrays, fmt, fmt_ci, fmt_p, group_stats, new_figure,
+from warp_het.studies.report import (compare_groups, legend, curve_arrays, fmt, fmt_ci, fmt_p, group_stats, new_figure,
                                      plot_band, save_figure, stage_value, fmt_steps)
 from warp_het.studies.reports_curriculum import also_value
 
@@ -116,7 +116,7 @@ def scratch_report(ctx: StudyContext) -> tuple[str, dict]:
         ax.set_xlabel("agent-steps [M]")
         ax.set_ylabel("cum. reward / 1000 steps")
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=8)
+        legend(ax)
         name = save_figure(fig, ctx.study_dir / f"fig7_{t}type.png")
         lines += [img(name, f"Fig. 7, {t}-type"), ""]
     return "\n".join(lines), {"primary": PRIMARY, "arms": arms, "train_arms": train_arms, "full_completions": full,
@@ -225,7 +225,7 @@ def scaling_report(encodings: tuple[str, ...] = ("ohe", "ste")):
             ax.set_xlabel("robot types N")
             ax.set_xticks(xs)
             ax.grid(alpha=0.3)
-            ax.legend(fontsize=8)
+            legend(ax)
         name = save_figure(fig, ctx.study_dir / "type_scaling.png")
         lines += [img(name, "STE vs one-hot against the number of types"), ""]
         return "\n".join(lines), {"primary": PRIMARY, "encodings": list(encodings), "per_n": per_n,

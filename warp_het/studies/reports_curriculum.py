@@ -9,7 +9,7 @@ from warp_het.studies.paper_numbers import (PAPER_BEFORE_AFTER, PAPER_TABLE_VI, 
 from warp_het.studies.paper_tables import (PRIMARY, SECONDARY, SETTING, best_run, cells_of, header, het_end, img,
                                            our_row, row_cells, stats_cell, tp,
                                            values_of)
-from warp_het.studies.report import (compare_groups, curve_arrays, fmt, fmt_ci, fmt_p, group_stats, new_figure,
+from warp_het.studies.report import (compare_groups, legend, curve_arrays, fmt, fmt_ci, fmt_p, group_stats, new_figure,
                                      paired_test, save_figure, stage_value)
 
 def also_value(summary: dict | None, stage: str, who: str, mode: str, key: str) -> float | None:
@@ -236,7 +236,7 @@ def curriculum_report(fine_tune: tuple[str, ...]):
             ax.plot(xs, paper, "k^", label="paper (training)")
             ax.set_xticks(xs, stages)
             ax.set_title(f"Mean cum. reward ({t}-Type)")
-            ax.legend(fontsize=8)
+            legend(ax)
             ax.grid(alpha=0.3, axis="y")
             name = save_figure(fig, ctx.study_dir / f"fig4_{t}type.png")
             lines += [img(name, f"Fig. 4, {t}-type"), ""]

@@ -10,7 +10,7 @@ from warp_het.studies import stats
 from warp_het.studies.paper_tables import (PRIMARY, SECONDARY, best_run, cells_of, header, img,
                                            our_row, row_cells, significance, speed_test, speed_values, stats_cell, tp,
                                            values_of)
-from warp_het.studies.report import (compare_groups, curve_arrays, fmt, fmt_ci, fmt_p, group_stats, new_figure,
+from warp_het.studies.report import (compare_groups, legend, curve_arrays, fmt, fmt_ci, fmt_p, group_stats, new_figure,
                                      plot_band, save_figure, fmt_steps)
 
 def encoding_report(encodings: tuple[str, ...]):
@@ -125,7 +125,7 @@ def encoding_report(encodings: tuple[str, ...]):
                 plot_band(axes[-1], curves, ENC_NAMES[e])
                 ax.set_title(f"{ENC_NAMES[e]} ({t}-Type)")
             axes[-1].set_title(f"Comparison of the mean ({t}-Type)")
-            axes[-1].legend(fontsize=8)
+            legend(axes[-1])
             for ax in axes:
                 ax.set_xlabel("agent-steps [M]")
                 ax.set_ylabel("cum. reward / 1000 steps")
