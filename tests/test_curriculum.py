@@ -15,7 +15,7 @@ import sys
 import time
 from pathlib import Path
 
-import pytest
+from servers import free_port, start_mlflow_server, stop
 
 ROOT = Path(__file__).resolve().parent.parent
 TINY = ["--preset", "smoke", "--steps", "het=40k", "--steps", "seq=20k", "--steps", "col=20k",
@@ -144,41 +144,16 @@ def test_stale_running_runs_are_closed(tmp_path):
     assert c.get_run(alive.info.run_id).info.status == "RUNNING"
 
 
-def _free_port():
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_pipeline_against_mlflow_server(tmp_path):
-    port = _free_port()
-    server = subprocess.Popen(
-        [sys.executable, "-m", "mlflow", "server", "--host", "127.0.0.1", "--port", str(port),
-         "--backend-store-uri", f"sqlite:///{tmp_path}/server.db", "--default-artifact-root",
-         str(tmp_path / "server-artifacts"), "--workers", "1"],
-        cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    port = free_port()
+    server = start_mlflow_server(tmp_path, port)
     try:
         uri = f"http://127.0.0.1:{port}"
-        import urllib.request
-
-        deadline = time.time() + 120
-        while True:
-            try:
-                urllib.request.urlopen(uri + "/health", timeout=2)
-                break
-            except OSError:
-                if time.time() > deadline or server.poll() is not None:
-                    pytest.fail("mlflow server did not start")
-                time.sleep(0.5)
         run_cli(TINY + ["--tracking-uri", uri, "--backend", "inline", "--runners", "1"], tmp_path)
         check_pipeline(client(uri))
         assert not (tmp_path / "mlruns" / "mlflow.db").exists()
     finally:
-        server.terminate()
-        try:
-            server.wait(timeout=30)
-        except subprocess.TimeoutExpired:
-            server.kill()
+        stop(server)
 
 
 def test_final_train_window_covers_one_episode():

@@ -12,7 +12,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import socket
 import subprocess
 import sys
 import time
@@ -20,6 +19,7 @@ from pathlib import Path
 
 import psutil
 import pytest
+from servers import free_port, start_mlflow_server, stop
 
 ROOT = Path(__file__).resolve().parent.parent
 BASE = ["--preset", "smoke", "--stages", "het", "--steps", "het=40k", "--eval-arenas", "2", "--no-progress",
@@ -335,14 +335,8 @@ def test_damaged_checkpoint_of_a_finished_stage_runs_it_again(tmp_path):
 
 
 # ------------------------------------------------------------------------------ tracking
-def _free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
-
-
 def test_unreachable_tracking_uri_fails_fast_naming_it(tmp_path):
-    uri = f"http://127.0.0.1:{_free_port()}"
+    uri = f"http://127.0.0.1:{free_port()}"
     proc = run(INLINE + ["--tracking-uri", uri], tmp_path, timeout=120)
     assert proc.returncode == 2, proc.stderr[-3000:]
     assert uri in proc.stderr and "Traceback" not in proc.stderr
@@ -350,7 +344,7 @@ def test_unreachable_tracking_uri_fails_fast_naming_it(tmp_path):
 
 
 def test_unreachable_tracking_uri_fails_a_study_fast_naming_it(tmp_path):
-    uri = f"http://127.0.0.1:{_free_port()}"
+    uri = f"http://127.0.0.1:{free_port()}"
     proc = subprocess.run([sys.executable, "-m", "pipelines.compare_encodings", "--preset", "smoke", "--seeds", "2",
                            "--tracking-uri", uri, "--results-dir", str(tmp_path / "results"), "--no-progress"],
                           cwd=tmp_path, env=env_for(tmp_path), capture_output=True, text=True, timeout=120)
@@ -359,45 +353,18 @@ def test_unreachable_tracking_uri_fails_a_study_fast_naming_it(tmp_path):
     assert not (tmp_path / "results" / "default" / "compare_encodings").exists()  # nothing written
 
 
-def _mlflow_server(tmp_path: Path, port: int) -> subprocess.Popen:
-    import urllib.request
-
-    server = subprocess.Popen(
-        [sys.executable, "-m", "mlflow", "server", "--host", "127.0.0.1", "--port", str(port),
-         "--backend-store-uri", f"sqlite:///{tmp_path}/server.db", "--default-artifact-root",
-         str(tmp_path / "server-artifacts"), "--workers", "1"],
-        cwd=tmp_path, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
-        env={**os.environ, "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"})
-    deadline = time.monotonic() + 120
-    while True:
-        try:
-            urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=2)
-            return server
-        except OSError:
-            if time.monotonic() > deadline or server.poll() is not None:
-                _stop(server)
-                pytest.fail("mlflow server did not start")
-            time.sleep(0.3)
-
-
-def _stop(server: subprocess.Popen) -> None:
-    if server.poll() is None:
-        os.killpg(server.pid, signal.SIGKILL)
-        server.wait(timeout=30)
-
-
 def test_tracking_server_gone_mid_run(tmp_path):
     """The server dies mid-stage: training goes on; the stage's end cannot be recorded, so the
     run ends with its checkpoint set, one line naming the failure and the resume command; with
     the server back, --resume finishes the stage without training it again."""
-    port = _free_port()
+    port = free_port()
     uri = f"http://127.0.0.1:{port}"
     args = INLINE + ["--tracking-uri", uri]
-    server = _mlflow_server(tmp_path, port)
+    server = start_mlflow_server(tmp_path, port)
     try:
         proc = start(args, tmp_path, hold="het@1")
         marker, _ = wait_hold(proc, tmp_path, "het", 1)
-        _stop(server)
+        stop(server)
         marker.unlink()
         out, err = finish(proc)
         assert proc.returncode == 1, (out[-2000:], err[-3000:])
@@ -406,7 +373,7 @@ def test_tracking_server_gone_mid_run(tmp_path):
         assert len(lines) == 1 and "--resume" in err, err[-3000:]
         sets = sorted(tmp_path.glob("mlruns/checkpoints/*/het/set-*"))
         assert sets and (sets[-1] / "evaluation.json").exists()  # the stage trained to its end
-        server = _mlflow_server(tmp_path, port)
+        server = start_mlflow_server(tmp_path, port)
         resumed = run(args + ["--resume"], tmp_path)
         assert resumed.returncode == 0, resumed.stderr[-3000:]
         from mlflow.tracking import MlflowClient
@@ -418,4 +385,4 @@ def test_tracking_server_gone_mid_run(tmp_path):
         steps = [m.step for m in c.get_metric_history(het.info.run_id, "cum_reward_per_1000")]
         assert max(steps) >= 40_000  # the iterations trained while the server was down were sent
     finally:
-        _stop(server)
+        stop(server)

@@ -11,27 +11,19 @@ from __future__ import annotations
 import os
 import re
 import shutil
-import signal
-import socket
 import subprocess
 import sys
 import time
-import urllib.request
 from pathlib import Path
 
 import pytest
+from servers import free_port, start_mlflow_server, stop
 
 ROOT = Path(__file__).resolve().parent.parent
 pytest.importorskip("ray")
 FLAGS = ["--types", "2", "--seeds", "2", "--encodings", "ste", "--preset", "smoke", "--steps-scale", "0.002",
          "--arenas", "8", "--eval-arenas", "2", "--gif-frames", "0", "--backend", "inline", "--runners", "1",
          "--no-progress"]
-
-
-def free_port() -> int:
-    with socket.socket() as s:
-        s.bind(("127.0.0.1", 0))
-        return s.getsockname()[1]
 
 
 def study(tmp: Path, *extra: str, timeout: float = 600) -> subprocess.CompletedProcess:
@@ -53,24 +45,15 @@ def cluster(tmp_path_factory):
     assert head.returncode == 0, head.stdout[-2000:] + head.stderr[-2000:]
     address = re.search(r"--address='([^']+)'", head.stdout + head.stderr).group(1)
     port = free_port()
-    server = subprocess.Popen(
-        [sys.executable, "-m", "mlflow", "server", "--host", "127.0.0.1", "--port", str(port), "--backend-store-uri",
-         f"sqlite:///{tmp}/server.db", "--default-artifact-root", str(tmp / "artifacts"), "--workers", "1"],
-        cwd=tmp, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, start_new_session=True,
-        env={**os.environ, "MLFLOW_SERVER_ENABLE_JOB_EXECUTION": "false"})
     try:
-        deadline = time.monotonic() + 120
-        while True:
-            try:
-                urllib.request.urlopen(f"http://127.0.0.1:{port}/health", timeout=2)
-                break
-            except OSError:
-                assert time.monotonic() < deadline and server.poll() is None, "mlflow server did not start"
-                time.sleep(0.3)
+        server = start_mlflow_server(tmp, port)
+    except RuntimeError:
+        subprocess.run([ray_bin, "stop", "--force"], capture_output=True, timeout=120)
+        raise
+    try:
         yield address, f"http://127.0.0.1:{port}"
     finally:
-        os.killpg(server.pid, signal.SIGKILL)
-        server.wait(timeout=30)
+        stop(server)
         subprocess.run([ray_bin, "stop", "--force"], capture_output=True, timeout=120)
         shutil.rmtree(temp_dir, ignore_errors=True)
 
