@@ -397,7 +397,8 @@ def test_reproduction_markdown(env, scratch_done, paper_scale_done, scaling_done
     assert "*(reported, not part of the verdict)*" in text and "p = " in text
     assert "## Beyond the paper: more robot types" in text and "STE's relative advantage in final reward" in text
     walls = table_rows(text, "## Wall time on this machine")
-    assert {r[0] for r in walls} == {"default", "paper_scale"} and "**all studies**" in walls[-1][1]
+    assert {r[0] for r in walls} == {"default", "paper_scale"} and "**the paper's grid**" in walls[-1][1]
+    assert ["paper_scale", "type_scaling", "–", "–", "–", "–", "default world only"] in walls
     assert "## Discussion" not in text
     # The discussion's numbers are references into the report files, filled in here.
     results = tmp_path / "results"

@@ -25,7 +25,9 @@ from warp_het.studies.paper_tables import ALPHA
 from warp_het.studies.report import fmt, fmt_ci, fmt_p, fmt_steps, hms
 from warp_het.studies.summaries import RESULTS_DIR
 
-STUDIES = ("compare_encodings", "curriculum_study", "scratch_vs_curriculum", "type_scaling")
+PAPER_STUDIES = ("compare_encodings", "curriculum_study", "scratch_vs_curriculum")
+"""The paper's grid, run in every world; type_scaling goes beyond the paper, in the default world."""
+STUDIES = PAPER_STUDIES + ("type_scaling",)
 REPRODUCED, PARTLY, NOT, NOT_RUN = "reproduced", "partly reproduced", "not reproduced", "not yet run"
 
 
@@ -351,16 +353,17 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
         for study in STUDIES:
             rep = reports[w][study]
             if rep is None:
-                lines.append(f"| {w} | {study} | – | – | – | – | not yet run |")
+                where = "not yet run" if w == DEFAULT_WORLD or study in PAPER_STUDIES else "default world only"
+                lines.append(f"| {w} | {study} | – | – | – | – | {where} |")
                 continue
             wall, cells = rep["wall"], rep["cells"]
             available = sum(1 for cell in cells.values() if cell["available"])
             missing = [n for n, cell in cells.items() if not cell["available"]]
-            total += wall.get("cells_wall_s") or 0.0
+            total += (wall.get("cells_wall_s") or 0.0) if study in PAPER_STUDIES else 0.0
             shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
             lines.append(f"| {w} | {study} | {available}/{len(cells)} | {hms(wall.get('cells_wall_s'))} | "
                          f"{wall.get('invocations')} | {hms(wall.get('invocations_wall_s'))} | {shown or 'none'} |")
-        lines.append(f"| {w} | **all studies** | | **{hms(total)}** | | | |")
+        lines.append(f"| {w} | **the paper's grid** ({', '.join(PAPER_STUDIES)}) | | **{hms(total)}** | | | |")
     lines += ["", "A run shared by studies (the STE het runs, the curriculum col runs) is counted once, in the study "
               "that trained it; wall time is measured from the start of a run's pipeline to its end (evaluation, "
               "plots and MLflow logging included)."]
