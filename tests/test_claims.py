@@ -146,3 +146,38 @@ def test_speed_measure_properties(values, threshold, delta):
     assert stats.curve_mean(steps, np.asarray(values) + delta, budget) == pytest.approx(mean + delta, abs=1e-6)
     # A higher threshold is never reached sooner.
     assert stats.steps_to_reach(steps, values, threshold + delta) >= stats.steps_to_reach(steps, values, threshold)
+
+
+def cut_report(study="compare_encodings"):
+    """A study report of 7 seeds whose 3-type setup was cut to the first 3 (--seeds-for 3:3)."""
+    cells = {f"het-2type-ste-seed{s}": {"labels": {"types": 2, "encoding": "ste", "seed": s, "stage": "het"},
+                                        "wall_s": 60.0 + s, "trained_in": study, "available": True} for s in range(7)}
+    cells |= {f"het-3type-ste-seed{s}": {"labels": {"types": 3, "encoding": "ste", "seed": s, "stage": "het"},
+                                         "wall_s": w, "trained_in": study, "available": True}
+              for s, w in enumerate([100.0, 130.0, 110.0])}
+    cells["seq-3type-ste-seed0"] = {"labels": {"types": 3, "encoding": "ste", "seed": 0, "stage": "seq"},
+                                    "wall_s": 999.0, "trained_in": "curriculum_study", "available": True}  # counted there
+    return {"study": study, "options": {"seeds": list(range(7)), "seeds_for": {"3": 3}, "steps_scale": 1.0},
+            "wall": {"cells_wall_s": 1000.0, "invocations": 1, "invocations_wall_s": 1000.0}, "cells": cells}
+
+
+def test_all_seeds_estimate_is_the_median_run_of_each_kind_times_the_seeds():
+    from warp_het.studies.report import all_seeds_wall_s
+
+    assert all_seeds_wall_s(cut_report()) == pytest.approx((63.0 + 110.0) * 7)
+    uncut = cut_report()
+    uncut["options"].pop("seeds_for")
+    assert all_seeds_wall_s(uncut) is None
+
+
+def test_reproduction_states_the_cut_seeds_and_the_full_grid_estimate(tmp_path):
+    import json
+
+    path = tmp_path / "paper_scale" / "compare_encodings" / "report.json"
+    path.parent.mkdir(parents=True)
+    path.write_text(json.dumps(cut_report()))
+    text, _ = claims.reproduction_markdown(tmp_path)
+    assert ("`paper_scale`: seeds cut by `--seeds-for` (3-type the first 3 of 7). At every seed, the median measured "
+            "wall time of each kind of run × the seeds gives compare_encodings 0:20:11: **0:20:11** for these studies."
+            ) in text
+    assert "`default`: seeds cut" not in text

@@ -22,7 +22,7 @@ from warp_het.studies.paper_numbers import (ENC_NAMES, PAPER_BEFORE_AFTER, PAPER
                                             PAPER_TABLE_VI)
 from warp_het.studies.discussion import render_discussion
 from warp_het.studies.paper_tables import ALPHA
-from warp_het.studies.report import fmt, fmt_ci, fmt_p, fmt_steps, hms
+from warp_het.studies.report import all_seeds_wall_s, fmt, fmt_ci, fmt_p, fmt_steps, hms
 from warp_het.studies.summaries import RESULTS_DIR
 
 PAPER_STUDIES = ("compare_encodings", "curriculum_study", "scratch_vs_curriculum")
@@ -348,6 +348,7 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
     lines += ["## Wall time on this machine", "",
               "| world | study | runs available | compute wall time of the runs it trained | invocations | their wall "
               "time | failed or missing |", "| --- | --- | ---: | ---: | ---: | ---: | --- |"]
+    notes = []
     for w in worlds:
         total = 0.0
         for study in STUDIES:
@@ -364,9 +365,18 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
             lines.append(f"| {w} | {study} | {available}/{len(cells)} | {hms(wall.get('cells_wall_s'))} | "
                          f"{wall.get('invocations')} | {hms(wall.get('invocations_wall_s'))} | {shown or 'none'} |")
         lines.append(f"| {w} | **the paper's grid** ({', '.join(PAPER_STUDIES)}) | | **{hms(total)}** | | | |")
+        cut = [(s, all_seeds_wall_s(reports[w][s])) for s in PAPER_STUDIES if reports[w][s] is not None]
+        if any(e is not None for _, e in cut):
+            o = next(reports[w][s] for s, e in cut if e is not None)["options"]
+            shown = ", ".join(f"{t}-type the first {n}" for t, n in o["seeds_for"].items())
+            estimates = [(s, e) for s, e in cut if e is not None]
+            notes.append(f"`{w}`: seeds cut by `--seeds-for` ({shown} of {len(o['seeds'])}). At every seed, the "
+                         "median measured wall time of each kind of run × the seeds gives "
+                         + ", ".join(f"{s} {hms(e)}" for s, e in estimates)
+                         + f": **{hms(sum(e for _, e in estimates))}** for these studies.")
     lines += ["", "A run shared by studies (the STE het runs, the curriculum col runs) is counted once, in the study "
               "that trained it; wall time is measured from the start of a run's pipeline to its end (evaluation, "
-              "plots and MLflow logging included)."]
+              "plots and MLflow logging included)."] + ["", *notes] * bool(notes)
     data = {"verdicts": verdicts, "rows": {w: {k: [{"label": r.label, "defining": r.defining, "verdict": r.verdict}
                                                    for r in rows] for k, rows in judged[w].items()} for w in worlds}}
     return "\n".join(lines) + "\n", data

@@ -38,6 +38,22 @@ def wall_times(ctx: StudyContext) -> dict:
             "invocations": len(ctx.invocations)}
 
 
+def all_seeds_wall_s(report: dict) -> float | None:
+    """With --seeds-for cutting some type setups' seeds: the compute this study's own runs would take
+    at every seed of `options.seeds`, as the median measured wall time of each kind of run (cell
+    labels but the seed) x the seeds; None when no seeds were cut or nothing was measured."""
+    if not report["options"].get("seeds_for"):
+        return None
+    kinds: dict[tuple, list[float]] = {}
+    for cell in report["cells"].values():
+        if cell.get("wall_s") and cell.get("trained_in") == report["study"]:
+            kind = tuple(sorted((k, str(v)) for k, v in cell["labels"].items() if k != "seed"))
+            kinds.setdefault(kind, []).append(float(cell["wall_s"]))
+    if not kinds:
+        return None
+    return float(sum(np.median(walls) for walls in kinds.values()) * len(report["options"]["seeds"]))
+
+
 def runs_section(ctx: StudyContext) -> str:
     """Failures, the run list (cell, source, MLflow ids, wall time) and the study's wall time."""
     lines = []
