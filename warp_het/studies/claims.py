@@ -365,12 +365,12 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
             lines.append(f"| {w} | {study} | {available}/{len(cells)} | {hms(wall.get('cells_wall_s'))} | "
                          f"{wall.get('invocations')} | {hms(wall.get('invocations_wall_s'))} | {shown or 'none'} |")
         lines.append(f"| {w} | **the paper's grid** ({', '.join(PAPER_STUDIES)}) | | **{hms(total)}** | | | |")
-        cut = [(s, all_seeds_wall_s(reports[w][s])) for s in PAPER_STUDIES if reports[w][s] is not None]
-        if any(e is not None for _, e in cut):
-            o = next(reports[w][s] for s, e in cut if e is not None)["options"]
-            shown = ", ".join(f"{t}-type the first {n}" for t, n in o["seeds_for"].items())
-            estimates = [(s, e) for s, e in cut if e is not None]
-            notes.append(f"`{w}`: seeds cut by `--seeds-for` ({shown} of {len(o['seeds'])}). At every seed, the "
+        estimates = [(s, e) for s in PAPER_STUDIES if reports[w][s] is not None
+                     and (e := all_seeds_wall_s(reports[w][s])) is not None]
+        if estimates:
+            o = reports[w][estimates[0][0]]["options"]
+            cut = ", ".join(f"{t}-type the first {n}" for t, n in o["seeds_for"].items())
+            notes.append(f"`{w}`: seeds cut by `--seeds-for` ({cut} of {len(o['seeds'])}). At every seed, the "
                          "median measured wall time of each kind of run × the seeds gives "
                          + ", ".join(f"{s} {hms(e)}" for s, e in estimates)
                          + f": **{hms(sum(e for _, e in estimates))}** for these studies.")

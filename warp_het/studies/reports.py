@@ -13,8 +13,8 @@ from warp_het.studies.paper_numbers import ENC_NAMES, PAPER_SCRATCH
 from warp_het.studies.paper_tables import (ALPHA, PRIMARY, SECONDARY, cells_of, header, het_end, img,
                                            speed_test, speed_values, stats_cell, tp,
                                            values_of)
-from warp_het.studies.report import (compare_groups, legend, curve_arrays, fmt, fmt_ci, fmt_p, group_stats, new_figure,
-                                     plot_band, save_figure, stage_value, fmt_steps)
+from warp_het.studies.report import (compare_groups, curve_arrays, fmt, fmt_ci, fmt_p, fmt_steps, group_stats, legend,
+                                     new_figure, plot_band, save_figure, stage_value)
 from warp_het.studies.reports_curriculum import also_value
 
 

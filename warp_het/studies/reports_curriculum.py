@@ -9,7 +9,7 @@ from warp_het.studies.paper_numbers import (PAPER_BEFORE_AFTER, PAPER_TABLE_VI, 
 from warp_het.studies.paper_tables import (PRIMARY, SECONDARY, SETTING, best_run, cells_of, header, het_end, img,
                                            our_row, row_cells, stats_cell, tp,
                                            values_of)
-from warp_het.studies.report import (compare_groups, legend, curve_arrays, fmt, fmt_ci, fmt_p, group_stats, new_figure,
+from warp_het.studies.report import (compare_groups, curve_arrays, fmt, fmt_ci, fmt_p, group_stats, legend, new_figure,
                                      paired_test, save_figure, stage_value)
 
 def also_value(summary: dict | None, stage: str, who: str, mode: str, key: str) -> float | None:

@@ -10,8 +10,8 @@ from warp_het.studies import stats
 from warp_het.studies.paper_tables import (PRIMARY, SECONDARY, best_run, cells_of, header, img,
                                            our_row, row_cells, significance, speed_test, speed_values, stats_cell, tp,
                                            values_of)
-from warp_het.studies.report import (compare_groups, legend, curve_arrays, fmt, fmt_ci, fmt_p, group_stats, new_figure,
-                                     plot_band, save_figure, fmt_steps)
+from warp_het.studies.report import (compare_groups, curve_arrays, fmt, fmt_ci, fmt_p, fmt_steps, group_stats, legend,
+                                     new_figure, plot_band, save_figure)
 
 def encoding_report(encodings: tuple[str, ...]):
     def build(ctx: StudyContext) -> tuple[str, dict]:
