@@ -16,6 +16,7 @@ from warp_het.studies.paper_tables import (ALPHA, PRIMARY, SECONDARY, cells_of, 
 from warp_het.studies.report import (compare_groups, curve_arrays, fmt, fmt_ci, fmt_p, fmt_steps, group_stats, legend,
                                      new_figure, plot_band, save_figure, stage_value)
 from warp_het.studies.reports_curriculum import also_value
+from warp_het.studies.stats import trend_test
 
 
 LEARNED_MIN = 1.0
@@ -128,8 +129,6 @@ def scaling_report(encodings: tuple[str, ...] = ("ohe", "ste")):
     """Beyond the paper: STE vs one-hot as the number of robot types N grows (het from scratch)."""
 
     def build(ctx: StudyContext) -> tuple[str, dict]:
-        from scipy import stats as sps
-
         types = ctx.options.types
         lines = header(ctx, "Type scaling: STE vs one-hot as the number of robot types grows (beyond the paper)",
                        "het trained from scratch for N robot types (Table I's presets for 2 and 3; beyond, 4 robots "
@@ -161,10 +160,7 @@ def scaling_report(encodings: tuple[str, ...] = ("ohe", "ste")):
         for key in ("final_rel", "curve_rel"):
             ys = [advantage[str(t)][key] for t in ns]
             if len(ns) >= 3:
-                fit = sps.linregress(ns, ys)
-                rho = sps.spearmanr(ns, ys)
-                trend[key] = {"slope": float(fit.slope), "p": float(fit.pvalue), "spearman": float(rho.statistic),
-                              "spearman_p": float(rho.pvalue), "n": len(ns)}
+                trend[key] = trend_test(ns, ys)
         lines += ["## STE vs one-hot per number of types", "",
                   "Per N over seeds: final evaluation reward (mean ± std), the training curve's mean over the budget "
                   "(learning speed), median agent-steps to 90% of STE's final training reward; tests STE vs one-hot "
@@ -199,7 +195,7 @@ def scaling_report(encodings: tuple[str, ...] = ("ohe", "ste")):
             summary.append(f"- STE's relative advantage in {what} {'grows' if grows else 'does not measurably grow'} "
                            f"with N: slope {fmt(100 * tr['slope'], '.2f')} percentage points per type (linear fit over "
                            f"N = {', '.join(map(str, ns))}, p = {fmt_p(tr['p'])}; Spearman ρ = "
-                           f"{fmt(tr['spearman'], '.2f')}, p = {fmt_p(tr['spearman_p'])}).")
+                           f"{fmt(tr['spearman'], '.2f')}, permutation p = {fmt_p(tr['spearman_p'])}).")
         lines += ["", "## Does STE's advantage grow with N?", "", *summary, ""]
         fig, axes = new_figure(3, width=4.4)
         xs = np.array(types, float)
@@ -227,7 +223,8 @@ def scaling_report(encodings: tuple[str, ...] = ("ohe", "ste")):
             ax.grid(alpha=0.3)
             legend(ax)
         name = save_figure(fig, ctx.study_dir / "type_scaling.png")
-        lines += [img(name, "STE vs one-hot against the number of types"), ""]
+        lines += [img(name, "STE vs one-hot against the number of types"), "",
+                  "Error bars: t-based 95% confidence intervals of the mean over seeds (wide with 2–3 seeds).", ""]
         return "\n".join(lines), {"primary": PRIMARY, "encodings": list(encodings), "per_n": per_n,
                                   "advantage": advantage, "trend": trend, "summary_lines": summary}
     return build

@@ -8,7 +8,8 @@ bootstrap percentile confidence intervals and the probability of improvement.
 
 scipy computes what it has: `ttest_ind` (Student and Welch), `trim_mean` (the IQM), `bootstrap`
 (percentile intervals; one sample per task is exactly the stratified resampling) and
-`mannwhitneyu` (P(X > Y) = U / (n·m)). Kept here: Cohen's d and Hedges' g, the tasks of a score
+`mannwhitneyu` (P(X > Y) = U / (n·m)), `linregress` and `permutation_test` (a trend's exact
+Spearman p over every ordering of a few points). Kept here: Cohen's d and Hedges' g, the tasks of a score
 matrix as strata, and the conventions below.
 
 * Standard deviations are sample SDs (ddof=1), as in the paper's tables.
@@ -31,7 +32,8 @@ from scipy import special
 from scipy import stats as _sps
 
 __all__ = ["summary", "t_test", "hedges_correction", "iqm", "stratified_bootstrap_ci",
-           "probability_of_improvement", "probability_of_improvement_ci", "curve_mean", "steps_to_reach", "rank_test"]
+           "probability_of_improvement", "probability_of_improvement_ci", "curve_mean", "steps_to_reach", "rank_test",
+           "trend_test"]
 
 
 def _as_1d(values: Any, name: str, min_n: int = 1) -> np.ndarray:
@@ -315,3 +317,34 @@ def rank_test(a: Sequence[float], b: Sequence[float]) -> dict[str, float]:
     return {"u": u, "p": p, "p_a_smaller": 1.0 - u / (len(a) * len(b)), "median_a": float(np.median(a)),
             "median_b": float(np.median(b)), "reached_a": int(np.isfinite(a).sum()),
             "reached_b": int(np.isfinite(b).sum()), "n_a": len(a), "n_b": len(b)}
+
+
+EXACT_TREND_MAX_N = 8  # 8! = 40,320 orderings: Spearman's p is exact up to here
+
+
+def trend_test(x: Sequence[float], y: Sequence[float]) -> dict[str, float]:
+    """Does y grow with x? A least-squares line (`slope`, its two-sided t-test `p`) and Spearman's
+    rank correlation (`spearman`, two-sided `spearman_p`, `n`).
+
+    scipy's `spearmanr` p-value is a t approximation, which for a few points is far off (a perfect
+    ρ = 1 over 5 points gives p ≈ 0, where only 2 of the 5! orderings are as extreme: p = 1/60).
+    Up to `EXACT_TREND_MAX_N` points the p is therefore the exact permutation p over every pairing
+    of y with x (`scipy.stats.permutation_test`); beyond, 20,000 random pairings (seeded)."""
+    x, y = _as_1d(x, "x", 3), _as_1d(y, "y", 3)
+    if len(x) != len(y):
+        raise ValueError(f"trend_test needs as many x as y values, got {len(x)} and {len(y)}")
+    fit = _sps.linregress(x, y)
+
+    def rho(yy):
+        return _sps.spearmanr(x, yy).statistic
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", _sps.ConstantInputWarning)
+        observed = float(rho(y))
+        if not np.isfinite(observed):  # constant x or y: no trend to rank
+            return {"slope": float(fit.slope), "p": float(fit.pvalue), "spearman": math.nan,
+                    "spearman_p": 1.0, "n": len(x)}
+        res = _sps.permutation_test((y,), rho, permutation_type="pairings", alternative="two-sided",
+                                    n_resamples=math.inf if len(x) <= EXACT_TREND_MAX_N else 20_000,
+                                    random_state=np.random.default_rng(0))
+    return {"slope": float(fit.slope), "p": float(fit.pvalue), "spearman": observed,
+            "spearman_p": float(res.pvalue), "n": len(x)}
