@@ -181,3 +181,14 @@ def test_reproduction_states_the_cut_seeds_and_the_full_grid_estimate(tmp_path):
             "wall time of each kind of run × the seeds gives compare_encodings 0:20:11: **0:20:11** for these studies."
             ) in text
     assert "`default`: seeds cut" not in text
+
+
+def test_verdicts_from_a_study_still_running_are_marked_interim():
+    done = cut_report()
+    assert claims.qualifiers(done, claims.REPRODUCED) == ""
+    running = cut_report()
+    running["cells"]["het-3type-ste-seed2"]["available"] = False
+    assert claims.qualifiers(running, claims.PARTLY) == " (interim: 10/11 runs)"
+    assert claims.qualifiers(running, claims.NOT_RUN) == ""  # nothing to qualify
+    running["options"]["steps_scale"] = 0.1
+    assert claims.qualifiers(running, claims.NOT) == " (reduced budget) (interim: 10/11 runs)"

@@ -94,6 +94,16 @@ def runs_note(report: dict) -> str:
             f"{available}/{len(cells)} runs available")
 
 
+def qualifiers(report: dict, verdict: str) -> str:
+    """" (reduced budget)", " (interim: k/n runs)": what a verdict is not yet, beside it."""
+    if verdict == NOT_RUN:
+        return ""
+    cells = report.get("cells", {})
+    available = sum(1 for c in cells.values() if c.get("available"))
+    return ((" (reduced budget)" if report["options"]["steps_scale"] != 1 else "")
+            + (f" (interim: {available}/{len(cells)} runs)" if available < len(cells) else ""))
+
+
 def _types(report: dict) -> list[int]:
     return list(report["options"]["types"])
 
@@ -308,7 +318,7 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
              "step) and `paper_scale` (Table II's 8,010-input grid observation, 0.02 s physics steps, a decision every "
              "5; README). A claim is a list of tests; those marked *defining* give its verdict: *reproduced* when "
              "each holds in every type setup studied, *not reproduced* when none holds in any, *partly* otherwise, "
-             "*not yet run* without results. Numbers: per arena per 1000 steps (paper_scale: per 1000 decisions) in "
+             "*not yet run* without results, *interim* while some of a study's runs are still to come. Numbers: per arena per 1000 steps (paper_scale: per 1000 decisions) in "
              "a 1000-step evaluation of each seed's final policy on fresh arenas (mean ± sample std over seeds); "
              "p-values two-sided. Our worlds are 2-D Warp abstractions of the paper's Unity scene (docs/DESIGN.md "
              "§2): absolute numbers are not expected to match the paper's; the comparisons are what is tested.", "",
@@ -320,9 +330,8 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
             rep = reports[w][c.study]
             shown = f"**{verdicts[w][c.key]}**"
             if rep is not None:
-                o = rep["options"]
-                reduced = " (reduced budget)" if o["steps_scale"] != 1 and verdicts[w][c.key] != NOT_RUN else ""
-                shown += f"{reduced} — [{c.study}](results/{w}/{c.study}/report.md), {runs_note(rep)}"
+                shown += (f"{qualifiers(rep, verdicts[w][c.key])} — [{c.study}](results/{w}/{c.study}/report.md), "
+                          f"{runs_note(rep)}")
             cells.append(shown)
         lines.append(f"| {c.key}: {c.title} | " + " | ".join(cells) + " |")
     lines += ["", "## Evidence", ""]
@@ -330,7 +339,7 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
         lines += [f"### {c.key}: {c.title}", ""]
         for w in worlds:
             rep = reports[w][c.study]
-            budget = "" if rep is None else f" ({runs_note(rep)})"
+            budget = "" if rep is None else f"{qualifiers(rep, verdicts[w][c.key])} ({runs_note(rep)})"
             lines += [f"**`{w}` world: {verdicts[w][c.key]}**{budget}", ""]
             if rep is None:
                 flag = "" if w == DEFAULT_WORLD else f" --world {w}"
