@@ -456,11 +456,23 @@ def test_interrupted_study_resumes(env, tmp_path):
     assert "[het-2type-ste-seed5] resuming its unfinished pipeline" in out
     runs = summaries(tmp_path / "results", "compare_encodings")
     assert runs["het-2type-ste-seed5"]["source"] == "resumed" and runs["het-2type-ste-seed6"]["source"] == "trained"
+    # the resumed cell's wall time adds what its interrupted attempt trained (its iteration(s) before the hold)
+    earlier = runs["het-2type-ste-seed5"]["wall_s_earlier"]
+    assert 0 < earlier < runs["het-2type-ste-seed5"]["wall_s"] and "wall_s_earlier" not in runs["het-2type-ste-seed6"]
     invocations = json.loads((tmp_path / "results" / "default" / "compare_encodings" / "invocations.json").read_text())
     assert [i["status"] for i in invocations] == ["interrupted", "finished"]
 
 
 # ------------------------------------------------------------------------------- helpers
+def test_earlier_training_counts_the_iterations_logged_before_the_attempt():
+    from types import SimpleNamespace
+
+    points = [SimpleNamespace(value=v, timestamp=t) for v, t in ((2.0, 1_000), (3.0, 1_999), (4.0, 2_000), (5.0, 9_000))]
+    client = SimpleNamespace(get_metric_history=lambda run_id, key: points if key == "time_iteration_s" else [])
+    assert study_summaries.earlier_training_s(client, "r", since=2.0) == 5.0  # timestamps in ms, `since` in s
+    assert study_summaries.earlier_training_s(client, "r", since=0.5) == 0.0
+
+
 def test_subsample_and_ci_band():
     points = [{"agent_steps": i} for i in range(1000)]
     sub = study_summaries.subsample(points, 200)

@@ -224,7 +224,7 @@ class Study:
         return self._dependency(cell, "het", cell.start, by_name) if cell.start else None
 
     def _train(self, cell: Cell, given: dict[str, dict], fresh: bool = False, start: dict | None = None) -> dict:
-        t0 = time.monotonic()
+        t0, since = time.monotonic(), time.time()
         resumable, parent = (False, None) if fresh or not self.opts.reuse else self._unfinished_parent(cell.key)
         if resumable:
             self._say(f"[{cell.name}] resuming its unfinished pipeline")
@@ -235,7 +235,7 @@ class Study:
             source = "trained"
         results = pipeline.run()
         summary = make_summary(self.name, cell, results, self.client, pipeline.parent_id, self.exp_id, source,
-                               time.monotonic() - t0)
+                               time.monotonic() - t0, since=since)
         self.index.add(self.study_dir / "runs" / f"{cell.name}-{cell.key}.json", summary)
         self.sources[cell.name] = source
         return summary

@@ -69,17 +69,18 @@ def cell_cpus(settings: PipelineSettings) -> int:
 def train_cell(settings: PipelineSettings, tracking_uri: str, run_name: str, tags: dict, given: dict,
                start: dict | None, resume: bool, parent_run_id: str | None) -> dict:
     """The Ray task: one cell's pipeline, trained (or resumed) in this worker. Returns
-    {"results": {stage: result}, "pipeline_run_id", "wall_s", "log": the tail of its output}."""
+    {"results": {stage: result}, "pipeline_run_id", "wall_s", "since" (its start, epoch seconds), "log":
+    the tail of its output}."""
     from warp_het.curriculum.pipeline import CurriculumPipeline
 
     out = io.StringIO()
-    t0 = time.monotonic()
+    t0, since = time.monotonic(), time.time()
     pipeline = CurriculumPipeline(settings, tracking_uri=tracking_uri, resume=resume, progress=False, out=out,
                                   parent_run_id=parent_run_id, run_name=run_name, given=given, start=start,
                                   tags=tags, single_run=True)
     results = pipeline.run()
     return {"results": results, "pipeline_run_id": pipeline.parent_id, "wall_s": time.monotonic() - t0,
-            "log": out.getvalue()[-4000:]}
+            "since": since, "log": out.getvalue()[-4000:]}
 
 
 def run_on_ray(study, by_name: dict) -> None:
@@ -127,7 +128,7 @@ def run_on_ray(study, by_name: dict) -> None:
                     study._failed(cell, getattr(error, "cause", None) or error)
                     continue
                 summary = make_summary(study.name, cell, out["results"], study.client, out["pipeline_run_id"],
-                                       study.exp_id, source, out["wall_s"])
+                                       study.exp_id, source, out["wall_s"], since=out.get("since"))
                 study.index.add(study.study_dir / "runs" / f"{cell.name}-{cell.key}.json", summary)
                 study.summaries[cell.name] = summary
                 study._say(f"[{cell.name}] {source} on Ray in {hms(out['wall_s'])}")

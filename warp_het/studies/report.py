@@ -68,7 +68,9 @@ def runs_section(ctx: StudyContext) -> str:
               f"Compute wall time of the {w['cells_with_wall']} runs this study trained: **{hms(w['cells_wall_s'])}**"
               f" (plus {w['shared_cells']} runs shared with other studies, {hms(w['shared_wall_s'])}, counted there; "
               f"adopted stages are counted where they were trained); {w['invocations']} invocation(s) of this "
-              f"command took {hms(w['invocations_wall_s'])} in total (reused runs take seconds).", "",
+              f"command took {hms(w['invocations_wall_s'])} in total (reused runs take seconds; an invocation killed "
+              f"outright is not recorded). A resumed run's wall time is its last attempt plus the training "
+              f"iterations of the attempts before it.", "",
               "| cell | source | MLflow pipeline run | stage runs | agent-steps | wall time | summary |",
               "| --- | --- | --- | --- | ---: | ---: | --- |"]
     for cell in ctx.cells:

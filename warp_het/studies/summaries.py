@@ -104,9 +104,20 @@ def _run_wall_s(client, run_id: str) -> float | None:
     return None
 
 
+def earlier_training_s(client, run_id: str, since: float) -> float:
+    """Seconds a stage run trained before `since` (epoch seconds): the sum of the `time_iteration_s`
+    of its iterations logged earlier, i.e. by attempts a stop interrupted (work a resume redid from
+    the last checkpoint included: it was spent)."""
+    points = client.get_metric_history(run_id, "time_iteration_s")
+    return float(sum(p.value for p in points if p.timestamp < since * 1000.0))
+
+
 def make_summary(study: str, cell: Cell, results: dict[str, dict], client, pipeline_run_id: str | None,
-                 experiment_id: str | None, source: str, wall_s: float | None) -> dict:
-    """The committed record of one finished cell (see the module docstring)."""
+                 experiment_id: str | None, source: str, wall_s: float | None, since: float | None = None) -> dict:
+    """The committed record of one finished cell (see the module docstring). `wall_s` is this
+    attempt's wall time; a resumed cell (`since`: when this attempt started, epoch seconds) adds
+    the training time of its earlier, interrupted attempts (`wall_s_earlier`; their start-up and
+    evaluations are not known, so not included)."""
     s = cell.settings
     adopted = {stage for stage, _ in cell.given}
     out_stages = {}
@@ -125,11 +136,16 @@ def make_summary(study: str, cell: Cell, results: dict[str, dict], client, pipel
     if wall_s is None:
         walls = [v["wall_s"] for v in out_stages.values() if v["wall_s"] is not None and not v["adopted"]]
         wall_s = float(sum(walls)) if walls else None
+    earlier = None
+    if source == "resumed" and since is not None and client is not None:
+        earlier = sum(earlier_training_s(client, v["run_id"], since) for v in out_stages.values() if not v["adopted"])
+        wall_s = (wall_s or 0.0) + earlier
     return clean({
         "format": SUMMARY_FORMAT, "study": study, "cell": cell.name, "key": cell.key, "labels": cell.labels,
         "settings": s.to_dict(), "given": {stage: name for stage, name in cell.given},
         "pipeline_run_id": pipeline_run_id, "experiment_id": experiment_id, "source": source,
-        "wall_s": wall_s, "host": socket.gethostname(), "finished_at": now(), "stages": out_stages,
+        "wall_s": wall_s, **({} if earlier is None else {"wall_s_earlier": earlier}), "host": socket.gethostname(),
+        "finished_at": now(), "stages": out_stages,
     })
 
 
