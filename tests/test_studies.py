@@ -396,6 +396,9 @@ def test_reproduction_markdown(env, scratch_done, paper_scale_done, scaling_done
         assert line in text, line
     assert "*(reported, not part of the verdict)*" in text and "p = " in text
     assert "## Beyond the paper: more robot types" in text and "STE's relative advantage in final reward" in text
+    scaling = table_rows(text, "## Beyond the paper: more robot types")
+    assert [r[0] for r in scaling] == ["2", "4"] and all(finite(v) for r in scaling for v in (r[1], r[2], r[4], r[5]))
+    assert "(results/default/type_scaling/type_scaling.png)" in text
     walls = table_rows(text, "## Wall time on this machine")
     assert {r[0] for r in walls} == {"default", "paper_scale"} and "**the paper's grid**" in walls[-1][1]
     assert ["paper_scale", "type_scaling", "–", "–", "–", "–", "default world only"] in walls

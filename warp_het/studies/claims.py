@@ -21,7 +21,7 @@ from warp_het.sim.presets import DEFAULT_WORLD, WORLDS
 from warp_het.studies.paper_numbers import (ENC_NAMES, PAPER_BEFORE_AFTER, PAPER_TABLE_III, PAPER_TABLE_IV,
                                             PAPER_TABLE_VI)
 from warp_het.studies.discussion import render_discussion
-from warp_het.studies.paper_tables import ALPHA
+from warp_het.studies.paper_tables import ALPHA, stats_cell
 from warp_het.studies.report import all_seeds_wall_s, fmt, fmt_ci, fmt_p, fmt_steps, hms
 from warp_het.studies.summaries import RESULTS_DIR
 
@@ -373,7 +373,7 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
             shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
             lines.append(f"| {w} | {study} | {available}/{len(cells)} | {hms(wall.get('cells_wall_s'))} | "
                          f"{wall.get('invocations')} | {hms(wall.get('invocations_wall_s'))} | {shown or 'none'} |")
-        lines.append(f"| {w} | **the paper's grid** ({', '.join(PAPER_STUDIES)}) | | **{hms(total)}** | | | |")
+        lines.append(f"| {w} | **the paper's grid** ({', '.join(PAPER_STUDIES)}) | | **{hms(total) if any(reports[w][s] for s in PAPER_STUDIES) else '–'}** | | | |")
         estimates = [(s, e) for s in PAPER_STUDIES if reports[w][s] is not None
                      and (e := all_seeds_wall_s(reports[w][s])) is not None]
         if estimates:
@@ -385,7 +385,9 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
                          + f": **{hms(sum(e for _, e in estimates))}** for these studies.")
     lines += ["", "A run shared by studies (the STE het runs, the curriculum col runs) is counted once, in the study "
               "that trained it; wall time is measured from the start of a run's pipeline to its end (evaluation, "
-              "plots and MLflow logging included)."] + ["", *notes] * bool(notes)
+              "plots and MLflow logging included; a run resumed after a stop: its last attempt plus the training "
+              "iterations of the attempts before it). Invocations: the recorded ones (one killed outright leaves no "
+              "record)."] + ["", *notes] * bool(notes)
     data = {"verdicts": verdicts, "rows": {w: {k: [{"label": r.label, "defining": r.defining, "verdict": r.verdict}
                                                    for r in rows] for k, rows in judged[w].items()} for w in worlds}}
     return "\n".join(lines) + "\n", data
@@ -399,5 +401,13 @@ def _type_scaling_section(reports: dict) -> list[str]:
         return lines + ["`python -m pipelines.type_scaling` has not been run yet.", ""]
     lines += [f"From [type_scaling](results/{DEFAULT_WORLD}/type_scaling/report.md) (het, STE vs one-hot, seeds "
               f"{','.join(map(str, rep['options']['seeds']))}):", ""]
-    lines += rep.get("summary_lines", [])
+    lines += ["| N | final: one-hot | final: STE | Welch p | curve mean: one-hot | curve mean: STE | Welch p |",
+              "| ---: | ---: | ---: | ---: | ---: | ---: | ---: |"]
+    for n, r in rep.get("per_n", {}).items():
+        t = r["tests"]
+        lines.append(f"| {n} | {stats_cell(r['groups']['ohe'])} | {stats_cell(r['groups']['ste'])} | "
+                     f"{fmt_p(t['final'] and t['final']['welch_p'])} | {stats_cell(r['curve_mean']['ohe'])} | "
+                     f"{stats_cell(r['curve_mean']['ste'])} | {fmt_p(t['curve_mean'] and t['curve_mean']['welch_p'])} |")
+    lines += ["", *rep.get("summary_lines", []), "",
+              f"![STE vs one-hot against N](results/{DEFAULT_WORLD}/type_scaling/type_scaling.png)"]
     return lines + [""]
