@@ -318,9 +318,9 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
              "step) and `paper_scale` (Table II's 8,010-input grid observation, 0.02 s physics steps, a decision every "
              "5; README). A claim is a list of tests; those marked *defining* give its verdict: *reproduced* when "
              "each holds in every type setup studied, *not reproduced* when none holds in any, *partly* otherwise, "
-             "*not yet run* without results, *interim* while some of a study's runs are still to come. Numbers: per arena per 1000 steps (paper_scale: per 1000 decisions) in "
-             "a 1000-step evaluation of each seed's final policy on fresh arenas (mean ± sample std over seeds); "
-             "p-values two-sided. Our worlds are 2-D Warp abstractions of the paper's Unity scene (docs/DESIGN.md "
+             "*not yet run* without results, *interim* while some of a study's runs are still to come. Numbers: "
+             "per arena per 1000 steps (paper_scale: per 1000 decisions) in a 1000-step evaluation of each seed's "
+             "final policy on fresh arenas (mean ± sample std over seeds); p-values two-sided. Our worlds are 2-D Warp abstractions of the paper's Unity scene (docs/DESIGN.md "
              "§2): absolute numbers are not expected to match the paper's; the comparisons are what is tested.", "",
              "| claim | " + " | ".join(f"`{w}` world" for w in worlds) + " |",
              "| --- | " + " | ".join("---" for _ in worlds) + " |"]
@@ -373,7 +373,8 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
             shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
             lines.append(f"| {w} | {study} | {available}/{len(cells)} | {hms(wall.get('cells_wall_s'))} | "
                          f"{wall.get('invocations')} | {hms(wall.get('invocations_wall_s'))} | {shown or 'none'} |")
-        lines.append(f"| {w} | **the paper's grid** ({', '.join(PAPER_STUDIES)}) | | **{hms(total) if any(reports[w][s] for s in PAPER_STUDIES) else '–'}** | | | |")
+        grid = hms(total) if any(reports[w][s] for s in PAPER_STUDIES) else "–"
+        lines.append(f"| {w} | **the paper's grid** ({', '.join(PAPER_STUDIES)}) | | **{grid}** | | | |")
         estimates = [(s, e) for s in PAPER_STUDIES if reports[w][s] is not None
                      and (e := all_seeds_wall_s(reports[w][s])) is not None]
         if estimates:
