@@ -320,7 +320,8 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
              "each holds in every type setup studied, *not reproduced* when none holds in any, *partly* otherwise, "
              "*not yet run* without results, *interim* while some of a study's runs are still to come. Numbers: "
              "per arena per 1000 steps (paper_scale: per 1000 decisions) in a 1000-step evaluation of each seed's "
-             "final policy on fresh arenas (mean ± sample std over seeds); p-values two-sided. Our worlds are 2-D Warp abstractions of the paper's Unity scene (docs/DESIGN.md "
+             "final policy on fresh arenas (mean ± sample std over seeds); p-values two-sided. Our worlds are "
+             "2-D Warp abstractions of the paper's Unity scene (docs/DESIGN.md "
              "§2): absolute numbers are not expected to match the paper's; the comparisons are what is tested.", "",
              "| claim | " + " | ".join(f"`{w}` world" for w in worlds) + " |",
              "| --- | " + " | ".join("---" for _ in worlds) + " |"]
