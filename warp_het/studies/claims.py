@@ -85,23 +85,28 @@ def _faster(test: dict | None) -> bool | None:
     return bool(test["p"] < ALPHA and test["p_a_smaller"] > 0.5)
 
 
+def runs_available(report: dict) -> tuple[int, int]:
+    """(finished runs, runs) of a study report."""
+    cells = report.get("cells", {})
+    return sum(1 for c in cells.values() if c.get("available")), len(cells)
+
+
 def runs_note(report: dict) -> str:
     """"paper's budgets x s, seeds ...; k/n runs available"."""
-    o, cells = report["options"], report.get("cells", {})
-    available = sum(1 for c in cells.values() if c.get("available"))
+    o = report["options"]
+    available, total = runs_available(report)
     cut = "".join(f" ({t}-type: the first {n})" for t, n in (o.get("seeds_for") or {}).items())
     return (f"paper's budgets × {o['steps_scale']:g}, seeds {','.join(map(str, o['seeds']))}{cut}; "
-            f"{available}/{len(cells)} runs available")
+            f"{available}/{total} runs available")
 
 
 def qualifiers(report: dict, verdict: str) -> str:
     """" (reduced budget)", " (interim: k/n runs)": what a verdict is not yet, beside it."""
     if verdict == NOT_RUN:
         return ""
-    cells = report.get("cells", {})
-    available = sum(1 for c in cells.values() if c.get("available"))
+    available, total = runs_available(report)
     return ((" (reduced budget)" if report["options"]["steps_scale"] != 1 else "")
-            + (f" (interim: {available}/{len(cells)} runs)" if available < len(cells) else ""))
+            + (f" (interim: {available}/{total} runs)" if available < total else ""))
 
 
 def _types(report: dict) -> list[int]:
@@ -368,7 +373,7 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
                 lines.append(f"| {w} | {study} | – | – | – | – | {where} |")
                 continue
             wall, cells = rep["wall"], rep["cells"]
-            available = sum(1 for cell in cells.values() if cell["available"])
+            available, _ = runs_available(rep)
             missing = [n for n, cell in cells.items() if not cell["available"]]
             total += (wall.get("cells_wall_s") or 0.0) if study in PAPER_STUDIES else 0.0
             shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
