@@ -12,9 +12,9 @@ import signal
 import socket
 import subprocess
 import sys
-import time
 from pathlib import Path
 
+import holds
 from servers import free_port, start_mlflow_server, stop
 
 ROOT = Path(__file__).resolve().parent.parent
@@ -106,11 +106,7 @@ def test_interrupt_then_resume(tmp_path):
     proc = subprocess.Popen([sys.executable, "-m", "pipelines.curriculum", *args], cwd=tmp_path, env=env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     uri = f"sqlite:///{tmp_path}/mlruns/mlflow.db"
-    marker = tmp_path / "holds" / "hold-seq-1.json"
-    deadline = time.time() + 300
-    while time.time() < deadline and proc.poll() is None and not marker.exists():
-        time.sleep(0.02)
-    assert marker.exists(), proc.communicate()
+    holds.wait_hold(proc, tmp_path / "holds", "seq", 1)
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, (out[-2000:], err[-3000:])

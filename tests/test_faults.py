@@ -17,6 +17,7 @@ import sys
 import time
 from pathlib import Path
 
+import holds
 import psutil
 import pytest
 from servers import free_port, start_mlflow_server, stop
@@ -26,7 +27,7 @@ BASE = ["--preset", "smoke", "--stages", "het", "--steps", "het=40k", "--eval-ar
         "--checkpoint-every", "3600"]
 INLINE = BASE + ["--backend", "inline", "--runners", "1"]
 PROCESS = BASE + ["--backend", "process", "--runners", "2", "--arenas", "8"]
-WAIT_S = 300  # generous bound for a slow machine; tests wait for conditions, never for time
+WAIT_S = holds.WAIT_S
 
 
 def env_for(tmp_path: Path, hold: str | None = None) -> dict:
@@ -50,18 +51,7 @@ def run(args, tmp_path, hold=None, timeout=WAIT_S) -> subprocess.CompletedProces
 
 def wait_hold(proc, tmp_path, stage: str, iteration: int) -> tuple[Path, dict]:
     """Waits until the run holds at stage@iteration; returns the marker and what it says."""
-    marker = tmp_path / "holds" / f"hold-{stage}-{iteration}.json"
-    deadline = time.monotonic() + WAIT_S
-    while not marker.exists():
-        if proc.poll() is not None:
-            out, err = proc.communicate()
-            pytest.fail(f"run ended (exit {proc.returncode}) before holding at {stage}@{iteration}\n{out[-2000:]}\n"
-                        f"{err[-3000:]}")
-        if time.monotonic() > deadline:
-            proc.kill()
-            pytest.fail(f"run did not reach {stage}@{iteration}")
-        time.sleep(0.02)
-    return marker, json.loads(marker.read_text())
+    return holds.wait_hold(proc, tmp_path / "holds", stage, iteration)
 
 
 def finish(proc, timeout=WAIT_S) -> tuple[str, str]:

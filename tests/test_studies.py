@@ -17,9 +17,9 @@ import shutil
 import signal
 import subprocess
 import sys
-import time
 from pathlib import Path
 
+import holds
 import numpy as np
 import pytest
 
@@ -445,11 +445,7 @@ def test_interrupted_study_resumes(env, tmp_path):
                 "WARP_HET_HOLD_DIR": str(tmp_path / "holds")}
     proc = subprocess.Popen([sys.executable, "-m", "pipelines.compare_encodings", *flags], env=proc_env,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
-    marker = tmp_path / "holds" / "hold-het-1.json"
-    deadline = time.time() + 300
-    while time.time() < deadline and proc.poll() is None and not marker.exists():
-        time.sleep(0.02)
-    assert marker.exists(), proc.communicate()
+    holds.wait_hold(proc, tmp_path / "holds", "het", 1)
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, (out[-2000:], err[-2000:])
