@@ -177,9 +177,9 @@ def test_reproduction_states_the_cut_seeds_and_the_full_grid_estimate(tmp_path):
     path.parent.mkdir(parents=True)
     path.write_text(json.dumps(cut_report()))
     text, _ = claims.reproduction_markdown(tmp_path)
-    assert ("`paper_scale`: seeds cut by `--seeds-for` (3-type the first 3 of 7). At every seed, the median measured "
-            "wall time of each kind of run × the seeds gives compare_encodings 0:20:11: **0:20:11** for these studies."
-            ) in text
+    assert ("`paper_scale`: seeds cut by `--seeds-for` (3-type the first 3 of 7). At all the seeds (the median measured "
+            "wall time of each kind of run × the seeds): compare_encodings 0:20:11; together **0:20:11**.") in text
+    assert "(\"The default-world paper grid on an idle machine\") times that grid alone" in text
     assert "`default`: seeds cut" not in text
 
 

@@ -73,8 +73,7 @@ def _better(test: dict | None, key: str = "welch_p", lower: bool = False) -> boo
     """Significant (p < ALPHA) and in the claimed direction; None without a test."""
     if not test:
         return None
-    p = test.get(key)
-    diff = test.get("mean_diff", 0.0)
+    p, diff = test.get(key), test.get("mean_diff", 0.0)
     return bool(p is not None and math.isfinite(p) and p < ALPHA and (diff < 0 if lower else diff > 0))
 
 
@@ -383,18 +382,19 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
         lines.append(f"| {w} | **the paper's grid** ({', '.join(PAPER_STUDIES)}) | | **{grid}** | | | |")
         estimates = [(s, e) for s in PAPER_STUDIES if reports[w][s] is not None
                      and (e := all_seeds_wall_s(reports[w][s])) is not None]
-        if estimates:
-            o = reports[w][estimates[0][0]]["options"]
+        if estimates and (o := reports[w][estimates[0][0]]["options"]):
             cut = ", ".join(f"{t}-type the first {n}" for t, n in o["seeds_for"].items())
-            notes.append(f"`{w}`: seeds cut by `--seeds-for` ({cut} of {len(o['seeds'])}). At every seed, the "
-                         "median measured wall time of each kind of run × the seeds gives "
-                         + ", ".join(f"{s} {hms(e)}" for s, e in estimates)
-                         + f": **{hms(sum(e for _, e in estimates))}** for these studies.")
+            per = ", ".join(f"{s} {hms(e)}" for s, e in estimates)
+            notes.append(f"`{w}`: seeds cut by `--seeds-for` ({cut} of {len(o['seeds'])}). At all the seeds (the median "
+                         f"measured wall time of each kind of run × the seeds): {per}; together "
+                         f"**{hms(sum(e for _, e in estimates))}**.")
     lines += ["", "A run shared by studies (the STE het runs, the curriculum col runs) is counted once, in the study "
               "that trained it; wall time is measured from the start of a run's pipeline to its end (evaluation, "
               "plots and MLflow logging included; a run resumed after a stop: its last attempt plus the training "
               "iterations of the attempts before it). Invocations: the recorded ones (one killed outright leaves no "
-              "record)."] + ["", *notes] * bool(notes)
+              "record). Runs that shared the two cores with other work (test suites, builds) took longer: "
+              "BENCHMARKS.md (\"The default-world paper grid on an idle machine\") times that grid alone."]
+    lines += ["", *notes] * bool(notes)
     data = {"verdicts": verdicts, "rows": {w: {k: [{"label": r.label, "defining": r.defining, "verdict": r.verdict}
                                                    for r in rows] for k, rows in judged[w].items()} for w in worlds}}
     return "\n".join(lines) + "\n", data
