@@ -181,6 +181,12 @@ def test_reproduction_states_the_cut_seeds_and_the_full_grid_estimate(tmp_path):
             "wall time of each kind of run × the seeds): compare_encodings 0:20:11; together **0:20:11**.") in text
     assert "(\"The default-world paper grid on an idle machine\") times that grid alone" in text
     assert "`default`: seeds cut" not in text
+    slow = cut_report()
+    for cell in slow["cells"].values():
+        cell["wall_s"] *= 100  # all seeds would take 33.6 h: over the budget that lets a grid run every seed
+    path.write_text(json.dumps(slow))
+    text, _ = claims.reproduction_markdown(tmp_path)
+    assert "compare_encodings 33:38:20; together **33:38:20**, over the 5:00:00 allowed for all seeds." in text
 
 
 def test_verdicts_from_a_study_still_running_are_marked_interim():

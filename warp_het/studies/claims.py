@@ -29,6 +29,7 @@ PAPER_STUDIES = ("compare_encodings", "curriculum_study", "scratch_vs_curriculum
 """The paper's grid, run in every world; type_scaling goes beyond the paper, in the default world."""
 STUDIES = PAPER_STUDIES + ("type_scaling",)
 REPRODUCED, PARTLY, NOT, NOT_RUN = "reproduced", "partly reproduced", "not reproduced", "not yet run"
+ALL_SEEDS_BUDGET_S = 5 * 3600  # a world's grid runs every seed if that fits in this; else --seeds-for cuts it
 
 
 def load_report(results_dir: Path, world: str, study: str) -> dict | None:
@@ -86,8 +87,7 @@ def _faster(test: dict | None) -> bool | None:
 
 def runs_available(report: dict) -> tuple[int, int]:
     """(finished runs, runs) of a study report."""
-    cells = report.get("cells", {})
-    return sum(1 for c in cells.values() if c.get("available")), len(cells)
+    return sum(1 for c in report.get("cells", {}).values() if c.get("available")), len(report.get("cells", {}))
 
 
 def runs_note(report: dict) -> str:
@@ -384,10 +384,10 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
                      and (e := all_seeds_wall_s(reports[w][s])) is not None]
         if estimates and (o := reports[w][estimates[0][0]]["options"]):
             cut = ", ".join(f"{t}-type the first {n}" for t, n in o["seeds_for"].items())
-            per = ", ".join(f"{s} {hms(e)}" for s, e in estimates)
+            per, total_e = ", ".join(f"{s} {hms(e)}" for s, e in estimates), sum(e for _, e in estimates)
+            over = f", over the {hms(ALL_SEEDS_BUDGET_S)} allowed for all seeds" * (total_e > ALL_SEEDS_BUDGET_S)
             notes.append(f"`{w}`: seeds cut by `--seeds-for` ({cut} of {len(o['seeds'])}). At all the seeds (the median "
-                         f"measured wall time of each kind of run × the seeds): {per}; together "
-                         f"**{hms(sum(e for _, e in estimates))}**.")
+                         f"measured wall time of each kind of run × the seeds): {per}; together **{hms(total_e)}**{over}.")
     lines += ["", "A run shared by studies (the STE het runs, the curriculum col runs) is counted once, in the study "
               "that trained it; wall time is measured from the start of a run's pipeline to its end (evaluation, "
               "plots and MLflow logging included; a run resumed after a stop: its last attempt plus the training "
