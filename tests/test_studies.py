@@ -434,11 +434,14 @@ def test_evaluate_checkpoint_and_run_id(env, curriculum_done, tmp_path):
 
 
 def test_interrupted_study_resumes(env, tmp_path):
-    """Ctrl-C mid-run: exit 130, study run KILLED; the same command resumes the run from its checkpoint."""
+    """Ctrl-C mid-run: exit 130, study run KILLED; the stop-time report counts the finished cell it
+    did not reach; the same command resumes the run from its checkpoint."""
     flags = [f if f != "0.001" else "0.01" for f in RUN_FLAGS] + [
         "--encodings", "ste", "--seed-list", "5,6", "--checkpoint-every", "0.5", "--results-dir",
         str(tmp_path / "results"), "--tracking-uri", f"sqlite:///{tmp_path}/mlflow.db",
         "--checkpoint-dir", str(tmp_path / "ckpt")]
+    code, out = run(compare_encodings, [f if f != "5,6" else "6,7" for f in flags])  # seed 6 finished beforehand
+    assert code == 0, out[-3000:]
     # The first cell's run holds after its first het iteration (warp_het.faults) and is
     # interrupted there: the test never races the budget.
     proc_env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1", "WARP_HET_HOLD": "het@1",
@@ -449,7 +452,10 @@ def test_interrupted_study_resumes(env, tmp_path):
     proc.send_signal(signal.SIGINT)
     out, err = proc.communicate(timeout=120)
     assert proc.returncode == 130, (out[-2000:], err[-2000:])
-    assert "rerun the same command" in out
+    assert "rerun the same command" in out and "1/2 cells done (0 trained now, 1 reused)" in out
+    report = json.loads((tmp_path / "results" / "default" / "compare_encodings" / "report.json").read_text())
+    assert {n: c["available"] for n, c in report["cells"].items()} == {"het-2type-ste-seed5": False,
+                                                                        "het-2type-ste-seed6": True}
     code, out = run(compare_encodings, flags)
     assert code == 0, out[-3000:]
     assert "[het-2type-ste-seed5] resuming its unfinished pipeline" in out
@@ -459,7 +465,8 @@ def test_interrupted_study_resumes(env, tmp_path):
     earlier = runs["het-2type-ste-seed5"]["wall_s_earlier"]
     assert 0 < earlier < runs["het-2type-ste-seed5"]["wall_s"] and "wall_s_earlier" not in runs["het-2type-ste-seed6"]
     invocations = json.loads((tmp_path / "results" / "default" / "compare_encodings" / "invocations.json").read_text())
-    assert [i["status"] for i in invocations] == ["interrupted", "finished"]
+    assert [i["status"] for i in invocations] == ["finished", "interrupted", "finished"]
+    assert invocations[1]["reused"] == [] and invocations[1]["trained"] == []  # the stop reached seed 5 only
 
 
 # ------------------------------------------------------------------------------- helpers

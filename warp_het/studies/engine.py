@@ -18,7 +18,8 @@ study's cells and can group them by any tag. For every cell, first found wins:
 
 A cell that raises is recorded (cell, error) and the study goes on; its dependants are skipped
 and the exit status is 1. Ctrl-C, SIGTERM or SIGHUP marks the cell's runs KILLED (exit 130 / 143 / 129);
-the same command continues. Checkpoints and the sqlite store stay in `mlruns/` (ignored by git);
+the same command continues; the report written at the stop counts every finished cell, reached or not
+(as `--report-only` does). Checkpoints and the sqlite store stay in `mlruns/` (ignored by git);
 the summaries (`warp_het.studies.summaries`) are committed.
 """
 
@@ -284,12 +285,7 @@ class Study:
         started, t0 = now(), time.monotonic()
         status = "finished"
         try:
-            if report_only:
-                for cell in self.cells:
-                    self.summaries[cell.name] = self.index.get(cell.key)
-                    if self.summaries[cell.name] is not None:
-                        self.sources[cell.name] = "results"
-            else:
+            if not report_only:
                 if self.opts.ray_address:
                     ray_cells.connect(self.opts.ray_address)  # a wrong address fails here, in seconds
                 self._open_tracking()
@@ -317,6 +313,10 @@ class Study:
         wall = time.monotonic() - t0
         if not report_only:
             self._record_invocation(started, wall, status)
+        if report_only or self.opts.reuse:  # cells not reached (a stop): as --report-only and a rerun would
+            for cell in [c for c in self.cells if c.name not in self.summaries]:
+                self.summaries[cell.name] = self.index.get(cell.key)
+                self.sources.update({cell.name: "results"} if self.summaries[cell.name] is not None else {})
         self._write_report(report_only)
         if self.client is not None and self.exp_id is not None:
             self._finish_tracking(status)
