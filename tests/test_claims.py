@@ -165,6 +165,10 @@ def test_all_seeds_estimate_is_the_median_run_of_each_kind_times_the_seeds():
     from warp_het.studies.report import all_seeds_wall_s
 
     assert all_seeds_wall_s(cut_report()) == pytest.approx((63.0 + 110.0) * 7)
+    again = cut_report()  # a 2-type run this study trained again (its checkpoint was gone) is not a kind of its own
+    again["cells"]["het-2type-ste-seed0"] |= {"labels": {"types": 2, "encoding": "ste", "seed": 0, "stage": "again"},
+                                             "wall_s": 5000.0, "trained_first_in": "other_study"}
+    assert all_seeds_wall_s(again) == pytest.approx((63.5 + 110.0) * 7)
     uncut = cut_report()
     uncut["options"].pop("seeds_for")
     assert all_seeds_wall_s(uncut) is None

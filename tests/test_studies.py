@@ -523,7 +523,7 @@ def test_cells_share_keys_across_studies():
     assert [dict(c.settings.steps) for c in encoding_cells(full, ("ste",))][:2] == [{"het": 10_000_000}, {"het": 20_000_000}]
 
 
-def test_summary_index_latest_wins(tmp_path):
+def test_summary_index_own_first_then_latest(tmp_path):
     index = study_summaries.SummaryIndex(tmp_path)
     base = {"format": study_summaries.SUMMARY_FORMAT, "key": "k1", "cell": "c"}
     index.add(tmp_path / "a" / "runs" / "c-k1.json", {**base, "finished_at": "2026-01-01T00:00:00+00:00", "v": 1})
@@ -531,3 +531,31 @@ def test_summary_index_latest_wins(tmp_path):
     (tmp_path / "a" / "runs" / "broken.json").write_text("{")
     again = study_summaries.SummaryIndex(tmp_path)
     assert again.get("k1")["v"] == 2 and again.get("nope") is None
+    # a study's own summary comes first: "a" keeps its run when "b" trained the cell again later
+    own = study_summaries.SummaryIndex(tmp_path, study="a")
+    assert own.get("k1")["v"] == 1 and own.path("k1") == tmp_path / "a" / "runs" / "c-k1.json"
+    assert study_summaries.SummaryIndex(tmp_path, study="b").get("k1")["v"] == 2
+    own.add(tmp_path / "a" / "runs" / "c-k1.json", {**base, "finished_at": "2026-01-03T00:00:00+00:00", "v": 3})
+    assert own.get("k1")["v"] == 3 and again.get("k1")["v"] == 2
+    assert again.first_elsewhere("k1", "b") == "a" and again.first_elsewhere("k1", "a") is None
+    assert own.first_elsewhere("k1", "b") == "a" and own.first_elsewhere("nope", "b") is None
+
+
+def test_runs_trained_again_are_counted_apart(tmp_path):
+    """A run a study trained again (another study trained it first) is listed as such and its wall
+    time is not added to the study's own compute (the grid counts each run once)."""
+    from warp_het.studies.engine import Cell, StudyContext
+
+    cells = [Cell(n, None, {}) for n in ("het-a", "seq-a", "col-a")]
+    stage = {"het": {"run_id": "r" * 32, "steps": 10}}
+    summaries = {"het-a": {"study": "s", "wall_s": 100.0, "stages": stage},
+                 "seq-a": {"study": "s", "wall_s": 30.0, "stages": stage},
+                 "col-a": {"study": "t", "wall_s": 7.0, "stages": stage}}
+    ctx = StudyContext("s", cells, summaries, {}, None, tmp_path, [{"wall_s": 140.0}], {}, {}, {"het-a": "enc"})
+    w = study_report.wall_times(ctx)
+    assert (w["cells_wall_s"], w["again_wall_s"], w["again_cells"], w["shared_wall_s"]) == (30.0, 100.0, 1, 7.0)
+    text = study_report.runs_section(ctx)
+    assert "1 run(s) trained here again, which another study had trained first" in text and "0:01:40" in text
+    assert "| het-a | results, again (first trained in enc) |" in text and "| seq-a | results |" in text
+    ctx.trained_again.clear()
+    assert study_report.wall_times(ctx)["cells_wall_s"] == 130.0 and "again" not in study_report.runs_section(ctx)

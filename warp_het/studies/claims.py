@@ -389,7 +389,7 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
             notes.append(f"`{w}`: seeds cut by `--seeds-for` ({cut} of {len(o['seeds'])}). At all the seeds (the median "
                          f"measured wall time of each kind of run × the seeds): {per}; together **{hms(total_e)}**{over}.")
     lines += ["", "A run shared by studies (the STE het runs, the curriculum col runs) is counted once, in the study "
-              "that trained it; wall time is measured from the start of a run's pipeline to its end (evaluation, "
+              "that trained it first; wall time is measured from the start of a run's pipeline to its end (evaluation, "
               "plots and MLflow logging included; a run resumed after a stop: its last attempt plus the training "
               "iterations of the attempts before it). Invocations: the recorded ones (one killed outright leaves no "
               "record). Runs that shared the two cores with other work (test suites, builds) took longer: "

@@ -121,6 +121,8 @@ class StudyContext:
     invocations: list[dict]
     sources: dict[str, str]
     summary_paths: dict[str, str]
+    trained_again: dict[str, str] = field(default_factory=dict)
+    """Cells this study trained although another study (the value) had trained them first."""
 
 
 class CellSkipped(RuntimeError):
@@ -145,7 +147,7 @@ class Study:
         self.out = out
         self.command = command or f"python -m pipelines.{name}"
         self.study_dir = options.study_root / name
-        self.index = SummaryIndex(options.study_root)
+        self.index = SummaryIndex(options.study_root, study=name)
         self.summaries: dict[str, dict | None] = {}
         self.failures: dict[str, str] = {}
         self.sources: dict[str, str] = {}
@@ -355,8 +357,10 @@ class Study:
                 if self.summaries.get(name) is None:
                     failures[name] = error
         paths = {c.name: str(self.index.path(c.key)) for c in self.cells if self.index.path(c.key)}
+        again = {c.name: other for c in self.cells if (self.summaries.get(c.name) or {}).get("study") == self.name
+                 and (other := self.index.first_elsewhere(c.key, self.name))}
         ctx = StudyContext(self.name, self.cells, self.summaries, failures, self.opts, self.study_dir, invocations,
-                           dict(self.sources), paths)
+                           dict(self.sources), paths, again)
         self.study_dir.mkdir(parents=True, exist_ok=True)
         markdown, data = self.build_report(ctx)
         markdown += "\n" + runs_section(ctx)
@@ -364,7 +368,8 @@ class Study:
                 "seeds": list(self.opts.seeds)}, "failures": failures, "wall": wall_times(ctx),
                 "cells": {c.name: {"key": c.key, "available": self.summaries.get(c.name) is not None,
                                    "labels": c.labels, "wall_s": (self.summaries.get(c.name) or {}).get("wall_s"),
-                                   "trained_in": (self.summaries.get(c.name) or {}).get("study")}
+                                   "trained_in": (self.summaries.get(c.name) or {}).get("study"),
+                                   "trained_first_in": again.get(c.name)}
                           for c in self.cells}, **data}
         atomic_write(self.study_dir / "report.md", markdown)
         atomic_write(self.study_dir / "report.json", json.dumps(clean(data), indent=1))

@@ -26,14 +26,17 @@ def hms(seconds: float | None) -> str:
 
 def wall_times(ctx: StudyContext) -> dict:
     """Compute time of the runs this study trained itself (adopted stages excluded), of the runs it
-    shares with other studies, and of its invocations."""
-    own, shared = [], []
+    shares with other studies, of the ones it trained again (`StudyContext.trained_again`), and of
+    its invocations."""
+    own, shared, again = [], [], []
     for c in ctx.cells:
         s = ctx.summaries.get(c.name)
         if s is not None and s.get("wall_s"):
-            (own if s.get("study") == ctx.name else shared).append(s["wall_s"])
+            mine = s.get("study") == ctx.name
+            (again if mine and c.name in ctx.trained_again else own if mine else shared).append(s["wall_s"])
     return {"cells_wall_s": float(sum(own)) if own else None, "cells_with_wall": len(own),
             "shared_wall_s": float(sum(shared)) if shared else None, "shared_cells": len(shared),
+            "again_wall_s": float(sum(again)) if again else None, "again_cells": len(again),
             "invocations_wall_s": float(sum(i.get("wall_s") or 0 for i in ctx.invocations)),
             "invocations": len(ctx.invocations)}
 
@@ -41,12 +44,13 @@ def wall_times(ctx: StudyContext) -> dict:
 def all_seeds_wall_s(report: dict) -> float | None:
     """With --seeds-for cutting some type setups' seeds: the compute this study's own runs would take
     at every seed of `options.seeds`, as the median measured wall time of each kind of run (cell
-    labels but the seed) x the seeds; None when no seeds were cut or nothing was measured."""
+    labels but the seed; runs trained again excluded) x the seeds; None when no seeds were cut or
+    nothing was measured."""
     if not report["options"].get("seeds_for"):
         return None
     kinds: dict[tuple, list[float]] = {}
     for cell in report["cells"].values():
-        if cell.get("wall_s") and cell.get("trained_in") == report["study"]:
+        if cell.get("wall_s") and cell.get("trained_in") == report["study"] and not cell.get("trained_first_in"):
             kind = tuple(sorted((k, str(v)) for k, v in cell["labels"].items() if k != "seed"))
             kinds.setdefault(kind, []).append(float(cell["wall_s"]))
     if not kinds:
@@ -67,7 +71,10 @@ def runs_section(ctx: StudyContext) -> str:
     lines += ["## Runs", "",
               f"Compute wall time of the {w['cells_with_wall']} runs this study trained: **{hms(w['cells_wall_s'])}**"
               f" (plus {w['shared_cells']} runs shared with other studies, {hms(w['shared_wall_s'])}, counted there; "
-              f"adopted stages are counted where they were trained); {w['invocations']} invocation(s) of this "
+              f"adopted stages are counted where they were trained)"
+              + (f"; {w['again_cells']} run(s) trained here again, which another study had trained first (a fresh "
+                 f"machine lacked their checkpoints), {hms(w['again_wall_s'])}, not counted above" if w["again_cells"] else "")
+              + f"; {w['invocations']} invocation(s) of this "
               f"command took {hms(w['invocations_wall_s'])} in total (reused runs take seconds; an invocation killed "
               f"outright is not recorded). A resumed run's wall time is its last attempt plus the training "
               f"iterations of the attempts before it.", "",
@@ -81,6 +88,8 @@ def runs_section(ctx: StudyContext) -> str:
                            for k, v in s["stages"].items())
         steps = sum(v["steps"] for v in s["stages"].values() if not v.get("adopted"))
         source = ctx.sources.get(cell.name, "results")
+        if cell.name in ctx.trained_again:
+            source += f", again (first trained in {ctx.trained_again[cell.name]})"
         rel = os.path.relpath(ctx.summary_paths.get(cell.name, ""), ctx.study_dir) if ctx.summary_paths.get(cell.name) else ""
         lines.append(f"| {cell.name} | {source} | `{(s.get('pipeline_run_id') or '')[:8]}` | {stages} | {steps:,} | "
                      f"{hms(s.get('wall_s'))} | [{Path(rel).name}]({rel}) |")

@@ -150,11 +150,16 @@ def make_summary(study: str, cell: Cell, results: dict[str, dict], client, pipel
 
 
 class SummaryIndex:
-    """Finished-cell summaries under results/*/runs/, by pipeline key (the latest wins)."""
+    """Finished-cell summaries under results/*/runs/, by pipeline key: the study's own (`study`)
+    first, else the latest anywhere. Own first: a study that trains another's cell again (its
+    checkpoint was gone) reports the rerun; the other study keeps reporting its own run."""
 
-    def __init__(self, results_dir: Path):
+    def __init__(self, results_dir: Path, study: str | None = None):
         self.results_dir = Path(results_dir)
+        self.study = study
         self.by_key: dict[str, tuple[Path, dict]] = {}
+        self.own: dict[str, tuple[Path, dict]] = {}
+        self.first: dict[str, tuple[str, str]] = {}  # key -> (finished_at, study) of its earliest summary
         for path in sorted(self.results_dir.glob("*/runs/*.json")):
             try:
                 summary = json.loads(path.read_text())
@@ -164,16 +169,28 @@ class SummaryIndex:
                 self._keep(path, summary)
 
     def _keep(self, path: Path, summary: dict) -> None:
-        old = self.by_key.get(summary["key"])
-        if old is None or old[1].get("finished_at", "") <= summary.get("finished_at", ""):
-            self.by_key[summary["key"]] = (path, summary)
+        when = (summary.get("finished_at", ""), path.parent.parent.name)
+        self.first[summary["key"]] = min(self.first.get(summary["key"], when), when)
+        for table in [self.by_key] + ([self.own] if path.parent.parent.name == self.study else []):
+            old = table.get(summary["key"])
+            if old is None or old[1].get("finished_at", "") <= summary.get("finished_at", ""):
+                table[summary["key"]] = (path, summary)
+
+    def _find(self, key: str) -> tuple[Path, dict] | None:
+        return self.own.get(key) or self.by_key.get(key)
+
+    def first_elsewhere(self, key: str, study: str) -> str | None:
+        """The other study that trained `key` first, when `study` trained it again (e.g. on a machine
+        without that run's checkpoint); else None."""
+        found = self.first.get(key)
+        return found[1] if found and found[1] != study else None
 
     def get(self, key: str) -> dict | None:
-        found = self.by_key.get(key)
+        found = self._find(key)
         return found[1] if found else None
 
     def path(self, key: str) -> Path | None:
-        found = self.by_key.get(key)
+        found = self._find(key)
         return found[0] if found else None
 
     def add(self, path: Path, summary: dict) -> None:
