@@ -24,6 +24,7 @@ import numpy as np
 import pytest
 
 from pipelines import compare_encodings, curriculum_study, evaluate, reproduction, scratch_vs_curriculum, type_scaling
+from warp_het.cpus import cpu_model
 from warp_het.faults import FAIL_ENV
 from warp_het.sim.config import ENCODINGS
 from warp_het.studies import report as study_report
@@ -461,6 +462,7 @@ def test_interrupted_study_resumes(env, tmp_path):
     assert "[het-2type-ste-seed5] resuming its unfinished pipeline" in out
     runs = summaries(tmp_path / "results", "compare_encodings")
     assert runs["het-2type-ste-seed5"]["source"] == "resumed" and runs["het-2type-ste-seed6"]["source"] == "trained"
+    assert runs["het-2type-ste-seed5"]["cpu"] == cpu_model() != ""  # wall times on different CPUs do not compare
     # the resumed cell's wall time adds what its interrupted attempt trained (its iteration(s) before the hold)
     earlier = runs["het-2type-ste-seed5"]["wall_s_earlier"]
     assert 0 < earlier < runs["het-2type-ste-seed5"]["wall_s"] and "wall_s_earlier" not in runs["het-2type-ste-seed6"]
@@ -548,7 +550,7 @@ def test_runs_trained_again_are_counted_apart(tmp_path):
 
     cells = [Cell(n, None, {}) for n in ("het-a", "seq-a", "col-a")]
     stage = {"het": {"run_id": "r" * 32, "steps": 10}}
-    summaries = {"het-a": {"study": "s", "wall_s": 100.0, "stages": stage},
+    summaries = {"het-a": {"study": "s", "wall_s": 100.0, "stages": stage, "cpu": "AMD EPYC"},
                  "seq-a": {"study": "s", "wall_s": 30.0, "stages": stage},
                  "col-a": {"study": "t", "wall_s": 7.0, "stages": stage}}
     ctx = StudyContext("s", cells, summaries, {}, None, tmp_path, [{"wall_s": 140.0}], {}, {}, {"het-a": "enc"})
@@ -557,5 +559,6 @@ def test_runs_trained_again_are_counted_apart(tmp_path):
     text = study_report.runs_section(ctx)
     assert "1 run(s) trained here again, which another study had trained first" in text and "0:01:40" in text
     assert "| het-a | results, again (first trained in enc) |" in text and "| seq-a | results |" in text
+    assert "Runs this study trained, by CPU: AMD EPYC 1, not recorded 1 (wall times on different CPUs" in text
     ctx.trained_again.clear()
     assert study_report.wall_times(ctx)["cells_wall_s"] == 130.0 and "again" not in study_report.runs_section(ctx)

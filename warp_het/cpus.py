@@ -1,4 +1,5 @@
-"""How many CPU threads the learner should use now: all it has, unless other work wants them.
+"""How many CPU threads the learner should use now: all it has, unless other work wants them (and
+the CPU's model name, which benchmarks and run summaries record).
 
 An update on several OpenMP threads spins at every barrier while it waits for a partner thread;
 when another job's processes hold the cores, two jobs starve each other (BENCHMARKS.md, "2
@@ -12,11 +13,25 @@ from __future__ import annotations
 
 import os
 import time
+from pathlib import Path
 
 BUSY_PRESSURE = 20.0
 """CPU pressure (some avg10, %) from which the machine counts as busy: the update then runs on
 one thread."""
 _PRESSURE_FILES = ("/sys/fs/cgroup/cpu.pressure", "/proc/pressure/cpu")
+
+
+def cpu_model() -> str:
+    """The CPU's model name (/proc/cpuinfo), else the platform's processor or machine name."""
+    import platform
+
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or platform.machine()
 
 
 def usable_cpus() -> int:

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
+from warp_het.cpus import cpu_model
 from warp_het.files import atomic_write_text
 from warp_het.options import new_parser
 
@@ -24,14 +25,7 @@ BENCHMARKS_FILE = ROOT / "BENCHMARKS.md"
 
 def machine_description() -> str:
     """CPU model, logical cores, memory, OS, Python and library versions."""
-    cpu = platform.processor() or platform.machine()
-    try:
-        for line in Path("/proc/cpuinfo").read_text().splitlines():
-            if line.startswith("model name"):
-                cpu = line.split(":", 1)[1].strip()
-                break
-    except OSError:
-        pass
+    cpu = cpu_model()
     memory = ""
     try:
         for line in Path("/proc/meminfo").read_text().splitlines():

@@ -28,17 +28,19 @@ def wall_times(ctx: StudyContext) -> dict:
     """Compute time of the runs this study trained itself (adopted stages excluded), of the runs it
     shares with other studies, of the ones it trained again (`StudyContext.trained_again`), and of
     its invocations."""
-    own, shared, again = [], [], []
+    own, shared, again, cpus = [], [], [], {}
     for c in ctx.cells:
         s = ctx.summaries.get(c.name)
         if s is not None and s.get("wall_s"):
             mine = s.get("study") == ctx.name
             (again if mine and c.name in ctx.trained_again else own if mine else shared).append(s["wall_s"])
+            if mine:
+                cpus[s.get("cpu", "not recorded")] = cpus.get(s.get("cpu", "not recorded"), 0) + 1
     return {"cells_wall_s": float(sum(own)) if own else None, "cells_with_wall": len(own),
             "shared_wall_s": float(sum(shared)) if shared else None, "shared_cells": len(shared),
             "again_wall_s": float(sum(again)) if again else None, "again_cells": len(again),
             "invocations_wall_s": float(sum(i.get("wall_s") or 0 for i in ctx.invocations)),
-            "invocations": len(ctx.invocations)}
+            "invocations": len(ctx.invocations), "cpus": cpus}
 
 
 def all_seeds_wall_s(report: dict) -> float | None:
@@ -77,7 +79,9 @@ def runs_section(ctx: StudyContext) -> str:
               + f"; {w['invocations']} invocation(s) of this "
               f"command took {hms(w['invocations_wall_s'])} in total (reused runs take seconds; an invocation killed "
               f"outright is not recorded). A resumed run's wall time is its last attempt plus the training "
-              f"iterations of the attempts before it.", "",
+              f"iterations of the attempts before it."
+              + (" Runs this study trained, by CPU: " + ", ".join(f"{k} {v}" for k, v in sorted(w["cpus"].items()))
+                 + " (wall times on different CPUs do not compare)." if len(w["cpus"]) > 1 else ""), "",
               "| cell | source | MLflow pipeline run | stage runs | agent-steps | wall time | summary |",
               "| --- | --- | --- | --- | ---: | ---: | --- |"]
     for cell in ctx.cells:

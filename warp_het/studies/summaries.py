@@ -19,6 +19,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from warp_het.cpus import cpu_model
 from warp_het.files import atomic_write_text
 
 if TYPE_CHECKING:
@@ -145,7 +146,7 @@ def make_summary(study: str, cell: Cell, results: dict[str, dict], client, pipel
         "settings": s.to_dict(), "given": {stage: name for stage, name in cell.given},
         "pipeline_run_id": pipeline_run_id, "experiment_id": experiment_id, "source": source,
         "wall_s": wall_s, **({} if earlier is None else {"wall_s_earlier": earlier}), "host": socket.gethostname(),
-        "finished_at": now(), "stages": out_stages,
+        "cpu": cpu_model(), "finished_at": now(), "stages": out_stages,
     })
 
 
