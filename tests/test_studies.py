@@ -471,6 +471,42 @@ def test_interrupted_study_resumes(env, tmp_path):
     assert invocations[1]["reused"] == [] and invocations[1]["trained"] == []  # the stop reached seed 5 only
 
 
+def test_fresh_machine_trains_the_adopted_het_run_again_and_resumes_that(env, encoding_done, tmp_path):
+    """A clone with the encoding study's summaries but not its checkpoints (a fresh machine): the
+    curriculum study trains the STE het run it starts from again; stopped during that, the same
+    command resumes it; its report lists the run as trained again, and the encoding study keeps its own."""
+    results = tmp_path / "results"
+    shutil.copytree(env["results"] / "default" / "compare_encodings", results / "default" / "compare_encodings")
+    for path in (results / "default" / "compare_encodings" / "runs").glob("*.json"):  # the other machine's paths
+        summary = json.loads(path.read_text())
+        for stage in summary["stages"].values():
+            stage["result"]["checkpoint"] = str(tmp_path / "elsewhere" / Path(stage["result"]["checkpoint"]).name)
+        path.write_text(json.dumps(summary))
+    flags = RUN_FLAGS + ["--results-dir", str(results), "--tracking-uri", f"sqlite:///{tmp_path}/mlflow.db",
+                         "--checkpoint-dir", str(tmp_path / "ckpt")]
+    proc_env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1", "WARP_HET_HOLD": "het@1",
+                "WARP_HET_HOLD_DIR": str(tmp_path / "holds")}
+    proc = subprocess.Popen([sys.executable, "-m", "pipelines.curriculum_study", *flags], env=proc_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    holds.wait_hold(proc, tmp_path / "holds", "het", 1)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, (out[-2000:], err[-2000:])
+    assert "[seq-2type-ste-seed0] checkpoint of het-2type-ste-seed0 cannot be used" in out, out[-3000:]
+    code, out = run(curriculum_study, flags)
+    assert code == 0, out[-3000:]
+    assert "[het-2type-ste-seed0] resuming its unfinished pipeline" in out
+    report = (results / "default" / "curriculum_study" / "report.md").read_text()
+    for seed, source in ((0, "resumed"), (1, "trained")):
+        assert f"| het-2type-ste-seed{seed} | {source}, again (first trained in compare_encodings) |" in report
+    assert "2 run(s) trained here again, which another study had trained first" in report
+    data = json.loads((results / "default" / "curriculum_study" / "report.json").read_text())
+    assert data["wall"]["again_cells"] == 2 and data["cells"]["het-2type-ste-seed0"]["trained_first_in"] == "compare_encodings"
+    code, out = run(compare_encodings, flags + ["--report-only", "--encodings", "ste"])
+    cells = json.loads((results / "default" / "compare_encodings" / "report.json").read_text())["cells"]
+    assert code == 0 and {c["trained_in"] for c in cells.values()} == {"compare_encodings"}
+
+
 # ------------------------------------------------------------------------------- helpers
 def test_earlier_training_counts_the_iterations_logged_before_the_attempt():
     from types import SimpleNamespace

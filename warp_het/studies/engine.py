@@ -203,7 +203,7 @@ class Study:
 
     def _dependency(self, cell: Cell, stage: str, dep_name: str, by_name: dict[str, Cell]) -> dict:
         """The result of `stage` of the earlier cell `dep_name`; a dependency whose checkpoint is
-        gone is retrained."""
+        gone is trained again (resuming that retraining's unfinished pipeline after a stop)."""
         dep = self.summaries.get(dep_name)
         if dep is None:
             raise CellSkipped(f"needs {dep_name}, which {'failed' if dep_name in self.failures else 'has no result'}")
@@ -213,7 +213,7 @@ class Study:
         except (FileNotFoundError, DamagedCheckpoint) as error:
             self._say(f"[{cell.name}] checkpoint of {dep_name} cannot be used ({error}); "
                       f"training {dep_name} again")
-            dep = self._train(by_name[dep_name], {}, fresh=True)
+            dep = self._train(by_name[dep_name], {})
             self.summaries[dep_name] = dep
             result = dep["stages"][stage]["result"]
         return result
