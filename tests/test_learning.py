@@ -20,7 +20,8 @@ Measured (BUDGET = 1.2M agent-steps, default settings: 512 arenas x 16 steps, 32
 (At ~1.0M, STE is already near ratio 5-8.) Each run takes ~11 s on an idle 2-core machine,
 ~30 s on a busy one; the module ~3 minutes busy.
 
-The grid sensor (issue 11): the same 2-type STE run with `sensor="grid"` (40 x 40 cells x 5
+The grid sensor (issue 11; the test is in test_learning_grid.py, a file of its own so that the
+suite's workers share the load): the same 2-type STE run with `sensor="grid"` (40 x 40 cells x 5
 tags + 9 = 8,009 inputs, Table II's width less the third type's encoding bit), one seed,
 GRID_BUDGET = 2M agent-steps, the same thresholds against the random policy of the grid world.
 Measured on one learner thread: right 374.6, wrong 38.3, ratio 9.79, completion 10.7x random
@@ -97,9 +98,3 @@ def test_none_encoding_separates_clearly_less(seed):
     none, ste = learned("none", seed), learned("ste", seed)
     assert none["right_wrong_ratio"] < 2.0  # docs/DESIGN.md §2: never above 1.4
     assert none["right_wrong_ratio"] < ste["right_wrong_ratio"] / 2.5
-
-
-def test_ste_learns_with_the_grid_sensor():
-    result, baseline = learned("ste", 0, "grid"), random_policy("grid")
-    assert result["task_completion_per_1000"] >= 5 * baseline["task_completion_per_1000"]
-    assert result["right_wrong_ratio"] >= 5
