@@ -434,6 +434,21 @@ def test_evaluate_checkpoint_and_run_id(env, curriculum_done, tmp_path):
     assert code == 0 and "2-type het (ste)" in out and s["stages"]["het"]["run_id"] in out
 
 
+def ctrl_c_at_first_het_iteration(study: str, flags: list[str], tmp_path: Path) -> str:
+    """`python -m pipelines.<study> flags` in a subprocess whose first het run holds after its first
+    iteration (warp_het.faults) and gets Ctrl-C there, so the test never races the budget; its
+    output once it has exited 130."""
+    proc_env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1", "WARP_HET_HOLD": "het@1",
+                "WARP_HET_HOLD_DIR": str(tmp_path / "holds")}
+    proc = subprocess.Popen([sys.executable, "-m", f"pipelines.{study}", *flags], env=proc_env,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
+    holds.wait_hold(proc, tmp_path / "holds", "het", 1)
+    proc.send_signal(signal.SIGINT)
+    out, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, (out[-2000:], err[-2000:])
+    return out
+
+
 def test_interrupted_study_resumes(env, tmp_path):
     """Ctrl-C mid-run: exit 130, study run KILLED; the stop-time report counts the finished cell it
     did not reach; the same command resumes the run from its checkpoint."""
@@ -443,16 +458,7 @@ def test_interrupted_study_resumes(env, tmp_path):
         "--checkpoint-dir", str(tmp_path / "ckpt")]
     code, out = run(compare_encodings, [f if f != "5,6" else "6,7" for f in flags])  # seed 6 finished beforehand
     assert code == 0, out[-3000:]
-    # The first cell's run holds after its first het iteration (warp_het.faults) and is
-    # interrupted there: the test never races the budget.
-    proc_env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1", "WARP_HET_HOLD": "het@1",
-                "WARP_HET_HOLD_DIR": str(tmp_path / "holds")}
-    proc = subprocess.Popen([sys.executable, "-m", "pipelines.compare_encodings", *flags], env=proc_env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
-    holds.wait_hold(proc, tmp_path / "holds", "het", 1)
-    proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, (out[-2000:], err[-2000:])
+    out = ctrl_c_at_first_het_iteration("compare_encodings", flags, tmp_path)
     assert "rerun the same command" in out and "1/2 cells done (0 trained now, 1 reused)" in out
     report = json.loads((tmp_path / "results" / "default" / "compare_encodings" / "report.json").read_text())
     assert {n: c["available"] for n, c in report["cells"].items()} == {"het-2type-ste-seed5": False,
@@ -484,14 +490,7 @@ def test_fresh_machine_trains_the_adopted_het_run_again_and_resumes_that(env, en
         path.write_text(json.dumps(summary))
     flags = RUN_FLAGS + ["--results-dir", str(results), "--tracking-uri", f"sqlite:///{tmp_path}/mlflow.db",
                          "--checkpoint-dir", str(tmp_path / "ckpt")]
-    proc_env = {**os.environ, "PYTHONPATH": str(ROOT), "OMP_NUM_THREADS": "1", "WARP_HET_HOLD": "het@1",
-                "WARP_HET_HOLD_DIR": str(tmp_path / "holds")}
-    proc = subprocess.Popen([sys.executable, "-m", "pipelines.curriculum_study", *flags], env=proc_env,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=tmp_path)
-    holds.wait_hold(proc, tmp_path / "holds", "het", 1)
-    proc.send_signal(signal.SIGINT)
-    out, err = proc.communicate(timeout=120)
-    assert proc.returncode == 130, (out[-2000:], err[-2000:])
+    out = ctrl_c_at_first_het_iteration("curriculum_study", flags, tmp_path)
     assert "[seq-2type-ste-seed0] checkpoint of het-2type-ste-seed0 cannot be used" in out, out[-3000:]
     code, out = run(curriculum_study, flags)
     assert code == 0, out[-3000:]
