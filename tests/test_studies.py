@@ -506,6 +506,33 @@ def test_fresh_machine_trains_the_adopted_het_run_again_and_resumes_that(env, en
     assert code == 0 and {c["trained_in"] for c in cells.values()} == {"compare_encodings"}
 
 
+def test_transfer_pairs_the_fine_tuned_run_with_the_het_run_it_started_from(tmp_path):
+    """(a)/(b) read pi_het's zero-shot evaluation from the fine-tuned cell's adopted het stage (the
+    run it started from), not from a het cell trained again since (a fresh machine)."""
+    from types import SimpleNamespace
+    from warp_het.studies.engine import Cell, StudyContext
+    from warp_het.studies.reports_curriculum import _transfer_section
+
+    def evals(value):  # a het stage's evaluations in seq of pi_het and of the random policy
+        return {"also": {who: {"seq": {"summary": {"task_completion": v, "full_completions": v}}}
+                         for who, v in (("policy", value), ("random", 1.0))}}
+
+    cells, summaries = [], {}
+    for seed in (0, 1):
+        het, seq = f"het-2type-ste-seed{seed}", f"seq-2type-ste-seed{seed}"
+        cells += [Cell(het, None, {"types": 2, "encoding": "ste", "seed": seed, "stage": "het"}),
+                  Cell(seq, None, {"types": 2, "encoding": "ste", "seed": seed, "stage": "seq"})]
+        summaries[het] = {"stages": {"het": evals(50.0 if seed == 0 else 20.0)}}  # seed 0: trained again
+        summaries[seq] = {"stages": {"het": evals(10.0 + seed * 10.0),  # the pi_het seq started from
+                                     "seq": {"summary": {"task_completion": 40.0}, "rows": []}}}
+    ctx = StudyContext("curriculum_study", cells, summaries, {}, SimpleNamespace(seeds=(0, 1)), tmp_path, [], {}, {})
+    out = _transfer_section(ctx, [], (2,), ("seq",))
+    assert out["2/seq"]["groups"]["task_completion"]["transferred"]["values"] == [10.0, 20.0]
+    del summaries["seq-2type-ste-seed0"]["stages"]["het"]["also"]  # not recorded: the het cell's own
+    out = _transfer_section(ctx, [], (2,), ("seq",))
+    assert out["2/seq"]["groups"]["task_completion"]["transferred"]["values"] == [50.0, 20.0]
+
+
 # ------------------------------------------------------------------------------- helpers
 def test_earlier_training_counts_the_iterations_logged_before_the_attempt():
     from types import SimpleNamespace

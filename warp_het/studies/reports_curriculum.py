@@ -39,11 +39,15 @@ def _transfer_section(ctx: StudyContext, lines: list[str], types, fine_tune) -> 
                    for c in cells_of(ctx, "het", types=t, encoding="ste", arm="control")}
         for m in fine_tune:
             tuned = {c.labels["seed"]: ctx.summaries.get(c.name) for c in cells_of(ctx, m, types=t)}
+            # pi_het as the fine-tuned cell adopted it (the het run it started from, even if the het
+            # cell was trained again since on a machine without its checkpoint), else the het cell
+            start = {s: tuned[s] if also_value(tuned.get(s), "het", "policy", m, "task_completion") is not None
+                     else het.get(s) for s in ctx.options.seeds}
             arms = {}
             for key in sorted(set(TRANSFER_METRICS.values())):
                 arms[key] = {
-                    "random": [also_value(het.get(s), "het", "random", m, key) for s in ctx.options.seeds],
-                    "transferred": [also_value(het.get(s), "het", "policy", m, key) for s in ctx.options.seeds],
+                    "random": [also_value(start[s], "het", "random", m, key) for s in ctx.options.seeds],
+                    "transferred": [also_value(start[s], "het", "policy", m, key) for s in ctx.options.seeds],
                     "control": [also_value(control.get(s), "het", "policy", m, key) for s in ctx.options.seeds],
                     "tuned": [stage_value(tuned.get(s), m, f"eval:{key}") for s in ctx.options.seeds]}
             a, b = arms[TRANSFER_METRICS["a"]], arms[TRANSFER_METRICS["b"]]
