@@ -317,8 +317,9 @@ class Study:
             self._record_invocation(started, wall, status)
         if report_only or self.opts.reuse:  # cells not reached (a stop): as --report-only and a rerun would
             for cell in [c for c in self.cells if c.name not in self.summaries]:
-                self.summaries[cell.name] = self.index.get(cell.key)
-                self.sources.update({cell.name: "results"} if self.summaries[cell.name] is not None else {})
+                self.summaries[cell.name] = found = self.index.get(cell.key)
+                if found is not None:
+                    self.sources[cell.name] = "results"
         self._write_report(report_only)
         if self.client is not None and self.exp_id is not None:
             self._finish_tracking(status)

@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import math
 import os
+from collections import Counter
 from pathlib import Path
 from typing import TYPE_CHECKING
 
@@ -28,19 +29,18 @@ def wall_times(ctx: StudyContext) -> dict:
     """Compute time of the runs this study trained itself (adopted stages excluded), of the runs it
     shares with other studies, of the ones it trained again (`StudyContext.trained_again`), and of
     its invocations."""
-    own, shared, again, cpus = [], [], [], {}
+    own, shared, again, cpus = [], [], [], Counter()
     for c in ctx.cells:
         s = ctx.summaries.get(c.name)
         if s is not None and s.get("wall_s"):
             mine = s.get("study") == ctx.name
             (again if mine and c.name in ctx.trained_again else own if mine else shared).append(s["wall_s"])
-            if mine:
-                cpus[s.get("cpu", "not recorded")] = cpus.get(s.get("cpu", "not recorded"), 0) + 1
+            cpus.update([s.get("cpu", "not recorded")] if mine else [])
     return {"cells_wall_s": float(sum(own)) if own else None, "cells_with_wall": len(own),
             "shared_wall_s": float(sum(shared)) if shared else None, "shared_cells": len(shared),
             "again_wall_s": float(sum(again)) if again else None, "again_cells": len(again),
             "invocations_wall_s": float(sum(i.get("wall_s") or 0 for i in ctx.invocations)),
-            "invocations": len(ctx.invocations), "cpus": cpus}
+            "invocations": len(ctx.invocations), "cpus": dict(cpus)}
 
 
 def all_seeds_wall_s(report: dict) -> float | None:
