@@ -468,7 +468,7 @@ def test_interrupted_study_resumes(env, tmp_path):
     assert "[het-2type-ste-seed5] resuming its unfinished pipeline" in out
     runs = summaries(tmp_path / "results", "compare_encodings")
     assert runs["het-2type-ste-seed5"]["source"] == "resumed" and runs["het-2type-ste-seed6"]["source"] == "trained"
-    assert runs["het-2type-ste-seed5"]["cpu"] == cpu_model() != ""  # wall times on different CPUs do not compare
+    assert runs["het-2type-ste-seed5"]["provenance"]["cpu"] == cpu_model() != ""  # wall times on different CPUs do not compare
     # the resumed cell's wall time adds what its interrupted attempt trained (its iteration(s) before the hold)
     earlier = runs["het-2type-ste-seed5"]["wall_s_earlier"]
     assert 0 < earlier < runs["het-2type-ste-seed5"]["wall_s"] and "wall_s_earlier" not in runs["het-2type-ste-seed6"]
@@ -621,6 +621,7 @@ def test_runs_trained_again_are_counted_apart(tmp_path):
     text = study_report.runs_section(ctx)
     assert "1 run(s) trained here again, which another study had trained first" in text and "0:01:40" in text
     assert "| het-a | results, again (first trained in enc) |" in text and "| seq-a | results |" in text
-    assert "Runs this study trained, by CPU: AMD EPYC 1, not recorded 1 (wall times on different CPUs" in text
+    assert ("Runs this study trained, by CPU and matmul dtype: AMD EPYC, float32 (inferred) 1, CPU not recorded, "
+            "dtype unknown 1 (wall times on different CPUs or dtypes do not compare)") in text
     ctx.trained_again.clear()
     assert study_report.wall_times(ctx)["cells_wall_s"] == 130.0 and "again" not in study_report.runs_section(ctx)

@@ -51,7 +51,7 @@ from warp_het.studies.options import StudyOptions, add_study_args, options_from_
 from warp_het.studies import ray_cells
 from warp_het.studies.ray_cells import RayUnreachable
 from warp_het.studies.report import hms, runs_section, wall_times
-from warp_het.studies.summaries import SummaryIndex, atomic_write, clean, make_summary, now
+from warp_het.studies.summaries import SummaryIndex, atomic_write, clean, make_summary, now, provenance
 
 def cell_tags(study: str, cell: Cell) -> dict[str, str]:
     """MLflow tags of a cell's run: the study, the cell and one per label (types, encoding, seed,
@@ -370,7 +370,8 @@ class Study:
                 "cells": {c.name: {"key": c.key, "available": self.summaries.get(c.name) is not None,
                                    "labels": c.labels, "wall_s": (self.summaries.get(c.name) or {}).get("wall_s"),
                                    "trained_in": (self.summaries.get(c.name) or {}).get("study"),
-                                   "trained_first_in": again.get(c.name)}
+                                   "trained_first_in": again.get(c.name),
+                                   **({"provenance": provenance(s)} if (s := self.summaries.get(c.name)) else {})}
                           for c in self.cells}, **data}
         atomic_write(self.study_dir / "report.md", markdown)
         atomic_write(self.study_dir / "report.json", json.dumps(clean(data), indent=1))

@@ -13,6 +13,7 @@ from scipy import stats as sps
 
 from warp_het.files import atomic_path
 from warp_het.studies import stats
+from warp_het.studies.summaries import describe_provenance, provenance
 
 if TYPE_CHECKING:
     from warp_het.studies.engine import StudyContext
@@ -28,19 +29,24 @@ def hms(seconds: float | None) -> str:
 def wall_times(ctx: StudyContext) -> dict:
     """Compute time of the runs this study trained itself (adopted stages excluded), of the runs it
     shares with other studies, of the ones it trained again (`StudyContext.trained_again`), and of
-    its invocations."""
-    own, shared, again, cpus = [], [], [], Counter()
+    its invocations; `provenance`: the runs this study trained by (cpu, dtype, source) of
+    `summaries.provenance`, most first."""
+    own, shared, again, where = [], [], [], Counter()
     for c in ctx.cells:
         s = ctx.summaries.get(c.name)
         if s is not None and s.get("wall_s"):
             mine = s.get("study") == ctx.name
             (again if mine and c.name in ctx.trained_again else own if mine else shared).append(s["wall_s"])
-            cpus.update([s.get("cpu", "not recorded")] if mine else [])
+            if mine:
+                p = provenance(s)
+                where[p["cpu"], p["dtype"], p["source"]] += 1
     return {"cells_wall_s": float(sum(own)) if own else None, "cells_with_wall": len(own),
             "shared_wall_s": float(sum(shared)) if shared else None, "shared_cells": len(shared),
             "again_wall_s": float(sum(again)) if again else None, "again_cells": len(again),
             "invocations_wall_s": float(sum(i.get("wall_s") or 0 for i in ctx.invocations)),
-            "invocations": len(ctx.invocations), "cpus": dict(cpus)}
+            "invocations": len(ctx.invocations),
+            "provenance": [{"cpu": cpu, "dtype": dtype, "source": source, "runs": n} for (cpu, dtype, source), n
+                           in sorted(where.items(), key=lambda kv: (-kv[1], str(kv[0])))]}
 
 
 def all_seeds_wall_s(report: dict) -> float | None:
@@ -58,6 +64,21 @@ def all_seeds_wall_s(report: dict) -> float | None:
     if not kinds:
         return None
     return float(sum(np.median(walls) for walls in kinds.values()) * len(report["options"]["seeds"]))
+
+
+def provenance_sentence(counts: list[dict]) -> str:
+    """" Runs this study trained, by CPU and matmul dtype: ..." from `wall_times(ctx)["provenance"]`
+    ("" without runs)."""
+    if not counts:
+        return ""
+    text = " Runs this study trained, by CPU and matmul dtype: " + ", ".join(
+        f"{describe_provenance(c['cpu'], c['dtype'], c['source'])} {c['runs']}" for c in counts)
+    if len(counts) > 1:
+        text += " (wall times on different CPUs or dtypes do not compare)"
+    if any(c["source"] != "recorded" for c in counts):
+        text += ("; runs summarised before provenance was recorded: inferred from their throughput or recorded "
+                 "CPU where that supports it, else unknown (`warp_het.studies.summaries.provenance`)")
+    return text + "."
 
 
 def runs_section(ctx: StudyContext) -> str:
@@ -80,8 +101,7 @@ def runs_section(ctx: StudyContext) -> str:
               f"command took {hms(w['invocations_wall_s'])} in total (reused runs take seconds; an invocation killed "
               f"outright is not recorded). A resumed run's wall time is its last attempt plus the training "
               f"iterations of the attempts before it."
-              + (" Runs this study trained, by CPU: " + ", ".join(f"{k} {v}" for k, v in sorted(w["cpus"].items()))
-                 + " (wall times on different CPUs do not compare)." if len(w["cpus"]) > 1 else ""), "",
+              + provenance_sentence(w["provenance"]), "",
               "| cell | source | MLflow pipeline run | stage runs | agent-steps | wall time | summary |",
               "| --- | --- | --- | --- | ---: | ---: | --- |"]
     for cell in ctx.cells:

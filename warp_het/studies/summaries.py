@@ -5,24 +5,31 @@ final metrics, evaluation rows, the evaluations in other modes and of the random
 (`also`), training curve subsampled to <= 200 points, wall time): small, committed, and enough
 to rebuild a report anywhere (`--report-only`). `SummaryIndex` finds them under
 `results/<world>/*/runs/` by pipeline key, so one study reuses another's runs.
+
+Each summary records where it was trained (`provenance`: CPU model, the matmul dtype, the learner's
+torch threads, torch and warp versions), since wall times and bfloat16 rounding depend on it;
+`provenance(summary)` also says what can honestly be told of older summaries that lack it.
 """
 
 from __future__ import annotations
 
+import importlib.metadata
 import json
 import math
 import os
 import socket
+from collections import Counter
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import TYPE_CHECKING
 
 import numpy as np
 
-from warp_het.cpus import cpu_model
+from warp_het.cpus import cpu_model, usable_cpus
 from warp_het.files import atomic_write_text
 
 if TYPE_CHECKING:
+    from warp_het.curriculum.settings import PipelineSettings
     from warp_het.studies.engine import Cell
 
 RESULTS_DIR = "results"
@@ -118,7 +125,8 @@ def make_summary(study: str, cell: Cell, results: dict[str, dict], client, pipel
     """The committed record of one finished cell (see the module docstring). `wall_s` is this
     attempt's wall time; a resumed cell (`since`: when this attempt started, epoch seconds) adds
     the training time of its earlier, interrupted attempts (`wall_s_earlier`; their start-up and
-    evaluations are not known, so not included)."""
+    evaluations are not known, so not included). `provenance` is this process's (`run_provenance`),
+    the one that ran the learner."""
     s = cell.settings
     adopted = {stage for stage, _ in cell.given}
     out_stages = {}
@@ -146,8 +154,145 @@ def make_summary(study: str, cell: Cell, results: dict[str, dict], client, pipel
         "settings": s.to_dict(), "given": {stage: name for stage, name in cell.given},
         "pipeline_run_id": pipeline_run_id, "experiment_id": experiment_id, "source": source,
         "wall_s": wall_s, **({} if earlier is None else {"wall_s_earlier": earlier}), "host": socket.gethostname(),
-        "cpu": cpu_model(), "finished_at": now(), "stages": out_stages,
+        "provenance": run_provenance(s), "finished_at": now(), "stages": out_stages,
     })
+
+
+FLOAT32_PEAK_RATE = {"default": 92_522.0, "paper_scale": 4_670.0}
+"""The fastest training measured with float32 matmuls, per world, in agent-steps (decisions) per
+second; all on the 2-core AMD EPYC (AVX2, no AMX or AVX512-BF16): no float32 training throughput
+was measured on the AMX Xeon. BENCHMARKS.md: default, process x2 sync, "Training throughput —
+2026-12-17 07:05" (its fastest row); paper_scale, the 3-type STE het curriculum run's 21.05 s per
+iteration of 98,304 decisions, "This machine against the AMX Xeon — 2026-12-17" (faster than that
+sitting's short benchmark windows, 3,200 2-type and 3,726 3-type). The AMX Xeon, bfloat16, ran
+187,528 and 20,224 there."""
+AMX_MARGIN = 1.3
+"""How far above `FLOAT32_PEAK_RATE` a run's throughput must be for it to count as bfloat16 on
+bfloat16 matrix hardware: room for load, the type count and a float32 machine faster than ours."""
+NO_BF16_CPUS = {"AMD EPYC": 'BENCHMARKS.md, "This machine against the AMX Xeon — 2026-12-17": AVX2, '
+                            'no AMX or AVX512-BF16'}
+"""CPU model strings (`cpu_model`) measured without bfloat16 matrix instructions, and where."""
+
+
+def run_provenance(settings: PipelineSettings) -> dict:
+    """Where a run is trained, read in the process that runs its learner: the CPU model, the torch
+    dtype of the policy's matmuls (the settings' `PolicyConfig` as the pipeline builds it, resolved
+    on this machine by `PolicyConfig.resolved_dtype`, as the learner does), the learner's torch
+    threads (`max`; `adaptive`: an update runs on fewer when the CPUs are busy or its minibatches are
+    small, `warp_het.cpus.update_threads`, and the threads used are not logged), torch and warp
+    versions."""
+    import dataclasses
+
+    import torch
+
+    from warp_het.rl.config import PPOConfig
+    from warp_het.rl.policy import PolicyConfig
+
+    flat = PPOConfig().training(**dict(settings.training)).to_dict()
+    policy = PolicyConfig(**{f.name: flat[f"training.{f.name}"] for f in dataclasses.fields(PolicyConfig)})
+    return {"cpu": cpu_model(), "dtype": str(policy.resolved_dtype()).removeprefix("torch."),
+            "compute_dtype": policy.compute_dtype,
+            "torch_threads": {"max": max(1, min(torch.get_num_threads(), usable_cpus())), "adaptive": True},
+            "torch": torch.__version__, "warp": importlib.metadata.version("warp-lang")}
+
+
+def _slowest_stage_rate(summary: dict) -> tuple[float, str] | None:
+    """(agent-steps/s, stage) of the slowest stage the summary trained itself: the agent-steps it
+    trained (its curve's last point, else its budget) over the stage run's wall time (start-up and
+    evaluation included, so below its training rate); None without a trained stage's wall time."""
+    rates = []
+    for name, stage in summary.get("stages", {}).items():
+        if stage.get("adopted") or not stage.get("wall_s"):
+            continue
+        steps = max([stage.get("steps") or 0] + [p.get("agent_steps") or 0 for p in stage.get("curve", [])[-1:]])
+        rates.append((steps / stage["wall_s"], name))
+    return min(rates) if rates else None
+
+
+_RECORDED_BY = {
+    "resumed": "recorded by the run's last attempt (resumed after a stop)",
+    "store": "recorded by the process that found the run finished in the MLflow store (the machine that trained "
+             "it, unless the store is shared between machines)"}
+
+
+def provenance(summary: dict) -> dict:
+    """{"cpu", "dtype", "source", "why"} of a summary: where it was trained, as far as it can be told.
+
+    - "recorded": the summary's `provenance` (`run_provenance`).
+    - "inferred" for summaries without it, where the evidence supports it: the dtype its settings fix
+      (`compute_dtype` not "auto"); float32 where a recorded CPU model is in `NO_BF16_CPUS` ("auto"
+      picks float32 there); AMX bfloat16 where the slowest stage it trained ran faster than
+      `AMX_MARGIN` (1.3) x the fastest float32 rate measured in its world (`FLOAT32_PEAK_RATE`: 92,522
+      agent-steps/s in `default`, 4,670 decisions/s in `paper_scale`, BENCHMARKS.md), i.e. above
+      120,279 and 6,071: no float32 machine measured trains that fast, and a stage's steps over its
+      wall time (evaluation included) is below its training rate.
+    - "unknown" otherwise: slower runs (a bfloat16 run on shared cores can be as slow as float32),
+      resumed runs (their attempts may have run on different CPUs), worlds without a float32
+      measurement, a recorded float32-only CPU that ran faster than float32 allows.
+    """
+    recorded = summary.get("provenance")
+    if recorded:
+        return {"cpu": recorded.get("cpu"), "dtype": recorded.get("dtype"), "source": "recorded",
+                "why": _RECORDED_BY.get(summary.get("source"), "recorded by the process that trained it")}
+    cpu, world = summary.get("cpu"), summary.get("settings", {}).get("world", "default")
+    fixed = summary.get("settings", {}).get("training", {}).get("compute_dtype", "auto")
+    if fixed != "auto":
+        return {"cpu": cpu, "dtype": fixed, "source": "inferred",
+                "why": f"inferred: {fixed} (its settings fix compute_dtype={fixed!r})"}
+    found = _slowest_stage_rate(summary)
+    peak = FLOAT32_PEAK_RATE.get(world)
+    fast = found is not None and peak is not None and found[0] > AMX_MARGIN * peak
+    rate = "" if found is None else f"its {found[1]} stage ran {found[0]:,.0f} agent-steps/s (steps / stage wall time)"
+    limit = "" if peak is None else (f"{AMX_MARGIN} x {peak:,.0f}, the fastest float32 rate measured in the {world} "
+                                     f"world (BENCHMARKS.md)")
+    if cpu in NO_BF16_CPUS:
+        if fast:
+            return {"cpu": cpu, "dtype": None, "source": "unknown",
+                    "why": f"unknown: the recorded CPU {cpu!r} has no AMX ({NO_BF16_CPUS[cpu]}), yet {rate}, above {limit}"}
+        return {"cpu": cpu, "dtype": "float32", "source": "inferred",
+                "why": f"inferred: float32 (recorded CPU has no AMX: {cpu!r}, {NO_BF16_CPUS[cpu]}; compute_dtype 'auto')"}
+    if summary.get("source") == "resumed":
+        return {"cpu": cpu, "dtype": None, "source": "unknown",
+                "why": "unknown: resumed after a stop, so its attempts may have run on different CPUs"}
+    if peak is None:
+        return {"cpu": cpu, "dtype": None, "source": "unknown", "why": f"unknown: no float32 rate measured in the {world} world"}
+    if found is None:
+        return {"cpu": cpu, "dtype": None, "source": "unknown", "why": "unknown: no stage wall time to judge by"}
+    if fast:
+        return {"cpu": cpu, "dtype": "bfloat16", "source": "inferred",
+                "why": f"inferred: AMX bfloat16 (from its iteration times: {rate}, above {limit})"}
+    return {"cpu": cpu, "dtype": None, "source": "unknown",
+            "why": f"unknown: {rate}, not above {limit} (bfloat16 on shared cores can run this slowly)"}
+
+
+def describe_provenance(cpu: str | None, dtype: str | None, source: str) -> str:
+    """One readable phrase, e.g. "AMD EPYC, float32" or "CPU not recorded, bfloat16 (inferred)"."""
+    return f"{cpu or 'CPU not recorded'}, {dtype or 'dtype unknown'}" + (" (inferred)" if source == "inferred" else "")
+
+
+def mixed_provenance(report: dict, cell_names: list[str]) -> str | None:
+    """A short note when the available cells named (of a study's report.json `cells`) were trained
+    on different CPUs or with different matmul dtypes (unknown is a value of its own), e.g. "arms mix
+    dtypes: bfloat16 (inferred) 10, float32 4"; None when they agree. A cell of a report written
+    before provenance was recorded counts as unknown."""
+    unknown = {"cpu": None, "dtype": None, "source": "unknown"}
+    found = [report["cells"][name].get("provenance") or unknown for name in cell_names
+             if report["cells"][name].get("available")]
+    cpus, dtypes = {p["cpu"] for p in found}, {p["dtype"] for p in found}
+    if len(cpus) <= 1 and len(dtypes) <= 1:
+        return None
+    groups: dict[tuple, set[str]] = {}
+    counts = Counter((p["cpu"], p["dtype"]) for p in found)
+    for p in found:
+        groups.setdefault((p["cpu"], p["dtype"]), set()).add(p["source"])
+
+    def label(cpu, dtype) -> str:
+        text = (dtype or "unknown") + (" (inferred)" if dtype and "inferred" in groups[cpu, dtype] else "")
+        return text + (f" on {cpu or 'an unrecorded CPU'}" if len(cpus) > 1 else "")
+
+    what = " and ".join(w for w, many in (("CPUs", len(cpus) > 1), ("dtypes", len(dtypes) > 1)) if many)
+    parts = sorted(counts.items(), key=lambda kv: (-kv[1], str(kv[0])))
+    return f"arms mix {what}: " + ", ".join(f"{label(*value)} {n}" for value, n in parts)
 
 
 class SummaryIndex:
