@@ -1,5 +1,6 @@
-"""Tests for warp_het.rl.grid_input (the first layer on packed grid rows, every method) and the
-policy and PPO update on packed rows: each is the dense network on `layout.to_dense(rows)`."""
+"""Tests for warp_het.rl.grid_input (the first layer on packed grid rows, every method, and the
+C++ kernel of "set_cells") and the policy and PPO update on packed rows: each is the dense
+network on `layout.to_dense(rows)`."""
 
 import numpy as np
 import pytest
@@ -8,7 +9,7 @@ import torch.nn.functional as F
 from hypothesis import example, given, settings, strategies as st
 from hypothesis.extra import numpy as hnp
 
-from warp_het.rl import fused, grid_input
+from warp_het.rl import fused, grid_input, grid_sparse
 from warp_het.rl.batch import check_batch
 from warp_het.rl.policy import PolicyConfig, SharedPolicy
 from warp_het.rl.ppo import Learner, PPOSettings
@@ -18,6 +19,7 @@ from warp_het.sim.layout import ObsLayout
 LAYOUT = ObsLayout(dim=7 + 61 * 5, vector=7, cells=61, tags=5)
 METHODS = [name for name in grid_input.GRID_LAYERS if name != "auto"]
 DENSE_METHODS = ["dense", "dense_by_tag"]
+assert METHODS == DENSE_METHODS + ["set_cells"]
 
 
 def dense_rows(codes: np.ndarray, vector: np.ndarray, layout: ObsLayout = LAYOUT) -> np.ndarray:
@@ -102,15 +104,13 @@ def test_dense_methods_in_bfloat16_are_the_bfloat16_linear(method):
 @settings(max_examples=40, deadline=None)
 @given(codes=hnp.arrays(np.uint8, st.tuples(st.integers(0, 9), st.just(13)), elements=st.integers(0, 5)),
        method=st.sampled_from(METHODS), seed=st.integers(0, 2**16))
-@example(codes=np.zeros((3, 13), np.uint8), method="csr", seed=0)
-@example(codes=np.zeros((3, 13), np.uint8), method="embedding_bag", seed=0)
+@example(codes=np.zeros((3, 13), np.uint8), method="set_cells", seed=0)
 @example(codes=np.zeros((3, 13), np.uint8), method="dense_by_tag", seed=0)
-@example(codes=np.full((2, 13), 5, np.uint8), method="csr", seed=0)
+@example(codes=np.full((2, 13), 5, np.uint8), method="set_cells", seed=0)
 @example(codes=np.full((2, 13), 1, np.uint8), method="dense", seed=0)
-@example(codes=np.full((2, 13), 3, np.uint8), method="embedding_bag", seed=0)
+@example(codes=np.full((2, 13), 1, np.uint8), method="set_cells", seed=0)
 @example(codes=np.zeros((0, 13), np.uint8), method="dense_by_tag", seed=0)
-@example(codes=np.zeros((0, 13), np.uint8), method="csr", seed=0)
-@example(codes=np.zeros((0, 13), np.uint8), method="embedding_bag", seed=0)
+@example(codes=np.zeros((0, 13), np.uint8), method="set_cells", seed=0)
 @example(codes=np.zeros((0, 13), np.uint8), method="dense", seed=0)
 def test_any_codes_give_the_dense_linear(codes, method, seed):
     """Any cell codes (all empty, all full, one row, no rows) through any method: the dense Linear."""
@@ -146,16 +146,16 @@ def test_errors_name_the_problem():
     bad = rows.clone()
     bad.view(torch.uint8)[1, LAYOUT.code_offset + 3] = 6
     with pytest.raises(ValueError, match=r"cell codes must lie in \[0, 5\].*got 6"):
-        grid_input.grid_linear(bad, LAYOUT, weight, bias, "csr")
-    with pytest.raises(ValueError, match=r"grid_layer must be one of \['auto', 'dense', 'dense_by_tag', 'csr', "
-                                         r"'embedding_bag'\], got 'sparse'"):
+        grid_input.grid_linear(bad, LAYOUT, weight, bias, "set_cells")
+    with pytest.raises(ValueError, match=r"grid_layer must be one of \['auto', 'dense', 'dense_by_tag', "
+                                         r"'set_cells'\], got 'sparse'"):
         grid_input.grid_linear(rows, LAYOUT, weight, bias, "sparse")
     with pytest.raises(ValueError, match=r"weight must be \[hidden, 312\]"):
         grid_input.grid_linear(rows, LAYOUT, weight[:, :300], bias, "dense")
     with pytest.raises(ValueError, match="needs a packed grid layout"):
         grid_input.grid_linear(rows, ObsLayout.dense(23), weight[:, :23], bias, "dense")
-    with pytest.raises(ValueError, match=r"grid_layer must be one of \['auto', 'dense', 'dense_by_tag', 'csr', "
-                                         r"'embedding_bag'\], got 'coo'"):
+    with pytest.raises(ValueError, match=r"grid_layer must be one of \['auto', 'dense', 'dense_by_tag', "
+                                         r"'set_cells'\], got 'coo'"):
         PolicyConfig(grid_layer="coo")
     policy = SharedPolicy(LAYOUT, PolicyConfig(hidden_sizes=(8,)))
     with pytest.raises(ValueError, match=r"obs must have shape \[B, 23\], got \[4, 312\]"):
@@ -182,7 +182,7 @@ def test_a_packed_policy_has_the_dense_parameters():
     packed, dense = policy_pair("float32")
     assert (packed.obs_dim, packed.obs_width, packed.layout) == (312, 23, LAYOUT)
     assert (dense.obs_dim, dense.obs_width, dense.layout) == (312, 312, ObsLayout.dense(312))
-    assert packed.grid_layer == grid_input.AUTO_GRID_LAYER and dense.grid_layer is None
+    assert packed.grid_layer == "set_cells" and dense.grid_layer is None  # float32: the kernel
     assert {k: v.shape for k, v in packed.state_dict().items()} == {k: v.shape for k, v in dense.state_dict().items()}
     assert packed.trunk[0].weight.shape == (64, 312)
     dense.load_state_dict(packed.state_dict())  # and back: a checkpoint loads in either form
@@ -232,7 +232,7 @@ def packed_batch(policy: SharedPolicy, size: int, seed: int):
 
 
 @pytest.mark.parametrize("implementation", ["autograd", "fused"])
-@pytest.mark.parametrize("grid_layer", ["dense_by_tag", "csr"])
+@pytest.mark.parametrize("grid_layer", ["dense_by_tag", "set_cells"])
 def test_ppo_update_on_packed_rows_is_the_dense_update(implementation, grid_layer):
     """One whole update (3 epochs x 4 minibatches, Adam) of the packed and the dense policy,
     float32: the same metrics and parameters to float rounding."""
@@ -302,12 +302,14 @@ def test_code_words_are_never_read_as_floats():
     assert np.isfinite(metrics["policy_loss"])
 
 
-def test_real_arena_rows():
-    """Rows of a stepped 3-type grid arena (Warp): every method is the float32 Linear on them."""
+@pytest.fixture(scope="module", params=[1, 2, 3], ids=lambda types: f"{types}-type")
+def arena_rows(request):
+    """(layout, packed rows float32 [B, width]) of a stepped grid arena of 1, 2 or 3 types (Warp):
+    the vector part is 8, 9 or 10 floats, so the codes start at another byte in each."""
     from warp_het import presets
     from warp_het.sim.arena import ArenaBatch
 
-    config = presets.three_type(sensor="grid")
+    config = presets.by_types(request.param, sensor="grid")
     layout = config.obs_layout
     arenas = ArenaBatch(config, arena_count=2, seed=0)
     arenas.reset()
@@ -315,14 +317,117 @@ def test_real_arena_rows():
     for _ in range(3):
         obs = arenas.step(rng.integers(0, 3, arenas.rows).astype(np.int32))[0]
     rows = torch.from_numpy(np.array(obs if obs.shape[1] == layout.width else layout.pack(obs), np.float32))
-    assert rows.shape == (24, 410) and layout.dim == 8010
+    assert layout.vector == 7 + request.param and layout.dim == 8000 + layout.vector
+    return layout, rows
+
+
+def test_real_arena_rows(arena_rows):
+    """Rows of a stepped grid arena: every method is the float32 Linear on them (Table II's 256
+    hidden units and an odd 100, which leaves the kernel a partial block of hidden units)."""
+    layout, rows = arena_rows
     codes = grid_input.cell_codes(rows, layout)
     assert 200 < float((codes != 0).sum(1).float().mean()) < 1600  # walls, robots, tasks
+    assert set(np.unique(codes.numpy())) >= {0, 1, 2}
     dense = torch.from_numpy(layout.to_dense(rows.numpy()))
-    weight, bias = layer(hidden=16, layout=layout)
-    grad = torch.randn(24, 16, generator=torch.Generator().manual_seed(1))
-    ref = linear_and_grads(dense, weight, bias, None, torch.float32, grad)
-    for method in METHODS:
-        got = linear_and_grads(rows, weight, bias, method, torch.float32, grad, layout)
+    for hidden in (256, 100):
+        weight, bias = layer(hidden=hidden, layout=layout)
+        grad = torch.randn(len(rows), hidden, generator=torch.Generator().manual_seed(1))
+        ref = linear_and_grads(dense, weight, bias, None, torch.float32, grad)
+        for method in METHODS:
+            got = linear_and_grads(rows, weight, bias, method, torch.float32, grad, layout)
+            for name, a, b in zip(("z", "weight grad", "bias grad"), got, ref):
+                assert rel(a, b) < 1e-5, (method, hidden, name)
+
+
+# ----------------------------------------------------------------------------- the set_cells kernel
+
+
+def test_set_cells_every_tag_and_empty_rows():
+    """Rows all of one tag (each tag), empty rows and mixed rows in one batch: the dense Linear
+    to float32 rounding, elementwise (dW and db too)."""
+    layout = ObsLayout(dim=9 + 50 * 5, vector=9, cells=50, tags=5)
+    rng = np.random.default_rng(12)
+    codes = np.concatenate([np.full((3, 50), tag, np.uint8) for tag in range(6)]
+                           + [rng.integers(0, 6, (40, 50)).astype(np.uint8)])
+    dense = torch.from_numpy(dense_rows(codes, rng.normal(size=(len(codes), 9)), layout))
+    rows = torch.from_numpy(layout.pack(dense.numpy()))
+    for hidden in (8, 64, 70, 256):
+        weight, bias = layer(seed=hidden, hidden=hidden, layout=layout)
+        grad = torch.randn(len(codes), hidden, generator=torch.Generator().manual_seed(hidden))
+        ref = linear_and_grads(dense, weight, bias, None, torch.float32, grad)
+        got = linear_and_grads(rows, weight, bias, "set_cells", torch.float32, grad, layout)
         for a, b in zip(got, ref):
-            assert rel(a, b) < 1e-5, method
+            torch.testing.assert_close(a, b, rtol=1e-5, atol=1e-4)
+        weight.grad = None
+        z = grid_input.grid_linear(rows[:0], layout, weight, bias, "set_cells")
+        z.sum().backward()
+        assert z.shape == (0, hidden) and not weight.grad.any()
+
+
+def test_set_cells_bits_do_not_depend_on_the_thread_count():
+    """z, dW and db bit for bit the same at 1 and 2 torch threads and across calls (2,500 rows:
+    several row blocks of the forward and row passes of the weight gradient)."""
+    rows, dense = random_rows(2500, seed=13)
+    weight, bias = layer(seed=2, hidden=96)
+    grad = torch.randn(2500, 96, generator=torch.Generator().manual_seed(3))
+    before = torch.get_num_threads()
+    results = []
+    try:
+        for threads in (1, 2, 1, 2):
+            torch.set_num_threads(threads)
+            results.append(linear_and_grads(rows, weight, bias, "set_cells", torch.float32, grad))
+    finally:
+        torch.set_num_threads(before)
+    for other in results[1:]:
+        for a, b in zip(results[0], other):
+            assert torch.equal(a, b)
+    ref = linear_and_grads(dense, weight, bias, None, torch.float32, grad)
+    for a, b in zip(results[0], ref):
+        assert rel(a, b) < 1e-5
+
+
+def test_set_cells_without_a_compiler_falls_back_to_torch(monkeypatch):
+    """A failed build (here: no compiler) warns once, in one line, and the layer (and a policy
+    whose "auto" means "set_cells") runs the torch method instead, with the dense values."""
+    from torch.utils import cpp_extension
+
+    def no_compiler(*args, **kwargs):
+        raise RuntimeError("Error building extension: g++: command not found")
+
+    monkeypatch.setattr(grid_sparse, "_loaded", [])
+    monkeypatch.setattr(cpp_extension, "load", no_compiler)
+    with pytest.warns(RuntimeWarning, match=r"did not build \(Error building extension: g\+\+: command not "
+                                            r"found\); the first layer uses the torch method dense_by_tag") as caught:
+        assert grid_input.resolve_grid_layer("set_cells") == grid_input.FALLBACK_GRID_LAYER
+    assert len(caught) == 1 and "\n" not in str(caught[0].message)
+    assert grid_sparse.extension() is None  # tried once per process
+    packed, dense = policy_pair("float32")
+    assert packed.grid_layer == "dense_by_tag"
+    rows, dense_obs = random_rows(50, seed=14)
+    with torch.no_grad():
+        assert rel(packed.heads(rows), dense.heads(dense_obs)) < 1e-5
+    weight, bias = layer()
+    grad = torch.randn(50, 32, generator=torch.Generator().manual_seed(5))
+    got = linear_and_grads(rows, weight, bias, "set_cells", torch.float32, grad)
+    for a, b in zip(got, linear_and_grads(dense_obs, weight, bias, None, torch.float32, grad)):
+        assert rel(a, b) < 1e-5
+
+
+def test_auto_is_dense_by_tag_in_bfloat16_and_set_cells_in_float32():
+    assert grid_input.auto_grid_layer(torch.bfloat16) == "dense_by_tag"
+    assert grid_input.auto_grid_layer(torch.float32) == "set_cells"
+    assert grid_input.resolve_grid_layer("auto", torch.bfloat16) == "dense_by_tag"
+    assert grid_input.resolve_grid_layer("auto", torch.float32) == "set_cells"  # the kernel builds here
+    assert policy_pair("bfloat16")[0].grid_layer == "dense_by_tag"
+    assert policy_pair("float32")[0].grid_layer == "set_cells"
+    assert SharedPolicy(LAYOUT, PolicyConfig(grid_layer="dense")).grid_layer == "dense"
+
+
+def test_the_kernel_is_built_per_cpu(monkeypatch):
+    """The extension's name hashes the CPU model and flags (a cache shared with another CPU
+    rebuilds) and the source."""
+    name = grid_sparse.extension_name()
+    assert name.startswith("warp_het_grid_sparse_") and name == grid_sparse.extension_name()
+    assert grid_sparse.extension().__name__ == name
+    monkeypatch.setattr(grid_sparse, "cpu_signature", lambda: "model name : Other CPU\nflags : sse2")
+    assert grid_sparse.extension_name() != name

@@ -134,7 +134,7 @@ def main(argv: list[str] | None = None) -> int:
     rows = f"{args.obs_dim} floats"
     if args.sensor == "grid":
         rows = (f"8,010 inputs (packed grid rows of 410 words from real arenas; first layer "
-                f"{resolve_grid_layer(args.grid_layer)!r})")
+                f"{resolve_grid_layer(args.grid_layer, dtype)!r})")
     body += (f"\n\nOne full `Learner.update` of {args.samples:,} samples x {rows}, {args.epochs} epochs x "
              f"{args.minibatches} minibatches, hidden {hidden}, matmuls in {str(dtype).removeprefix('torch.')}, "
              f"up to {torch.get_num_threads()} torch thread(s); "

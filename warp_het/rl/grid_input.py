@@ -43,26 +43,44 @@ Pure torch (never imports warp); the packed words are only copied and reinterpre
 
 from __future__ import annotations
 
-import warnings
-
 import torch
-import torch.nn.functional as F
 
+from warp_het.rl import grid_sparse
 from warp_het.sim.layout import ObsLayout
 
-GRID_LAYERS = ("auto", "dense", "dense_by_tag", "csr", "embedding_bag")
-AUTO_GRID_LAYER = "dense_by_tag"
+GRID_LAYERS = ("auto", "dense", "dense_by_tag", "set_cells")
 EXPAND_ROWS = 512
 """Rows expanded at once by the dense methods' forward: [512, 8010] bfloat16 is 8 MB."""
 BACKWARD_ROWS = 4096
 """Rows per block of "dense_by_tag"'s backward (one [rows, cells] mask per tag at a time)."""
+FALLBACK_GRID_LAYER = "dense_by_tag"
+"""The torch method "set_cells" falls back to where its kernel cannot be built."""
 
 
-def resolve_grid_layer(name: str) -> str:
-    """The method `name` stands for ("auto": AUTO_GRID_LAYER)."""
+def check_grid_layer(name: str) -> str:
+    """`name` if it is one of GRID_LAYERS (ValueError otherwise); builds nothing."""
     if name not in GRID_LAYERS:
         raise ValueError(f"grid_layer must be one of {list(GRID_LAYERS)}, got {name!r}")
-    return AUTO_GRID_LAYER if name == "auto" else name
+    return name
+
+
+def auto_grid_layer(dtype: torch.dtype) -> str:
+    """What "auto" stands for with matmuls in `dtype`: "dense_by_tag" in bfloat16 (the policy's
+    compute dtype on a CPU with bfloat16 matrix instructions, AMX or AVX512-BF16), "set_cells"
+    in float32 (every other CPU)."""
+    return "dense_by_tag" if dtype == torch.bfloat16 else "set_cells"
+
+
+def resolve_grid_layer(name: str, dtype: torch.dtype = torch.float32) -> str:
+    """The method `name` stands for with matmuls in `dtype` ("auto": `auto_grid_layer(dtype)`),
+    "set_cells" replaced by FALLBACK_GRID_LAYER (after one warning) where its C++ kernel does not
+    build. The first call that resolves to "set_cells" builds the kernel (once per machine)."""
+    method = check_grid_layer(name)
+    if method == "auto":
+        method = auto_grid_layer(dtype)
+    if method == "set_cells" and grid_sparse.extension() is None:
+        method = FALLBACK_GRID_LAYER
+    return method
 
 
 def cell_codes(rows: torch.Tensor, layout: ObsLayout) -> torch.Tensor:
@@ -83,40 +101,44 @@ def cell_codes(rows: torch.Tensor, layout: ObsLayout) -> torch.Tensor:
 def grid_linear(rows: torch.Tensor, layout: ObsLayout, weight: torch.Tensor, bias: torch.Tensor, method: str,
                 dtype: torch.dtype = torch.float32) -> torch.Tensor:
     """z = layout.to_dense(rows) @ weight.T + bias, [B, hidden], differentiable in weight and
-    bias (float32 [hidden, dim] and [hidden]). `method` is one of GRID_LAYERS; the dense ones
-    compute in `dtype` and return it, the sparse ones return float32."""
-    method = resolve_grid_layer(method)
+    bias (float32 [hidden, dim] and [hidden]). `method` is one of GRID_LAYERS (resolved by
+    `resolve_grid_layer(method, dtype)`); the dense ones compute in `dtype` and return it,
+    "set_cells" computes in float32 and returns float32."""
+    method = resolve_grid_layer(method, dtype)
     if not layout.packed:
         raise ValueError(f"grid_linear needs a packed grid layout, got {layout}")
     if weight.shape != (bias.shape[0], layout.dim):
         raise ValueError(f"weight must be [hidden, {layout.dim}] with bias [hidden], got "
                          f"{list(weight.shape)} and {list(bias.shape)}")
-    codes = cell_codes(rows, layout)
+    codes = cell_codes(rows, layout)  # checks the rows and the codes (the kernel indexes by them)
     if method == "dense":
         return _DenseByCell.apply(rows, codes, layout, dtype, weight, bias)
     if method == "dense_by_tag":
         return _DenseByTag.apply(rows, codes, layout, dtype, weight, bias)
-    vector = F.linear(rows[:, :layout.vector], weight[:, :layout.vector], bias)
-    grid = weight[:, layout.vector:].t()
-    columns, offsets = _active_columns(codes, layout)
-    if method == "csr":
-        with warnings.catch_warnings():
-            warnings.filterwarnings("ignore", message="Sparse CSR tensor support is in beta")
-            x = torch.sparse_csr_tensor(offsets, columns, torch.ones(columns.numel()),
-                                        (rows.shape[0], layout.cells * layout.tags), check_invariants=False)
-        return vector + torch.sparse.mm(x, grid)
-    return vector + F.embedding_bag(columns, grid.contiguous(), offsets[:-1], mode="sum")
+    if rows.stride(-1) != 1:
+        rows = rows.contiguous()
+    return _SetCells.apply(rows, layout, grid_sparse.extension(), weight, bias)
 
 
-def _active_columns(codes: torch.Tensor, layout: ObsLayout) -> tuple[torch.Tensor, torch.Tensor]:
-    """(grid columns int64 [nnz] of the non-empty cells, row by row, and row offsets int64
-    [B + 1]): the CSR structure of the one-hot grid part, columns c * tags + code - 1."""
-    flat = codes.reshape(-1)
-    active = flat.nonzero().squeeze(1)
-    columns = active % layout.cells * layout.tags + flat[active].long() - 1
-    offsets = torch.zeros(codes.shape[0] + 1, dtype=torch.int64)
-    torch.cumsum((codes != 0).sum(1), 0, out=offsets[1:])
-    return columns, offsets
+class _SetCells(torch.autograd.Function):
+    """"set_cells": the C++ kernel (grid_sparse.cpp) on the packed rows, float32."""
+
+    @staticmethod
+    def forward(ctx, rows, layout, kernel, weight, bias):
+        ctx.save_for_backward(rows)
+        ctx.layout, ctx.kernel = layout, kernel
+        blocked = kernel.block_weight(weight.detach().float(), bias.detach().float(), layout.vector)
+        return kernel.forward(rows, blocked, weight.shape[0], layout.vector, layout.code_offset, layout.cells,
+                              layout.tags)
+
+    @staticmethod
+    def backward(ctx, grad_out):
+        (rows,) = ctx.saved_tensors
+        layout = ctx.layout
+        grad_weight, grad_bias = ctx.kernel.weight_grad(rows, grad_out.float().contiguous(), layout.vector,
+                                                        layout.code_offset, layout.cells, layout.tags)
+        return (None, None, None, grad_weight if ctx.needs_input_grad[3] else None,
+                grad_bias if ctx.needs_input_grad[4] else None)
 
 
 def _expand_by_cell(rows: torch.Tensor, codes: torch.Tensor, layout: ObsLayout, out: torch.Tensor) -> torch.Tensor:

@@ -50,8 +50,10 @@ class PolicyConfig:
     """
     grid_layer: str = "auto"
     """How the first layer reads packed grid rows (unused for dense observations), one of
-    "auto", "dense", "dense_by_tag", "csr" or "embedding_bag" (`warp_het.rl.grid_input`; all
-    compute the same Linear; "auto" is the fastest measured, "dense_by_tag")."""
+    "auto", "dense", "dense_by_tag" or "set_cells" (`warp_het.rl.grid_input`; all compute the
+    same Linear). "auto" is the fastest measured for the compute dtype: "dense_by_tag" in
+    bfloat16, "set_cells" (a C++ kernel over the set cells, built once per machine; falls back
+    to "dense_by_tag" with a warning where it cannot be built) in float32."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.hidden_sizes, tuple):
@@ -73,7 +75,7 @@ class PolicyConfig:
             raise ValueError(
                 f"compute_dtype must be one of {list(_COMPUTE_DTYPES)}, got {self.compute_dtype!r}"
             )
-        grid_input.resolve_grid_layer(self.grid_layer)  # validates: field, value, allowed values
+        grid_input.check_grid_layer(self.grid_layer)  # validates only: building a kernel waits for a policy
 
     def resolved_dtype(self) -> torch.dtype:
         """The torch dtype `compute_dtype` stands for on this machine."""
@@ -131,9 +133,12 @@ class SharedPolicy(nn.Module):
         self.layout = obs
         self.obs_dim = obs.dim
         self.obs_width = obs.width
-        self.grid_layer = grid_input.resolve_grid_layer(config.grid_layer) if obs.packed else None
         self.config = config
         self.compute_dtype = config.resolved_dtype()
+        # resolved here (and "set_cells" built) in the process that makes the first policy, so the
+        # runner processes started after it load the built kernel
+        self.grid_layer = (grid_input.resolve_grid_layer(config.grid_layer, self.compute_dtype) if obs.packed
+                           else None)
         layers: list[nn.Module] = []
         width = self.obs_dim
         for size in config.hidden_sizes:
