@@ -372,7 +372,17 @@ def test_type_scaling_reuses_the_encoding_runs(env, scaling_done):
     rows = table_rows(report, "## STE vs one-hot per number of types")
     assert [r[0] for r in rows] == ["2", "4"] and [r[1] for r in rows] == ["0.01M", "0.03M"]  # 10M x (N - 1) x 0.001
     assert all(finite(v) for r in rows for v in (r[2], r[3], r[5], r[6]))
-    assert "## Does STE's advantage grow with N?" in report and (study_dir / "type_scaling.png").stat().st_size > 1000
+    assert "## How the STE − one-hot gap changes with N: one regression over every run" in report
+    assert (study_dir / "type_scaling.png").stat().st_size > 1000
+    data = json.loads((study_dir / "report.json").read_text())
+    for key in ("final", "curve_mean"):  # 2 types x 2 encodings x 2 seeds, 4 coefficients
+        fit = data["regression"][key]
+        assert (fit["n"], fit["df"], fit["ns"]) == (8, 4, [2, 4]) and math.isfinite(fit["coefficients"]["ste:n"]["p"])
+    assert data["summary_lines"][0].startswith("- Final evaluation reward: the STE − one-hot gap changes by ")
+    seeds = table_rows(report, "## Every seed")
+    assert [r[0] for r in seeds] == ["2", "4"] and all(finite(v) for v in seeds[1][1].split(", "))
+    assert seeds[1][1] == ", ".join(study_report.fmt(v) for v in data["per_n"]["4"]["per_seed"]["final"]["ohe"])
+    assert [(c["robots"], c["tasks"]) for c in data["confounds"].values()] == [(12, 50), (16, 80)]
     runs = summaries(env["results"], "type_scaling")
     assert sorted(runs) == [f"het-4type-{e}-seed{s}" for e in ("ohe", "ste") for s in (0, 1)]
     assert all(r["stages"]["het"]["also"] == {} for r in runs.values())  # no transfer evaluations beyond 3 types
@@ -396,7 +406,8 @@ def test_reproduction_markdown(env, scratch_done, paper_scale_done, scaling_done
                  "every seed: how many scratch runs learn something"):
         assert line in text, line
     assert "*(reported, not part of the verdict)*" in text and "p = " in text
-    assert "## Beyond the paper: more robot types" in text and "STE's relative advantage in final reward" in text
+    assert "## Beyond the paper: more robot types" in text
+    assert "- Final evaluation reward: the STE − one-hot gap changes by " in text
     scaling = table_rows(text, "## Beyond the paper: more robot types")
     assert [r[0] for r in scaling] == ["2", "4"] and all(finite(v) for r in scaling for v in (r[1], r[2], r[4], r[5]))
     assert "(results/default/type_scaling/type_scaling.png)" in text
