@@ -1,9 +1,10 @@
 """`python -m pipelines.reproduction`: REPRODUCTION.md from the studies' results/<world>/<study>/report.json.
 
-Every claim of the paper (C1-C5) marked reproduced / partly / not reproduced / not yet run in
-each world, test by test, with our numbers, p-values, the paper's numbers, the type-scaling
-summary, results/discussion.md (its number references filled in) and each study's wall time.
-Trains nothing.
+Every claim of the paper (C1-C7, C3 and C4 in three parts each) judged in each world by its
+registered tests (warp_het/studies/claims/rules.py): the paper's sentences quoted, raw and
+Holm-adjusted p, effect sizes with 95% CIs, why each setup has its seeds, the type-scaling
+regression, results/discussion.md (its number references filled in), the registered tests and how
+they changed, and each study's wall time. Trains nothing.
 """
 
 from __future__ import annotations
@@ -13,17 +14,18 @@ from pathlib import Path
 
 from warp_het import options
 from warp_het.cli import run_main
-from warp_het.studies.claims import reproduction_markdown
+from warp_het.studies.claims.reproduction import reproduction_markdown
 from warp_het.studies.summaries import RESULTS_DIR, atomic_write
 
 
 def build_parser():
     p = options.new_parser(
         "pipelines.reproduction",
-        "Write REPRODUCTION.md: the paper's claims (C1 STE beats no encoding and C2 one-hot, in final reward and "
-        "learning speed; C3 het transfers to seq and fine-tuning refines it; C4 col is learned and earlier robots wait; "
-        "C5 col from scratch fails) judged in each world from the reports of compare_encodings, curriculum_study, "
-        "scratch_vs_curriculum (and type_scaling).")
+        "Write REPRODUCTION.md: the paper's claims (C1/C2 STE beats no encoding / one-hot in final reward and "
+        "learning speed; C3a-c het transfers to seq, seq fine-tuning refines it, seq-in-seq above het-in-het; C4a-c "
+        "the same for col, col above a random policy with the earlier robots waiting; C5 col from scratch fails; C6 "
+        "STE improves task specialization; C7 and stability) judged in each world by their registered tests from "
+        "the reports of compare_encodings, curriculum_study, scratch_vs_curriculum (and type_scaling). Trains nothing.")
     p.add_argument("--results-dir", default=RESULTS_DIR, help="folder holding <world>/<study>/report.json")
     p.add_argument("--out", default="REPRODUCTION.md", help="markdown file to write")
     return p

@@ -20,7 +20,8 @@ def build_parser():
     p = study_parser("type_scaling", """Beyond the paper (its first item of future work): het trained from scratch for
         N robot types (the presets beyond 3: 4 robots and 20 tasks per type), STE vs one-hot, budget 10M x (N - 1)
         agent-steps (x --steps-scale; the paper's 10M and 20M for 2 and 3 types). Report: final reward and learning
-        speed per N, the tests of STE vs one-hot, a linear fit of STE's relative advantage against N, and a figure.""",
+        speed per N with every seed, the tests of STE vs one-hot, one regression over every run (reward ~
+        encoding x N, the interaction with its 95% CI), what else grows with N, and a figure.""",
                      default_types="2,3,4,5,6")
     p.set_defaults(seeds=3)
     return p

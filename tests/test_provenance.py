@@ -122,13 +122,16 @@ def test_mixed_provenance():
         "arms mix CPUs and dtypes: bfloat16 (inferred) on an unrecorded CPU 10, float32 on AMD EPYC 4"
     assert summaries.mixed_provenance(report, ["c0", "c1", "gone"]) is None
     report = report_of(BF16, BF16, UNKNOWN)
-    assert summaries.mixed_provenance(report, ["c0", "c1", "c2"]) == "arms mix dtypes: bfloat16 (inferred) 2, unknown 1"
+    assert summaries.mixed_provenance(report, ["c0", "c1", "c2"]) == \
+        "dtypes not known for every run (they may or may not differ): bfloat16 (inferred) 2, unknown 1"
     report = report_of(BF16, XEON)
-    assert summaries.mixed_provenance(report, ["c0", "c1"]) == \
-        "arms mix CPUs: bfloat16 on Intel(R) Xeon(R) Processor 1, bfloat16 (inferred) on an unrecorded CPU 1"
+    assert summaries.mixed_provenance(report, ["c0", "c1"]) == (
+        "CPUs not known for every run (they may or may not differ): bfloat16 on Intel(R) Xeon(R) Processor 1, "
+        "bfloat16 (inferred) on an unrecorded CPU 1")
     report = {"cells": {"old": {"available": True}, "new": {"available": True, "provenance": EPYC}}}
-    assert summaries.mixed_provenance(report, ["old", "new"]) == \
-        "arms mix CPUs and dtypes: float32 on AMD EPYC 1, unknown on an unrecorded CPU 1"
+    assert summaries.mixed_provenance(report, ["old", "new"]) == (
+        "CPUs and dtypes not known for every run (they may or may not differ): float32 on AMD EPYC 1, unknown on an "
+        "unrecorded CPU 1")
     with pytest.raises(KeyError):
         summaries.mixed_provenance(report, ["typo"])
 

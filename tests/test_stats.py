@@ -278,44 +278,6 @@ def test_poi_ci():
 # ----------------------------------------------------------------------------- validation
 
 
-def _exact_spearman_p(x, y):
-    """Brute force: the share of all orderings of y whose |rho| reaches the observed one."""
-    import itertools
-
-    def rho(yy):
-        return np.corrcoef(sps.rankdata(x), sps.rankdata(yy))[0, 1]
-    observed = rho(y)
-    values = np.array([rho(np.array(p)) for p in itertools.permutations(y)])
-    return observed, float(np.mean(np.abs(values) >= abs(observed) - 1e-12))
-
-
-def test_trend_test_perfect_rank_order_over_five_points():
-    # 2 of the 120 orderings are as extreme as rho = 1: p = 1/60, where scipy's t approximation gives ~0
-    r = S.trend_test([2, 3, 4, 5, 6], [-0.01, 0.01, 0.04, 0.82, 0.83])
-    assert r["spearman"] == pytest.approx(1.0)
-    assert r["spearman_p"] == pytest.approx(1 / 60)
-    assert sps.spearmanr([2, 3, 4, 5, 6], [-0.01, 0.01, 0.04, 0.82, 0.83]).pvalue < 1e-10
-    assert r["n"] == 5
-
-
-@pytest.mark.parametrize("n, seed", [(3, 0), (4, 1), (5, 2), (6, 3), (6, 4), (7, 5)])
-def test_trend_test_matches_brute_force_and_polyfit(n, seed):
-    rng = np.random.default_rng(seed)
-    x = np.arange(2, 2 + n, dtype=float)
-    y = 0.3 * x + rng.normal(size=n)
-    r = S.trend_test(x, y)
-    observed, p = _exact_spearman_p(x, y)
-    assert r["spearman"] == pytest.approx(observed)
-    assert r["spearman_p"] == pytest.approx(p)
-    assert r["slope"] == pytest.approx(np.polyfit(x, y, 1)[0])
-    assert r["p"] == pytest.approx(sps.linregress(x, y).pvalue)
-
-
-def test_trend_test_constant_values_have_no_trend():
-    r = S.trend_test([2, 3, 4], [5.0, 5.0, 5.0])
-    assert r["slope"] == 0.0 and math.isnan(r["spearman"]) and r["spearman_p"] == 1.0
-
-
 @pytest.mark.parametrize(
     "call, match",
     [
@@ -344,9 +306,6 @@ def test_trend_test_constant_values_have_no_trend():
         (lambda: S.probability_of_improvement(np.zeros((3, 2)), np.zeros((3, 3))), "tasks"),
         (lambda: S.probability_of_improvement_ci([1.0], [1.0, 2.0]), "x"),
         (lambda: S.probability_of_improvement_ci([1.0, 2.0], [1.0, 2.0], reps=-1), "reps"),
-        (lambda: S.trend_test([1.0, 2.0], [1.0, 2.0]), "x"),
-        (lambda: S.trend_test([1.0, 2.0, 3.0], [1.0, 2.0]), "y"),
-        (lambda: S.trend_test([1.0, 2.0, 3.0, 4.0], [1.0, 2.0, 3.0]), "as many"),
     ],
 )
 def test_validation_errors(call, match):

@@ -291,7 +291,7 @@ def test_curriculum_study_adopts_het_runs(env, curriculum_done):
         assert s["stages"]["het"]["adopted"] and s["stages"]["het"]["run_id"] == source["run_id"]
         assert s["stages"][stage]["init_from"] == "het" and s["stages"][stage]["curve"]
     transfer = table_rows(report, "## Transfer, then refinement")
-    assert [(r[1], r[2]) for r in transfer] == [(m, k) for m in ("seq", "col") for k in ("full completions",
+    assert [(r[1], r[2]) for r in transfer] == [(m, k) for m in ("seq", "col") for k in ("cum reward", "full completions",
                                                                                          "task completion")]
     assert all(finite(v) for r in transfer for v in r[3:])
     # The random policy (same arenas) is the same whichever run evaluated it: the het run or its control.
@@ -394,18 +394,24 @@ def test_reproduction_markdown(env, scratch_done, paper_scale_done, scaling_done
     assert code == 0
     text = out_file.read_text()
     rows = table_rows(text, "# Reproduction")
-    assert [r[0][:3] for r in rows] == ["C1:", "C2:", "C3:", "C4:", "C5:"]
-    verdict = r"\*\*(reproduced|partly reproduced|not reproduced)\*\* \(reduced budget\) — \["
+    assert [r[0].split(":")[0] for r in rows] == ["C1", "C2", "C3a", "C3b", "C3c", "C4a", "C4b", "C4c", "C5", "C6",
+                                                 "C7"]
+    verdict = (r"\*\*(reproduced|partly reproduced|not reproduced|cannot be decided at n = 2)\*\*( \(\d tests? cannot "
+               r"be decided at n = 2, left out\))? \(reduced budget\) — \[")
     for row in rows:
         assert re.match(verdict, row[1]), row  # default world: every study ran
-    assert re.match(verdict, rows[1][2]) and "results/paper_scale/compare_encodings/report.md" in rows[1][2]
-    assert all(r[2].startswith("**not yet run**") and "reduced" not in r[2] for r in (rows[0], rows[2], rows[3], rows[4]))
+    for r in (rows[1], rows[9], rows[10]):  # paper_scale ran one-hot and STE only: C2, C6, C7 (its one-hot rows)
+        assert re.match(verdict, r[2]) and "results/paper_scale/compare_encodings/report.md" in r[2], r
+    assert all(r[2].startswith("**not yet run**") and "reduced" not in r[2] for r in [rows[0], *rows[2:9]])
     assert "- not yet run: `python -m pipelines.curriculum_study --world paper_scale`" in text
     for line in ("learning speed: training-curve mean over the budget", "(a) the transferred π_het completes seq",
-                 "(b') … and over the compute-matched control", "(c) Table VI's framing",
-                 "every seed: how many scratch runs learn something"):
+                 "(b′) … and over the compute-matched control", "(c) seq-in-seq task completion above het-in-het",
+                 "every seed: no scratch run learns something", "wrong share of all interactions",
+                 "spread over seeds of the final evaluation reward", "> V.D: “The results show that robots failed"):
         assert line in text, line
-    assert "*(reported, not part of the verdict)*" in text and "p = " in text
+    assert "*reported, not part of the verdict*" in text and "p = " in text and "(Holm " in text
+    assert "## Registered tests" in text and "## How the tests changed" in text
+    assert "first grid (7104634, 2026-12-14): C1 reproduced, C2 not reproduced, C3 not reproduced" in text
     assert "## Beyond the paper: more robot types" in text
     assert "- Final evaluation reward: the STE − one-hot gap changes by " in text
     scaling = table_rows(text, "## Beyond the paper: more robot types")
@@ -431,7 +437,7 @@ def test_reproduction_markdown(env, scratch_done, paper_scale_done, scaling_done
     empty = tmp_path / "empty"
     empty.mkdir()
     code, _ = run(reproduction, ["--results-dir", str(empty), "--out", str(out_file)])
-    assert code == 0 and out_file.read_text().count("**not yet run**") == 10
+    assert code == 0 and out_file.read_text().count("**not yet run**") == 2 * 11
 
 
 def test_evaluate_checkpoint_and_run_id(env, curriculum_done, tmp_path):

@@ -12,12 +12,7 @@ import re
 from pathlib import Path
 
 from warp_het.studies.report import fmt, fmt_p, fmt_steps
-
-
-def _load(results_dir: Path, world: str, study: str) -> dict | None:
-    from warp_het.studies.claims import load_report
-
-    return load_report(results_dir, world, study)
+from warp_het.studies.summaries import load_report
 
 
 _REFERENCE = re.compile(r"\{\{\s*([a-z_]+):([a-z_]+):([^|}]+?)\s*(?:\|\s*([^}]+?)\s*)?\}\}")
@@ -44,7 +39,7 @@ def render_discussion(text: str, results_dir: Path) -> str:
     def value(match: re.Match) -> str:
         world, study, path, spec = match.groups()
         if (world, study) not in cache:
-            cache[world, study] = _load(results_dir, world, study)
+            cache[world, study] = load_report(results_dir, world, study)
         report = cache[world, study]
         try:
             found = _lookup(report, path) if report is not None else None

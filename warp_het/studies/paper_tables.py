@@ -56,6 +56,34 @@ def speed_test(a: list[float | None], b: list[float | None]) -> dict | None:
     return stats.rank_test(a, b) if len(a) >= 2 and len(b) >= 2 else None
 
 
+def arena_facts(ctx: StudyContext, stage: str, **labels) -> dict | None:
+    """What the arena of the matching cells' `stage` holds, read from their own settings
+    (`PipelineSettings.arena_config`) and budget: robots, tasks, arena side and area, densities per
+    100 m², budget. None without cells; ValueError when the cells differ in arena or budget."""
+    found = {(cfg.robots_per_type, cfg.tasks_per_label, float(cfg.arena_size),
+              int(next(s.steps for s in c.settings.plan() if s.name == stage)))
+             for c in cells_of(ctx, stage, **labels) for cfg in [c.settings.arena_config(stage)]}
+    if not found:
+        return None
+    if len(found) > 1:
+        raise ValueError(f"the cells {labels} differ in arena or budget ({sorted(found)}); a comparison needs one")
+    robots, tasks, side, budget = found.pop()
+    area = side * side
+    return {"robots": sum(robots), "robots_per_type": list(robots), "tasks": sum(tasks),
+            "tasks_per_label": list(tasks), "arena_side_m": side, "arena_area_m2": area,
+            "robots_per_100m2": 100.0 * sum(robots) / area, "tasks_per_100m2": 100.0 * sum(tasks) / area,
+            "budget": budget}
+
+
+def wrong_share(right: list, wrong: list) -> list:
+    """Per seed: wrong / (right + wrong) interactions of an evaluation; "never" where a seed made no
+    interaction at all (no specialization shown: it ranks last in a rank test); None where missing."""
+    out = []
+    for r, w in zip(right, wrong):
+        out.append(None if r is None or w is None else (w / (r + w) if r + w > 0 else "never"))
+    return out
+
+
 def cells_of(ctx: StudyContext, stage: str, **labels) -> list[Cell]:
     return [c for c in ctx.cells if c.labels.get("stage") == stage and all(c.labels.get(k) == v for k, v in labels.items())
             and ("arm" in labels or "arm" not in c.labels)]

@@ -162,17 +162,12 @@ def compare_groups(a: list[float], b: list[float], paired: bool = False) -> dict
 
 
 def paired_test(a: list[float | None], b: list[float | None]) -> dict | None:
-    """Related-samples t-test of a vs b on the pairs where both exist (scipy.stats.ttest_rel)."""
+    """`stats.paired_t_test` of a vs b on the pairs where both exist; None with fewer than 2 pairs."""
     pairs = [(x, y) for x, y in zip(a, b) if x is not None and y is not None]
     if len(pairs) < 2:
         return None
     x, y = np.array(pairs).T
-    d = x - y
-    if np.all(d == d[0]):  # zero variance of the differences: stats.t_test's convention
-        t, p = (math.nan, math.nan) if d[0] == 0 else (math.copysign(math.inf, d[0]), 0.0)
-        return {"n_pairs": len(pairs), "t": t, "p": p, "mean_diff": float(d[0])}
-    res = sps.ttest_rel(x, y)
-    return {"n_pairs": len(pairs), "t": float(res.statistic), "p": float(res.pvalue), "mean_diff": float(np.mean(x - y))}
+    return stats.paired_t_test(x, y)
 
 
 def fmt(value, spec: str = ".1f") -> str:

@@ -13,7 +13,7 @@ import numpy as np
 
 from warp_het.studies.engine import StudyContext
 from warp_het.studies.paper_numbers import PAPER_SCRATCH
-from warp_het.studies.paper_tables import (PRIMARY, SECONDARY, cells_of, header, het_end, img,
+from warp_het.studies.paper_tables import (PRIMARY, SECONDARY, arena_facts, cells_of, header, het_end, img,
                                            speed_test, speed_values, stats_cell, tp,
                                            values_of)
 from warp_het.studies.report import (compare_groups, curve_arrays, fmt, fmt_ci, fmt_p, fmt_steps, group_stats, legend,
@@ -147,25 +147,8 @@ SCALING_ENC = {"ohe": "one-hot", "ste": "STE"}
 
 
 def _scaling_confounds(ctx: StudyContext, types) -> dict:
-    """Per N, what else changes with N, read from the cells' own settings (the arena every run trained
-    in, `PipelineSettings.arena_config`, and its het budget): robots, tasks, arena side, budget."""
-    out = {}
-    for t in types:
-        found = {(cfg.robots_per_type, cfg.tasks_per_label, float(cfg.arena_size),
-                  int(next(s.steps for s in c.settings.plan() if s.name == "het")))
-                 for c in cells_of(ctx, "het", types=t) for cfg in [c.settings.arena_config("het")]}
-        if not found:
-            continue
-        if len(found) > 1:
-            raise ValueError(f"the {t}-type cells differ in arena or budget ({sorted(found)}); the type-scaling "
-                             "report compares encodings on one arena and budget per N")
-        robots, tasks, side, budget = found.pop()
-        area = side * side
-        out[str(t)] = {"robots": sum(robots), "robots_per_type": list(robots), "tasks": sum(tasks),
-                       "tasks_per_label": list(tasks), "arena_side_m": side, "arena_area_m2": area,
-                       "robots_per_100m2": 100.0 * sum(robots) / area, "tasks_per_100m2": 100.0 * sum(tasks) / area,
-                       "budget": budget}
-    return out
+    """Per N, what else changes with N, read from the cells' own settings (`arena_facts` of het)."""
+    return {str(t): facts for t in types if (facts := arena_facts(ctx, "het", types=t)) is not None}
 
 
 def _scaling_fit(runs: list[dict], response: str) -> dict:

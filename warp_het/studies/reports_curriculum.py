@@ -44,7 +44,7 @@ def _transfer_section(ctx: StudyContext, lines: list[str], types, fine_tune) -> 
             start = {s: tuned[s] if also_value(tuned.get(s), "het", "policy", m, "task_completion") is not None
                      else het.get(s) for s in ctx.options.seeds}
             arms = {}
-            for key in sorted(set(TRANSFER_METRICS.values())):
+            for key in sorted(set(TRANSFER_METRICS.values()) | {"cum_reward"}):
                 arms[key] = {
                     "random": [also_value(start[s], "het", "random", m, key) for s in ctx.options.seeds],
                     "transferred": [also_value(start[s], "het", "policy", m, key) for s in ctx.options.seeds],
@@ -54,6 +54,7 @@ def _transfer_section(ctx: StudyContext, lines: list[str], types, fine_tune) -> 
             out[f"{t}/{m}"] = {
                 "metrics": TRANSFER_METRICS,
                 "groups": {key: {arm: group_stats(v) for arm, v in by_arm.items()} for key, by_arm in arms.items()},
+                "by_seed": arms,
                 "a": paired_test(a["transferred"], a["random"]),
                 "b": paired_test(b["tuned"], b["transferred"]),
                 "b_control": paired_test(b["tuned"], b["control"])}
@@ -132,6 +133,7 @@ def curriculum_report(fine_tune: tuple[str, ...]):
                 tests[f"{t}/{st}"] = {"independent": compare_groups(values[st], values["het"]),
                                       "paired": paired_test(values[st], values["het"])}
                 completion[f"{t}/{st}"] = {"het": group_stats(comp["het"]), st: group_stats(comp[st]),
+                                           "by_seed": {"het": comp["het"], st: comp[st]},
                                            "independent": compare_groups(comp[st], comp["het"]),
                                            "paired": paired_test(comp[st], comp["het"])}
             if "col" in fine_tune:
@@ -142,7 +144,7 @@ def curriculum_report(fine_tune: tuple[str, ...]):
                         s = ctx.summaries.get(c.name)
                         v = stage_value(s, "col", f"waiting {letter}")
                         secs.append(v * (s["stages"]["col"].get("dt") or 0.1) if v is not None else None)
-                    waiting[f"{t}/{letter}"] = group_stats(secs)
+                    waiting[f"{t}/{letter}"] = dict(group_stats(secs), by_seed=secs)
 
         lines += ["## Before and after fine-tuning (Fig. 4d, 4h)", "",
                   "Cumulative reward per 1000 steps over seeds (the paper's 182.9 → 206.1 and → 135.8 for 2-type). "

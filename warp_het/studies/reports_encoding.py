@@ -7,9 +7,9 @@ import numpy as np
 from warp_het.studies.engine import StudyContext
 from warp_het.studies.paper_numbers import (ENC_NAMES, PAPER_RANGES, PAPER_TABLE_III, PAPER_TABLE_IV, PAPER_TABLE_V)
 from warp_het.studies import stats
-from warp_het.studies.paper_tables import (PRIMARY, SECONDARY, best_run, cells_of, header, img,
+from warp_het.studies.paper_tables import (PRIMARY, SECONDARY, arena_facts, best_run, cells_of, header, img,
                                            our_row, row_cells, significance, speed_test, speed_values, stats_cell, tp,
-                                           values_of)
+                                           values_of, wrong_share)
 from warp_het.studies.report import (compare_groups, curve_arrays, fmt, fmt_ci, fmt_p, fmt_steps, group_stats, legend,
                                      new_figure, plot_band, save_figure)
 
@@ -132,9 +132,13 @@ def encoding_report(encodings: tuple[str, ...]):
                 ax.grid(alpha=0.3)
             name = save_figure(fig, ctx.study_dir / f"fig3_{t}type.png")
             lines += [img(name, f"Fig. 3, {t}-type"), ""]
+        per_seed = per_seed_values(ctx, types, encodings, speed)
         data = {"primary": PRIMARY, "secondary": SECONDARY, "encodings": list(encodings), "groups": groups,
                 "train_groups": train_groups, "tests": tests, "train_tests": train_tests, "best": best,
-                "speed": speed, "speed_tests": speed_tests, "ablation": ablation}
+                "speed": speed, "speed_tests": speed_tests, "ablation": ablation,
+                "per_seed": per_seed, "wrong_share": {k: group_stats([v for v in p["wrong_share"] if v != "never"])
+                                                      for k, p in per_seed.items()},
+                "scale": scale_facts(ctx, types, groups)}
         return "\n".join(lines), data
     return build
 
@@ -142,11 +146,51 @@ def encoding_report(encodings: tuple[str, ...]):
 ABLATIONS = ("ohe_centered", "ohe_scaled")
 
 
+def per_seed_values(ctx: StudyContext, types, encodings, speed: dict) -> dict:
+    """Every seed's numbers the claims test (`warp_het.studies.claims`), in `options.seeds` order
+    (None: run missing): final evaluation reward, training-curve end, curve mean, steps to the
+    threshold ("never": not reached), and the evaluation's right (= task completion) and wrong
+    interactions per 1000 steps."""
+    out = {}
+    for t in types:
+        for e in encodings:
+            reach = speed[f"{t}/{e}"]["reach_by_seed"]
+            means, _ = speed_values(ctx, "het", None, types=t, encoding=e)
+            right = values_of(ctx, "het", "eval:task_completion", types=t, encoding=e)
+            wrong = values_of(ctx, "het", "eval:wrong", types=t, encoding=e)
+            out[f"{t}/{e}"] = {
+                "final": values_of(ctx, "het", PRIMARY, types=t, encoding=e),
+                "train_end": values_of(ctx, "het", SECONDARY, types=t, encoding=e),
+                "curve_mean": means,
+                "reach": [None if r is None else ("never" if not np.isfinite(r) else r) for r in reach],
+                "right": right, "wrong": wrong, "wrong_share": wrong_share(right, wrong)}
+    return out
+
+
+def scale_facts(ctx: StudyContext, types, groups: dict) -> dict:
+    """Why our numbers are larger than the paper's, per setup: the arena (robots, tasks, side,
+    densities: `arena_facts`), STE's evaluation task completion per robot per 1000 steps and the
+    steps between one robot's completions, and our mean final reward over the paper's (Table III),
+    per encoding."""
+    out = {}
+    for t in types:
+        facts = arena_facts(ctx, "het", types=t)
+        if facts is None:
+            continue
+        completion = group_stats(values_of(ctx, "het", "eval:task_completion", types=t, encoding="ste"))
+        per_robot = completion["mean"] / facts["robots"] if completion.get("n") else None
+        ratio = {e: groups[f"{t}/{e}"]["mean"] / PAPER_TABLE_III[(t, e)][0]
+                 for e in ("ste", "ohe") if groups.get(f"{t}/{e}", {}).get("n") and (t, e) in PAPER_TABLE_III}
+        out[str(t)] = dict(facts, ste_completion=completion.get("mean"), ste_completion_per_robot=per_robot,
+                           steps_per_completion=1000.0 / per_robot if per_robot else None, ratio_to_paper=ratio)
+    return out
+
+
 def _speed_section(ctx: StudyContext, lines: list[str], types, encodings, groups, train_groups):
     """Learning speed per configuration (the paper's Section V.A.3: STE converges faster), its
     tests of STE vs each baseline, and the ablation table; appends the markdown to `lines`.
 
-    Pre-registered measures, per seed, from the training curve (cumulative reward per 1000 steps):
+    Measures, per seed, from the training curve (cumulative reward per 1000 steps):
     its mean over the budget (the area under the curve / the budget) and the agent-steps at which
     its trailing mean of `stats.REACH_WINDOW` points first reaches 90% of STE's mean final
     training reward of that type setup (inf: never). Tests: Welch t on the curve means, two-sided
@@ -183,7 +227,7 @@ def _speed_section(ctx: StudyContext, lines: list[str], types, encodings, groups
         return f"{shown} ({len(reached)}/{len(values)} reach)"
 
     lines += ["## Learning speed (Section V.A.3)", "",
-              "Pre-registered beside the final reward: per seed, the training curve's mean over the budget (the area "
+              "Beside the final reward: per seed, the training curve's mean over the budget (the area "
               "under the curve divided by the budget) and the agent-steps until the trailing mean of "
               f"{stats.REACH_WINDOW} curve points first reaches 90% of STE's mean final training reward of the setup "
               "(threshold in the table; runs that never reach it are counted as never). Tests vs STE: Welch t on "

@@ -8,8 +8,8 @@ bootstrap percentile confidence intervals and the probability of improvement.
 
 scipy computes what it has: `ttest_ind` (Student and Welch), `trim_mean` (the IQM), `bootstrap`
 (percentile intervals; one sample per task is exactly the stratified resampling) and
-`mannwhitneyu` (P(X > Y) = U / (n·m)), `linregress` and `permutation_test` (a trend's exact
-Spearman p over every ordering of a few points). Kept here: Cohen's d and Hedges' g, the tasks of a score
+`mannwhitneyu` (P(X > Y) = U / (n·m)), `permutation_test` (exact p of rank and spread tests over
+every split of a few seeds), `ttest_rel` / `ttest_1samp` / `levene`. Kept here: Holm's correction, Cohen's d and Hedges' g, the tasks of a score
 matrix as strata, and the conventions below.
 
 * Standard deviations are sample SDs (ddof=1), as in the paper's tables.
@@ -31,9 +31,9 @@ import numpy as np
 from scipy import special
 from scipy import stats as _sps
 
-__all__ = ["summary", "t_test", "hedges_correction", "iqm", "stratified_bootstrap_ci",
-           "probability_of_improvement", "probability_of_improvement_ci", "curve_mean", "steps_to_reach", "rank_test",
-           "trend_test"]
+__all__ = ["summary", "t_test", "paired_t_test", "one_sample_t_test", "hedges_correction", "iqm",
+           "stratified_bootstrap_ci", "probability_of_improvement", "probability_of_improvement_ci", "curve_mean",
+           "steps_to_reach", "rank_test", "spread_test", "holm", "smallest_p", "detectable_effect"]
 
 
 def _as_1d(values: Any, name: str, min_n: int = 1) -> np.ndarray:
@@ -123,8 +123,8 @@ def t_test(a: Sequence[float], b: Sequence[float]) -> dict[str, float]:
 
     `a`, `b`: at least 2 finite numbers each. Returns `mean_diff` = mean(a) − mean(b);
     `student_t`, `student_p`, `df_student` (scipy's `ttest_ind(a, b, equal_var=True)`);
-    `welch_t`, `welch_p`, `df_welch` (`equal_var=False`); `cohens_d` = mean_diff / pooled SD;
-    `hedges_g` = J(n_a + n_b − 2) · d.
+    `welch_t`, `welch_p`, `df_welch` (`equal_var=False`); `ci_low`, `ci_high`: Welch's 95% confidence
+    interval of mean_diff; `cohens_d` = mean_diff / pooled SD; `hedges_g` = J(n_a + n_b − 2) · d.
 
     Both groups constant: t = ±inf and p = 0 if the means differ, NaN if they are equal (scipy's
     convention); d likewise ±inf or NaN, and `df_welch` NaN (it is 0/0).
@@ -144,8 +144,11 @@ def t_test(a: Sequence[float], b: Sequence[float]) -> dict[str, float]:
         cohens_d = diff / pooled_sd
     else:
         cohens_d = math.nan if diff == 0.0 else math.copysign(math.inf, diff)
+    ci = welch.confidence_interval(0.95) if va + vb > 0.0 else None
     return {
         "mean_diff": diff,
+        "ci_low": float(ci.low) if ci is not None else diff,
+        "ci_high": float(ci.high) if ci is not None else diff,
         "student_t": float(student.statistic),
         "student_p": float(student.pvalue),
         "df_student": df_student,
@@ -259,7 +262,7 @@ def probability_of_improvement_ci(x: Any, y: Any, reps: int = 2000, confidence: 
     return (point, *_percentile_ci((*xm.T, *ym.T), replicates, reps, confidence, seed))
 
 
-# Learning speed (pre-registered for the STE vs one-hot claim, docs/DESIGN.md §2) ---------------
+# Learning speed (the STE vs one-hot claim's speed rows, docs/DESIGN.md §2) ---------------------
 REACH_WINDOW = 5
 """Curve points averaged (trailing) before a threshold counts as reached: one noisy iteration is
 not enough."""
@@ -298,53 +301,174 @@ def steps_to_reach(steps: Any, values: Any, threshold: float, window: int = REAC
     return float(x[hit[0] + window - 1]) if len(hit) else math.inf
 
 
-def rank_test(a: Sequence[float], b: Sequence[float]) -> dict[str, float]:
-    """Two-sided Mann–Whitney U test of a vs b (inf allowed: a run that never reached a threshold
-    ranks last), with the median of each side and P(a < b) (ties 1/2): for steps-to-threshold,
-    where smaller is faster and some runs are censored."""
+EXACT_MAX_SPLITS = 200_000
+"""Permutation tests enumerate every split of the pooled runs up to this many (C(14, 7) = 3,432 at
+7 seeds a side); beyond, 100,000 random splits (seeded)."""
+
+
+def _splits(n_a: int, n_b: int) -> int:
+    return math.comb(n_a + n_b, n_a)
+
+
+def _permutation_p(a: np.ndarray, b: np.ndarray, statistic, alternative: str) -> float:
+    """p of `statistic(a, b)` (larger: a above b) over every split of the pooled values into groups of
+    len(a) and len(b) (scipy.stats.permutation_test, exact up to EXACT_MAX_SPLITS)."""
+    exact = _splits(len(a), len(b)) <= EXACT_MAX_SPLITS
+    res = _sps.permutation_test((a, b), statistic, permutation_type="independent", vectorized=True,
+                                alternative=alternative, n_resamples=math.inf if exact else 100_000,
+                                rng=np.random.default_rng(0))
+    return float(min(1.0, res.pvalue))
+
+
+def _u_statistic(x: np.ndarray, y: np.ndarray, axis: int = -1) -> np.ndarray:
+    """Mann–Whitney U of x over y (pairs with x > y, ties 1/2), batched over the leading axes."""
+    x, y = np.moveaxis(x, axis, -1), np.moveaxis(y, axis, -1)
+    diff = x[..., :, None] - y[..., None, :]
+    return (diff > 0).sum(axis=(-2, -1)) + 0.5 * (diff == 0).sum(axis=(-2, -1))
+
+
+def rank_test(a: Sequence[float], b: Sequence[float], alternative: str = "two-sided") -> dict[str, float]:
+    """Mann–Whitney U test of a vs b with an exact permutation p (every split of the pooled runs;
+    never the normal approximation, which at a few seeds a side is far off), the median of each
+    side and P(a < b) (ties 1/2). inf is allowed: a run that never reached a threshold ranks last.
+    For steps-to-threshold (smaller is faster) and other lower-is-better values.
+
+    `alternative`: "two-sided", or "less" (H1: a tends to be smaller than b), or "greater".
+    `p_min` is the smallest p this test can give at these n (`smallest_p`)."""
+    if alternative not in ("two-sided", "less", "greater"):
+        raise ValueError(f"alternative must be one of ['two-sided', 'less', 'greater'], got {alternative!r}")
     a, b = np.asarray(a, float), np.asarray(b, float)
     if len(a) < 2 or len(b) < 2 or np.isnan(a).any() or np.isnan(b).any():
         raise ValueError(f"rank_test needs >= 2 non-NaN values per side, got {len(a)} and {len(b)}")
-    both_inf = np.isinf(a).all() and np.isinf(b).all()
-    if both_inf:
+    if np.isinf(a).all() and np.isinf(b).all():
         u, p = 0.5 * len(a) * len(b), 1.0
     else:
         finite = np.concatenate([a, b])
-        cap = np.max(finite[np.isfinite(finite)]) * 2 + 1  # ranks only: inf -> a value above every finite one
-        res = _sps.mannwhitneyu(np.where(np.isinf(a), cap, a), np.where(np.isinf(b), cap, b),
-                                alternative="two-sided", method="auto")
-        u, p = float(res.statistic), float(res.pvalue)
-    return {"u": u, "p": p, "p_a_smaller": 1.0 - u / (len(a) * len(b)), "median_a": float(np.median(a)),
+        cap = np.max(np.abs(finite[np.isfinite(finite)])) * 2 + 1  # ranks only: inf -> above every finite value
+        x, y = np.where(np.isinf(a), cap, a), np.where(np.isinf(b), cap, b)
+        u = float(_u_statistic(x, y))
+        p = _permutation_p(x, y, _u_statistic, alternative)
+    return {"u": u, "p": p, "alternative": alternative, "p_min": smallest_p("rank", len(a), len(b), alternative),
+            "p_a_smaller": 1.0 - u / (len(a) * len(b)), "median_a": float(np.median(a)),
             "median_b": float(np.median(b)), "reached_a": int(np.isfinite(a).sum()),
             "reached_b": int(np.isfinite(b).sum()), "n_a": len(a), "n_b": len(b)}
 
 
-EXACT_TREND_MAX_N = 8  # 8! = 40,320 orderings: Spearman's p is exact up to here
+def _abs_deviation(values: np.ndarray) -> np.ndarray:
+    return np.abs(values - np.median(values))
 
 
-def trend_test(x: Sequence[float], y: Sequence[float]) -> dict[str, float]:
-    """Does y grow with x? A least-squares line (`slope`, its two-sided t-test `p`) and Spearman's
-    rank correlation (`spearman`, two-sided `spearman_p`, `n`).
+def spread_test(a: Sequence[float], b: Sequence[float]) -> dict[str, float]:
+    """Is a's spread over runs smaller than b's? The Brown–Forsythe reading of Levene's test: each
+    run's absolute deviation from its own group's median; H1: a's deviations are smaller, one-sided,
+    with an exact permutation p over every split of the pooled deviations (deviations, not raw
+    values, are permuted, so a difference in location does not count as one in spread).
 
-    scipy's `spearmanr` p-value is a t approximation, which for a few points is far off (a perfect
-    ρ = 1 over 5 points gives p ≈ 0, where only 2 of the 5! orderings are as extreme: p = 1/60).
-    Up to `EXACT_TREND_MAX_N` points the p is therefore the exact permutation p over every pairing
-    of y with x (`scipy.stats.permutation_test`); beyond, 20,000 random pairings (seeded)."""
-    x, y = _as_1d(x, "x", 3), _as_1d(y, "y", 3)
-    if len(x) != len(y):
-        raise ValueError(f"trend_test needs as many x as y values, got {len(x)} and {len(y)}")
-    fit = _sps.linregress(x, y)
-
-    def rho(yy):
-        return _sps.spearmanr(x, yy).statistic
+    Returns `p` (that one-sided permutation p), `p_min` (`smallest_p`), `brown_forsythe_p`
+    (scipy.stats.levene(center="median"), two-sided, F distribution: beside it, for reference),
+    `mad_a`, `mad_b` (mean absolute deviation from the median), `sd_a`, `sd_b`, `sd_ratio` = sd_a /
+    sd_b with its normal-theory 95% CI (`ratio_low`, `ratio_high`, from the F distribution)."""
+    x, y = _as_1d(a, "a", min_n=2), _as_1d(b, "b", min_n=2)
+    da, db = _abs_deviation(x), _abs_deviation(y)
     with warnings.catch_warnings():
-        warnings.simplefilter("ignore", _sps.ConstantInputWarning)
-        observed = float(rho(y))
-        if not np.isfinite(observed):  # constant x or y: no trend to rank
-            return {"slope": float(fit.slope), "p": float(fit.pvalue), "spearman": math.nan,
-                    "spearman_p": 1.0, "n": len(x)}
-        res = _sps.permutation_test((y,), rho, permutation_type="pairings", alternative="two-sided",
-                                    n_resamples=math.inf if len(x) <= EXACT_TREND_MAX_N else 20_000,
-                                    random_state=np.random.default_rng(0))
-    return {"slope": float(fit.slope), "p": float(fit.pvalue), "spearman": observed,
-            "spearman_p": float(res.pvalue), "n": len(x)}
+        warnings.simplefilter("ignore", RuntimeWarning)
+        bf = _sps.levene(x, y, center="median")
+    if np.all(da == 0) and np.all(db == 0):
+        p = 1.0
+    else:
+        p = _permutation_p(db, da, lambda u, v, axis=-1: np.mean(u, axis=axis) - np.mean(v, axis=axis), "greater")
+    sd_a, sd_b = float(np.std(x, ddof=1)), float(np.std(y, ddof=1))
+    out = {"p": p, "alternative": "less", "p_min": smallest_p("spread", len(x), len(y), "less"),
+           "brown_forsythe_p": float(bf.pvalue) if np.isfinite(bf.pvalue) else 1.0,
+           "mad_a": float(np.mean(da)), "mad_b": float(np.mean(db)), "sd_a": sd_a, "sd_b": sd_b,
+           "n_a": len(x), "n_b": len(y), "sd_ratio": math.nan, "ratio_low": math.nan, "ratio_high": math.nan}
+    if sd_b > 0:
+        ratio = sd_a / sd_b
+        lo, hi = _sps.f.ppf([0.975, 0.025], len(x) - 1, len(y) - 1)
+        out.update(sd_ratio=ratio, ratio_low=ratio / math.sqrt(lo), ratio_high=ratio / math.sqrt(hi))
+    return out
+
+
+def paired_t_test(a: Sequence[float], b: Sequence[float], alternative: str = "two-sided") -> dict[str, float]:
+    """Related-samples t-test of a vs b (scipy.stats.ttest_rel; pairs in order, at least 2): `t`, `p`,
+    `mean_diff` = mean(a − b) with its 95% CI (`ci_low`, `ci_high`), `d_z` = mean / SD of the
+    differences, `n_pairs`. Constant differences: t = ±inf and p = 0, or NaN if they are all 0."""
+    x, y = _as_1d(a, "a", min_n=2), _as_1d(b, "b", min_n=2)
+    if len(x) != len(y):
+        raise ValueError(f"paired_t_test needs as many a as b values, got {len(x)} and {len(y)}")
+    d = x - y
+    mean = float(np.mean(d))
+    if np.all(d == d[0]):
+        t, p = (math.nan, math.nan) if d[0] == 0 else (math.copysign(math.inf, d[0]), 0.0)
+        return {"n_pairs": len(d), "t": t, "p": p, "mean_diff": mean, "ci_low": mean, "ci_high": mean,
+                "d_z": t, "alternative": alternative}
+    res = _sps.ttest_rel(x, y, alternative=alternative)
+    ci = _sps.ttest_rel(x, y).confidence_interval(0.95)
+    return {"n_pairs": len(d), "t": float(res.statistic), "p": float(res.pvalue), "mean_diff": mean,
+            "ci_low": float(ci.low), "ci_high": float(ci.high), "d_z": mean / float(np.std(d, ddof=1)),
+            "alternative": alternative}
+
+
+def one_sample_t_test(values: Sequence[float], alternative: str = "greater") -> dict[str, float]:
+    """Is the mean of `values` above 0 (`alternative` "greater"; scipy.stats.ttest_1samp)? `t`, `p`,
+    `mean` with its two-sided 95% CI, `n`. All values equal: p = 0 if they are above 0 (for
+    "greater"), 1 if not."""
+    x = _as_1d(values, "values", min_n=2)
+    mean = float(np.mean(x))
+    if np.all(x == x[0]):
+        p = 0.0 if (x[0] > 0 if alternative == "greater" else x[0] < 0) else 1.0
+        return {"n": len(x), "t": math.nan, "p": p, "mean": mean, "ci_low": mean, "ci_high": mean,
+                "alternative": alternative}
+    res = _sps.ttest_1samp(x, 0.0, alternative=alternative)
+    ci = _sps.ttest_1samp(x, 0.0).confidence_interval(0.95)
+    return {"n": len(x), "t": float(res.statistic), "p": float(res.pvalue), "mean": mean,
+            "ci_low": float(ci.low), "ci_high": float(ci.high), "alternative": alternative}
+
+
+def smallest_p(test: str, n_a: int, n_b: int | None = None, alternative: str = "two-sided") -> float:
+    """The smallest p `test` can give at these sample sizes: 0 for the t-tests ("welch", "paired",
+    "one_sample": continuous statistics), 1 / C(n_a + n_b, n_a) for the one-sided permutation tests
+    ("rank", "spread") and twice that two-sided (the most extreme split and its mirror). A row whose
+    smallest p is not below α cannot be decided at its n, whatever the data."""
+    if test in ("welch", "paired", "one_sample"):
+        return 0.0
+    if test not in ("rank", "spread"):
+        raise ValueError(f"test must be one of ['welch', 'paired', 'one_sample', 'rank', 'spread'], got {test!r}")
+    if n_b is None:
+        raise ValueError(f"{test}: needs both sample sizes")
+    one = 1.0 / _splits(n_a, n_b)
+    return min(1.0, one if alternative != "two-sided" else 2.0 * one)
+
+
+def holm(pvalues: Sequence[float]) -> list[float]:
+    """Holm's step-down adjusted p-values (family-wise error at any α): the k-th smallest p times
+    (m − k + 1), made non-decreasing in that order and capped at 1; in the input's order."""
+    p = np.asarray([float(v) for v in pvalues], float)
+    if p.size == 0:
+        return []
+    if np.isnan(p).any() or (p < 0).any() or (p > 1).any():
+        raise ValueError(f"holm: p-values must lie in [0, 1], got {list(pvalues)}")
+    order = np.argsort(p, kind="stable")
+    m = p.size
+    adjusted = np.maximum.accumulate(p[order] * (m - np.arange(m)))
+    out = np.empty(m)
+    out[order] = np.minimum(adjusted, 1.0)
+    return [float(v) for v in out]
+
+
+def detectable_effect(n_a: int, n_b: int | None = None, alpha: float = 0.05, power: float = 0.8) -> float:
+    """The smallest standardised difference (Cohen's d; for n_b None a paired d_z over n_a pairs)
+    that a two-sided t-test at level `alpha` detects with probability `power` (noncentral t)."""
+    if n_a < 2 or (n_b is not None and n_b < 2):
+        raise ValueError(f"detectable_effect needs >= 2 runs a side, got {n_a} and {n_b}")
+    df = n_a - 1 if n_b is None else n_a + n_b - 2
+    scale = math.sqrt(n_a) if n_b is None else math.sqrt(n_a * n_b / (n_a + n_b))
+    crit = float(_sps.t.ppf(1 - alpha / 2, df))
+
+    def shortfall(d: float) -> float:
+        nc = d * scale
+        upper, lower = np.nan_to_num(_sps.nct.sf(crit, df, nc), nan=1.0), np.nan_to_num(_sps.nct.cdf(-crit, df, nc))
+        return float(upper + lower) - power
+    from scipy.optimize import brentq
+
+    return float(brentq(shortfall, 1e-6, 50.0))

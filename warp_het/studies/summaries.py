@@ -292,7 +292,9 @@ def mixed_provenance(report: dict, cell_names: list[str]) -> str | None:
 
     what = " and ".join(w for w, many in (("CPUs", len(cpus) > 1), ("dtypes", len(dtypes) > 1)) if many)
     parts = sorted(counts.items(), key=lambda kv: (-kv[1], str(kv[0])))
-    return f"arms mix {what}: " + ", ".join(f"{label(*value)} {n}" for value, n in parts)
+    known = len(cpus - {None}) > 1 or len(dtypes - {None}) > 1
+    head = f"arms mix {what}" if known else f"{what} not known for every run (they may or may not differ)"
+    return f"{head}: " + ", ".join(f"{label(*value)} {n}" for value, n in parts)
 
 
 class SummaryIndex:
@@ -343,3 +345,12 @@ class SummaryIndex:
         atomic_write(path, json.dumps(summary, indent=1))
         self._keep(path, summary)
 
+
+
+def load_report(results_dir: Path, world: str, study: str) -> dict | None:
+    """results/<world>/<study>/report.json, or None where there is none (or it does not parse)."""
+    path = Path(results_dir) / world / study / "report.json"
+    try:
+        return json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
