@@ -24,7 +24,7 @@ from dataclasses import dataclass
 
 ALPHA = 0.05
 
-REGISTERED = ("2026-12-18", "issue 25")
+REGISTERED = ("2026-12-18", "f1a80ab")
 """When the present rules were fixed: after every run summary committed so far existed (the
 default world's whole grid; the paper_scale world's compare_encodings and 14 of 40 curriculum
 runs). Nothing here is pre-registered for those runs; it is for every run after it."""
