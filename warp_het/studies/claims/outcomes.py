@@ -84,12 +84,17 @@ def rank(setup: str, a: list, b: list, names: tuple[str, str], plan: int, altern
     if len(x) < 2 or len(y) < 2:
         return missing(setup, f"too few seeds ({names[0]} n = {len(x)}, {names[1]} n = {len(y)})")
     r = stats.rank_test(x, y, alternative=alternative)
+    finite = [v for v in x + y if math.isfinite(v)]
+    cap = (max(map(abs, finite)) * 2 + 1) if finite else 1.0  # never -> above every finite value, as the test ranks
+    capped = [[v if math.isfinite(v) else cap for v in side] for side in (y, x)]
+    _, low, high = stats.probability_of_improvement_ci(*capped)  # P(b > a) = P(a lower), ties 1/2
     show = fmt_steps if steps else (lambda v: fmt(v, ".3f"))
     reach = (lambda v: sum(map(math.isfinite, v)))
     line = (f"{setup}: median {names[0]} {show(r['median_a']) if math.isfinite(r['median_a']) else '–'} "
             f"({reach(x)}/{len(x)} {'reach it' if steps else 'with interactions'}) vs {names[1]} "
             f"{show(r['median_b']) if math.isfinite(r['median_b']) else '–'} ({reach(y)}/{len(y)}); "
-            f"P({names[0]} lower) = {fmt(r['p_a_smaller'], '.2f')}, U = {fmt(r['u'], 'g')}, "
+            f"P({names[0]} lower) = {fmt(r['p_a_smaller'], '.2f')} (95% bootstrap CI {fmt(low, '.2f')}, {fmt(high, '.2f')}), "
+            f"U = {fmt(r['u'], 'g')}, "
             f"{'one' if alternative != 'two-sided' else 'two'}-sided exact")
     return Outcome(setup, line, p=r["p"], p_min=r["p_min"], direction=r["p_a_smaller"] > 0.5,
                    n=min(len(x), len(y)), complete=min(len(x), len(y)) >= plan)
