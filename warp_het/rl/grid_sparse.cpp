@@ -13,7 +13,8 @@
 //   column) sum is taken by one thread over the rows in ascending order, so the bits do not
 //   depend on the thread count.
 //
-// Compiled per machine (-O3 -march=native: the compiler vectorises the HB-wide loops).
+// Compiled per machine (-O3 -march=native: the HB-wide loops are GCC vector types, AVX2 there).
+// The GS_* macros override the block sizes (for tuning builds only).
 
 #include <torch/extension.h>
 #include <ATen/Parallel.h>
@@ -38,9 +39,9 @@ constexpr int64_t ROW_BLOCK = GS_ROW_BLOCK;   // rows per task of the forward
 #endif
 constexpr int64_t DW_CELLS = GS_DW_CELLS;    // cells per task of the weight gradient: 80 columns
 #ifndef GS_DW_ROWS
-#define GS_DW_ROWS 1024
+#define GS_DW_ROWS 128
 #endif
-constexpr int64_t DW_ROWS = GS_DW_ROWS;   // rows per pass of the weight gradient: 256 KB of G
+constexpr int64_t DW_ROWS = GS_DW_ROWS;   // rows per pass of the weight gradient: 32 KB of a hidden block of G
 
 struct Rows {
   const float* data;
@@ -214,10 +215,11 @@ std::vector<torch::Tensor> weight_grad(const torch::Tensor& rows_in, const torch
   // Tasks: one per chunk of DW_CELLS cells (all hidden blocks), and one per hidden block for the
   // vector columns and the bias. A cell task lists the rows of each of its grid columns (CSC,
   // rows ascending), then sums G's rows over them per hidden block, DW_ROWS rows at a time so
-  // the hidden block of G being read stays in L2.
+  // the part of G being read stays in L1 (measured on the EPYC: 128 rows beat 64, 256 and 1,024).
   const int64_t cell_tasks = (cells + DW_CELLS - 1) / DW_CELLS;
   at::parallel_for(0, cell_tasks + blocks, 1, [&](int64_t lo, int64_t hi) {
-    std::vector<int32_t> counts, begin, next, members;
+    std::vector<int32_t> begin, next, members, set_rows;
+    std::vector<uint16_t> set_columns;
     std::vector<float> partial;
     for (int64_t task = lo; task < hi; ++task) {
       if (task >= cell_tasks) {
@@ -239,31 +241,26 @@ std::vector<torch::Tensor> weight_grad(const torch::Tensor& rows_in, const torch
         }
         continue;
       }
-      const int64_t c0 = task * DW_CELLS, c1 = std::min(cells, c0 + DW_CELLS), width = c1 - c0;
-      const int64_t slots = width * (tags + 1), columns = width * tags;
-      counts.assign(slots, 0);
+      const int64_t c0 = task * DW_CELLS, c1 = std::min(cells, c0 + DW_CELLS), columns = (c1 - c0) * tags;
+      // the set cells of the task's cells, row by row (branch-free; rows read at a fixed stride)
+      set_rows.resize(count * (c1 - c0) + 1);
+      set_columns.resize(count * (c1 - c0) + 1);
+      int64_t set = 0;
       for (int64_t r = 0; r < count; ++r) {
         const uint8_t* code = rows.codes(r) + c0;
-        for (int64_t c = 0; c < width; ++c) ++counts[c * (tags + 1) + code[c]];
-      }
-      begin.assign(columns + 1, 0);
-      next.assign(slots, 0);
-      int32_t total = 0;
-      for (int64_t col = 0; col < columns; ++col) {
-        begin[col] = next[col / tags * (tags + 1) + 1 + col % tags] = total;
-        total += counts[col / tags * (tags + 1) + 1 + col % tags];
-      }
-      begin[columns] = total;
-      for (int64_t c = 0; c < width; ++c) next[c * (tags + 1)] = total;  // empty cells: a spare slot
-      members.resize(total + 1);
-      for (int64_t r = 0; r < count; ++r) {  // branch-free fill
-        const uint8_t* code = rows.codes(r) + c0;
-        for (int64_t c = 0; c < width; ++c) {
-          const int64_t slot = c * (tags + 1) + code[c];
-          members[next[slot]] = static_cast<int32_t>(r);
-          next[slot] += code[c] != 0;
+        for (int64_t c = 0; c < c1 - c0; ++c) {
+          const int32_t u = code[c];
+          set_rows[set] = static_cast<int32_t>(r);
+          set_columns[set] = static_cast<uint16_t>(c * tags + u - 1);
+          set += u != 0;
         }
       }
+      begin.assign(columns + 1, 0);  // then sorted by column (counting sort: rows stay ascending)
+      for (int64_t j = 0; j < set; ++j) ++begin[set_columns[j] + 1];
+      for (int64_t col = 0; col < columns; ++col) begin[col + 1] += begin[col];
+      next.assign(begin.begin(), begin.end() - 1);
+      members.resize(std::max<int64_t>(set, 1));
+      for (int64_t j = 0; j < set; ++j) members[next[set_columns[j]]++] = set_rows[j];
       partial.resize(columns * HB);
       for (int64_t block = 0; block < blocks; ++block) {
         const float* gblock = g + block * count * HB;
