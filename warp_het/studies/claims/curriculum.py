@@ -67,7 +67,7 @@ def claim_table_vi(report: dict | None) -> list[Row]:
         o = oc.paired(f"{t}-type", c.get("seq"), c.get("het"), ("seq in seq", "het in het"), oc.planned(report, t))
         paper = PAPER_TABLE_VI[("het", t)]["task completion"], PAPER_TABLE_VI[("seq", t)]["task completion"]
         if o.known:
-            o.line += (f". Paper (best run): {paper[0]} → {paper[1]} (+{100 * (paper[1] / paper[0] - 1):.1f}%); "
+            o.after = (f"Paper (best run): {paper[0]} → {paper[1]} (+{100 * (paper[1] / paper[0] - 1):.1f}%); "
                        f"training reward {PAPER_BEFORE_AFTER[('het', t)][0]} → {PAPER_BEFORE_AFTER[('seq', t)][0]}")
         rows[0].outcomes.append(o)
     return rows
@@ -87,8 +87,8 @@ def claim_col_learned(report: dict | None) -> list[Row]:
             o = oc.paired(setup, by_arm.get("tuned"), by_arm.get("random"), ("π_col", "random"), plan)
             if key == "cum_reward" and o.known:
                 paper = PAPER_BEFORE_AFTER[("col", t)]
-                o.line += (f"; in the paper's units (2 · completion − wrong) π_col "
-                           f"{fmt(units.get(str(t), {}).get('paper_units', {}).get('mean'))}. Paper: "
+                o.after = (f"In the paper's units (2 · completion − wrong) π_col "
+                           f"{fmt(units.get(str(t), {}).get('paper_units', {}).get('mean'))}; paper: "
                            f"{paper[0]} ({paper[1]})")
             r.outcomes.append(o)
         letters = "ABC"[:t]
@@ -121,7 +121,7 @@ def claim_scratch(report: dict | None) -> list[Row]:
                 o.direction = o.direction and quarter
                 o.line += f"; scratch's mean {'below' if quarter else 'not below'} a quarter of the curriculum's"
                 if source == "arms":
-                    o.line += ". Paper (3-type): scratch ≈ 0, curriculum ≈ 66.16"
+                    o.after = "Paper (3-type): scratch ≈ 0, curriculum ≈ 66.16"
             r.outcomes.append(o)
         per_seed = report.get("per_seed", {}).get(str(t))
         if per_seed:

@@ -48,7 +48,7 @@ def claim_encoding(report: dict | None, baseline: str) -> list[Row]:
         final = oc.welch(setup, ste.get("final"), base.get("final"), ("STE", name), plan)
         paper = PAPER_TABLE_III.get((t, "ste")), PAPER_TABLE_III.get((t, baseline)), PAPER_TABLE_IV.get((t, baseline))
         if final.known and all(paper):
-            final.line += (f". Paper (training, 7 runs): {paper[0][0]} ± {paper[0][1]} vs {paper[1][0]} ± "
+            final.after = (f"Paper (training, 7 runs): {paper[0][0]} ± {paper[0][1]} vs {paper[1][0]} ± "
                            f"{paper[1][1]}, t = {paper[2][0]}, p = {paper[2][1]}")
         train = oc.welch(setup, ste.get("train_end"), base.get("train_end"), ("STE", name), plan)
         rows[0].outcomes.append(final)

@@ -116,7 +116,7 @@ def _row_lines(r: Row) -> list[str]:
     for o in r.outcomes:
         status = {UNDECIDABLE: "cannot be decided", WAITING: "interim", MISSING: "not run"}.get(o.status, o.status)
         p = p_text(o, r.deciding)
-        out.append(f"  - {o.line}{'; ' + p if p else ''} → {status}.")
+        out.append(f"  - {o.line}{'; ' + p if p else ''} → {status}.{' ' + o.after + '.' if o.after else ''}")
     out += [f"  - {n}" for n in r.notes]
     return out
 

@@ -37,6 +37,8 @@ class Outcome:
     """False while some of the runs it needs are still to come."""
     known: bool = True
     """False when there is nothing to test (no runs)."""
+    after: str = ""
+    """Shown after the p-value (the paper's numbers beside ours)."""
     p_adj: float | None = None
     status: str = MISSING
 
