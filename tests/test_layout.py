@@ -115,9 +115,9 @@ def test_kernel_launches_take_few_arguments():
 
 
 README_IMPORTS = (
-    "from warp_het import presets",
-    "from warp_het.arena import ArenaBatch",
-    "from warp_het.algorithm import PPOConfig",
+    "from warp_het.sim import presets",
+    "from warp_het.sim.arena import ArenaBatch",
+    "from warp_het.rl.algorithm import PPOConfig",
     "import warp_het.envs; warp_het.envs.HetArenaParallelEnv; warp_het.envs.HetArenaVectorEnv",
     "from warp_het import ArenaConfig, ArenaBatch, ENCODINGS, MODES",
 )
@@ -134,6 +134,6 @@ def test_the_readme_commands_have_help():
     for module in ("pipelines.curriculum", "pipelines.evaluate", "pipelines.compare_encodings",
                    "pipelines.curriculum_study", "pipelines.scratch_vs_curriculum", "pipelines.reproduction"):
         assert importlib.import_module(module).build_parser().format_help()
-    for args in (["warp_het.bench", "--help"], ["warp_het.bench_learning", "--help"]):
+    for args in (["warp_het.bench", "--help"], ["warp_het.bench", "--learning", "--help"]):
         out = subprocess.run([sys.executable, "-m", *args], cwd=ROOT, capture_output=True, text=True)
         assert out.returncode == 0 and "usage" in out.stdout, (args, out.stderr[-2000:])
