@@ -71,6 +71,8 @@ def test_builder_changes_only_what_is_asked():
      r"per arena \(12\) = 384"),
     (lambda c: c.training(lr=-1.0), r"lr must be a finite float > 0, got -1.0"),
     (lambda c: c.training(learning_rate=1.0), r"unknown training setting\(s\) \['learning_rate'\]"),
+    (lambda c: c.training(learner_workers=2),  # a removed setting is unknown like any other
+     r"unknown training setting\(s\) \['learner_workers'\]; allowed: \[.*'lr', .*'minibatch_count'"),
     (lambda c: c.env_runners(runners=2), r"unknown env_runners setting\(s\) \['runners'\]"),
     (lambda c: c.environment(arena_count=0), r"arena_count must be an int >= 1, got 0"),
     (lambda c: c.training(lr_annealing=True), r"lr_annealing=True needs anneal_agent_steps"),
@@ -257,26 +259,6 @@ def test_process_backend_trains_like_inline_and_cleans_up():
     finally:
         algo.stop()
     assert_gone(pids)
-
-
-def test_retired_learner_workers_setting_still_builds_and_restores(tmp_path):
-    """`learner_workers` (the removed gradient worker processes) in saved pipeline settings or in
-    a checkpoint's config is accepted and ignored."""
-    config = small().training(learner_workers=2)
-    assert "training.learner_workers" not in config.to_dict()
-    assert config.validate() == small().validate()
-    path = tmp_path / "old.pt"
-    with small().build() as algo:
-        algo.train()
-        algo.save(path)
-        expected = params(algo)
-    state = torch.load(path, weights_only=True)
-    state["config"]["training.learner_workers"] = 2  # as checkpoints written with the setting hold it
-    torch.save(state, path)
-    with config.build() as algo:
-        algo.restore(path)
-        assert algo.iteration == 1
-        assert_same_params(params(algo), expected)
 
 
 def test_overlapped_sampling_trains_on_rollouts_one_update_old(tmp_path):

@@ -348,10 +348,12 @@ def test_bad_actions_raise_value_error(bad, match):
 
 
 @pytest.mark.parametrize("kwargs,match", [
-    (dict(arena_count=0), "arena_count must be a positive int"),
-    (dict(arena_count=2.0), "arena_count must be a positive int"),
+    (dict(arena_count=0), "arena_count must be an int >= 1, got 0"),
+    (dict(arena_count=2.0), "arena_count must be an int >= 1, got 2.0"),
     (dict(arena_count=1, seed=-1), r"seed must be an int in \[0, 2\*\*31\)"),
-    (dict(arena_count=1, first_arena=-2), "first_arena must be a non-negative int"),
+    (dict(arena_count=1, seed=2**31), r"seed must be an int in \[0, 2\*\*31\), got 2147483648"),
+    (dict(arena_count=True), "arena_count must be an int >= 1, got True"),
+    (dict(arena_count=1, first_arena=-2), "first_arena must be an int >= 0, got -2"),
 ])
 def test_bad_batch_arguments(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -404,35 +406,6 @@ def test_warp_debug_mode_run_has_no_out_of_bounds_access():
     out = subprocess.run([sys.executable, "-c", DEBUG_SCRIPT, "canary"], cwd=ROOT, env=env, capture_output=True,
                          text=True, timeout=300)
     assert out.returncode != 0 and "survived" not in out.stdout
-
-
-def test_a_pre_struct_runner_checkpoint_loads_through_from_legacy_arrays():
-    """Checkpoints written before the structs held every Warp array attribute of the batch under
-    its old name (state, counters, static arrays, buffers): the state part is converted."""
-    from warp_het.sim.model import from_legacy_arrays
-
-    cfg = cfg_for("col", episode_length=9)
-    batch = ArenaBatch(cfg, 2, seed=4)
-    batch.reset()
-    for act in actions_for(batch.rows, 5, seed=1):
-        batch.step(act)
-    sd = batch.state_dict()
-    old_metric = {"cum_reward": "m_reward", "right": "m_right", "wrong": "m_wrong", "full_completions": "m_full",
-                  "delay_sum": "m_delay_sum", "delay_count": "m_delay_count", "wait_sum": "m_wait_sum",
-                  "wait_count": "m_wait_count", "steps": "m_steps", "spawn_failures": "spawn_failures"}
-    legacy = {"arena_rng" if k == "state.rng" else k[len("state."):]: v for k, v in sd.items() if k.startswith("state.")}
-    legacy |= {old_metric[k[len("metrics."):]]: v for k, v in sd.items() if k.startswith("metrics.")}
-    legacy |= {"type_speed": np.ones(3, np.float32), "obs": batch.obs_np.copy(), "actions": np.zeros(batch.rows, np.int32)}
-    acts = actions_for(batch.rows, 8, seed=2)
-    expected = _continue(batch, acts)
-    other = ArenaBatch(cfg, 2, seed=0)
-    other.load_state_dict(from_legacy_arrays(legacy, 5))
-    np.testing.assert_array_equal(other.obs_np, legacy["obs"])
-    again = _continue(other, acts)
-    np.testing.assert_array_equal(expected[0], again[0])
-    metrics_equal(expected[3], again[3])
-    with pytest.raises(ValueError, match=r"legacy arena arrays are missing \['arena_rng'\]"):
-        from_legacy_arrays({k: v for k, v in legacy.items() if k != "arena_rng"}, 5)
 
 
 # ---------------------------------------------------------------------------------------------

@@ -158,3 +158,26 @@ def test_final_train_window_covers_one_episode():
     assert final_train_window(1000, 16) == 63  # 63 x 16 = 1008 steps >= one 1000-step episode
     assert final_train_window(1000, 200) == 5 and final_train_window(20, 8) == 5  # at least 5
     assert final_train_window(64, 16) == 5 and final_train_window(96, 16) == 6
+
+
+def test_settings_errors_name_fields_and_the_cli_names_flags():
+    """PipelineSettings (the library) names its fields; the command line says the flag of the
+    field instead (exit code 2 in test_bad_cli_input_exits_2)."""
+    import pytest
+
+    from pipelines import curriculum
+    from warp_het.curriculum.settings import PipelineSettings
+    from warp_het.options import flag_message
+
+    with pytest.raises(ValueError, match=r"^max_runner_restarts must be an int >= 0, got -1$"):
+        PipelineSettings(max_runner_restarts=-1)
+    with pytest.raises(ValueError, match=r"^arenas must be >= runners \(2\), got 1$"):
+        PipelineSettings(arenas=1)
+    with pytest.raises(ValueError, match=r"^eval_steps must be an int >= 1, got 0$"):
+        PipelineSettings(eval_steps=0)
+    parser = curriculum.build_parser()
+    assert flag_message(parser, "max_runner_restarts must be an int >= 0, got -1") == \
+        "--max-runner-restarts must be an int >= 0, got -1"
+    assert flag_message(parser, "checkpoint_every_s must be > 0") == "--checkpoint-every must be > 0"
+    assert flag_message(parser, "eval_steps must be an int >= 1, got 0") == "eval_steps must be an int >= 1, got 0"
+    assert PipelineSettings.max_runner_restarts == 3 and PipelineSettings.runners == 2  # RunnerSettings' defaults

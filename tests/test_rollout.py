@@ -11,6 +11,7 @@ import torch
 
 from warp_het.sim import presets
 from warp_het.sim.arena import ArenaBatch
+from warp_het.rl.config import RunnerSettings
 from warp_het.rl.policy import PolicyConfig, SharedPolicy
 from warp_het.shm import SEGMENT_PREFIX
 from warp_het.rl.runners import (
@@ -24,6 +25,14 @@ from warp_het.rl.runners import (
 
 CONFIG = presets.two_type(episode_length=6, ray_count=8)
 SMALL_POLICY = PolicyConfig(hidden_sizes=(32,))
+
+
+def runner_group(backend, arena_config, arena_count, num_env_runners, seed=0, policy_config=SMALL_POLICY,
+            runner_class=EnvRunner, **settings):
+    """`make_runners` with the RunnerSettings of `backend`, `num_env_runners` and `settings`."""
+    settings = RunnerSettings(backend=backend, num_env_runners=num_env_runners, **settings)
+    return make_runners(arena_config, arena_count, settings, seed=seed, policy_config=policy_config,
+                        runner_class=runner_class)
 
 
 def weights(seed=1, config=SMALL_POLICY, obs_dim=CONFIG.obs_dim):
@@ -185,7 +194,7 @@ def test_evaluate_is_reproducible_and_leaves_training_alone():
 
 # ----------------------------------------------------------------------------- groups
 def sample_twice(backend, runners=2, arenas=5, segments=None, start_wait=False, **kwargs):
-    with make_runners(backend, CONFIG, arenas, runners, seed=7, policy_config=SMALL_POLICY, rollout_length=4,
+    with runner_group(backend, CONFIG, arenas, runners, seed=7, policy_config=SMALL_POLICY, rollout_length=4,
                       **kwargs) as group:
         if segments is not None:
             segments.extend(getattr(group, "segment_names", []))
@@ -252,7 +261,7 @@ def test_sample_start_then_wait_is_sample_all(backend, inline_samples):
 
 
 def test_nothing_else_runs_while_a_sample_is_in_flight():
-    with make_runners("process", CONFIG, 4, 2, seed=7, policy_config=SMALL_POLICY, rollout_length=4) as group:
+    with runner_group("process", CONFIG, 4, 2, seed=7, policy_config=SMALL_POLICY, rollout_length=4) as group:
         group.push_weights(weights(), 0)
         with pytest.raises(RuntimeError, match=r"no sample in flight; call sample_start\(\) first"):
             group.sample_wait()
@@ -294,11 +303,13 @@ def test_bad_group_settings_raise(kwargs, message):
     args = dict(backend="inline", arena_config=CONFIG, arena_count=4, num_env_runners=2)
     args.update(kwargs)
     with pytest.raises(ValueError, match=message):
-        make_runners(**args)
+        runner_group(**args)
 
 
 def test_push_weights_checks_size():
-    with make_runners("inline", CONFIG, 2, 1, policy_config=SMALL_POLICY) as group:
+    with runner_group("inline", CONFIG, 2, 1, policy_config=SMALL_POLICY) as group:
+        # what is not set comes from RunnerSettings, the one place the defaults live
+        assert (group.rollout_length, group.timeout_s, group.restart_failed, group.max_restarts) == (16, 300.0, False, 3)
         with pytest.raises(ValueError, match="weights must have"):
             group.push_weights(np.zeros(3, np.float32), 0)
 
@@ -306,7 +317,7 @@ def test_push_weights_checks_size():
 # ----------------------------------------------------------------------------- failures
 def process_group(monkeypatch, mode, **kwargs):
     monkeypatch.setenv("WARP_HET_TEST_FAIL", mode)
-    group = make_runners("process", CONFIG, 4, 2, policy_config=SMALL_POLICY, rollout_length=2,
+    group = runner_group("process", CONFIG, 4, 2, policy_config=SMALL_POLICY, rollout_length=2,
                          runner_class=FailingRunner, **kwargs)
     group.push_weights(weights(), 0)
     group.sample_all()
@@ -384,7 +395,7 @@ def test_restarts_past_the_limit_raise_one_line(monkeypatch):
 def test_ray_actor_that_dies_is_restarted_then_gives_up():
     """The Ray backend restarts a dead actor (fresh arenas, latest weights) like the process one."""
     ray = pytest.importorskip("ray")
-    group = make_runners("ray", CONFIG, 4, 2, seed=7, policy_config=SMALL_POLICY, rollout_length=4,
+    group = runner_group("ray", CONFIG, 4, 2, seed=7, policy_config=SMALL_POLICY, rollout_length=4,
                          restart_failed=True, max_restarts=1)
     try:
         group.push_weights(weights(), 3)
@@ -413,7 +424,7 @@ def test_close_is_idempotent_and_leaves_nothing(monkeypatch):
 def test_runner_that_fails_to_start_reports_it():
     bad = presets.two_type()
     with pytest.raises(RunnerError, match="env runner 0") as info:
-        make_runners("process", bad, 2, 1, policy_config=SMALL_POLICY, rollout_length=2,
+        runner_group("process", bad, 2, 1, policy_config=SMALL_POLICY, rollout_length=2,
                      runner_class=BrokenInitRunner)
     assert "broken on purpose" in info.value.remote_traceback
 

@@ -50,8 +50,8 @@ def test_world_registry():
     for bad in ("foo", None, "Default"):
         with pytest.raises(ValueError, match=r"world must be one of default, paper_scale, got "):
             presets.world(bad, 3)
-    with pytest.raises(ValueError, match=r"--world must be one of default, paper_scale, got 'foo'"):
-        PipelineSettings(world="foo")
+    with pytest.raises(ValueError, match=r"^world must be one of default, paper_scale, got 'foo'"):
+        PipelineSettings(world="foo")  # the library names the field; a command line its flag
     with pytest.raises(ValueError, match=r"--world must be one of default, paper_scale, got 'foo'"):
         StudyOptions(world="foo")
 

@@ -13,6 +13,7 @@ import os
 import sys
 import traceback
 
+from warp_het.rl.memory import keep_freed_memory
 from warp_het.signals import StopSignals, exit_code, ignore_stop_signals, signal_name
 
 __all__ = ["StopSignals", "exit_code", "fault_line", "is_operator_fault", "report_fault", "run_main"]
@@ -59,7 +60,9 @@ def report_fault(error: BaseException, resume: str | None = None, out=None) -> N
 def run_main(main) -> None:
     """`if __name__ == "__main__": run_main(main)`: runs `main()` with SIGINT, SIGTERM and SIGHUP
     stopping it as Ctrl-C does (commands with something to save handle the stop inside `main`),
-    exits with its code, and ignores stop signals during interpreter teardown."""
+    exits with its code, and ignores stop signals during interpreter teardown. The process keeps
+    freed memory (`warp_het.rl.memory`): a command's learner updates without page faults."""
+    keep_freed_memory()
     with StopSignals():
         try:
             code = main()

@@ -20,7 +20,7 @@ from warp_het.sim.presets import DEFAULT_WORLD, WORLDS
 
 __all__ = ["ENCODINGS", "MODES", "WORLDS", "HelpFormatter", "new_parser", "add_tracking_uri", "add_experiment",
            "add_world", "add_runner_args", "add_checkpoint_args", "add_fault_args", "add_run_tail", "require_minimum",
-           "parse_or_exit"]
+           "parse_or_exit", "flag_message"]
 
 T = TypeVar("T")
 
@@ -103,8 +103,24 @@ def require_minimum(parser: argparse.ArgumentParser, args: argparse.Namespace, *
 
 
 def parse_or_exit(parser: argparse.ArgumentParser, build: Callable[[], T]) -> T:
-    """`build()`, or its ValueError as a one-line usage error (exit 2)."""
+    """`build()`, or its ValueError as a one-line usage error (exit 2), naming the flag where the
+    library named a field: "runners must be an int >= 1" is "--runners must be ..." here."""
     try:
         return build()
     except ValueError as error:
-        parser.error(str(error))
+        parser.error(flag_message(parser, str(error)))
+
+
+# A library field whose flag is not its name with dashes.
+_FIELD_DESTS = {"checkpoint_every_s": "checkpoint_every"}
+
+
+def flag_message(parser: argparse.ArgumentParser, message: str) -> str:
+    """`message` with its leading field name (`max_runner_restarts must ...`) replaced by that
+    field's flag in `parser` (`--max-runner-restarts must ...`); unchanged when no flag sets it."""
+    field, _, rest = message.partition(" ")
+    dest = _FIELD_DESTS.get(field, field)
+    for action in parser._actions:
+        if action.dest == dest and action.option_strings and rest:
+            return f"{action.option_strings[-1]} {rest}"
+    return message

@@ -361,17 +361,7 @@ class CurriculumPipeline:
             self._say(f"[{spec.name}] resuming from {found.path} (iteration {found.iteration}, "
                       f"{int(algo.agent_steps):,} agent-steps)")
             return True, found.load_history()
-        legacy = store.directory / "checkpoint.pt"  # the layout before checkpoint sets
-        if legacy.is_file():
-            try:
-                algo.restore(str(legacy))
-                history_file = store.directory / "history.json"
-                history = json.loads(history_file.read_text()) if history_file.exists() else []
-                self._say(f"[{spec.name}] resuming from {legacy}")
-                return True, history
-            except (RuntimeError, OSError, json.JSONDecodeError, EOFError) as error:
-                self._say(f"[{spec.name}] {legacy} is damaged ({str(error).splitlines()[0][:200]})")
-        if store.sets() or legacy.exists():
+        if store.sets():
             self._say(f"warning: [{spec.name}] no intact checkpoint set in {store.directory}: "
                       f"the stage starts again from its beginning")
         return False, []

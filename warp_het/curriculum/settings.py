@@ -9,9 +9,11 @@ from dataclasses import dataclass
 
 from warp_het.curriculum import stages as stage_lib
 from warp_het.curriculum import tracking
+from warp_het.rl.config import RunnerSettings
 from warp_het.rl.runners.group import BACKENDS
 from warp_het.sim import presets
 from warp_het.sim.config import ENCODINGS, ArenaConfig
+from warp_het.validation import check_int
 
 __all__ = ["BACKENDS", "PRESETS", "PROTOCOL", "NothingToResume", "PipelineSettings", "build_algorithm",
            "stage_seed_offset"]
@@ -35,8 +37,8 @@ class PipelineSettings:
     steps: tuple[tuple[str, int], ...] = ()
     """Per-stage budgets in agent-steps; stages not named get the paper's."""
     init_from: str = "het"
-    runners: int = 2
-    backend: str = "process"
+    runners: int = RunnerSettings.num_env_runners
+    backend: str = RunnerSettings.backend
     arenas: int | None = None
     """Training arenas over all runners; None: the algorithm's default."""
     eval_arenas: int = 64
@@ -48,8 +50,9 @@ class PipelineSettings:
     checkpoint_every_s: float = 120.0
     training: tuple[tuple[str, object], ...] = ()
     """Extra PPO settings (name, value) passed to `PPOConfig.training`."""
-    max_runner_restarts: int = 3
-    """Restarts allowed per runner when one dies or hangs (0: a runner failure stops the run)."""
+    max_runner_restarts: int = RunnerSettings.max_restarts
+    """Restarts allowed per runner when one dies or hangs (0: a runner failure stops the run);
+    `RunnerSettings.max_restarts` by default."""
     world: str = presets.DEFAULT_WORLD
     """The world every stage's arena is built in (`presets.WORLDS`: `default` or `paper_scale`)."""
     also_evaluate_in: tuple[str, ...] = ()
@@ -62,24 +65,21 @@ class PipelineSettings:
     started from het is the compute-matched control of fine-tuning: pi_het trained on in het."""
 
     def __post_init__(self) -> None:
+        # Errors name the field; a command line says its flag instead (`warp_het.options.parse_or_exit`).
         if self.preset not in PRESETS:
-            raise ValueError(f"--preset must be one of {PRESETS}, got {self.preset!r}")
+            raise ValueError(f"preset must be one of {PRESETS}, got {self.preset!r}")
         if self.backend not in BACKENDS:
-            raise ValueError(f"--backend must be one of {BACKENDS}, got {self.backend!r}")
-        presets.check_world(self.world, "--world")
+            raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
+        presets.check_world(self.world)
         if self.encoding not in ENCODINGS:
-            raise ValueError(f"--encoding must be one of {ENCODINGS}, got {self.encoding!r}")
-        if isinstance(self.types, bool) or not isinstance(self.types, int) or self.types < 1:
-            raise ValueError(f"--types must be an integer >= 1, got {self.types!r}")
-        if self.runners < 1:
-            raise ValueError(f"--runners must be >= 1, got {self.runners}")
-        if isinstance(self.max_runner_restarts, bool) or not isinstance(self.max_runner_restarts, int) \
-                or self.max_runner_restarts < 0:
-            raise ValueError(f"--max-runner-restarts must be an integer >= 0, got {self.max_runner_restarts!r}")
-        if self.arenas is not None and self.arenas < self.runners:
-            raise ValueError(f"--arenas must be >= --runners ({self.runners}), got {self.arenas}")
-        if self.eval_arenas < 1 or self.eval_steps < 1:
-            raise ValueError("--eval-arenas and eval steps must be >= 1")
+            raise ValueError(f"encoding must be one of {ENCODINGS}, got {self.encoding!r}")
+        check_int("types", self.types, 1)
+        check_int("runners", self.runners, 1)
+        check_int("max_runner_restarts", self.max_runner_restarts, 0)
+        if self.arenas is not None and check_int("arenas", self.arenas, 1) < self.runners:
+            raise ValueError(f"arenas must be >= runners ({self.runners}), got {self.arenas}")
+        check_int("eval_arenas", self.eval_arenas, 1)
+        check_int("eval_steps", self.eval_steps, 1)
         stage_lib.plan(self.stages, self.types, self.init_from, dict(self.steps))  # validates
         unknown = [m for m in self.also_evaluate_in if m not in stage_lib.STAGES]
         if unknown or len(set(self.also_evaluate_in)) != len(self.also_evaluate_in):

@@ -29,11 +29,12 @@ import torch
 
 from warp_het.files import atomic_path
 from warp_het.rl.config import (STRUCTURAL_SETTINGS, AlgorithmConfig, EnvironmentSettings, PPOConfig,
-                                RunnerSettings, TrainingSettings, _check_int)
+                                RunnerSettings, TrainingSettings)
 from warp_het.rl.metrics import summarize_metrics
 from warp_het.rl.policy import SharedPolicy
 from warp_het.rl.ppo import Learner, compute_gae
 from warp_het.rl.runners import RolloutBuffers, make_runners, runner_seed
+from warp_het.validation import check_int
 
 __all__ = ["Algorithm", "AlgorithmConfig", "EnvironmentSettings", "PPOConfig", "RunnerSettings",
            "TrainingSettings", "summarize_metrics", "CHECKPOINT_FORMAT"]
@@ -59,9 +60,7 @@ class Algorithm:
         self.agent_steps = 0
         self.weights_version = 0
         self.time_total_s = 0.0
-        self.runners = make_runners(run.backend, env.config, env.arena_count, run.num_env_runners, env.seed,
-                                    tr.policy, run.rollout_length, run.timeout_s, run.restart_failed,
-                                    run.max_restarts)
+        self.runners = make_runners(env.config, env.arena_count, run, env.seed, tr.policy)
         self._pushed = False
         # async_sampling: rollouts are copied out of the runners' buffers into _local, so the
         # runners can write the next one during the update; _ready holds a rollout that
@@ -218,7 +217,7 @@ class Algorithm:
         """
         from tqdm.auto import tqdm
 
-        _check_int("total_agent_steps", total_agent_steps, 0)
+        check_int("total_agent_steps", total_agent_steps, 0)
         history = []
         bar = tqdm(total=total_agent_steps, initial=min(self.agent_steps, total_agent_steps), unit="step",
                    unit_scale=True, disable=not progress, dynamic_ncols=True, desc="train")
@@ -369,11 +368,8 @@ def _unpack(packed: dict) -> dict:
     def array(entry):
         return entry["data"].numpy().view(np.dtype(entry["dtype"])).reshape(entry["shape"])
 
-    out = {
+    return {
         "generator": packed["generator"].numpy(),
         "weights_version": packed["weights_version"],
         "arrays": {k: array(v) for k, v in packed["arrays"].items()},
     }
-    if "episode_step" in packed:  # checkpoints of the batch-wide episode clock (legacy arrays need it)
-        out["episode_step"] = packed["episode_step"]
-    return out

@@ -11,13 +11,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields, replace
 from typing import TYPE_CHECKING
 
-import numpy as np
-
 from warp_het.rl.policy import PolicyConfig
 from warp_het.rl.ppo import PPOSettings
 from warp_het.rl.runners import BACKENDS
 from warp_het.sim.config import ArenaConfig
 from warp_het.sim.presets import three_type
+from warp_het.validation import check_int
 
 if TYPE_CHECKING:
     from warp_het.rl.algorithm import Algorithm
@@ -40,10 +39,8 @@ class EnvironmentSettings:
     def __post_init__(self):
         if not isinstance(self.config, ArenaConfig):
             raise ValueError(f"environment config must be an ArenaConfig, got {type(self.config).__name__}")
-        _check_int("arena_count", self.arena_count, 1)
-        _check_int("seed", self.seed, 0)
-        if self.seed >= 2**31:
-            raise ValueError(f"seed must be an int in [0, 2**31), got {self.seed!r}")
+        check_int("arena_count", self.arena_count, 1)
+        check_int("seed", self.seed, 0, 2**31)
 
 
 @dataclass(frozen=True)
@@ -72,15 +69,15 @@ class RunnerSettings:
     mode")."""
 
     def __post_init__(self):
-        _check_int("num_env_runners", self.num_env_runners, 1)
+        check_int("num_env_runners", self.num_env_runners, 1)
         if self.backend not in BACKENDS:
             raise ValueError(f"backend must be one of {BACKENDS}, got {self.backend!r}")
-        _check_int("rollout_length", self.rollout_length, 1)
+        check_int("rollout_length", self.rollout_length, 1)
         if isinstance(self.timeout_s, bool) or not isinstance(self.timeout_s, (int, float)) or not self.timeout_s > 0:
             raise ValueError(f"timeout_s must be a positive number, got {self.timeout_s!r}")
         if not isinstance(self.restart_failed, bool):
             raise ValueError(f"restart_failed must be a bool, got {self.restart_failed!r}")
-        _check_int("max_restarts", self.max_restarts, 0)
+        check_int("max_restarts", self.max_restarts, 0)
         if not isinstance(self.async_sampling, bool):
             raise ValueError(f"async_sampling must be a bool, got {self.async_sampling!r}")
         if self.async_sampling and self.backend == "inline":
@@ -111,7 +108,7 @@ class TrainingSettings:
         if not isinstance(self.lr_annealing, bool):
             raise ValueError(f"lr_annealing must be a bool, got {self.lr_annealing!r}")
         if self.anneal_agent_steps is not None:
-            _check_int("anneal_agent_steps", self.anneal_agent_steps, 1)
+            check_int("anneal_agent_steps", self.anneal_agent_steps, 1)
         elif self.lr_annealing:
             raise ValueError("lr_annealing=True needs anneal_agent_steps (the agent-steps to anneal over)")
 
@@ -159,9 +156,6 @@ class AlgorithmConfig:
         return out
 
 
-# Former training settings: accepted by PPOConfig.training() and ignored.
-_RETIRED = ("learner_workers",)
-
 # Settings a checkpoint must share with the algorithm restoring it (the rest may change).
 STRUCTURAL_SETTINGS = ("environment.", "env_runners.num_env_runners", "env_runners.rollout_length",
                "training.hidden_sizes", "training.activation", "training.action_count")
@@ -187,11 +181,8 @@ class PPOConfig:
 
     def training(self, **changes) -> "PPOConfig":
         """Any PPOSettings field (lr, epochs, minibatch_count, implementation, ...), PolicyConfig
-        field (hidden_sizes, activation, compute_dtype), lr_annealing or anneal_agent_steps.
-
-        `learner_workers` (a former setting: gradient worker processes) is accepted and ignored,
-        so saved pipeline settings that name it still build."""
-        changes = {k: v for k, v in changes.items() if k not in _RETIRED}
+        field (hidden_sizes, activation, compute_dtype), lr_annealing or anneal_agent_steps;
+        any other name is a ValueError naming it and the allowed ones."""
         tr = self._settings.training
         ppo_names = {f.name for f in fields(PPOSettings)}
         policy_names = {f.name for f in fields(PolicyConfig)}
@@ -239,8 +230,3 @@ def _check_known(section, changes, known):
     unknown = sorted(set(changes) - known)
     if unknown:
         raise ValueError(f"unknown {section} setting(s) {unknown}; allowed: {sorted(known)}")
-
-
-def _check_int(name, value, minimum):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")

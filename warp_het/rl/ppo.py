@@ -24,7 +24,6 @@ from torch import nn
 from warp_het.cpus import update_threads
 from warp_het.rl import fused
 from warp_het.rl.batch import ROLLOUT_KEYS, check_batch
-from warp_het.rl.memory import keep_freed_memory
 from warp_het.rl.policy import SharedPolicy
 
 
@@ -236,7 +235,6 @@ class Learner:
     def __init__(self, policy: SharedPolicy, settings: PPOSettings, seed: int = 0) -> None:
         self.policy = policy
         self.settings = settings
-        keep_freed_memory()  # no page faults on every minibatch's activations
         # fused: one kernel for all parameters; the same state dict format as the default Adam.
         self.optimizer = torch.optim.Adam(policy.parameters(), lr=settings.lr, eps=settings.adam_eps, fused=True)
         self.generator = torch.Generator(device="cpu")

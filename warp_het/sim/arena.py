@@ -17,18 +17,12 @@ import warp as wp
 
 from warp_het.sim import model as sim_model  # first: it quiets Warp's log before the kernels load
 from warp_het.sim.config import ArenaConfig
+from warp_het.validation import check_int
 
 from kernels import collision, grid, motion, rays, spawn, tasks
 
 # Warp views of output / action buffers, kept per data pointer; past this many the cache restarts.
 _WRAPPER_CACHE_SIZE = 4096
-
-
-def _check_int(name: str, value, low: int, high: int | None = None, what: str = "") -> int:
-    ok = not isinstance(value, bool) and isinstance(value, (int, np.integer)) and value >= low
-    if not ok or (high is not None and value >= high):
-        raise ValueError(f"{name} must be {what}, got {value!r}")
-    return int(value)
 
 
 class ArenaBatch:
@@ -63,9 +57,9 @@ class ArenaBatch:
         if not isinstance(config, ArenaConfig):
             raise ValueError(f"config must be an ArenaConfig, got {type(config).__name__}")
         self.config = config
-        self.arena_count = _check_int("arena_count", arena_count, 1, what="a positive int")
-        self.seed = _check_int("seed", seed, 0, 2**31, what="an int in [0, 2**31)")
-        self.first_arena = _check_int("first_arena", first_arena, 0, what="a non-negative int")
+        self.arena_count = check_int("arena_count", arena_count, 1)
+        self.seed = check_int("seed", seed, 0, 2**31)
+        self.first_arena = check_int("first_arena", first_arena, 0)
         self.robot_count = config.robot_count
         self.task_count = config.task_count
         self.type_count = config.type_count

@@ -2,8 +2,7 @@
 
 The structs are defined in `kernels/structs.py` (the kernels take them as arguments); this
 module allocates their arrays on the CPU, the only backend this project runs, and converts the
-changing part to and from numpy (`checkpoint_arrays`, `save_arrays`, `load_arrays`; checkpoints of
-the previous, pre-struct format through `from_legacy_arrays`).
+changing part to and from numpy (`checkpoint_arrays`, `save_arrays`, `load_arrays`).
 """
 
 from __future__ import annotations
@@ -178,30 +177,6 @@ def load_arrays(arrays: dict[str, wp.array], values: dict, what: str = "state_di
         targets[name] = target
     for name, target in targets.items():
         np.copyto(target, values[name])
-
-
-# Names under which checkpoints written before the structs (EnvRunner.get_state serialised every
-# Warp array attribute of the batch) hold the same state; their other arrays are static or
-# per-step buffers and are dropped.
-_LEGACY_NAMES = {
-    "arena_rng": "state.rng",
-    **{name: f"state.{name}" for name in ArenaState.vars if name not in ("rng", "episode_step")},
-    "m_reward": "metrics.cum_reward", "m_right": "metrics.right", "m_wrong": "metrics.wrong",
-    "m_full": "metrics.full_completions", "m_delay_sum": "metrics.delay_sum",
-    "m_delay_count": "metrics.delay_count", "m_wait_sum": "metrics.wait_sum",
-    "m_wait_count": "metrics.wait_count", "m_steps": "metrics.steps", "spawn_failures": "metrics.spawn_failures",
-}
-
-
-def from_legacy_arrays(arrays: dict, episode_step: int) -> dict[str, np.ndarray]:
-    """An `ArenaBatch.state_dict()` from the arrays and (batch-wide) episode step of a pre-struct
-    runner checkpoint, every arena at that step; raises ValueError naming the state arrays it lacks."""
-    missing = sorted(name for name in _LEGACY_NAMES if name not in arrays)
-    if missing:
-        raise ValueError(f"legacy arena arrays are missing {missing}")
-    out = {new: np.asarray(arrays[old]) for old, new in _LEGACY_NAMES.items()}
-    out["state.episode_step"] = np.full(out["state.rng"].shape[0], int(episode_step), np.int32)
-    return out
 
 
 _OFFSET_SALT = 0x5EED0FF5E7  # the seed's rotation never equals a hash used elsewhere

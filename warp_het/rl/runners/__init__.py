@@ -12,6 +12,8 @@ in one of three backends:
 
 from __future__ import annotations
 
+from typing import TYPE_CHECKING
+
 from warp_het.rl.policy import PolicyConfig
 from warp_het.rl.runners.buffers import FIELD_NAMES, BufferLayout, RolloutBuffers, SharedBufferSpec
 from warp_het.rl.runners.group import BACKENDS, RunnerError, RunnerGroup, split_arenas, warm_kernel_cache
@@ -21,6 +23,9 @@ from warp_het.rl.runners.ray_actors import RayRunnerGroup
 from warp_het.rl.runners.runner import EnvRunner, flatten_weights, runner_seed
 from warp_het.sim.config import ArenaConfig
 
+if TYPE_CHECKING:
+    from warp_het.rl.config import RunnerSettings
+
 __all__ = ["BACKENDS", "FIELD_NAMES", "BufferLayout", "EnvRunner", "InlineRunnerGroup", "ProcessRunnerGroup",
            "RayRunnerGroup", "RolloutBuffers", "RunnerError", "RunnerGroup", "SharedBufferSpec", "flatten_weights",
            "make_runners", "runner_seed", "split_arenas", "warm_kernel_cache"]
@@ -28,18 +33,20 @@ __all__ = ["BACKENDS", "FIELD_NAMES", "BufferLayout", "EnvRunner", "InlineRunner
 _GROUPS = {"inline": InlineRunnerGroup, "process": ProcessRunnerGroup, "ray": RayRunnerGroup}
 
 
-def make_runners(backend: str, arena_config: ArenaConfig, arena_count: int, num_env_runners: int = 1,
-                 seed: int = 0, policy_config: PolicyConfig = PolicyConfig(), rollout_length: int = 64,
-                 timeout_s: float = 300.0, restart_failed: bool = False, max_restarts: int = 3,
-                 runner_class=EnvRunner) -> RunnerGroup:
-    """A `RunnerGroup` of `num_env_runners` runners of `backend` splitting `arena_count` arenas.
+def make_runners(arena_config: ArenaConfig, arena_count: int, settings: "RunnerSettings | None" = None,
+                 seed: int = 0, policy_config: PolicyConfig = PolicyConfig(), runner_class=EnvRunner) -> RunnerGroup:
+    """A `RunnerGroup` of `settings.num_env_runners` runners of `settings.backend` splitting
+    `arena_count` arenas.
 
-    runner_class: EnvRunner or a subclass (importable at module level, for process/ray).
-    restart_failed: (process and ray backends) a runner that raises, dies or times out is
+    settings: a `warp_het.rl.config.RunnerSettings` (None: its defaults, the one place they are
+    defined): backend, runner count, rollout length, timeout and restart policy. With
+    `restart_failed` (process and ray backends) a runner that raises, dies or times out is
     replaced (fresh arenas, latest weights) up to `max_restarts` times, each restart recorded
     in `restart_log`, instead of closing the group and raising RunnerError / TimeoutError.
+    runner_class: EnvRunner or a subclass (importable at module level, for process/ray).
     """
-    if backend not in _GROUPS:
-        raise ValueError(f"backend must be one of {BACKENDS}, got {backend!r}")
-    return _GROUPS[backend](arena_config, arena_count, num_env_runners, seed, policy_config, rollout_length,
-                            timeout_s, restart_failed, max_restarts, runner_class)
+    if settings is None:
+        from warp_het.rl.config import RunnerSettings  # it imports this package (BACKENDS)
+
+        settings = RunnerSettings()
+    return _GROUPS[settings.backend](arena_config, arena_count, settings, seed, policy_config, runner_class)

@@ -10,6 +10,7 @@ and the restart policy: a runner that raises, dies or times out is replaced up t
 from __future__ import annotations
 
 import time
+from typing import TYPE_CHECKING
 
 import numpy as np
 
@@ -17,6 +18,10 @@ from warp_het.rl.policy import PolicyConfig, SharedPolicy
 from warp_het.rl.runners.buffers import BufferLayout
 from warp_het.rl.runners.runner import EnvRunner, flatten_weights
 from warp_het.sim.config import ArenaConfig
+from warp_het.validation import check_int
+
+if TYPE_CHECKING:
+    from warp_het.rl.config import RunnerSettings
 
 __all__ = ["BACKENDS", "RunnerError", "RunnerGroup", "split_arenas", "warm_kernel_cache"]
 
@@ -63,11 +68,6 @@ def split_arenas(arena_count: int, runner_count: int) -> list[tuple[int, int]]:
     return out
 
 
-def _check_int(name, value, minimum=1):
-    if isinstance(value, bool) or not isinstance(value, (int, np.integer)) or value < minimum:
-        raise ValueError(f"{name} must be an int >= {minimum}, got {value!r}")
-
-
 def warm_kernel_cache(arena_config: ArenaConfig) -> None:
     """Compiles (or loads) every Warp kernel once in this process, so runner processes only load."""
     from warp_het.sim.arena import ArenaBatch
@@ -81,33 +81,29 @@ class RunnerGroup:
     """Runners of one backend covering arenas [0, arena_count); the learner's handle on them.
 
     `buffers` is the whole rollout, [T, arena_count * robot_count, ...], runner i owning rows
-    [row_start_i, row_stop_i). Use as a context manager or call `close()`.
+    [row_start_i, row_stop_i). `settings` (a checked `RunnerSettings`) gives the runner count,
+    rollout length, timeout and restart policy. Use as a context manager or call `close()`.
     """
 
     backend = "?"
 
-    def __init__(self, arena_config: ArenaConfig, arena_count: int, num_env_runners: int, seed: int = 0,
-                 policy_config: PolicyConfig = PolicyConfig(), rollout_length: int = 64, timeout_s: float = 300.0,
-                 restart_failed: bool = False, max_restarts: int = 3, runner_class=EnvRunner):
+    def __init__(self, arena_config: ArenaConfig, arena_count: int, settings: "RunnerSettings", seed: int = 0,
+                 policy_config: PolicyConfig = PolicyConfig(), runner_class=EnvRunner):
         if not isinstance(arena_config, ArenaConfig):
             raise ValueError(f"arena_config must be an ArenaConfig, got {type(arena_config).__name__}")
-        _check_int("arena_count", arena_count)
-        _check_int("num_env_runners", num_env_runners)
-        _check_int("rollout_length", rollout_length)
-        if num_env_runners > arena_count:
-            raise ValueError(f"num_env_runners ({num_env_runners}) must not exceed arena_count ({arena_count}): "
-                             f"every runner needs at least one arena")
-        if not (isinstance(timeout_s, (int, float)) and timeout_s > 0):
-            raise ValueError(f"timeout_s must be a positive number, got {timeout_s!r}")
+        check_int("arena_count", arena_count, 1)
+        if settings.num_env_runners > arena_count:
+            raise ValueError(f"num_env_runners ({settings.num_env_runners}) must not exceed arena_count "
+                             f"({arena_count}): every runner needs at least one arena")
         self.arena_config = arena_config
         self.arena_count = int(arena_count)
-        self.num_env_runners = int(num_env_runners)
+        self.num_env_runners = settings.num_env_runners
         self.seed = int(seed)
         self.policy_config = policy_config
-        self.rollout_length = int(rollout_length)
-        self.timeout_s = float(timeout_s)
-        self.restart_failed = bool(restart_failed)
-        self.max_restarts = int(max_restarts)
+        self.rollout_length = settings.rollout_length
+        self.timeout_s = float(settings.timeout_s)
+        self.restart_failed = settings.restart_failed
+        self.max_restarts = settings.max_restarts
         self.runner_class = runner_class
         self.restarts = [0] * self.num_env_runners
         self.restart_log: list[dict] = []
@@ -211,7 +207,7 @@ class RunnerGroup:
         training arenas; arrays are in global arena order, identical to one
         `warp_het.rl.evaluation.evaluate_policy` over all of them."""
         arena_count = self.arena_count if arena_count is None else arena_count
-        _check_int("arena_count", arena_count)
+        check_int("arena_count", arena_count, 1)
         seed = self.seed if seed is None else seed
         n = min(self.num_env_runners, arena_count)
         splits = split_arenas(arena_count, n) + [(0, 0)] * (self.num_env_runners - n)

@@ -19,6 +19,7 @@ import torch
 from warp_het.rl.policy import PolicyConfig, SharedPolicy
 from warp_het.rl.runners.buffers import BufferLayout, RolloutBuffers, SharedBufferSpec
 from warp_het.sim.config import ArenaConfig
+from warp_het.validation import check_int
 
 __all__ = ["EnvRunner", "flatten_weights", "runner_seed"]
 
@@ -42,6 +43,7 @@ def flatten_weights(weights) -> np.ndarray:
 class EnvRunner:
     """One ArenaBatch of `arena_count` arenas (global ids first_arena...) and a policy copy.
 
+    rollout_length: steps per arena per `sample` (the group passes `RunnerSettings.rollout_length`).
     buffers: None (allocate locally), a `RolloutBuffers` of matching layout (e.g. a row view of
     a group's buffers) or a `SharedBufferSpec` naming a shared segment (process backend).
     torch_threads: if given, `torch.set_num_threads` for this process (1 in runner processes).
@@ -56,7 +58,8 @@ class EnvRunner:
         first_arena: int = 0,
         seed: int = 0,
         policy_config: PolicyConfig = PolicyConfig(),
-        rollout_length: int = 64,
+        *,
+        rollout_length: int,
         buffers: RolloutBuffers | SharedBufferSpec | None = None,
         runner_id: int = 0,
         torch_threads: int | None = None,
@@ -64,8 +67,7 @@ class EnvRunner:
     ):
         from warp_het.sim.arena import ArenaBatch  # warp stays out of the learner's imports until needed
 
-        if isinstance(rollout_length, bool) or not isinstance(rollout_length, int) or rollout_length < 1:
-            raise ValueError(f"rollout_length must be a positive int, got {rollout_length!r}")
+        check_int("rollout_length", rollout_length, 1)
         if torch_threads is not None:
             torch.set_num_threads(torch_threads)
         self.runner_id = runner_id
@@ -217,15 +219,8 @@ class EnvRunner:
         }
 
     def set_state(self, state: dict) -> None:
-        """Restores a `get_state()` of a runner with the same config and arena range (also one
-        written before the arena's Warp structs, whose arrays had the batch's attribute names and
-        whose batch-wide `episode_step` sits beside them)."""
-        from warp_het.sim.model import from_legacy_arrays
-
-        arrays = dict(state["arrays"])
-        if "state.rng" not in arrays:
-            arrays = from_legacy_arrays(arrays, state["episode_step"])
-        self.batch.load_state_dict(arrays)  # checks names, shapes and dtypes; recomputes the observation
+        """Restores a `get_state()` of a runner with the same config and arena range."""
+        self.batch.load_state_dict(state["arrays"])  # checks names, shapes and dtypes; recomputes the observation
         self.generator.set_state(torch.as_tensor(np.asarray(state["generator"], np.uint8)))
         self.weights_version = int(state["weights_version"])
 
