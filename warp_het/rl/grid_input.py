@@ -9,6 +9,10 @@ vector + c * tags + t), so a packed-input policy's state dict is a dense one's.
 
 Methods (`PolicyConfig.grid_layer`):
 
+- "set_cells": a C++ kernel (`grid_sparse.cpp`, built once per machine by `grid_sparse`) whose
+  cost follows the set cells: z = b + the vector part + the sum of the weight columns of the
+  row's set cells, dW and db as sums of the gradient's rows over the rows where each column is
+  set; float32, no one-hot anywhere. Bit-identical at any thread count (tests/test_grid_input.py).
 - "dense": X expanded in the compute dtype in chunks of EXPAND_ROWS rows, one matmul per chunk;
   the backward re-expands each chunk and accumulates dW = G^T X in float32.
 - "dense_by_tag": the same matmuls with the grid columns reordered tag-major (the weight is
@@ -16,29 +20,36 @@ Methods (`PolicyConfig.grid_layer`):
   `codes == 1 + t`, written by fast vectorised compares instead of strided ones. The backward
   splits dW by tag instead of by rows: dW_t = G^T M_t over all rows, one matmul per tag, so
   nothing is accumulated across chunks (and dW equals the one big matmul's).
-- "csr": the active columns as a torch.sparse CSR matrix (float32): z = X W^T by
-  torch.sparse.mm, dW = X^T G by its autograd backward.
-- "embedding_bag": z = EmbeddingBag(sum) over each row's active columns (float32), dW by autograd.
-- "auto": the fastest on this machine, "dense_by_tag".
+- "auto" (`auto_grid_layer`): "dense_by_tag" when the policy's matmuls are bfloat16 (its
+  compute_dtype "auto" on a CPU with AMX or AVX512-BF16), "set_cells" when they are float32
+  (every other CPU). Where the kernel cannot be built (no compiler, no ninja, a failed build)
+  "set_cells" warns once and runs FALLBACK_GRID_LAYER, the fastest torch method in float32.
 
-The vector part is part of the matmul in the dense methods and a small float32 matmul in the
-sparse ones. The dense methods run in the compute dtype (bfloat16 where the CPU has AMX: the
-one-hot is exact, the weight and the vector features are rounded as in the dense policy); the
-sparse ones in float32.
+The dense methods run in the compute dtype (bfloat16 where the CPU has AMX: the one-hot is
+exact, the weight and the vector features are rounded as in the dense policy); "set_cells" in
+float32 whatever the compute dtype.
 
-Why "auto" is "dense_by_tag": forward + backward of the layer on 3,072 rows of a real 3-type
-arena (64 arenas stepped with random actions; about 1,030 of the 1,600 cells non-empty, some 790
-of them walls), samples/s at one / two torch threads, medians of four quieter runs of
-`python -m warp_het.bench --grid-layer` on a shared 2-core AMX Xeon: dense_by_tag 48k / 83k,
-dense 22k / 34k, csr 4.4k / 7.1k, embedding_bag 4.7k / 6.2k, and the float32 nn.Linear on rows
-already dense 17k / 30k. At this density a sparse method moves a 1 KB weight row per active
-cell (3 GB per minibatch, and csr's transposed backward is slower still), while AMX runs the
-13%-full dense matmul near its peak. The sparse methods' time grows with the active cells, the
-dense ones' does not (a probe on random rows of 300 active cells: csr about 3x faster than here,
-still far below dense_by_tag). dense_by_tag beats dense by its contiguous expansion and its
-unaccumulated backward.
+Why this rule: forward + backward of the layer on 3,072 rows of a real 3-type arena (64 arenas
+stepped with random actions; about 1,030 of the 1,600 cells set, some 790 of them walls),
+samples/s at one / two torch threads, medians of five interleaved passes of `python -m
+warp_het.bench --grid-layer` on the 2-core AMD EPYC (Zen 3, AVX2, no AMX; float32), 2026-12-19,
+while another engineer's jobs kept the machine at load 3-4 (so the two-thread figures, which
+need both cores, are far below an idle machine's): set_cells 21.8k / 15.2k, its numba twin
+(`warp_het.bench.grid_layer_numba`) 15.8k / 13.6k, dense_by_tag 9.3k / 3.6k, dense 5.9k / 2.6k,
+the float32 nn.Linear on rows already dense 8.7k / 7.5k; on an idle machine the day before,
+dense_by_tag 9.8k / 17.1k and the dense nn.Linear 9.8k / 17.7k. With the walls thinned to the
+edge of their region (`--thin-walls`, 345 cells set) set_cells makes 32.2k / 21.1k (numba
+31.8k / 25.2k) and the dense methods stay where they were: set_cells' cost follows the set
+cells, the dense ones' does not. On the 2-core AMX Xeon (earlier sitting, bfloat16) dense_by_tag
+made 52k / 84k, above set_cells' float32 figures here, so it stays "auto" in bfloat16 (set_cells
+was not measured on that machine). The gathers csr (torch.sparse.mm) and embedding_bag lost on
+both machines (0.1x dense_by_tag on the Xeon, 0.47x and 0.68x on the EPYC) and were removed;
+set_cells does their arithmetic without their per-entry overhead. In a whole PPO update (98,304
+rows, float32, same load) set_cells took 17.6 s against dense_by_tag's 41.4 s, and paper_scale
+training ran 2.24x faster (BENCHMARKS.md, "The set_cells first layer").
 
-Pure torch (never imports warp); the packed words are only copied and reinterpreted as bytes.
+Pure torch and a C++ extension (never imports warp); the packed words are only copied and
+reinterpreted as bytes.
 """
 
 from __future__ import annotations
