@@ -10,6 +10,7 @@ from __future__ import annotations
 
 import json
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -380,3 +381,18 @@ def test_reproduction_states_the_cut_seeds_and_the_full_grid_estimate(tmp_path):
     assert "compare_encodings 33:38:20; together **33:38:20**, over the 5:00:00 allowed for all seeds." in text
 
 
+
+
+def test_reproduction_md_is_what_the_committed_reports_give(tmp_path):
+    """The reproduction CLI end to end on the committed results/: it regenerates REPRODUCTION.md byte
+    for byte (a report or the discussion changed without rebuilding it fails here), trains nothing."""
+    import shutil
+
+    from pipelines import reproduction as cli
+
+    root = Path(__file__).resolve().parent.parent
+    results = tmp_path / "results"
+    shutil.copytree(root / "results", results, ignore=shutil.ignore_patterns("runs", "*.png"))
+    out = tmp_path / "REPRODUCTION.md"
+    assert cli.main(["--results-dir", str(results), "--out", str(out)], out=open(tmp_path / "log", "w")) == 0
+    assert out.read_text() == (root / "REPRODUCTION.md").read_text()

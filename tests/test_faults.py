@@ -129,6 +129,7 @@ def test_stop_signal_saves_and_marks_killed(tmp_path, signum):
     assert list(tmp_path.glob("mlruns/checkpoints/*/het/set-000000002/manifest.json"))
 
 
+@pytest.mark.slow
 def test_sigterm_then_resume_equals_uninterrupted_run(tmp_path):
     """SIGTERM at iteration 3: exit 143, runs KILLED, the resume command; resumed on the inline
     backend, the run ends exactly as one never stopped (weights and evaluation table)."""
@@ -169,6 +170,7 @@ def test_sigterm_with_process_runners_leaves_nothing(tmp_path):
     assert statuses(tmp_path) == {"pipeline": "KILLED", "het": "KILLED"}
 
 
+@pytest.mark.slow
 def test_sigkill_of_pipeline_then_resume_quietly(tmp_path):
     """The learner is SIGKILLed: runners exit quietly and remove the shared segments; --resume
     continues from the checkpoint set."""
@@ -186,6 +188,7 @@ def test_sigkill_of_pipeline_then_resume_quietly(tmp_path):
     assert statuses(tmp_path) == {"pipeline": "FINISHED", "het": "FINISHED"}
 
 
+@pytest.mark.slow
 def test_sigterm_stops_a_study_like_ctrl_c(tmp_path):
     """A study: SIGTERM -> exit 143, its cell pipeline and the study run KILLED, the same command
     continues it."""
@@ -217,7 +220,7 @@ def test_sigterm_stops_a_study_like_ctrl_c(tmp_path):
 
 def test_sigterm_stops_a_benchmark_writing_nothing(tmp_path):
     output = tmp_path / "BENCH.md"
-    proc = subprocess.Popen([sys.executable, "-m", "warp_het.bench", "--arenas", "4", "--no-two", "--profile", "0",
+    proc = subprocess.Popen([sys.executable, "-m", "warp_het.bench", "sim", "--arenas", "4", "--no-two", "--profile", "0",
                              "--output", str(output)], cwd=tmp_path, env=env_for(tmp_path, "bench@0"),
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     wait_hold(proc, tmp_path, "bench", 0)
@@ -280,6 +283,7 @@ def _stopped_with_two_sets(tmp_path) -> Path:
     return sets[0].parent.relative_to(tmp_path)
 
 
+@pytest.mark.slow
 def test_damaged_checkpoint_sets_are_named_and_skipped(tmp_path):
     """A file of the newest set cut short: named, the set before it used. Both sets damaged:
     the stage starts again with a warning. Never a traceback."""
@@ -305,6 +309,7 @@ def test_damaged_checkpoint_sets_are_named_and_skipped(tmp_path):
         assert statuses(work) == {"pipeline": "FINISHED", "het": "FINISHED"}
 
 
+@pytest.mark.slow
 def test_damaged_checkpoint_of_a_finished_stage_runs_it_again(tmp_path):
     """het finished, seq stopped; het's final checkpoint then damaged: --resume names it and
     trains het again instead of starting seq from a broken file."""
@@ -343,6 +348,7 @@ def test_unreachable_tracking_uri_fails_a_study_fast_naming_it(tmp_path):
     assert not (tmp_path / "results" / "default" / "compare_encodings").exists()  # nothing written
 
 
+@pytest.mark.slow
 def test_tracking_server_gone_mid_run(tmp_path):
     """The server dies mid-stage: training goes on; the stage's end cannot be recorded, so the
     run ends with its checkpoint set, one line naming the failure and the resume command; with

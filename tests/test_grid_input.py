@@ -306,7 +306,7 @@ def test_code_words_are_never_read_as_floats():
 def arena_rows(request):
     """(layout, packed rows float32 [B, width]) of a stepped grid arena of 1, 2 or 3 types (Warp):
     the vector part is 8, 9 or 10 floats, so the codes start at another byte in each."""
-    from warp_het import presets
+    from warp_het.sim import presets
     from warp_het.sim.arena import ArenaBatch
 
     config = presets.by_types(request.param, sensor="grid")

@@ -134,6 +134,9 @@ def test_the_readme_commands_have_help():
     for module in ("pipelines.curriculum", "pipelines.evaluate", "pipelines.compare_encodings",
                    "pipelines.curriculum_study", "pipelines.scratch_vs_curriculum", "pipelines.reproduction"):
         assert importlib.import_module(module).build_parser().format_help()
-    for args in (["warp_het.bench", "--help"], ["warp_het.bench", "--learning", "--help"]):
+    for args in (["warp_het.bench", "--help"], ["warp_het.bench", "learning", "--help"],
+                 ["warp_het.bench", "learner", "--help"]):
         out = subprocess.run([sys.executable, "-m", *args], cwd=ROOT, capture_output=True, text=True)
         assert out.returncode == 0 and "usage" in out.stdout, (args, out.stderr[-2000:])
+        if args[1] == "learner":  # the subcommand's own options, not the dispatcher's
+            assert "--implementations" in out.stdout and "usage: python -m warp_het.bench learner" in out.stdout

@@ -94,6 +94,7 @@ def test_ste_learns_to_pick_its_own_tasks(seed):
 
 
 @pytest.mark.parametrize("seed", SEEDS)
+@pytest.mark.slow
 def test_none_encoding_separates_clearly_less(seed):
     none, ste = learned("none", seed), learned("ste", seed)
     assert none["right_wrong_ratio"] < 2.0  # docs/DESIGN.md §2: never above 1.4

@@ -7,7 +7,11 @@ longest test (`--durations` in pyproject.toml prints the slowest), and pytest-xd
 after test_learning.py's rays runs.
 """
 
+import pytest
+
 from test_learning import learned, random_policy
+
+pytestmark = pytest.mark.slow  # about 8-14 min on a 2-core CPU without AMX: the slow tier
 
 
 def test_ste_learns_with_the_grid_sensor():

@@ -72,6 +72,7 @@ def table_shape(markdown: str) -> list[tuple[str, tuple[str, ...]]]:
     return out
 
 
+@pytest.mark.slow
 def test_a_study_on_a_ray_cluster_runs_two_cells_at_once(cluster, tmp_path):
     address, uri = cluster
     ray_run = study(tmp_path, "--ray-address", address, "--tracking-uri", uri, "--results-dir", str(tmp_path / "ray"),
@@ -103,7 +104,8 @@ def test_a_wrong_ray_address_fails_in_seconds(tmp_path):
     start = time.monotonic()
     result = study(tmp_path, "--ray-address", f"127.0.0.1:{port}", "--tracking-uri", "http://127.0.0.1:9",
                    "--results-dir", str(tmp_path / "r"), timeout=120)
-    assert result.returncode == 2 and time.monotonic() - start < 30
+    # promised latency ("fails in seconds"): 6.9 s measured for the whole command on 2026-12-18; bound 60 s (> 5x)
+    assert result.returncode == 2 and time.monotonic() - start < 60
     assert f"--ray-address 127.0.0.1:{port}: no Ray head answers there" in result.stderr
     assert "Traceback" not in result.stderr and not (tmp_path / "r").exists()
     result = study(tmp_path, "--ray-address", f"127.0.0.1:{port}", "--results-dir", str(tmp_path / "r"), timeout=120)

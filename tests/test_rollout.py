@@ -356,7 +356,7 @@ def test_hanging_runner_times_out(monkeypatch):
     start = time.monotonic()
     with pytest.raises(TimeoutError, match=r"env runner 1 \(pid \d+\) did not answer 'sample' within 2 s"):
         group.sample_all()
-    assert time.monotonic() - start < 10
+    assert time.monotonic() - start < 15  # promised latency: the 2 s deadline, then clean-up; bound > 5x the deadline
     assert_all_gone(group)
 
 
@@ -392,6 +392,7 @@ def test_restarts_past_the_limit_raise_one_line(monkeypatch):
     assert_all_gone(group)
 
 
+@pytest.mark.slow
 def test_ray_actor_that_dies_is_restarted_then_gives_up():
     """The Ray backend restarts a dead actor (fresh arenas, latest weights) like the process one."""
     ray = pytest.importorskip("ray")

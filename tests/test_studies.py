@@ -388,6 +388,7 @@ def test_type_scaling_reuses_the_encoding_runs(env, scaling_done):
     assert all(r["stages"]["het"]["also"] == {} for r in runs.values())  # no transfer evaluations beyond 3 types
 
 
+@pytest.mark.slow
 def test_reproduction_markdown(env, scratch_done, paper_scale_done, scaling_done, tmp_path):
     out_file = tmp_path / "REPRODUCTION.md"
     code, out = run(reproduction, ["--results-dir", str(env["results"]), "--out", str(out_file)])
@@ -466,6 +467,7 @@ def ctrl_c_at_first_het_iteration(study: str, flags: list[str], tmp_path: Path) 
     return out
 
 
+@pytest.mark.slow
 def test_interrupted_study_resumes(env, tmp_path):
     """Ctrl-C mid-run: exit 130, study run KILLED; the stop-time report counts the finished cell it
     did not reach; the same command resumes the run from its checkpoint."""
@@ -494,6 +496,7 @@ def test_interrupted_study_resumes(env, tmp_path):
     assert invocations[1]["reused"] == [] and invocations[1]["trained"] == []  # the stop reached seed 5 only
 
 
+@pytest.mark.slow
 def test_fresh_machine_trains_the_adopted_het_run_again_and_resumes_that(env, encoding_done, tmp_path):
     """A clone with the encoding study's summaries but not its checkpoints (a fresh machine): the
     curriculum study trains the STE het run it starts from again; stopped during that, the same

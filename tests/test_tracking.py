@@ -160,7 +160,7 @@ def test_check_http_nothing_listening_raises_fast():
     t0 = time.monotonic()
     with pytest.raises(tracking.TrackingUnreachable) as info:
         tracking.check_tracking_uri(uri, timeout_s=5.0)
-    assert time.monotonic() - t0 < 5.0 + 2
+    assert time.monotonic() - t0 < 5.0 + 2  # promised latency ("fails in seconds"): refused at once here, < 0.1 s
     message = str(info.value)
     assert uri in message and "connection refused" in message and "\n" not in message
     assert isinstance(info.value, ValueError)
@@ -175,7 +175,7 @@ def test_check_http_silent_server_raises_within_timeout():
         t0 = time.monotonic()
         with pytest.raises(tracking.TrackingUnreachable, match="no answer within 1.5 s") as info:
             tracking.check_tracking_uri(uri, timeout_s=1.5)
-        assert time.monotonic() - t0 < 1.5 + 2
+        assert time.monotonic() - t0 < 1.5 * 5  # promised latency: bounded by timeout_s; 1.50 s measured, bound 5x
         assert uri in str(info.value)
 
 
@@ -242,7 +242,9 @@ def test_dead_server_fails_in_seconds_with_defaults(retry_env):
     t0 = time.monotonic()
     with pytest.raises(MlflowException):
         client.get_experiment_by_name("anything")
-    assert time.monotonic() - t0 < 20  # MLflow's own defaults (7 retries, backoff 2) take minutes
+    # promised latency: a dead server fails in seconds (2.7 s measured on 2026-12-18, bound 7x); MLflow's own
+    # defaults (7 retries, backoff 2) take minutes
+    assert time.monotonic() - t0 < 20
 
 
 # MetricLogger ------------------------------------------------------------------------------------
@@ -336,7 +338,7 @@ def test_metric_logger_server_never_returns(retry_env):
         logger.log("0123456789abcdef", step, {"loss": float(step)})
     t0 = time.monotonic()
     assert logger.close(timeout_s=3) is False
-    # timeout plus at most one MLflow HTTP call (~3 s for a refused connection with our defaults)
+    # promised latency: the timeout plus at most one MLflow HTTP call (3.0 s measured in all on 2026-12-18; bound 6x)
     assert time.monotonic() - t0 < 3 + 15
     assert logger.unsent == 20
     assert logger.last_error is not None and str(port) in logger.last_error

@@ -1,6 +1,6 @@
 """Two jobs on one machine: N default curricula at once against one alone.
 
-`python -m warp_het.bench --concurrent` runs the curriculum CLI (default settings: 3-type, STE,
+`python -m warp_het.bench concurrent` runs the curriculum CLI (default settings: 3-type, STE,
 512 arenas on 2 process runners; budgets from --steps) once alone, then N copies at the same
 time, each in its own temporary directory and MLflow store, and compares agent-steps per
 second. Throughput is read from the runs' own checkpoint histories (every training iteration
@@ -81,7 +81,7 @@ def combined_rate(histories: list[list[dict]]) -> float:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = bench_parser("--concurrent", "Throughput of N default curricula running at once on this machine against one alone "
+    parser = bench_parser("concurrent", "Throughput of N default curricula running at once on this machine against one alone "
                     "(appended to BENCHMARKS.md).")
     parser.add_argument("--jobs", type=int, default=2, help="curricula run at the same time")
     parser.add_argument("--steps", default="het=4M,seq=2M,col=2M",
@@ -124,7 +124,7 @@ def main(argv: list[str] | None = None) -> int:
             f"trained; median of {args.repeats} repeats (each: one alone, then {args.jobs} at once). Per repeat "
             f"(alone / together): {', '.join(f'{a:,.0f} / {t:,.0f}' for a, t in zip(alone, together))}. "
             f"Machine load at start / end: {load_start} / {machine_load()}.")
-    publish(args, "--concurrent", argv, f"{args.jobs} training jobs at once", body)
+    publish(args, "concurrent", argv, f"{args.jobs} training jobs at once", body)
     return 0
 
 

@@ -1,4 +1,4 @@
-"""The first layer on packed grid rows, per method: `python -m warp_het.bench --grid-layer`.
+"""The first layer on packed grid rows, per method: `python -m warp_het.bench grid-layer` (and `floor`).
 
 Times forward + backward (weight and bias gradients, none for the observations) of Table II's
 Linear(8010, 256) on 3,072-row minibatches of packed 3-type grid rows, per `grid_layer` method
@@ -52,7 +52,7 @@ def thin_walls(rows: torch.Tensor, layout, shape: tuple[int, int] = (40, 40)) ->
 def arena_rows(samples: int, arenas: int = 64, warmup: int = 20, seed: int = 0):
     """(layout, packed rows float32 [samples, width]) of the 3-type grid preset, `arenas`
     arenas stepped `warmup` steps with random actions, then rows from the following steps."""
-    from warp_het import presets
+    from warp_het.sim import presets
     from warp_het.sim.arena import ArenaBatch
 
     config = presets.three_type(sensor="grid")
@@ -200,7 +200,7 @@ def format_table(rates: dict[tuple[str, int], list[float]], dtype: torch.dtype) 
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = bench_parser("--grid-layer", "Time the policy's first layer (Linear(8010, 256), forward + backward) on "
+    parser = bench_parser("grid-layer", "Time the policy's first layer (Linear(8010, 256), forward + backward) on "
                           "packed grid rows per grid_layer method, at 1 and 2 torch threads, interleaved; appends "
                           "the medians to BENCHMARKS.md.")
     parser.add_argument("--methods", default=",".join(CANDIDATES),
@@ -213,12 +213,49 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--compute-dtype", default="auto", choices=("auto", "float32", "bfloat16"),
                         help="matmul dtype of the dense methods")
     parser.add_argument("--no-reference", action="store_true", help="skip the dense float32 nn.Linear reference")
-    parser.add_argument("--floor", action="store_true",
-                        help="instead: the arithmetic floor of a PPO update's minibatch (the first layer's two "
-                             "matmuls in their fastest layouts, one one-hot write, the fused Adam step)")
-    parser.add_argument("--minibatches", type=int, default=96,
-                        help="with --floor: minibatches per update (epochs x minibatch_count; 3 x 32 in paper_scale)")
     return parser
+
+
+def build_floor_parser() -> argparse.ArgumentParser:
+    parser = bench_parser("floor", "The arithmetic floor of a PPO update's minibatch on the 8,010-input grid policy: "
+                          "the first layer's two matmuls in their fastest layouts, one one-hot write and the fused "
+                          "Adam step; appends the medians to BENCHMARKS.md.")
+    parser.add_argument("--threads", default="1,2", help="comma-separated torch thread counts")
+    parser.add_argument("--repeats", type=int, default=5, help="timed passes per figure (at least 3 are run)")
+    parser.add_argument("--samples", type=int, default=3072, help="rows per minibatch")
+    parser.add_argument("--minibatches", type=int, default=96,
+                        help="minibatches per update (epochs x minibatch_count; 3 x 32 in paper_scale)")
+    return parser
+
+
+def _threads(parser: argparse.ArgumentParser, args) -> tuple[int, ...]:
+    try:
+        threads = tuple(int(count) for count in args.threads.split(","))
+    except ValueError:
+        parser.error(f"--threads must be comma-separated ints, got {args.threads!r}")
+    if min(threads) < 1 or args.repeats < 1 or args.samples < 1:
+        parser.error("--threads, --repeats and --samples must be >= 1")
+    return threads
+
+
+def floor_main(argv: list[str] | None = None) -> int:
+    """`python -m warp_het.bench floor`."""
+    argv = list(sys.argv[1:] if argv is None else argv)
+    parser = build_floor_parser()
+    args = parser.parse_args(argv)
+    threads = _threads(parser, args)
+    if args.minibatches < 1:
+        parser.error("--minibatches must be >= 1")
+    load_start = os.getloadavg()[0]
+    parts = {count: floor(count, max(args.repeats, 3), args.samples) for count in threads}
+    body = format_floor(parts, args.minibatches, args.samples)
+    body += (f"\n\nWhat a PPO update of Linear(8010, 256) costs before anything else runs: the forward and "
+             f"weight-gradient matmuls in bfloat16 in the fastest layouts measured here, one write of the "
+             f"bfloat16 one-hot per minibatch (methods that keep it for the backward write it once), and the "
+             f"fused Adam step; the rest of the network, the loss and the gradient clip come on top. Median "
+             f"of {max(args.repeats, 3)} per figure. {load_note(load_start, os.getloadavg()[0])}")
+    publish(args, "floor", argv, "Floor of a grid-policy update", body)
+    return 0
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -233,26 +270,9 @@ def main(argv: list[str] | None = None) -> int:
     if NUMBA in methods and not grid_layer_numba.available():
         print(f"numba is not installed: {NUMBA} left out", file=sys.stderr)
         methods = tuple(name for name in methods if name != NUMBA)
-    try:
-        threads = tuple(int(count) for count in args.threads.split(","))
-    except ValueError:
-        parser.error(f"--threads must be comma-separated ints, got {args.threads!r}")
-    if min(threads) < 1 or args.repeats < 1 or args.samples < 1:
-        parser.error("--threads, --repeats and --samples must be >= 1")
+    threads = _threads(parser, args)
     dtype = PolicyConfig(compute_dtype=args.compute_dtype).resolved_dtype()
     load_start = os.getloadavg()[0]
-    if args.floor:
-        if args.minibatches < 1:
-            parser.error("--minibatches must be >= 1")
-        parts = {count: floor(count, max(args.repeats, 3), args.samples) for count in threads}
-        body = format_floor(parts, args.minibatches, args.samples)
-        body += (f"\n\nWhat a PPO update of Linear(8010, 256) costs before anything else runs: the forward and "
-                 f"weight-gradient matmuls in bfloat16 in the fastest layouts measured here, one write of the "
-                 f"bfloat16 one-hot per minibatch (methods that keep it for the backward write it once), and the "
-                 f"fused Adam step; the rest of the network, the loss and the gradient clip come on top. Median "
-                 f"of {max(args.repeats, 3)} per figure. {load_note(load_start, os.getloadavg()[0])}")
-        publish(args, "--grid-layer", argv, "Floor of a grid-policy update", body)
-        return 0
     rates, active = measure(methods + (() if args.no_reference else (REFERENCE,)), threads, args.repeats,
                             args.samples, dtype, progress=True, walls="thin" if args.thin_walls else "real")
     load_end = os.getloadavg()[0]
@@ -263,7 +283,7 @@ def main(argv: list[str] | None = None) -> int:
              f"non-empty per row on average), samples/s, median of {args.repeats} passes per figure, methods and "
              f"thread counts interleaved. `auto` with matmuls in {str(dtype).removeprefix('torch.')} is "
              f"{grid_input.auto_grid_layer(dtype)!r}. {load_note(load_start, load_end)}")
-    publish(args, "--grid-layer", argv, "Grid input layer", body)
+    publish(args, "grid-layer", argv, "Grid input layer", body)
     return 0
 
 

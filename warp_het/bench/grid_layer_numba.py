@@ -4,7 +4,7 @@ The same arithmetic as `warp_het/rl/grid_sparse.cpp` in numba (`@njit(parallel=T
 vectorises the loops over hidden units): forward z = X W^T + b one row per task, from the
 transposed grid weight [cells * tags, hidden]; dW and db with each thread owning a range of
 cells, adding G's rows over all rows in order (bit-identical at any thread count). Only
-`python -m warp_het.bench --grid-layer` uses it (numba is not a dependency: where it is missing
+`python -m warp_het.bench grid-layer` uses it (numba is not a dependency: where it is missing
 the benchmark leaves the candidate out).
 """
 

@@ -81,7 +81,7 @@ def format_table(times: dict[str, list[float]]) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = bench_parser("--learner", "Time a full Learner.update per PPO implementation (autograd specification vs fused "
+    parser = bench_parser("learner", "Time a full Learner.update per PPO implementation (autograd specification vs fused "
                     "hand-written backward) on a realistic batch, interleaved; appends the medians to BENCHMARKS.md.")
     parser.add_argument("--implementations", default=",".join(IMPLEMENTATIONS),
                         help=f"comma-separated, of {list(IMPLEMENTATIONS)}")
@@ -141,7 +141,7 @@ def main(argv: list[str] | None = None) -> int:
              f"median of {args.repeats} updates per implementation, run interleaved after one warm-up update each. "
              f"Machine load at start: {load_start}; at end: {load_end} (other engineers share these cores).")
     title = "Learner update by implementation" + (" (grid sensor, 8,010 inputs)" if args.sensor == "grid" else "")
-    publish(args, "--learner", argv, title, body)
+    publish(args, "learner", argv, title, body)
     return 0
 
 

@@ -1,5 +1,5 @@
 """Learning per agent-step and per second for sampling modes and matmul dtypes:
-`python -m warp_het.bench --learning`.
+`python -m warp_het.bench learning`.
 
 Each mode trains het from scratch (default PPO settings, Table I preset) for `--steps`
 agent-steps per seed, records the training curve (cumulative reward per arena per 1000 steps
@@ -87,7 +87,7 @@ def format_table(runs: list[dict], steps: int) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = bench_parser("--learning", "Learning per agent-step and per second for sampling modes (sync / async_sampling), "
+    parser = bench_parser("learning", "Learning per agent-step and per second for sampling modes (sync / async_sampling), "
                     "runner counts and matmul dtypes; appends the table to BENCHMARKS.md.")
     parser.add_argument("--types", type=int, default=2, choices=(2, 3), help="Table I preset")
     parser.add_argument("--steps", type=float, default=1.2e6, help="agent-steps per run")
@@ -123,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
              f"eval: 1000 steps on 64 fresh arenas. Per agent-step figures are load-independent; agent-steps/s "
              f"(whole run incl. start-up) and the per-second columns are not. Machine load at start / end: "
              f"{load_start} / {machine_load()}.")
-    publish(args, "--learning", argv, "Learning by sampling mode", body)
+    publish(args, "learning", argv, "Learning by sampling mode", body)
     return 0
 
 

@@ -1,5 +1,4 @@
-"""Simulator throughput benchmark: `python -m warp_het.bench` (`--train` for end-to-end training,
-`--concurrent` for several training jobs at once).
+"""Simulator throughput benchmark: `python -m warp_het.bench sim`.
 
 Random actions, 3-type het (Table I), the default sensor (16 sphere-cast rays over 360
 degrees). For each arena count it measures agent-steps/s (robots x steps per second) in one
@@ -12,7 +11,6 @@ description of the machine.
 from __future__ import annotations
 
 import argparse
-import importlib
 import multiprocessing as mp
 import os
 import statistics
@@ -26,11 +24,6 @@ from warp_het.bench.common import bench_parser, load_note, publish
 from warp_het.sim.config import SENSORS
 
 DEFAULT_ARENAS = (1, 64, 1024, 4096)
-_OTHER_BENCHMARKS = {"--concurrent": "concurrent", "--grid-layer": "grid_layer", "--learner": "learner",
-                     "--learning": "learning", "--train": "training"}
-"""The flags that pick another benchmark, and its module (which gets the remaining arguments)."""
-
-
 def _make_batch(arena_count: int, first_arena: int, seed: int, sensor: str = "rays"):
     from warp_het.sim import presets
     from warp_het.sim.arena import ArenaBatch
@@ -145,20 +138,9 @@ def _positive_ints(text: str) -> tuple[int, ...]:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = bench_parser("", "Simulator throughput (random actions, 3-type het, 16 rays or --sensor grid): agent-steps/s for several "
-                    "arena counts in one and two processes; appends the table to BENCHMARKS.md. "
-                    "With --train, end-to-end training throughput instead (see --train --help).")
-    parser.add_argument("--concurrent", action="store_true",
-                        help="benchmark N default curricula at once against one alone instead "
-                             "(remaining arguments go to warp_het.bench.concurrent; see --concurrent --help)")
-    parser.add_argument("--grid-layer", action="store_true",
-                        help="benchmark the first layer on packed grid rows per method instead (see --grid-layer --help)")
-    parser.add_argument("--learner", action="store_true",
-                        help="benchmark one PPO update per implementation instead (see --learner --help)")
-    parser.add_argument("--learning", action="store_true",
-                        help="benchmark learning by sampling mode and dtype instead (see --learning --help)")
-    parser.add_argument("--train", action="store_true",
-                        help="benchmark end-to-end PPO training instead (remaining arguments go to warp_het.bench.training)")
+    parser = bench_parser("sim", "Simulator throughput (random actions, 3-type het, 16 rays or --sensor grid): "
+                          "agent-steps/s for several arena counts in one and two processes; appends the table to "
+                          "BENCHMARKS.md.")
     parser.add_argument("--arenas", type=_positive_ints, default=DEFAULT_ARENAS,
                         help="comma-separated arena counts")
     parser.add_argument("--repeats", type=int, default=5, help="timed runs per figure; the median is reported")
@@ -174,10 +156,6 @@ def build_parser() -> argparse.ArgumentParser:
 
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    for flag, module in _OTHER_BENCHMARKS.items():
-        if flag in argv:
-            argv.remove(flag)
-            return importlib.import_module(f"warp_het.bench.{module}").main(argv)
     args = build_parser().parse_args(argv)
     if args.repeats < 1:
         build_parser().error(f"--repeats must be >= 1, got {args.repeats}")
@@ -204,7 +182,7 @@ def main(argv: list[str] | None = None) -> int:
         body += f"\n\nPer-step kernel time at {args.profile} arenas, one process: {total:.1f} ms = {split}."
     body += f"\n\nMedian of {args.repeats} runs per figure. {load_note(load_start, os.getloadavg()[0])}"
     title = "Simulator throughput" + (" (grid sensor, 8,010 inputs)" if args.sensor == "grid" else "")
-    publish(args, "", argv, title, body)
+    publish(args, "sim", argv, title, body)
     return 0
 
 

@@ -1,4 +1,4 @@
-"""End-to-end training throughput: `python -m warp_het.bench --train` (or `-m warp_het.bench.training`).
+"""End-to-end training throughput: `python -m warp_het.bench train` (or `-m warp_het.bench.training`).
 
 Default PPO settings and default algorithm layout (3-type het, Table I; `--world paper_scale`:
 the grid sensor's 8,010-input policy, decision period 5, agent-steps = decisions), measured for
@@ -115,7 +115,7 @@ def format_table(rows: list[dict]) -> str:
 
 
 def build_parser() -> argparse.ArgumentParser:
-    parser = bench_parser("--train", "End-to-end PPO training throughput (sampling + update, default settings, 3-type het) for "
+    parser = bench_parser("train", "End-to-end PPO training throughput (sampling + update, default settings, 3-type het) for "
                     "the inline backend and 1 and 2 process runners, with the time split; appends the table "
                     "to BENCHMARKS.md.")
     parser.add_argument("--iterations", type=int, default=5, help="training iterations per timed window")
@@ -170,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
              f"update, so the wait is what sampling takes beyond the update. inference and simulator are the "
              f"runners' time per rollout (mean over runners). Machine load at start / end: {load_start} / {load_end} (other "
              f"engineers share these 2 cores; CPU pressure is the % of time some task waited for a core).")
-    publish(args, "--train", argv, "Training throughput", body)
+    publish(args, "train", argv, "Training throughput", body)
     return 0
 
 

@@ -32,7 +32,7 @@ float32 whatever the compute dtype.
 Why this rule: forward + backward of the layer on 3,072 rows of a real 3-type arena (64 arenas
 stepped with random actions; about 1,030 of the 1,600 cells set, some 790 of them walls),
 samples/s at one / two torch threads, medians of five interleaved passes of `python -m
-warp_het.bench --grid-layer` on the 2-core AMD EPYC (Zen 3, AVX2, no AMX; float32), 2026-12-19,
+warp_het.bench grid-layer` on the 2-core AMD EPYC (Zen 3, AVX2, no AMX; float32), 2026-12-19,
 while another engineer's jobs kept the machine at load 3-4 (so the two-thread figures, which
 need both cores, are far below an idle machine's): set_cells 21.8k / 15.2k, its numba twin
 (`warp_het.bench.grid_layer_numba`) 15.8k / 13.6k, dense_by_tag 9.3k / 3.6k, dense 5.9k / 2.6k,
