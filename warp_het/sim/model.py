@@ -8,11 +8,42 @@ changing part to and from numpy (`checkpoint_arrays`, `save_arrays`, `load_array
 from __future__ import annotations
 
 import math
+import os
+import sys
+import tempfile
 
 import numpy as np
 import warp as wp
 
 wp.config.log_level = wp.LOG_WARNING  # before the kernels import: no init banner or per-module load lines
+
+CUDA_NOTICE = "Warp CUDA warning: Could not find or load the NVIDIA CUDA driver"
+"""The line Warp's native library prints on every start of a machine without a GPU driver."""
+
+
+def init_warp_on_cpu() -> None:
+    """`wp.init()` without the CUDA-driver notice on a CPU-only machine. The native library prints it
+    with fprintf to file descriptor 2 (warp 1.20: `init_cuda_driver`), which no `wp.config` setting
+    (`log_level`, `quiet`) reaches; so file descriptor 2 is captured while Warp initialises and every
+    other line it printed is passed on to stderr unchanged. A machine with a driver prints no notice."""
+    sys.stderr.flush()  # wp.init() is a no-op once Warp is initialised
+    saved = os.dup(2)
+    with tempfile.TemporaryFile() as capture:
+        os.dup2(capture.fileno(), 2)
+        try:
+            wp.init()
+        finally:
+            os.dup2(saved, 2)
+            os.close(saved)
+        capture.seek(0)
+        printed = capture.read().decode(errors="replace")
+    kept = "".join(line for line in printed.splitlines(keepends=True) if not line.startswith(CUDA_NOTICE))
+    if kept:
+        sys.stderr.write(kept)
+        sys.stderr.flush()
+
+
+init_warp_on_cpu()
 
 from kernels import tasks  # noqa: E402
 from kernels.structs import ArenaMetrics, ArenaModel, ArenaState  # noqa: E402
