@@ -330,8 +330,9 @@ def _u_statistic(x: np.ndarray, y: np.ndarray, axis: int = -1) -> np.ndarray:
 def rank_test(a: Sequence[float], b: Sequence[float], alternative: str = "two-sided") -> dict[str, float]:
     """Mann–Whitney U test of a vs b with an exact permutation p (every split of the pooled runs;
     never the normal approximation, which at a few seeds a side is far off), the median of each
-    side and P(a < b) (ties 1/2). inf is allowed: a run that never reached a threshold ranks last.
-    For steps-to-threshold (smaller is faster) and other lower-is-better values.
+    side and P(a < b) (ties 1/2) with its stratified-bootstrap 95% CI (`p_a_smaller_low`, `_high`).
+    inf is allowed: a run that never reached a threshold ranks last. For steps-to-threshold (smaller
+    is faster) and other lower-is-better values.
 
     `alternative`: "two-sided", or "less" (H1: a tends to be smaller than b), or "greater".
     `p_min` is the smallest p this test can give at these n (`smallest_p`)."""
@@ -341,15 +342,17 @@ def rank_test(a: Sequence[float], b: Sequence[float], alternative: str = "two-si
     if len(a) < 2 or len(b) < 2 or np.isnan(a).any() or np.isnan(b).any():
         raise ValueError(f"rank_test needs >= 2 non-NaN values per side, got {len(a)} and {len(b)}")
     if np.isinf(a).all() and np.isinf(b).all():
-        u, p = 0.5 * len(a) * len(b), 1.0
+        u, p, low, high = 0.5 * len(a) * len(b), 1.0, 0.5, 0.5
     else:
         finite = np.concatenate([a, b])
         cap = np.max(np.abs(finite[np.isfinite(finite)])) * 2 + 1  # ranks only: inf -> above every finite value
         x, y = np.where(np.isinf(a), cap, a), np.where(np.isinf(b), cap, b)
         u = float(_u_statistic(x, y))
         p = _permutation_p(x, y, _u_statistic, alternative)
+        _, low, high = probability_of_improvement_ci(y, x)  # P(b > a) = P(a < b), ties 1/2
     return {"u": u, "p": p, "alternative": alternative, "p_min": smallest_p("rank", len(a), len(b), alternative),
-            "p_a_smaller": 1.0 - u / (len(a) * len(b)), "median_a": float(np.median(a)),
+            "p_a_smaller": 1.0 - u / (len(a) * len(b)), "p_a_smaller_low": low, "p_a_smaller_high": high,
+            "median_a": float(np.median(a)),
             "median_b": float(np.median(b)), "reached_a": int(np.isfinite(a).sum()),
             "reached_b": int(np.isfinite(b).sum()), "n_a": len(a), "n_b": len(b)}
 

@@ -84,10 +84,7 @@ def rank(setup: str, a: list, b: list, names: tuple[str, str], plan: int, altern
     if len(x) < 2 or len(y) < 2:
         return missing(setup, f"too few seeds ({names[0]} n = {len(x)}, {names[1]} n = {len(y)})")
     r = stats.rank_test(x, y, alternative=alternative)
-    finite = [v for v in x + y if math.isfinite(v)]
-    cap = (max(map(abs, finite)) * 2 + 1) if finite else 1.0  # never -> above every finite value, as the test ranks
-    capped = [[v if math.isfinite(v) else cap for v in side] for side in (y, x)]
-    _, low, high = stats.probability_of_improvement_ci(*capped)  # P(b > a) = P(a lower), ties 1/2
+    low, high = r["p_a_smaller_low"], r["p_a_smaller_high"]
     show = fmt_steps if steps else (lambda v: fmt(v, ".3f"))
     reach = (lambda v: sum(map(math.isfinite, v)))
     line = (f"{setup}: median {names[0]} {show(r['median_a']) if math.isfinite(r['median_a']) else '–'} "
