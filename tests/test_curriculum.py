@@ -181,3 +181,35 @@ def test_settings_errors_name_fields_and_the_cli_names_flags():
     assert flag_message(parser, "checkpoint_every_s must be > 0") == "--checkpoint-every must be > 0"
     assert flag_message(parser, "eval_steps must be an int >= 1, got 0") == "eval_steps must be an int >= 1, got 0"
     assert PipelineSettings.max_runner_restarts == 3 and PipelineSettings.runners == 2  # RunnerSettings' defaults
+
+
+def test_training_curves_have_one_clock_and_a_panel_each_for_right_and_wrong(tmp_path, monkeypatch):
+    """With a decision period the history has every rate per 1000 decisions and per 1000 physics
+    steps; the figure draws the decision clock only, right and wrong per label in panels of their
+    own, and the labels once, in a legend outside the panels."""
+    import matplotlib.figure
+
+    from warp_het.curriculum import artifacts
+
+    history = [{"agent_steps": (i + 1) * 1e5, "cum_reward_per_1000": float(i), "task_completion_per_1000": float(i),
+                **{f"{kind}_per_1000_{clock}{label}": float(i) for kind in ("right", "wrong")
+                   for clock in ("decisions_", "steps_") for label in ("A", "B", "C")},
+                **{f"{kind}_per_1000_{clock}": 1.0 for kind in ("right", "wrong") for clock in ("decisions", "steps")}}
+               for i in range(5)]
+    seen = {}
+    save = matplotlib.figure.Figure.savefig
+
+    def keep(fig, *args, **kwargs):
+        seen["axes"] = [(ax.get_title(), [line.get_label() for line in ax.get_lines()]) for ax in fig.axes]
+        seen["legends"] = [[t.get_text() for t in legend.get_texts()] for legend in fig.legends]
+        seen["inside"] = [ax.get_legend() is not None for ax in fig.axes]
+        return save(fig, *args, **kwargs)
+
+    monkeypatch.setattr(matplotlib.figure.Figure, "savefig", keep)
+    artifacts.plot_curves(history, tmp_path / "curves.png", "test")
+    assert (tmp_path / "curves.png").stat().st_size > 0
+    titles = [t for t, _ in seen["axes"]]
+    assert titles == ["cumulative reward / 1000 decisions", "task completion / 1000 decisions",
+                      "right interactions / 1000 decisions", "wrong interactions / 1000 decisions"]
+    assert [lines for _, lines in seen["axes"][2:]] == [["A", "B", "C"], ["A", "B", "C"]]
+    assert seen["legends"] == [["A", "B", "C"]] and not any(seen["inside"])  # one legend, outside the panels

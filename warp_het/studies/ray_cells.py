@@ -72,7 +72,9 @@ def train_cell(settings: PipelineSettings, tracking_uri: str, run_name: str, tag
     {"results": {stage: result}, "pipeline_run_id", "wall_s", "since" (its start, epoch seconds), "log":
     the tail of its output}."""
     from warp_het.curriculum.pipeline import CurriculumPipeline
+    from warp_het.rl.memory import keep_freed_memory
 
+    keep_freed_memory()  # this Ray worker is the learner's process: its entry point (warp_het.rl.memory)
     out = io.StringIO()
     t0, since = time.monotonic(), time.time()
     pipeline = CurriculumPipeline(settings, tracking_uri=tracking_uri, resume=resume, progress=False, out=out,
