@@ -6,7 +6,7 @@ from __future__ import annotations
 import math
 
 from warp_het.studies.claims import outcomes as oc
-from warp_het.studies.claims.rules import ALPHA
+from warp_het.studies.paper_tables import ALPHA
 from warp_het.studies.claims.verdicts import Row, row
 from warp_het.studies.paper_numbers import ENC_NAMES, PAPER_TABLE_III, PAPER_TABLE_IV
 

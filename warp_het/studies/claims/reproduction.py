@@ -12,10 +12,11 @@ from typing import Callable
 from warp_het.sim.presets import DEFAULT_WORLD, WORLDS
 from warp_het.studies import stats
 from warp_het.studies.claims import curriculum, encoding
-from warp_het.studies.claims.rules import ALPHA, CLAIM_TEXTS, FIRST_RULES, HISTORY, REGISTERED, RULES, ClaimText
+from warp_het.studies.claims.rules import CLAIM_TEXTS, FIRST_RULES, HISTORY, REGISTERED, RULES, ClaimText
 from warp_het.studies.claims.verdicts import (MISSING, NOT_RUN, UNDECIDABLE, WAITING, Row, claim_verdict, judge,
                                               p_text, undecided_note)
 from warp_het.studies.discussion import render_discussion
+from warp_het.studies.paper_tables import ALPHA
 from warp_het.studies.report import all_seeds_wall_s, fmt, hms
 from warp_het.studies.reports import scaling_markdown
 from warp_het.studies.summaries import RESULTS_DIR, load_report, mixed_provenance

@@ -13,7 +13,8 @@ import math
 from dataclasses import dataclass, field
 
 from warp_het.studies import stats
-from warp_het.studies.claims.rules import ALPHA, RULE_BY_ID, Rule
+from warp_het.studies.claims.rules import RULE_BY_ID, Rule
+from warp_het.studies.paper_tables import ALPHA
 from warp_het.studies.report import fmt_p
 
 REPRODUCED, PARTLY, NOT, NOT_RUN, INTERIM = ("reproduced", "partly reproduced", "not reproduced", "not yet run",
