@@ -1,7 +1,8 @@
 """`python -m warp_het.bench BENCHMARK [options]`: one benchmark per subcommand, each with its own `--help`.
 
 Every benchmark prints its table and appends it to BENCHMARKS.md with the command that made it
-(`--no-write` only prints).
+(`--no-write` only prints), then rebuilds the table of the latest figures at the file's top;
+`table` rebuilds only that table.
 """
 
 import argparse
@@ -18,6 +19,7 @@ BENCHMARKS = {
     "grid-layer": ("grid_layer", "main", "the grid policy's first layer per method, at 1 and 2 torch threads"),
     "floor": ("grid_layer", "floor_main", "the arithmetic floor of a grid-policy PPO update's minibatch"),
     "concurrent": ("concurrent", "main", "N default curricula at once against one alone"),
+    "table": ("summary", "main", "rebuild the table of the latest figures at the top of BENCHMARKS.md (measures nothing)"),
 }
 """subcommand: (module of warp_het.bench, its entry point, what it measures)."""
 

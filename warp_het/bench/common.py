@@ -1,4 +1,5 @@
-"""What every benchmark shares: the machine's description and load, and appending a section to BENCHMARKS.md."""
+"""What every benchmark shares: the machine's description and load, and appending a section to BENCHMARKS.md
+(with its marker, and the table at the top rebuilt: `warp_het.bench.summary`)."""
 
 from __future__ import annotations
 
@@ -11,16 +12,15 @@ from pathlib import Path
 
 import numpy as np
 
+from warp_het.bench import summary
+from warp_het.bench.summary import BENCHMARKS_FILE, ROOT
 from warp_het.cpus import cpu_model
 from warp_het.files import atomic_write_text
 from warp_het.options import new_parser
 
-__all__ = ["BENCHMARKS_FILE", "ROOT", "append_benchmarks", "bench_parser", "load_note", "machine_description",
+__all__ = ["BENCHMARKS_FILE", "ROOT", "append_benchmarks", "bench_parser", "default_dtype", "load_note", "machine_description",
            "machine_load", "publish"]
 
-ROOT = Path(__file__).resolve().parents[2]
-"""The repository (benchmarks write BENCHMARKS.md here and run the CLIs from here)."""
-BENCHMARKS_FILE = ROOT / "BENCHMARKS.md"
 
 
 def machine_description() -> str:
@@ -67,12 +67,29 @@ def machine_load() -> str:
         return f"load {load}"
 
 
-def append_benchmarks(title: str, command: str, body: str, path: Path = BENCHMARKS_FILE) -> None:
-    """Appends one dated section to BENCHMARKS.md (atomically)."""
+def default_dtype() -> str:
+    """The matmul dtype of `compute_dtype="auto"` on this machine (bfloat16 where the CPU has AMX)."""
+    from warp_het.rl.policy import bfloat16_matmul_is_fast  # torch: not for every benchmark's --help
+
+    return "bfloat16" if bfloat16_matmul_is_fast() else "float32"
+
+
+def append_benchmarks(title: str, command: str, body: str, path: Path = BENCHMARKS_FILE,
+                      benchmark: str | None = None, headline: dict | None = None) -> None:
+    """Appends one dated section to BENCHMARKS.md and rebuilds the table at its top (atomically).
+
+    With `benchmark` (a subcommand of `python -m warp_het.bench`) the section carries the marker
+    the table is built from: this machine's CPU and default dtype, the date, and `headline`
+    (setting, figure, runs, ...; by default `summary.headline` reads them from `body`)."""
     old = path.read_text() if path.exists() else "# Benchmarks\n\nFigures measured by the benchmark scripts; newest last.\n"
     stamp = _dt.datetime.now().strftime("%Y-%m-%d %H:%M")
-    section = (f"\n## {title} — {stamp}\n\nMachine: {machine_description()}\n\nCommand: `{command}`\n\n{body}\n")
-    atomic_write_text(path, old.rstrip("\n") + "\n" + section)
+    mark = ""
+    if benchmark is not None:
+        fields = headline if headline is not None else summary.headline(benchmark, title, body, default_dtype())
+        mark = summary.marker({"benchmark": benchmark, "setting": "", "cpu": cpu_model(), "dtype": default_dtype(),
+                               "date": stamp, **fields}) + "\n\n"
+    section = (f"\n## {title} — {stamp}\n\n{mark}Machine: {machine_description()}\n\nCommand: `{command}`\n\n{body}\n")
+    atomic_write_text(path, summary.render(old.rstrip("\n") + "\n" + section))
 
 
 def bench_parser(flag: str, description: str) -> argparse.ArgumentParser:
@@ -85,12 +102,14 @@ def bench_parser(flag: str, description: str) -> argparse.ArgumentParser:
     return parser
 
 
-def publish(args: argparse.Namespace, flag: str, argv: list[str], title: str, body: str) -> None:
+def publish(args: argparse.Namespace, flag: str, argv: list[str], title: str, body: str,
+            headline: dict | None = None) -> None:
     """Prints a benchmark's section and, unless --no-write, appends it to --output with the
-    command that made it."""
+    command that made it and its marker (`headline`, else read from `body`), and rebuilds the
+    table of the latest figures at the top of --output."""
     print(body)
     if not args.no_write:
         command = " ".join(["python -m warp_het.bench", flag, *argv]).replace("  ", " ").strip()
-        append_benchmarks(title, command, body, args.output)
+        append_benchmarks(title, command, body, args.output, flag, headline)
         print(f"\nappended to {args.output}", file=sys.stdout)
 
