@@ -105,7 +105,7 @@ def main(argv: list[str] | None = None) -> int:
         except KeyboardInterrupt as error:  # SIGINT, SIGTERM, SIGHUP: the pipeline saved and said so
             return exit_code(error)
         except (NothingToResume, TrackingUnreachable) as error:
-            parser.error(str(error))  # exit code 2
+            parser.error(options.flag_message(parser, str(error)))  # exit code 2
         except Exception as error:
             if is_operator_fault(error):  # a dead runner, a damaged checkpoint, a full disk, MLflow gone
                 report_fault(error, pipeline.resume_command() if pipeline and pipeline.parent_id else None)

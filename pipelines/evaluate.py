@@ -55,7 +55,7 @@ def main(argv: list[str] | None = None, out=sys.stdout) -> int:
             raise ValueError(f"source: {args.source!r} is neither a checkpoint file nor an MLflow run id (32 hex digits)")
         arena, policy = load_policy(path, args.mode)
     except ValueError as error:
-        parser.error(str(error))  # exit code 2
+        parser.error(options.flag_message(parser, str(error)))  # exit code 2
 
     metrics, _ = evaluate_policy(policy, arena, arena_count=args.arenas, steps=args.steps, seed=args.seed,
                                  greedy=args.greedy)

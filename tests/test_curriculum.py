@@ -94,6 +94,45 @@ def test_bad_cli_input_exits_2(tmp_path):
         assert needle in proc.stderr, (args, proc.stderr[-2000:])
 
 
+def test_stage_and_tracking_errors_name_fields_and_the_clis_name_flags(tmp_path, capsys):
+    """stages.py and tracking.py (the library) name fields; pipelines.curriculum and
+    pipelines.evaluate say the flags instead (`options.flag_message`), exit code 2."""
+    import pytest
+
+    from pipelines import curriculum, evaluate
+    from warp_het.curriculum import stages, tracking
+    from warp_het.options import flag_message
+
+    with pytest.raises(ValueError, match=r"^stages: unknown stage\(s\) \['foo'\]"):
+        stages.parse_stages("het,foo")
+    with pytest.raises(ValueError, match=r"^init_from must be one of"):
+        stages.plan(("het",), 3, init_mode="bad")
+    with pytest.raises(ValueError, match=r"^steps names stage\(s\) \['seq'\] that are not among the stages het$"):
+        stages.plan(("het",), 3, steps={"seq": 10})
+    with pytest.raises(ValueError, match=r"^tracking_uri must be a URI"):
+        tracking.resolve_tracking_uri("mlruns/x.db")
+    blocker = tmp_path / "a-file"
+    blocker.write_text("")
+    with pytest.raises(tracking.TrackingUnreachable, match=r"; pass another tracking_uri$"):
+        tracking.resolve_tracking_uri(f"sqlite:///{blocker}/mlflow.db")
+
+    parser = curriculum.build_parser()
+    assert flag_message(parser, "init_from must be one of ('het',), got 'bad'") == \
+        "--init-from must be one of ('het',), got 'bad'"
+    assert flag_message(parser, "MLflow store sqlite:///a_b/c_d.db: no; pass another tracking_uri") == \
+        "MLflow store sqlite:///a_b/c_d.db: no; pass another --tracking-uri"
+    assert flag_message(evaluate.build_parser(), "stage: run 1 has stages ['het'], not 'col'") == \
+        "--stage: run 1 has stages ['het'], not 'col'"
+    for argv, needle in ((["--stages", "het,foo"], "--stages: unknown stage(s) ['foo']"),
+                         (["--stages", "het", "--steps", "seq=1M"], "--steps names stage(s) ['seq']"),
+                         (["--stages", "het", "--tracking-uri", f"sqlite:///{blocker}/mlflow.db"],
+                          "; pass another --tracking-uri")):
+        with pytest.raises(SystemExit) as exit_info:
+            curriculum.main(argv + ["--no-progress", "--checkpoint-dir", str(tmp_path / "checkpoints")])
+        assert exit_info.value.code == 2
+        assert needle in capsys.readouterr().err, argv
+
+
 def test_interrupt_then_resume(tmp_path):
     """Ctrl-C mid-stage saves a checkpoint and marks runs KILLED; --resume finishes without redoing het.
 

@@ -10,6 +10,7 @@ parser that needs them is built.
 from __future__ import annotations
 
 import argparse
+import re
 from collections.abc import Callable
 from typing import TypeVar
 
@@ -116,11 +117,18 @@ _FIELD_DESTS = {"checkpoint_every_s": "checkpoint_every"}
 
 
 def flag_message(parser: argparse.ArgumentParser, message: str) -> str:
-    """`message` with its leading field name (`max_runner_restarts must ...`) replaced by that
-    field's flag in `parser` (`--max-runner-restarts must ...`); unchanged when no flag sets it."""
-    field, _, rest = message.partition(" ")
-    dest = _FIELD_DESTS.get(field, field)
-    for action in parser._actions:
-        if action.dest == dest and action.option_strings and rest:
-            return f"{action.option_strings[-1]} {rest}"
-    return message
+    """`message` with the library's field names replaced by their flags in `parser`: the leading
+    one (`max_runner_restarts must ...`, `stages: ...`) becomes `--max-runner-restarts must ...`,
+    `--stages: ...`; a field with an underscore anywhere else (`pass another tracking_uri`) its
+    flag too (a single word such as "stage" in the middle of a sentence is left as prose).
+    Unchanged where no flag of `parser` sets the field."""
+    flags = {action.dest: action.option_strings[-1] for action in parser._actions if action.option_strings}
+
+    def flag(field: str) -> str | None:
+        return flags.get(_FIELD_DESTS.get(field, field))
+
+    field, space, rest = message.partition(" ")
+    name, colon = (field[:-1], ":") if field.endswith(":") else (field, "")
+    if rest and flag(name):
+        message = f"{flag(name)}{colon}{space}{rest}"
+    return re.sub(r"(?<![\w./:-])[a-z]+(?:_[a-z0-9]+)+(?![\w/-])", lambda m: flag(m.group(0)) or m.group(0), message)

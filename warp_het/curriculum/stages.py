@@ -62,9 +62,9 @@ def parse_stages(text: str) -> tuple[str, ...]:
     names = tuple(s.strip() for s in text.split(",") if s.strip())
     unknown = [s for s in names if s not in STAGES]
     if not names or unknown:
-        raise ValueError(f"--stages: unknown stage(s) {unknown or [text]}; allowed: any of {','.join(STAGES)} in that order")
+        raise ValueError(f"stages: unknown stage(s) {unknown or [text]}; allowed: any of {','.join(STAGES)} in that order")
     if len(set(names)) != len(names) or list(names) != sorted(names, key=STAGES.index):
-        raise ValueError(f"--stages: {text!r} is out of order or repeats a stage; allowed: any of {','.join(STAGES)} in that order")
+        raise ValueError(f"stages: {text!r} is out of order or repeats a stage; allowed: any of {','.join(STAGES)} in that order")
     return names
 
 
@@ -75,11 +75,11 @@ def plan(stages: tuple[str, ...], types: int, init_mode: str = "het", steps: dic
     `chain`: each stage starts from the one before it; `scratch`: every stage from scratch.
     """
     if init_mode not in INIT_MODES:
-        raise ValueError(f"--init-from must be one of {INIT_MODES}, got {init_mode!r}")
+        raise ValueError(f"init_from must be one of {INIT_MODES}, got {init_mode!r}")
     steps = dict(steps or {})
     unknown = [s for s in steps if s not in stages]
     if unknown:
-        raise ValueError(f"--steps names stage(s) {unknown} that are not in --stages {','.join(stages)}")
+        raise ValueError(f"steps names stage(s) {unknown} that are not among the stages {','.join(stages)}")
     specs = []
     for i, name in enumerate(stages):
         if init_mode == "scratch" or i == 0:
@@ -90,7 +90,7 @@ def plan(stages: tuple[str, ...], types: int, init_mode: str = "het", steps: dic
             source = stages[i - 1]
         budget = steps.get(name, paper_steps(types, name))
         if budget < 1:
-            raise ValueError(f"--steps {name}={budget}: a stage needs at least 1 agent-step")
+            raise ValueError(f"steps {name}={budget}: a stage needs at least 1 agent-step")
         specs.append(StageSpec(name, int(budget), source))
     return specs
 

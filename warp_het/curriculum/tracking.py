@@ -71,9 +71,9 @@ def resolve_tracking_uri(uri: str | None = None) -> str:
                 path.parent.mkdir(parents=True, exist_ok=True)
             except OSError as error:
                 raise TrackingUnreachable(f"MLflow store {uri}: cannot create folder {path.parent} "
-                                          f"({_os_reason(error)}); pass another --tracking-uri") from error
+                                          f"({_os_reason(error)}); pass another tracking_uri") from error
     elif "://" not in uri:
-        raise ValueError(f"--tracking-uri must be a URI such as {DEFAULT_TRACKING_URI} or http://host:port, got {uri!r}")
+        raise ValueError(f"tracking_uri must be a URI such as {DEFAULT_TRACKING_URI} or http://host:port, got {uri!r}")
     return uri
 
 
@@ -109,20 +109,20 @@ def _check_sqlite(uri: str) -> None:
         existing = existing.parent
     if not existing.is_dir():
         raise TrackingUnreachable(f"MLflow store {uri}: cannot create folder {folder} "
-                                  f"({existing} is not a folder); pass another --tracking-uri")
+                                  f"({existing} is not a folder); pass another tracking_uri")
     if path.is_dir():
         raise TrackingUnreachable(f"MLflow store {uri}: {path} is a folder, not a database file; "
-                                  f"pass another --tracking-uri")
+                                  f"pass another tracking_uri")
     if path.exists() and not os.access(path, os.R_OK | os.W_OK):
         raise TrackingUnreachable(f"MLflow store {uri}: database {path} is not writable; "
-                                  f"pass another --tracking-uri")
+                                  f"pass another tracking_uri")
     try:  # sqlite also writes its journal next to the database, so the folder must be writable
         with tempfile.TemporaryFile(dir=existing, prefix=".warp_het_probe"):
             pass
     except OSError as error:
         what = f"folder {existing}" if existing == folder else f"cannot create folder {folder}: {existing}"
         raise TrackingUnreachable(f"MLflow store {uri}: {what} is not writable "
-                                  f"({_os_reason(error)}); pass another --tracking-uri") from error
+                                  f"({_os_reason(error)}); pass another tracking_uri") from error
 
 
 _API_PROBE = "/api/2.0/mlflow/experiments/search?max_results=1"
@@ -167,12 +167,12 @@ def _probe_http(uri: str, deadline: float, timeout_s: float) -> str | None:
         api = _http_status(base + _API_PROBE, deadline)
     except Exception as error:  # noqa: BLE001 - every network failure becomes the message
         return (f"MLflow tracking server {uri} does not answer ({_network_reason(error)} within "
-                f"{_seconds(timeout_s)}); start it or pass another --tracking-uri")
+                f"{_seconds(timeout_s)}); start it or pass another tracking_uri")
     if api == 200 or api in (401, 403):  # it answers; credentials are MLflow's client's business
         return None
     kind = "fails" if api >= 500 else "answers but does not look like an MLflow tracking server"
     return (f"MLflow tracking server {uri} {kind} (HTTP {health} for /health, HTTP {api} for "
-            f"/api/2.0/mlflow/experiments/search); check it or pass another --tracking-uri")
+            f"/api/2.0/mlflow/experiments/search); check it or pass another tracking_uri")
 
 
 def check_tracking_uri(uri: str, timeout_s: float = 5.0) -> None:
@@ -204,7 +204,7 @@ def check_tracking_uri(uri: str, timeout_s: float = 5.0) -> None:
     thread.join(max(0.0, deadline - time.monotonic()) + 0.2)
     if not outcome:
         raise TrackingUnreachable(f"MLflow tracking server {uri} does not answer (no answer within "
-                                  f"{_seconds(timeout_s)}); start it or pass another --tracking-uri")
+                                  f"{_seconds(timeout_s)}); start it or pass another tracking_uri")
     if outcome[0] is not None:
         raise TrackingUnreachable(outcome[0])
 
@@ -308,7 +308,7 @@ def stage_checkpoint(run_id: str, stage: str | None, tracking_uri: str | None) -
         if stage is None:
             stage = max(single, key=MODES.index)
         if stage not in single:
-            raise ValueError(f"--stage: run {run_id} has stages {sorted(single, key=MODES.index)}, not {stage!r}")
+            raise ValueError(f"stage: run {run_id} has stages {sorted(single, key=MODES.index)}, not {stage!r}")
         result = json.loads(single[stage])
         path = result.get("checkpoint")
         if path and os.path.isfile(path):
@@ -328,10 +328,10 @@ def stage_checkpoint(run_id: str, stage: str | None, tracking_uri: str | None) -
         if stage is None:
             stage = max(by_stage, key=MODES.index)
         if stage not in by_stage:
-            raise ValueError(f"--stage: run {run_id} has stages {sorted(by_stage, key=MODES.index)}, not {stage!r}")
+            raise ValueError(f"stage: run {run_id} has stages {sorted(by_stage, key=MODES.index)}, not {stage!r}")
         run = by_stage[stage]
     elif stage is not None and run.data.tags["stage"] != stage:
-        raise ValueError(f"--stage: run {run_id} is the {run.data.tags['stage']} stage, not {stage!r}")
+        raise ValueError(f"stage: run {run_id} is the {run.data.tags['stage']} stage, not {stage!r}")
     result = json.loads(run.data.tags.get("warp_het.result", "{}"))
     path = result.get("checkpoint")
     if path and os.path.isfile(path):
