@@ -15,7 +15,9 @@ from warp_het.curriculum.settings import PipelineSettings
 from warp_het.rl import policy as policy_module
 from warp_het.studies import report as study_report
 from warp_het.studies import summaries
-from warp_het.studies.engine import Cell, Study, StudyContext
+from warp_het.studies.cell import Cell
+from warp_het.studies.context import StudyContext
+from warp_het.studies.engine import Study
 from warp_het.studies.options import StudyOptions
 
 

@@ -530,7 +530,8 @@ def test_transfer_pairs_the_fine_tuned_run_with_the_het_run_it_started_from(tmp_
     """(a)/(b) read pi_het's zero-shot evaluation from the fine-tuned cell's adopted het stage (the
     run it started from), not from a het cell trained again since (a fresh machine)."""
     from types import SimpleNamespace
-    from warp_het.studies.engine import Cell, StudyContext
+    from warp_het.studies.cell import Cell
+    from warp_het.studies.context import StudyContext
     from warp_het.studies.reports_curriculum import _transfer_section
 
     def evals(value):  # a het stage's evaluations in seq of pi_het and of the random policy
@@ -628,7 +629,8 @@ def test_summary_index_own_first_then_latest(tmp_path):
 def test_runs_trained_again_are_counted_apart(tmp_path):
     """A run a study trained again (another study trained it first) is listed as such and its wall
     time is not added to the study's own compute (the grid counts each run once)."""
-    from warp_het.studies.engine import Cell, StudyContext
+    from warp_het.studies.cell import Cell
+    from warp_het.studies.context import StudyContext
 
     cells = [Cell(n, None, {}) for n in ("het-a", "seq-a", "col-a")]
     stage = {"het": {"run_id": "r" * 32, "steps": 10}}

@@ -1,6 +1,6 @@
 """The cells of the paper's studies: which pipelines each study runs, shared between studies by key.
 
-Cells are built by `engine.cell_settings`, so the same (types, encoding, seed, stages) is the
+Cells are built by `cell_settings`, so the same (types, encoding, seed, stages) is the
 same pipeline in every study: the curriculum study adopts the encoding study's STE het runs and
 the scratch study reuses the curriculum study's col runs.
 
@@ -15,8 +15,37 @@ the scratch study reuses the curriculum study's col runs.
 
 from __future__ import annotations
 
-from warp_het.studies.engine import Cell, cell_settings, scaled
+from warp_het.curriculum.settings import PipelineSettings
+from warp_het.curriculum.stages import paper_steps
+from warp_het.studies.cell import Cell
 from warp_het.studies.options import StudyOptions
+
+
+def scaled(steps: int, scale: float) -> int:
+    return max(1, int(round(steps * scale)))
+
+
+def cell_settings(opts: StudyOptions, types: int, encoding: str, seed: int, stages: tuple[str, ...],
+                  steps: dict[str, int] | None = None, also_evaluate_in: tuple[str, ...] = (),
+                  start_from: str = "") -> PipelineSettings:
+    """The pipeline of one cell; the same inputs give the same settings (and key) in every study.
+
+    Budgets: `steps` where given, else the paper's (stages.paper_steps) times `steps_scale`;
+    arenas, evaluation arenas and GIF frames: the options' where given, else the preset's."""
+    budget = {s: (steps or {}).get(s, scaled(paper_steps(types, s), opts.steps_scale)) for s in stages}
+    smoke = opts.preset == "smoke"
+    preset = PipelineSettings.smoke(stages=stages) if smoke else PipelineSettings(stages=stages)
+    return PipelineSettings(
+        stages=stages, types=types, encoding=encoding, seed=seed, steps=tuple(budget.items()), init_from="het",
+        runners=opts.runners, backend=opts.backend,
+        arenas=opts.arenas if opts.arenas is not None else preset.arenas,
+        eval_arenas=opts.eval_arenas if opts.eval_arenas is not None else preset.eval_arenas,
+        gif_frames=opts.gif_frames if opts.gif_frames is not None else preset.gif_frames,
+        preset=opts.preset, experiment=opts.experiment or PipelineSettings.experiment, checkpoint_dir=opts.checkpoint_dir,
+        checkpoint_every_s=min(opts.checkpoint_every_s, preset.checkpoint_every_s) if smoke else opts.checkpoint_every_s,
+        max_runner_restarts=opts.max_runner_restarts, world=opts.world, also_evaluate_in=also_evaluate_in,
+        start_from=start_from)
+
 
 TRANSFER_MODES = ("seq", "col")
 """Where the STE het policy is evaluated beside het: the modes the curriculum fine-tunes."""
@@ -45,8 +74,6 @@ def scaling_steps(types: int) -> int:
 def scaling_cells(opts: StudyOptions, encodings: tuple[str, ...] = ("ohe", "ste")) -> list[Cell]:
     """het from scratch for N = opts.types (2..6) x encodings x seeds, budget `scaling_steps(N)` x
     steps_scale; the 2- and 3-type cells are the encoding study's (same keys: reused)."""
-    from warp_het.curriculum.stages import paper_steps
-
     cells = []
     for s in opts.seeds:
         for t in [t for t in opts.types if s in opts.seeds_of(t)]:
@@ -63,8 +90,6 @@ def scaling_cells(opts: StudyOptions, encodings: tuple[str, ...] = ("ohe", "ste"
 def control_cell(opts: StudyOptions, types: int, seed: int) -> Cell:
     """The STE het policy of `seed` trained on in het for the fine-tuning budget (seq's and col's
     are the same, the paper's 10M x steps_scale): the compute-matched control of seq and col."""
-    from warp_het.curriculum.stages import paper_steps
-
     source = het_cell(opts, types, "ste", seed)
     budget = scaled(paper_steps(types, TRANSFER_MODES[0]), opts.steps_scale)
     return Cell(f"hetcontrol-{types}type-ste-seed{seed}",
@@ -82,8 +107,6 @@ def fine_tune_cell(opts: StudyOptions, types: int, stage: str, seed: int) -> Cel
 
 
 def scratch_cell(opts: StudyOptions, types: int, seed: int) -> Cell:
-    from warp_het.curriculum.stages import paper_steps
-
     steps = scaled(paper_steps(types, "het"), opts.steps_scale) + scaled(paper_steps(types, "col"), opts.steps_scale)
     return Cell(f"colscratch-{types}type-ste-seed{seed}",
                 cell_settings(opts, types, "ste", seed, ("col",), steps={"col": steps}),

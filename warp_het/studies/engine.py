@@ -37,96 +37,21 @@ import socket
 import sys
 import time
 import traceback
-from dataclasses import dataclass, field
-from pathlib import Path
 
 from warp_het import options
 from warp_het.cli import StopSignals, exit_code, fault_line, is_operator_fault
 from warp_het.curriculum.checkpoints import DamagedCheckpoint, verify_file
-from warp_het.curriculum.pipeline import CurriculumPipeline, PipelineSettings
+from warp_het.curriculum.pipeline import CurriculumPipeline
 from warp_het.curriculum.tracking import TrackingUnreachable
 from warp_het.faults import FAIL_ENV  # test hook: cell-name patterns that raise instead of running
 from warp_het.signals import shielded
+from warp_het.studies.cell import Cell, CellSkipped, cell_tags
+from warp_het.studies.context import StudyContext
 from warp_het.studies.options import StudyOptions, add_study_args, options_from_args
 from warp_het.studies import ray_cells
 from warp_het.studies.ray_cells import RayUnreachable
 from warp_het.studies.report import hms, runs_section, wall_times
 from warp_het.studies.summaries import SummaryIndex, atomic_write, clean, make_summary, now, provenance
-
-def cell_tags(study: str, cell: Cell) -> dict[str, str]:
-    """MLflow tags of a cell's run: the study, the cell and one per label (types, encoding, seed,
-    stage, arm; world comes with the pipeline), so the UI can group and filter by any axis."""
-    return {"study": study, "cell": cell.name, **{k: str(v) for k, v in cell.labels.items()},
-            "arm": str(cell.labels.get("arm", "main"))}
-
-
-def scaled(steps: int, scale: float) -> int:
-    return max(1, int(round(steps * scale)))
-
-
-def cell_settings(opts: StudyOptions, types: int, encoding: str, seed: int, stages: tuple[str, ...],
-                  steps: dict[str, int] | None = None, also_evaluate_in: tuple[str, ...] = (),
-                  start_from: str = "") -> PipelineSettings:
-    """The pipeline of one cell; the same inputs give the same settings (and key) in every study.
-
-    Budgets: `steps` where given, else the paper's (stages.paper_steps) times `steps_scale`;
-    arenas, evaluation arenas and GIF frames: the options' where given, else the preset's."""
-    from warp_het.curriculum import stages as stage_lib
-
-    budget = {s: (steps or {}).get(s, scaled(stage_lib.paper_steps(types, s), opts.steps_scale)) for s in stages}
-    smoke = opts.preset == "smoke"
-    preset = PipelineSettings.smoke(stages=stages) if smoke else PipelineSettings(stages=stages)
-    return PipelineSettings(
-        stages=stages, types=types, encoding=encoding, seed=seed, steps=tuple(budget.items()), init_from="het",
-        runners=opts.runners, backend=opts.backend,
-        arenas=opts.arenas if opts.arenas is not None else preset.arenas,
-        eval_arenas=opts.eval_arenas if opts.eval_arenas is not None else preset.eval_arenas,
-        gif_frames=opts.gif_frames if opts.gif_frames is not None else preset.gif_frames,
-        preset=opts.preset, experiment=opts.experiment or PipelineSettings.experiment, checkpoint_dir=opts.checkpoint_dir,
-        checkpoint_every_s=min(opts.checkpoint_every_s, preset.checkpoint_every_s) if smoke else opts.checkpoint_every_s,
-        max_runner_restarts=opts.max_runner_restarts, world=opts.world, also_evaluate_in=also_evaluate_in,
-        start_from=start_from)
-
-
-@dataclass(frozen=True, eq=False)
-class Cell:
-    """One pipeline of a study."""
-
-    name: str
-    """Unique in the study, e.g. `het-2type-ste-seed0`."""
-    settings: PipelineSettings
-    labels: dict = field(default_factory=dict)
-    """types, encoding, seed, arm... for grouping in the report."""
-    given: tuple[tuple[str, str], ...] = ()
-    """(stage, cell name): stages adopted from that (earlier) cell's result instead of trained."""
-    start: str = ""
-    """The (earlier) cell whose het result the first stage starts from (`settings.start_from`
-    holds that cell's key)."""
-
-    @property
-    def key(self) -> str:
-        return self.settings.key()
-
-
-@dataclass
-class StudyContext:
-    """What a report builder gets: the cells, their summaries (None: not available) and failures."""
-
-    name: str
-    cells: list[Cell]
-    summaries: dict[str, dict | None]
-    failures: dict[str, str]
-    options: StudyOptions
-    study_dir: Path
-    invocations: list[dict]
-    sources: dict[str, str]
-    summary_paths: dict[str, str]
-    trained_again: dict[str, str] = field(default_factory=dict)
-    """Cells this study trained although another study (the value) had trained them first."""
-
-
-class CellSkipped(RuntimeError):
-    pass
 
 
 class Study:

@@ -5,7 +5,8 @@ from __future__ import annotations
 import math
 
 from warp_het.sim.presets import DEFAULT_WORLD
-from warp_het.studies.engine import Cell, StudyContext
+from warp_het.studies.cell import Cell
+from warp_het.studies.context import StudyContext
 from warp_het.studies.paper_numbers import DEFINITIONS
 from warp_het.studies import stats
 from warp_het.studies.report import curve_arrays, fmt, fmt_p, stage_value

@@ -17,12 +17,16 @@ the tracking server when the worker's files are not on the driver's machine.
 
 from __future__ import annotations
 
+import dataclasses
 import io
 import socket
 import time
 from pathlib import Path
 
 from warp_het.curriculum.settings import PipelineSettings
+from warp_het.studies.cell import CellSkipped, cell_tags
+from warp_het.studies.report import hms
+from warp_het.studies.summaries import make_summary
 
 
 class RayUnreachable(ValueError):
@@ -89,10 +93,6 @@ def run_on_ray(study, by_name: dict) -> None:
     """Every cell of `study` (a `warp_het.studies.engine.Study`) as a Ray task, as many at once as
     the cluster's CPUs allow; a cell waits for the cells it starts from. Reuse, summaries and the
     report are the driver's, as in the sequential loop."""
-    from warp_het.studies.engine import CellSkipped
-    from warp_het.studies.report import hms
-    from warp_het.studies.summaries import make_summary
-
     ray = connect(study.opts.ray_address)
     task = ray.remote(train_cell)
     pending, running = list(study.cells), {}
@@ -141,10 +141,6 @@ def run_on_ray(study, by_name: dict) -> None:
 
 def _submit(study, task, cell, by_name: dict):
     """The cell's reused summary (returns None), or its pipeline submitted as a Ray task."""
-    import dataclasses
-
-    from warp_het.studies.engine import cell_tags
-
     found = study._reused(cell)
     if found is not None:
         study.summaries[cell.name] = found

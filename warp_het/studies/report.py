@@ -16,7 +16,7 @@ from warp_het.studies import stats
 from warp_het.studies.summaries import describe_provenance, provenance
 
 if TYPE_CHECKING:
-    from warp_het.studies.engine import StudyContext
+    from warp_het.studies.context import StudyContext
 
 def hms(seconds: float | None) -> str:
     """h:mm:ss, or n/a."""

@@ -11,7 +11,7 @@ import posixpath
 
 import numpy as np
 
-from warp_het.studies.engine import StudyContext
+from warp_het.studies.context import StudyContext
 from warp_het.studies.paper_numbers import PAPER_SCRATCH
 from warp_het.studies.paper_tables import (PRIMARY, SECONDARY, arena_facts, cells_of, header, het_end, img,
                                            speed_test, speed_values, stats_cell, tp,

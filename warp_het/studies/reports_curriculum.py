@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from warp_het.studies.engine import StudyContext
+from warp_het.studies.context import StudyContext
 from warp_het.studies.paper_numbers import (PAPER_BEFORE_AFTER, PAPER_TABLE_VI, ROW_KEYS)
 from warp_het.studies.paper_tables import (PRIMARY, SECONDARY, SETTING, best_run, cells_of, header, het_end, img,
                                            our_row, row_cells, stats_cell, tp,

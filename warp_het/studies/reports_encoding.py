@@ -4,7 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from warp_het.studies.engine import StudyContext
+from warp_het.studies.context import StudyContext
 from warp_het.studies.paper_numbers import (ENC_NAMES, PAPER_RANGES, PAPER_TABLE_III, PAPER_TABLE_IV, PAPER_TABLE_V)
 from warp_het.studies import stats
 from warp_het.studies.paper_tables import (PRIMARY, SECONDARY, arena_facts, best_run, cells_of, header, img,

@@ -30,7 +30,7 @@ from warp_het.files import atomic_write_text
 
 if TYPE_CHECKING:
     from warp_het.curriculum.settings import PipelineSettings
-    from warp_het.studies.engine import Cell
+    from warp_het.studies.cell import Cell
 
 RESULTS_DIR = "results"
 """Where results/<world>/<study>/ (report, plots, runs/) is written by default."""
