@@ -15,8 +15,9 @@ import torch
 from pipelines import evaluate as evaluate_cli
 from warp_het.curriculum.stages import evaluation_table
 from warp_het.rl.algorithm import PPOConfig
-from warp_het.rl.evaluation import action_uniforms, evaluate_policy, sample_actions
+from warp_het.rl.evaluation import UniformPolicy, action_uniforms, evaluate_policy
 from warp_het.rl.metrics import metric_rows, summarize_metrics
+from warp_het.rl.policy import PolicyConfig, SharedPolicy, sample_actions
 from warp_het.sim import presets
 
 ARENA = presets.two_type(ray_count=8, episode_length=50)
@@ -56,9 +57,41 @@ def test_uniforms_do_not_depend_on_the_split():
 
 def test_sampled_actions_follow_the_policy():
     logits = torch.log(torch.tensor([[0.2, 0.5, 0.3]])).repeat(20_000, 1)
-    actions = sample_actions(logits, action_uniforms(1, 0, 20_000, 1, 0))
+    actions, _ = sample_actions(logits, torch.from_numpy(action_uniforms(1, 0, 20_000, 1, 0)))
     freq = np.bincount(actions.numpy(), minlength=3) / 20_000
     np.testing.assert_allclose(freq, [0.2, 0.5, 0.3], atol=0.015)
+
+
+def test_evaluation_draws_with_the_one_sampler_on_heads_inference(monkeypatch):
+    """Evaluation runs `heads_inference` (never the autograd `heads`, whatever the grad mode)
+    and `sample_actions` on its (seed, arena, robot, step) uniforms: a recorded run replays
+    step by step; the uniform policy goes the same way."""
+    import warp_het.rl.evaluation as evaluation
+
+    torch.manual_seed(0)
+    policy = SharedPolicy(ARENA.obs_layout, PolicyConfig(hidden_sizes=(16,)))
+    with torch.no_grad():
+        policy.policy_head.weight.normal_(0, 0.5)
+    calls = []
+
+    def recording(logits, uniforms):
+        out = sample_actions(logits, uniforms)
+        calls.append((logits.clone(), uniforms.clone(), out[0].clone()))
+        return out
+
+    def autograd_heads(obs):
+        raise AssertionError("evaluation ran the autograd heads")
+
+    monkeypatch.setattr(evaluation, "sample_actions", recording)
+    monkeypatch.setattr(policy, "heads", autograd_heads)
+    metrics, _ = evaluate_policy(policy, ARENA, arena_count=2, steps=3, seed=4, first_arena=1)
+    assert metrics["steps"].tolist() == [3, 3] and len(calls) == 3
+    for step, (logits, uniforms, actions) in enumerate(calls):
+        assert torch.equal(uniforms, torch.from_numpy(action_uniforms(4, 1, 2, ARENA.robot_count, step)))
+        assert torch.equal(actions, sample_actions(logits, uniforms)[0])
+    calls.clear()
+    evaluate_policy(UniformPolicy(3), ARENA, arena_count=2, steps=2, seed=4)
+    assert len(calls) == 2 and all(not logits.any() for logits, _, _ in calls)
 
 
 def per_arena_counters():

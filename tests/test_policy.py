@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from warp_het.rl import fused
-from warp_het.rl.policy import PolicyConfig, SharedPolicy
+from warp_het.rl.policy import PolicyConfig, SharedPolicy, sample_actions
 
 OBS_DIM = 10
 
@@ -118,6 +118,104 @@ def test_act_samples_follow_the_probabilities():
     torch.testing.assert_close(logprob[actions == 2], torch.full_like(logprob[actions == 2], math.log(0.7)))
 
 
+def previous_runner_sampler(logits, generator):
+    """`EnvRunner._act`'s sampling before the one sampler (float32 inverse CDF, torch.rand)."""
+    log_probs = torch.log_softmax(logits, dim=-1)
+    cdf = log_probs.exp().cumsum_(-1)
+    draw = torch.rand(logits.shape[0], 1, generator=generator)
+    actions = (cdf < draw).sum(-1).clamp_(max=logits.shape[-1] - 1)
+    return actions, log_probs.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+
+
+def previous_evaluation_sampler(logits, uniforms):
+    """`evaluation.sample_actions` before the one sampler (float64 softmax inverse CDF)."""
+    cdf = torch.softmax(logits.double(), dim=-1).cumsum_(-1)
+    return (cdf < uniforms.unsqueeze(-1)).sum(-1).clamp_(max=logits.shape[-1] - 1)
+
+
+@pytest.mark.parametrize("dtype", [torch.float32, torch.float64])
+def test_sample_actions_follows_the_probabilities(dtype):
+    """Frequencies within 4 sigma of p = .1 .2 .7 for both uniform dtypes; the logprob is
+    log p of the drawn action (in the logits' dtype); extreme uniforms stay in range."""
+    probs = torch.tensor([0.1, 0.2, 0.7])
+    rows = 200_000
+    logits = probs.log().repeat(rows, 1) + 3.0  # a shift changes nothing
+    uniforms = torch.rand(rows, generator=torch.Generator().manual_seed(4), dtype=dtype)
+    actions, logprob = sample_actions(logits, uniforms)
+    assert actions.dtype == torch.int64 and logprob.dtype == torch.float32
+    freq = torch.bincount(actions, minlength=3).double() / rows
+    sigma = (probs.double() * (1 - probs.double()) / rows).sqrt()
+    assert bool(((freq - probs.double()).abs() < 4 * sigma).all()), freq
+    torch.testing.assert_close(logprob, probs.log()[actions], rtol=0, atol=1e-6)
+    edges = torch.tensor([0.0, 0.1 - 1e-6, 0.1 + 1e-6, 0.3 + 1e-6, torch.finfo(dtype).eps / 2 + 0.5,
+                          1.0 - torch.finfo(dtype).eps / 2], dtype=dtype)
+    assert sample_actions(logits[:6], edges)[0].tolist() == [0, 0, 1, 2, 2, 2]
+
+
+def test_sample_actions_is_the_previous_runner_and_evaluation_sampling():
+    """Bit for bit the runners' former float32 sampling (same generator draws, same
+    logprobs) and the evaluation's former float64 draws (its cdf was softmax, now
+    exp(log_softmax): a few ulps apart; 10^8 measured draws, none differed)."""
+    gen = torch.Generator().manual_seed(9)
+    for scale in (0.01, 1.0, 30.0):
+        logits = torch.randn(100_000, 3, generator=gen) * scale
+        expected_actions, expected_logprob = previous_runner_sampler(logits, torch.Generator().manual_seed(2))
+        actions, logprob = sample_actions(logits, torch.rand(100_000, generator=torch.Generator().manual_seed(2)))
+        assert torch.equal(actions, expected_actions) and torch.equal(logprob, expected_logprob)
+        uniforms = torch.rand(100_000, generator=gen, dtype=torch.float64)
+        assert torch.equal(sample_actions(logits, uniforms)[0], previous_evaluation_sampler(logits, uniforms))
+
+
+@pytest.mark.parametrize("dtype", ["float32", "bfloat16"])
+def test_act_is_the_one_sampler_on_heads_inference(dtype):
+    """`act` = `heads_inference`, float32 uniforms from the generator, `sample_actions`:
+    bit for bit, and bit for bit the runners' former `_act`."""
+    policy = make_policy(hidden_sizes=(64, 32), compute_dtype=dtype)
+    with torch.no_grad():
+        policy.policy_head.weight.normal_(0, 0.3)
+    obs = torch.randn(4096, OBS_DIM, generator=torch.Generator().manual_seed(1))
+    actions, logprob, value = policy.act(obs, generator=torch.Generator().manual_seed(3))
+    heads = policy.heads_inference(obs)
+    expected, expected_logprob = sample_actions(heads[:, :3], torch.rand(4096, generator=torch.Generator().manual_seed(3)))
+    assert torch.equal(actions, expected) and torch.equal(logprob, expected_logprob)
+    assert torch.equal(value, heads[:, 3])
+    with torch.inference_mode():  # what the runner ran: the no-grad forward, then its own draw
+        old_actions, old_logprob = previous_runner_sampler(fused.mlp_heads(policy, obs)[:, :3],
+                                                           torch.Generator().manual_seed(3))
+    assert torch.equal(actions, old_actions) and torch.equal(logprob, old_logprob)
+
+
+@pytest.mark.parametrize("dtype", ["float32", "bfloat16"])
+def test_heads_paths_do_not_depend_on_grad_mode(dtype):
+    """Each path is the one its caller chose, in any grad mode: `heads` is the autograd network
+    with gradients and without (bit for bit), `heads_inference` the fused one (bit for bit, never
+    a graph); the two agree to float32 rounding (in bfloat16 up to a rounding flip)."""
+    policy = make_policy(hidden_sizes=(64, 32), compute_dtype=dtype)
+    with torch.no_grad():
+        policy.policy_head.weight.normal_(0, 0.3)
+    obs = torch.rand(1000, OBS_DIM, generator=torch.Generator().manual_seed(8))
+    with_grad = policy.heads(obs)
+    assert with_grad.requires_grad
+    with torch.no_grad():
+        without_grad = policy.heads(obs)
+        inference_no_grad = policy.heads_inference(obs)
+    with torch.inference_mode():
+        inference_mode = policy.heads_inference(obs)
+    inference = policy.heads_inference(obs)
+    assert not inference.requires_grad
+    assert torch.equal(with_grad.detach(), without_grad)
+    assert torch.equal(inference, inference_no_grad) and torch.equal(inference, inference_mode)
+    assert torch.equal(inference, fused.mlp_heads(policy, obs).detach())
+    if dtype == "float32":
+        torch.testing.assert_close(inference, without_grad, rtol=1e-5, atol=1e-6)
+    else:
+        assert float((inference - without_grad).norm() / without_grad.norm()) < 1e-2
+    logits, value = policy(obs)  # forward is `heads`
+    assert torch.equal(torch.cat([logits, value[:, None]], 1).detach(), without_grad)
+    with pytest.raises(ValueError, match=r"obs must have shape \[B, 10\], got \[4, 9\]"):
+        policy.heads_inference(torch.zeros(4, 9))
+
+
 @pytest.mark.parametrize(
     "kwargs, message",
     [
@@ -191,7 +289,7 @@ def test_network_forward_and_backward_match_float64_autograd(hidden, activation,
 
 @pytest.mark.parametrize("dtype", ["float32", "bfloat16"])
 def test_fused_network_is_the_autograd_network(dtype):
-    """fused.mlp_heads (also what `heads` runs without gradients: sampling, evaluation) against
+    """fused.mlp_heads (also `heads_inference`, what sampling and evaluation run) against
     the autograd network of the same dtype: the same outputs and gradients to float32 rounding
     (the matmul operands are rounded alike in bfloat16)."""
     policy = make_policy(hidden_sizes=(64, 32), compute_dtype=dtype)
@@ -207,8 +305,7 @@ def test_fused_network_is_the_autograd_network(dtype):
         out.backward(grad_out)
         outputs.append(out.detach())
         grads.append([p.grad.clone() for p in policy.parameters()])
-    with torch.no_grad():
-        inference = policy.heads(obs)
+    inference = policy.heads_inference(obs)
     torch.testing.assert_close(outputs[1], outputs[0], rtol=1e-5, atol=1e-6)
     torch.testing.assert_close(inference, outputs[1], rtol=0, atol=0)
     for got, expected in zip(grads[1], grads[0]):

@@ -146,6 +146,40 @@ def test_actions_follow_the_policy_probabilities():
     np.testing.assert_allclose(runner.buffers.logprobs[runner.buffers.actions == 2], np.log(0.7), rtol=1e-5)
 
 
+def test_runner_samples_by_policy_act_on_heads_inference(monkeypatch):
+    """A rollout is `SharedPolicy.act` (the one sampler) with the runner's generator, step by
+    step, bit for bit, and its bootstrap and last values are `heads_inference`: the runner never
+    runs the autograd `heads`, whatever the grad mode."""
+    from warp_het.rl.runners.runner import runner_seed
+
+    def autograd_heads(obs):
+        raise AssertionError("the runner ran the autograd heads")
+
+    runner = EnvRunner(CONFIG, arena_count=3, first_arena=1, seed=4, policy_config=SMALL_POLICY, rollout_length=8)
+    policy = weights()
+    with torch.no_grad():
+        policy.policy_head.weight.normal_(0, 0.5)
+    runner.set_weights(policy.state_dict(), version=0)
+    monkeypatch.setattr(runner.policy, "heads", autograd_heads)
+    runner.sample()
+    buf = runner.buffers
+    assert buf.truncated.any()
+    gen = torch.Generator().manual_seed(runner_seed(4, 1, 0))
+    replay = ArenaBatch(CONFIG, 3, seed=4, first_arena=1, episode_offsets=True)
+    obs = replay.reset().copy()
+    for t in range(8):
+        actions, logprob, value = policy.act(torch.from_numpy(obs), generator=gen)
+        np.testing.assert_array_equal(buf.actions[t], actions.numpy())
+        np.testing.assert_array_equal(buf.logprobs[t], logprob.numpy())
+        np.testing.assert_array_equal(buf.values[t], value.numpy())
+        obs, _, _, truncated, info = replay.step(buf.actions[t])
+        obs = obs.copy()
+        if truncated.any():
+            final = policy.heads_inference(torch.from_numpy(info["final_obs"]))[:, -1].numpy()
+            np.testing.assert_array_equal(buf.bootstrap_values[t][truncated], final[truncated])
+    np.testing.assert_array_equal(buf.last_value, policy.heads_inference(torch.from_numpy(obs))[:, -1].numpy())
+
+
 def test_set_weights_rejects_wrong_size_and_never_aliases():
     runner = EnvRunner(CONFIG, arena_count=1, policy_config=SMALL_POLICY, rollout_length=1)
     with pytest.raises(ValueError, match="flat weights must have"):

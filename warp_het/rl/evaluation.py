@@ -10,9 +10,10 @@ processes:
   that evaluation arenas never share a random stream with the training arenas of seed `seed`;
 - episodes: every arena starts at step 0 and they all end together (training batches stagger
   their arenas' first episodes; evaluation does not);
-- actions: sampled from the policy by inverse CDF with a uniform number that is a hash of
-  (seed, global arena id, robot, step) — no generator whose state depends on the batch size;
-  `greedy` takes the most likely action instead.
+- actions: drawn by `warp_het.rl.policy.sample_actions` (the runners' sampler) from
+  `policy.heads_inference`, with a uniform number that is a hash of (seed, global arena id,
+  robot, step) — no generator whose state depends on the batch size; `greedy` takes the most
+  likely action instead.
 
 Evaluation runs torch on one thread (as a runner does), so the numbers are the same on every
 machine and no OpenMP threads spin against other processes.
@@ -25,6 +26,7 @@ import time
 import numpy as np
 import torch
 
+from warp_het.rl.policy import sample_actions
 from warp_het.sim.config import ArenaConfig
 
 EVAL_STEPS = 1000
@@ -58,13 +60,6 @@ def action_uniforms(seed: int, first_arena: int, arena_count: int, robot_count: 
     return (bits >> np.uint64(11)).astype(np.float64) * (1.0 / 2**53)
 
 
-def sample_actions(logits: torch.Tensor, uniforms: np.ndarray) -> torch.Tensor:
-    """Inverse-CDF draw of one action per row of `logits` [rows, actions] from `uniforms` [rows]."""
-    cdf = torch.softmax(logits.double(), dim=-1).cumsum_(-1)
-    draw = torch.from_numpy(uniforms).unsqueeze(-1)
-    return (cdf < draw).sum(-1).clamp_(max=logits.shape[-1] - 1)
-
-
 class UniformPolicy(torch.nn.Module):
     """The random baseline: every one of `action_count` actions equally likely (zero logits),
     evaluated through the same sampler and seed rule as a trained policy."""
@@ -73,9 +68,9 @@ class UniformPolicy(torch.nn.Module):
         super().__init__()
         self.action_count = int(action_count)
 
-    def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        rows = obs.shape[0]
-        return torch.zeros(rows, self.action_count), torch.zeros(rows)
+    def heads_inference(self, obs: torch.Tensor) -> torch.Tensor:
+        """[B, action_count + 1] zeros: the logits, then the value (`SharedPolicy.heads_inference`)."""
+        return torch.zeros(obs.shape[0], self.action_count + 1)
 
 
 def evaluate_policy(
@@ -89,7 +84,7 @@ def evaluate_policy(
     record_frames: int = 0,
     frame_every: int = 2,
 ) -> tuple[dict[str, np.ndarray], list[dict]]:
-    """Runs `policy` (a `SharedPolicy`) `steps` decisions (`ArenaBatch.step` calls) on arenas first_arena ... first_arena +
+    """Runs `policy` (a `SharedPolicy` or `UniformPolicy`) `steps` decisions (`ArenaBatch.step` calls) on arenas first_arena ... first_arena +
     arena_count - 1 of evaluation seed `seed`.
 
     Returns the per-arena counters of `ArenaBatch.metrics` (plus `time_s`, the wall time of the
@@ -116,12 +111,12 @@ def evaluate_policy(
     try:
         with torch.inference_mode():
             for t in range(steps):
-                logits, _ = policy(torch.from_numpy(obs))
+                logits = policy.heads_inference(torch.from_numpy(obs))[:, :-1]
                 if greedy:
                     actions = logits.argmax(-1)
                 else:
-                    actions = sample_actions(logits, action_uniforms(seed, batch.first_arena, batch.arena_count,
-                                                                     batch.robot_count, t))
+                    uniforms = action_uniforms(seed, batch.first_arena, batch.arena_count, batch.robot_count, t)
+                    actions, _ = sample_actions(logits, torch.from_numpy(uniforms))
                 obs, reward, _, _, _ = batch.step(actions.numpy().astype(np.int32))
                 if record_frames:
                     arena0_reward += float(reward[: batch.robot_count].sum())

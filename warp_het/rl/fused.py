@@ -7,9 +7,11 @@ network. `PPOSettings(implementation="fused")` selects it.
 
 - `mlp_heads`: trunk + both heads as one autograd Function, matmuls in the policy's compute
   dtype (bfloat16 where the CPU has bfloat16 matrix instructions), float32 result; its backward
-  skips the observations' gradient. On packed grid rows the first layer is
-  `SharedPolicy.first_layer` (`warp_het.rl.grid_input`, its own autograd Function) and the
-  Function runs the layers above it, passing the gradient down to it.
+  skips the observations' gradient. `SharedPolicy.heads_inference` is this function without
+  gradients (sampling, evaluation); `SharedPolicy.heads` stays the autograd specification.
+  On packed grid rows the first layer is `SharedPolicy.first_layer` (`warp_het.rl.grid_input`,
+  its own autograd Function) and the Function runs the layers above it, passing the gradient
+  down to it.
 - `ppo_loss_grad`: the loss of the heads' output and its gradient in a dozen fused ops.
 - `backward_minibatch`: both, over a minibatch in row chunks that keep activations in cache.
 

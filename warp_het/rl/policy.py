@@ -100,6 +100,29 @@ def bfloat16_matmul_is_fast() -> bool:
     return False
 
 
+def sample_actions(logits: torch.Tensor, uniforms: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """The one action sampler (env runners through `SharedPolicy.act`, and the evaluation).
+
+    Inverse CDF: row i takes the first action whose cumulative probability exceeds
+    `uniforms[i]` (clamped to the last action against rounding). The random numbers come from
+    the caller, so each keeps its own source: a runner's seeded torch.Generator (float32
+    `torch.rand`), the evaluation's hash of (seed, arena, robot, step) (float64), which makes
+    its numbers independent of how arenas are split among processes.
+
+    Args:
+        logits: [B, action_count] float32 logits.
+        uniforms: [B] numbers in [0, 1); the probabilities are computed in their dtype.
+
+    Returns:
+        actions int64 [B], logprob [B] (logits' dtype) of those actions.
+    """
+    log_probs = torch.log_softmax(logits.to(uniforms.dtype), dim=-1)
+    cdf = log_probs.exp().cumsum_(-1)
+    actions = (cdf < uniforms.unsqueeze(-1)).sum(-1).clamp_(max=logits.shape[-1] - 1)
+    logprob = log_probs.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
+    return actions, logprob.to(logits.dtype)
+
+
 def _orthogonal(layer: nn.Linear, gain: float) -> nn.Linear:
     """Orthogonal weight init with `gain`, zero bias (CleanRL `layer_init`)."""
     nn.init.orthogonal_(layer.weight, gain)
@@ -150,7 +173,7 @@ class SharedPolicy(nn.Module):
         self.value_head = _orthogonal(nn.Linear(width, 1), 1.0)
 
     def forward(self, obs: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
-        """obs [B, obs_width] -> (logits [B, action_count], value [B])."""
+        """obs [B, obs_width] -> (logits [B, action_count], value [B]), through `heads`."""
         out = self.heads(obs)
         count = self.config.action_count
         return out[:, :count], out[:, count]
@@ -158,17 +181,13 @@ class SharedPolicy(nn.Module):
     def heads(self, obs: torch.Tensor) -> torch.Tensor:
         """obs [B, obs_width] -> [B, action_count + 1]: the logits, then the value (one tensor).
 
-        Matmuls in `compute_dtype`, logits and value in float32 (float32 head bias). Without
-        gradients (sampling, evaluation) the same function runs as `fused.mlp_heads`, which
-        fuses the bfloat16 ReLU into its matmul. Packed rows (float32 words, only ever copied)
-        enter through `first_layer`, the Linear on their dense form.
+        The specification: plain autograd ops in every grad mode (the PPO loss of
+        `implementation="autograd"` differentiates it). Matmuls in `compute_dtype`, logits and
+        value in float32 (float32 head bias). Packed rows (float32 words, only ever copied) enter
+        through `first_layer`, the Linear on their dense form. Sampling and evaluation call
+        `heads_inference` instead, the same function by the fused network.
         """
-        if obs.ndim != 2 or obs.shape[1] != self.obs_width:
-            raise ValueError(
-                f"obs must have shape [B, {self.obs_width}], got {list(obs.shape)}"
-            )
-        if not torch.is_grad_enabled():
-            return fused.mlp_heads(self, obs)
+        self._check_obs(obs)
         dtype = self.compute_dtype
         x, layers = obs, list(self.trunk)
         if self.layout.packed:
@@ -182,6 +201,20 @@ class SharedPolicy(nn.Module):
         head_bias = torch.cat([self.policy_head.bias, self.value_head.bias])
         return F.linear(x, head_weight.to(dtype)).float() + head_bias
 
+    @torch.no_grad()
+    def heads_inference(self, obs: torch.Tensor) -> torch.Tensor:
+        """`heads(obs)` without gradients, by `fused.mlp_heads` (the bfloat16 ReLU fused into
+        its matmul), for the no-grad passes: `act`, the runners' values, the evaluation. Equal
+        to `heads` to float32 rounding (tests/test_policy.py)."""
+        self._check_obs(obs)
+        return fused.mlp_heads(self, obs)
+
+    def _check_obs(self, obs: torch.Tensor) -> None:
+        if obs.ndim != 2 or obs.shape[1] != self.obs_width:
+            raise ValueError(
+                f"obs must have shape [B, {self.obs_width}], got {list(obs.shape)}"
+            )
+
     def first_layer(self, rows: torch.Tensor) -> torch.Tensor:
         """activation(Linear trunk.0) of packed rows [B, obs_width], [B, hidden] in
         `compute_dtype`: `grid_input.grid_linear` by `grid_layer`."""
@@ -193,21 +226,20 @@ class SharedPolicy(nn.Module):
     def act(
         self, obs: torch.Tensor, generator: torch.Generator | None = None
     ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """Sample actions for a batch of observations.
+        """Sample actions for a batch of observations (what an env runner does every step).
 
         Args:
             obs: [B, obs_width] float observations (stored rows, see `layout`).
-            generator: optional torch.Generator (on obs' device) making the
-                sampling reproducible; the global RNG is used when None.
+            generator: optional torch.Generator (on obs' device) drawing the float32 uniforms
+                of `sample_actions`; the global RNG is used when None.
 
         Returns:
             actions int64 [B], logprob [B] of those actions, value [B].
         """
-        logits, value = self(obs)
-        log_probs = torch.log_softmax(logits, dim=-1)
-        actions = torch.multinomial(log_probs.exp(), 1, generator=generator).squeeze(-1)
-        logprob = log_probs.gather(-1, actions.unsqueeze(-1)).squeeze(-1)
-        return actions, logprob, value
+        heads = self.heads_inference(obs)
+        uniforms = torch.rand(obs.shape[0], generator=generator, device=obs.device)
+        actions, logprob = sample_actions(heads[:, :-1], uniforms)
+        return actions, logprob, heads[:, -1]
 
     def evaluate(
         self, obs: torch.Tensor, actions: torch.Tensor

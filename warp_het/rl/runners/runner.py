@@ -2,8 +2,9 @@
 
 Arena a of a runner is global arena `first_arena + a`; its random stream is keyed by (seed,
 global arena id), so dynamics do not depend on how arenas are split among runners. Actions are
-sampled with one seeded torch.Generator per runner, keyed by (seed, first_arena): samples are
-reproducible for a given layout, and identical across backends for the same layout.
+`SharedPolicy.act` (the one sampler, `warp_het.rl.policy.sample_actions`) with one seeded
+torch.Generator per runner, keyed by (seed, first_arena): samples are reproducible for a given
+layout, and identical across backends for the same layout.
 Evaluation does not use that generator: it is `warp_het.rl.evaluation.evaluate_policy`.
 A runner's batch staggers its arenas' first episodes (`ArenaBatch(episode_offsets=True)`), so
 resets are spread over the steps and every rollout mixes episode phases.
@@ -123,14 +124,9 @@ class EnvRunner:
         return self.weights_version
 
     # Sampling ------------------------------------------------------------------------------
-    def _act(self, obs: torch.Tensor, generator: torch.Generator):
-        """Actions (int64), log-probs and values for stored obs rows [rows, obs_width] (inverse-CDF sampling)."""
-        logits, value = self.policy(obs)
-        log_probs = torch.log_softmax(logits, dim=-1)
-        cdf = log_probs.exp().cumsum_(-1)
-        draw = torch.rand(obs.shape[0], 1, generator=generator)
-        actions = (cdf < draw).sum(-1).clamp_(max=logits.shape[-1] - 1)
-        return actions, log_probs.gather(-1, actions.unsqueeze(-1)).squeeze(-1), value
+    def _values(self, obs: torch.Tensor) -> torch.Tensor:
+        """V(obs) [rows] of stored obs rows [rows, obs_width] (the no-grad network)."""
+        return self.policy.heads_inference(obs)[:, -1]
 
     def sample(self, return_buffers: bool = False) -> dict:
         """Steps the batch `rollout_length` times into the buffers; returns an info dict.
@@ -152,7 +148,7 @@ class EnvRunner:
         with torch.inference_mode():
             for t in range(steps):
                 tick = time.perf_counter()
-                actions, logprob, value = self._act(t_["obs"][t], gen)
+                actions, logprob, value = self.policy.act(t_["obs"][t], generator=gen)
                 t_["actions"][t].copy_(actions)
                 t_["logprobs"][t].copy_(logprob)
                 t_["values"][t].copy_(value)
@@ -168,17 +164,17 @@ class EnvRunner:
                 if "final_obs" in info:  # V(final obs) of the rows whose episode ended, 0 elsewhere
                     tick = time.perf_counter()
                     if truncated.all():
-                        t_["bootstrap_values"][t].copy_(self.policy(torch.from_numpy(info["final_obs"]))[1])
+                        t_["bootstrap_values"][t].copy_(self._values(torch.from_numpy(info["final_obs"])))
                     else:
                         ended = torch.from_numpy(np.flatnonzero(truncated))
                         buf.bootstrap_values[t] = 0.0
                         t_["bootstrap_values"][t].index_copy_(
-                            0, ended, self.policy(torch.from_numpy(info["final_obs"])[ended])[1])
+                            0, ended, self._values(torch.from_numpy(info["final_obs"])[ended]))
                     time_inference += time.perf_counter() - tick
                 else:
                     buf.bootstrap_values[t] = 0.0
             tick = time.perf_counter()
-            t_["last_value"].copy_(self.policy(torch.from_numpy(obs_now))[1])
+            t_["last_value"].copy_(self._values(torch.from_numpy(obs_now)))
             time_inference += time.perf_counter() - tick
         out = {
             "runner_id": self.runner_id,
