@@ -15,7 +15,7 @@ from warp_het.sim.config import ENCODINGS
 from warp_het.studies.cells import encoding_cells
 from warp_het.studies.engine import study_cli, study_parser
 from warp_het.studies.options import parse_encodings
-from warp_het.studies.reports_encoding import encoding_report
+from warp_het.studies.reports.encoding import encoding_report
 
 
 def plan(opts, args):

@@ -13,7 +13,7 @@ from warp_het.cli import run_main
 from warp_het.studies.cells import curriculum_cells
 from warp_het.studies.engine import study_cli, study_parser
 from warp_het.studies.options import FINE_TUNE, parse_fine_tune
-from warp_het.studies.reports_curriculum import curriculum_report
+from warp_het.studies.reports.curriculum import curriculum_report
 
 
 def build_parser():

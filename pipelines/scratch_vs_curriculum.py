@@ -12,7 +12,7 @@ import functools
 from warp_het.cli import run_main
 from warp_het.studies.cells import scratch_cells
 from warp_het.studies.engine import study_cli, study_parser
-from warp_het.studies.reports import scratch_report
+from warp_het.studies.reports.scratch import scratch_report
 
 
 def build_parser():

@@ -13,7 +13,7 @@ import functools
 from warp_het.cli import run_main
 from warp_het.studies.cells import scaling_cells
 from warp_het.studies.engine import study_cli, study_parser
-from warp_het.studies.reports import scaling_report
+from warp_het.studies.reports.scaling import scaling_report
 
 
 def build_parser():

@@ -20,8 +20,8 @@ from scipy import stats as sps
 from warp_het.studies import stats
 from warp_het.studies.claims import curriculum, encoding, reproduction, rules, verdicts
 from warp_het.studies.claims.verdicts import INTERIM, NOT, NOT_RUN, PARTLY, REPRODUCED, combine, judge
-from warp_het.studies.paper_tables import wrong_share
-from warp_het.studies.report import group_stats
+from warp_het.studies.reports.groups import group_stats
+from warp_het.studies.reports.values import wrong_share
 
 
 def judged(rows):
@@ -350,7 +350,7 @@ def cut_report(study="compare_encodings"):
 
 
 def test_all_seeds_estimate_is_the_median_run_of_each_kind_times_the_seeds():
-    from warp_het.studies.report import all_seeds_wall_s
+    from warp_het.studies.reports.sections import all_seeds_wall_s
 
     assert all_seeds_wall_s(cut_report()) == pytest.approx((63.0 + 110.0) * 7)
     again = cut_report()  # a 2-type run this study trained again (its checkpoint was gone) is not a kind of its own

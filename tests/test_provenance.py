@@ -13,12 +13,12 @@ import torch
 from warp_het.cpus import cpu_model, usable_cpus
 from warp_het.curriculum.settings import PipelineSettings
 from warp_het.rl import policy as policy_module
-from warp_het.studies import report as study_report
 from warp_het.studies import summaries
 from warp_het.studies.cell import Cell
 from warp_het.studies.context import StudyContext
 from warp_het.studies.engine import Study
 from warp_het.studies.options import StudyOptions
+from warp_het.studies.reports import sections as report_sections
 
 
 def finished_cell(tmp_path, **training) -> tuple[Cell, dict]:
@@ -144,10 +144,10 @@ def test_runs_section_counts_provenance(tmp_path):
     found = {"a": recorded, "b": {**old_summary(wall_s=60.0), "study": "s", "wall_s": 60.0},
              "c": {**old_summary(wall_s=60.0), "study": "s", "wall_s": 61.0}}
     ctx = StudyContext("s", cells, found, {}, None, tmp_path, [], {}, {})
-    assert study_report.wall_times(ctx)["provenance"] == [
+    assert report_sections.wall_times(ctx)["provenance"] == [
         {"cpu": None, "dtype": "bfloat16", "source": "inferred", "runs": 2},
         {"cpu": "AMD EPYC", "dtype": "float32", "source": "recorded", "runs": 1}]
-    text = study_report.runs_section(ctx)
+    text = report_sections.runs_section(ctx)
     assert ("Runs this study trained, by CPU and matmul dtype: CPU not recorded, bfloat16 (inferred) 2, AMD EPYC, "
             "float32 1 (wall times on different CPUs or dtypes do not compare); runs summarised before provenance") in text
 

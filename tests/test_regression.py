@@ -13,7 +13,7 @@ from scipy import stats as sps
 from warp_het.sim.presets import by_types
 from warp_het.studies.cells import scaling_steps
 from warp_het.studies.regression import INTERACTION_TERMS, interaction_design, interaction_fit, ols
-from warp_het.studies.reports import SCALING_TERMS, scaling_markdown
+from warp_het.studies.reports.scaling import SCALING_TERMS, scaling_markdown
 
 ROOT = Path(__file__).resolve().parent.parent
 SCALING_JSON = ROOT / "results" / "default" / "type_scaling" / "report.json"

@@ -27,9 +27,10 @@ from pipelines import compare_encodings, curriculum_study, evaluate, reproductio
 from warp_het.cpus import cpu_model
 from warp_het.faults import FAIL_ENV
 from warp_het.sim.config import ENCODINGS
-from warp_het.studies import report as study_report
 from warp_het.studies import summaries as study_summaries
 from warp_het.studies.options import StudyOptions
+from warp_het.studies.reports import groups as report_groups, markdown as report_markdown
+from warp_het.studies.reports import plots as report_plots, sections as report_sections
 
 ROOT = Path(__file__).resolve().parent.parent
 RUN_FLAGS = ["--types", "2", "--seeds", "2", "--preset", "smoke", "--steps-scale", "0.001", "--arenas", "8",
@@ -381,7 +382,7 @@ def test_type_scaling_reuses_the_encoding_runs(env, scaling_done):
     assert data["summary_lines"][0].startswith("- Final evaluation reward: the STE − one-hot gap changes by ")
     seeds = table_rows(report, "## Every seed")
     assert [r[0] for r in seeds] == ["2", "4"] and all(finite(v) for v in seeds[1][1].split(", "))
-    assert seeds[1][1] == ", ".join(study_report.fmt(v) for v in data["per_n"]["4"]["per_seed"]["final"]["ohe"])
+    assert seeds[1][1] == ", ".join(report_markdown.fmt(v) for v in data["per_n"]["4"]["per_seed"]["final"]["ohe"])
     assert [(c["robots"], c["tasks"]) for c in data["confounds"].values()] == [(12, 50), (16, 80)]
     runs = summaries(env["results"], "type_scaling")
     assert sorted(runs) == [f"het-4type-{e}-seed{s}" for e in ("ohe", "ste") for s in (0, 1)]
@@ -433,7 +434,7 @@ def test_reproduction_markdown(env, scratch_done, paper_scale_done, scaling_done
     text = out_file.read_text()
     assert code == 0 and f"STE ends at {data['groups']['2/ste']['mean']:.2f}; " in text
     assert "; n/a; " in text and "*Not (yet) in the reports: `default:compare_encodings:nope.x`.*" in text
-    assert f"p {study_report.fmt_p(data['tests']['2/ohe']['welch_p'])}." in text
+    assert f"p {report_markdown.fmt_p(data['tests']['2/ohe']['welch_p'])}." in text
     assert text.index("## Discussion") < text.index("## Wall time on this machine")
     empty = tmp_path / "empty"
     empty.mkdir()
@@ -532,7 +533,7 @@ def test_transfer_pairs_the_fine_tuned_run_with_the_het_run_it_started_from(tmp_
     from types import SimpleNamespace
     from warp_het.studies.cell import Cell
     from warp_het.studies.context import StudyContext
-    from warp_het.studies.reports_curriculum import _transfer_section
+    from warp_het.studies.reports.curriculum import _transfer_section
 
     def evals(value):  # a het stage's evaluations in seq of pi_het and of the random policy
         return {"also": {who: {"seq": {"summary": {"task_completion": v, "full_completions": v}}}
@@ -570,13 +571,13 @@ def test_subsample_and_ci_band():
     assert len(sub) <= 200 and sub[0] == points[0] and sub[-1] == points[-1]
     assert study_summaries.subsample(points[:5], 200) == points[:5]
     x = np.array([0.0, 10.0])
-    grid, mean, low, high = study_report.mean_ci_band([(x, np.array([0.0, 10.0])), (x, np.array([2.0, 14.0]))], points=3)
+    grid, mean, low, high = report_plots.mean_ci_band([(x, np.array([0.0, 10.0])), (x, np.array([2.0, 14.0]))], points=3)
     assert grid.tolist() == [0.0, 5.0, 10.0] and mean.tolist() == [1.0, 6.5, 12.0]
     # n = 2: half width = t_{0.975, 1} * std / sqrt(2) = 12.7062 * |a - b| / 2
     assert high[0] - mean[0] == pytest.approx(12.706205 * 2 / 2, rel=1e-5)
     assert high[2] - mean[2] == pytest.approx(12.706205 * 4 / 2, rel=1e-5)
     # curves over different ranges: only the steps all of them cover
-    grid, *_ = study_report.mean_ci_band([(np.array([0.0, 10.0]), np.zeros(2)), (np.array([2.0, 8.0]), np.ones(2))], points=4)
+    grid, *_ = report_plots.mean_ci_band([(np.array([0.0, 10.0]), np.zeros(2)), (np.array([2.0, 8.0]), np.ones(2))], points=4)
     assert grid[0] == 2.0 and grid[-1] == 8.0
 
 
@@ -585,11 +586,11 @@ def test_paired_test_against_scipy():
 
     a, b = [3.0, 5.0, 4.0, 8.0], [1.0, 4.0, 4.5, 5.0]
     ref = sps.ttest_rel(a, b)
-    got = study_report.paired_test(a + [None], b + [2.0])  # the unpaired fifth value is dropped
+    got = report_groups.paired_test(a + [None], b + [2.0])  # the unpaired fifth value is dropped
     assert got["n_pairs"] == 4 and got["t"] == pytest.approx(ref.statistic) and got["p"] == pytest.approx(ref.pvalue)
-    assert study_report.paired_test([2.0, 3.0], [1.0, 2.0])["p"] == 0.0  # constant non-zero difference
-    assert math.isnan(study_report.paired_test([2.0, 3.0], [2.0, 3.0])["p"])
-    assert study_report.paired_test([1.0], [2.0]) is None
+    assert report_groups.paired_test([2.0, 3.0], [1.0, 2.0])["p"] == 0.0  # constant non-zero difference
+    assert math.isnan(report_groups.paired_test([2.0, 3.0], [2.0, 3.0])["p"])
+    assert report_groups.paired_test([1.0], [2.0]) is None
 
 
 def test_cells_share_keys_across_studies():
@@ -638,12 +639,12 @@ def test_runs_trained_again_are_counted_apart(tmp_path):
                  "seq-a": {"study": "s", "wall_s": 30.0, "stages": stage},
                  "col-a": {"study": "t", "wall_s": 7.0, "stages": stage}}
     ctx = StudyContext("s", cells, summaries, {}, None, tmp_path, [{"wall_s": 140.0}], {}, {}, {"het-a": "enc"})
-    w = study_report.wall_times(ctx)
+    w = report_sections.wall_times(ctx)
     assert (w["cells_wall_s"], w["again_wall_s"], w["again_cells"], w["shared_wall_s"]) == (30.0, 100.0, 1, 7.0)
-    text = study_report.runs_section(ctx)
+    text = report_sections.runs_section(ctx)
     assert "1 run(s) trained here again, which another study had trained first" in text and "0:01:40" in text
     assert "| het-a | results, again (first trained in enc) |" in text and "| seq-a | results |" in text
     assert ("Runs this study trained, by CPU and matmul dtype: AMD EPYC, float32 (inferred) 1, CPU not recorded, "
             "dtype unknown 1 (wall times on different CPUs or dtypes do not compare)") in text
     ctx.trained_again.clear()
-    assert study_report.wall_times(ctx)["cells_wall_s"] == 130.0 and "again" not in study_report.runs_section(ctx)
+    assert report_sections.wall_times(ctx)["cells_wall_s"] == 130.0 and "again" not in report_sections.runs_section(ctx)

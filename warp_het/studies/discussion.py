@@ -11,7 +11,7 @@ from __future__ import annotations
 import re
 from pathlib import Path
 
-from warp_het.studies.report import fmt, fmt_p, fmt_steps
+from warp_het.studies.reports.markdown import fmt, fmt_p, fmt_steps
 from warp_het.studies.summaries import load_report
 
 

@@ -50,7 +50,8 @@ from warp_het.studies.context import StudyContext
 from warp_het.studies.options import StudyOptions, add_study_args, options_from_args
 from warp_het.studies import ray_cells
 from warp_het.studies.ray_cells import RayUnreachable
-from warp_het.studies.report import hms, runs_section, wall_times
+from warp_het.studies.reports.markdown import hms
+from warp_het.studies.reports.sections import runs_section, wall_times
 from warp_het.studies.summaries import SummaryIndex, atomic_write, clean, make_summary, now, provenance
 
 

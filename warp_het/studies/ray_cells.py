@@ -25,7 +25,7 @@ from pathlib import Path
 
 from warp_het.curriculum.settings import PipelineSettings
 from warp_het.studies.cell import CellSkipped, cell_tags
-from warp_het.studies.report import hms
+from warp_het.studies.reports.markdown import hms
 from warp_het.studies.summaries import make_summary
 
 

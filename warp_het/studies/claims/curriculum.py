@@ -7,8 +7,8 @@ from __future__ import annotations
 from warp_het.studies.claims import outcomes as oc
 from warp_het.studies.claims.verdicts import Row, row
 from warp_het.studies.paper_numbers import PAPER_BEFORE_AFTER, PAPER_TABLE_VI
-from warp_het.studies.report import fmt
-from warp_het.studies.reports import LEARNED_MIN, LEARNED_TIMES_RANDOM
+from warp_het.studies.reports.markdown import fmt
+from warp_het.studies.reports.scratch import LEARNED_MIN, LEARNED_TIMES_RANDOM
 
 
 def _types(report: dict) -> list[int]:

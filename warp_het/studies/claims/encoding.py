@@ -6,9 +6,9 @@ from __future__ import annotations
 import math
 
 from warp_het.studies.claims import outcomes as oc
-from warp_het.studies.paper_tables import ALPHA
 from warp_het.studies.claims.verdicts import Row, row
 from warp_het.studies.paper_numbers import ENC_NAMES, PAPER_TABLE_III, PAPER_TABLE_IV
+from warp_het.studies.reports.groups import ALPHA
 
 
 def _types(report: dict) -> list[int]:

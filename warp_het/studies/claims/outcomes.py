@@ -10,7 +10,7 @@ import numpy as np
 
 from warp_het.studies import stats
 from warp_het.studies.claims.verdicts import Outcome
-from warp_het.studies.report import fmt, fmt_steps
+from warp_het.studies.reports.markdown import fmt, fmt_steps
 
 
 def planned(report: dict, types: int) -> int:

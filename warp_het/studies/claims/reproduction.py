@@ -16,9 +16,10 @@ from warp_het.studies.claims.rules import CLAIM_TEXTS, FIRST_RULES, HISTORY, REG
 from warp_het.studies.claims.verdicts import (MISSING, NOT_RUN, UNDECIDABLE, WAITING, Row, claim_verdict, judge,
                                               p_text, undecided_note)
 from warp_het.studies.discussion import render_discussion
-from warp_het.studies.paper_tables import ALPHA
-from warp_het.studies.report import all_seeds_wall_s, fmt, hms
-from warp_het.studies.reports import scaling_markdown
+from warp_het.studies.reports.groups import ALPHA
+from warp_het.studies.reports.markdown import fmt, hms
+from warp_het.studies.reports.scaling import scaling_markdown
+from warp_het.studies.reports.sections import all_seeds_wall_s
 from warp_het.studies.summaries import RESULTS_DIR, load_report, mixed_provenance
 
 PAPER_STUDIES = ("compare_encodings", "curriculum_study", "scratch_vs_curriculum")

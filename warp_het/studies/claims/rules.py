@@ -9,7 +9,7 @@ for every run committed after it (the paper-scale grid under the new grid rule i
 change is appended to `HISTORY`, never edited into an earlier entry.
 
 Conventions of every test (`warp_het.studies.claims.verdicts`):
-- α = `paper_tables.ALPHA` (0.05) after Holm's step-down correction within a family: the deciding tests of one claim in
+- α = `reports.groups.ALPHA` (0.05) after Holm's step-down correction within a family: the deciding tests of one claim in
   one world (each type setup's test is one hypothesis). Raw and adjusted p are shown side by side.
 - Two-sided p with the direction checked, unless a test says one-sided.
 - Rank and spread tests take exact permutation p-values over every split of the runs (never the

@@ -14,8 +14,8 @@ from dataclasses import dataclass, field
 
 from warp_het.studies import stats
 from warp_het.studies.claims.rules import RULE_BY_ID, Rule
-from warp_het.studies.paper_tables import ALPHA
-from warp_het.studies.report import fmt_p
+from warp_het.studies.reports.groups import ALPHA
+from warp_het.studies.reports.markdown import fmt_p
 
 REPRODUCED, PARTLY, NOT, NOT_RUN, INTERIM = ("reproduced", "partly reproduced", "not reproduced", "not yet run",
                                              "interim")

@@ -5,20 +5,13 @@ from __future__ import annotations
 import numpy as np
 
 from warp_het.studies.context import StudyContext
-from warp_het.studies.paper_numbers import (PAPER_BEFORE_AFTER, PAPER_TABLE_VI, ROW_KEYS)
-from warp_het.studies.paper_tables import (PRIMARY, SECONDARY, SETTING, best_run, cells_of, header, het_end, img,
-                                           our_row, row_cells, stats_cell, tp,
-                                           values_of)
-from warp_het.studies.report import (compare_groups, curve_arrays, fmt, fmt_ci, fmt_p, group_stats, legend, new_figure,
-                                     paired_test, save_figure, stage_value)
-
-def also_value(summary: dict | None, stage: str, who: str, mode: str, key: str) -> float | None:
-    """A headline number of the evaluation of `stage`'s final policy (`who` "policy") or of the
-    random policy (`who` "random") in `mode` (`PipelineSettings.also_evaluate_in`)."""
-    if summary is None or stage not in summary.get("stages", {}):
-        return None
-    v = summary["stages"][stage].get("also", {}).get(who, {}).get(mode, {}).get("summary", {}).get(key)
-    return float(v) if isinstance(v, (int, float)) and np.isfinite(v) else None
+from warp_het.studies.paper_numbers import PAPER_BEFORE_AFTER, PAPER_TABLE_VI, ROW_KEYS
+from warp_het.studies.reports.groups import compare_groups, group_stats, paired_test
+from warp_het.studies.reports.markdown import SETTING, fmt, fmt_ci, fmt_p, img, row_cells, stats_cell, tp
+from warp_het.studies.reports.plots import legend, new_figure, save_figure
+from warp_het.studies.reports.sections import header
+from warp_het.studies.reports.values import (PRIMARY, SECONDARY, also_value, best_run, cells_of, curve_arrays, het_end,
+                                             our_row, stage_value, values_of)
 
 
 TRANSFER_METRICS = {"a": "full_completions", "b": "task_completion"}
@@ -249,5 +242,7 @@ def curriculum_report(fine_tune: tuple[str, ...]):
         data = {"primary": PRIMARY, "stages": list(stages), "groups": groups, "train_groups": train_groups,
                 "tests": tests, "completion": completion, "waiting": waiting, "full_completions": full, "best": best,
                 "transfer": transfer, "col_units": units}
+
+
         return "\n".join(lines), data
     return build

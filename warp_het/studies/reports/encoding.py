@@ -4,14 +4,16 @@ from __future__ import annotations
 
 import numpy as np
 
-from warp_het.studies.context import StudyContext
-from warp_het.studies.paper_numbers import (ENC_NAMES, PAPER_RANGES, PAPER_TABLE_III, PAPER_TABLE_IV, PAPER_TABLE_V)
 from warp_het.studies import stats
-from warp_het.studies.paper_tables import (PRIMARY, SECONDARY, arena_facts, best_run, cells_of, header, img,
-                                           our_row, row_cells, significance, speed_test, speed_values, stats_cell, tp,
-                                           values_of, wrong_share)
-from warp_het.studies.report import (compare_groups, curve_arrays, fmt, fmt_ci, fmt_p, fmt_steps, group_stats, legend,
-                                     new_figure, plot_band, save_figure)
+from warp_het.studies.context import StudyContext
+from warp_het.studies.paper_numbers import ENC_NAMES, PAPER_RANGES, PAPER_TABLE_III, PAPER_TABLE_IV, PAPER_TABLE_V
+from warp_het.studies.reports.groups import compare_groups, group_stats, significance, speed_test
+from warp_het.studies.reports.markdown import fmt, fmt_ci, fmt_p, fmt_steps, img, row_cells, stats_cell, tp
+from warp_het.studies.reports.plots import legend, new_figure, plot_band, save_figure
+from warp_het.studies.reports.sections import header
+from warp_het.studies.reports.values import (PRIMARY, SECONDARY, arena_facts, best_run, cells_of, curve_arrays, our_row,
+                                             speed_values, values_of, wrong_share)
+
 
 def encoding_report(encodings: tuple[str, ...]):
     def build(ctx: StudyContext) -> tuple[str, dict]:
@@ -252,6 +254,8 @@ def _speed_section(ctx: StudyContext, lines: list[str], types, encodings, groups
                   "against one-hot (Δ = ablation − other; speed in steps: P(ablation faster)).", "",
                   "| setup | ablation | vs | final: Δ, Welch p | curve mean: Δ, Welch p | steps: P(faster), U p |",
                   "| --- | --- | --- | ---: | ---: | ---: |"]
+
+
         for key, r in ablation.items():
             t, e, other = key.split("/")
 

@@ -1,15 +1,17 @@
-"""Parts the paper's study reports share: the quantities compared, per-seed values, best runs, table cells."""
+"""The numbers the reports read out of the cells' summaries: the quantities compared (`PRIMARY`,
+`SECONDARY`), a stage's headline value, per-seed values of matching cells, learning speed from the
+training curves, the evaluations in other modes, best runs and the arena a comparison ran in."""
 
 from __future__ import annotations
 
 import math
 
-from warp_het.sim.presets import DEFAULT_WORLD
+import numpy as np
+
+from warp_het.studies import stats
 from warp_het.studies.cell import Cell
 from warp_het.studies.context import StudyContext
-from warp_het.studies.paper_numbers import DEFINITIONS
-from warp_het.studies import stats
-from warp_het.studies.report import curve_arrays, fmt, fmt_p, stage_value
+
 
 PRIMARY = "eval:cum_reward"
 
@@ -17,7 +19,32 @@ PRIMARY = "eval:cum_reward"
 SECONDARY = "train:cum_reward_per_1000"
 
 
-ALPHA = 0.05
+def stage_value(summary: dict | None, stage: str, metric: str) -> float | None:
+    """A headline number of a stage: `eval:<summary key>`, `train:<final_train key>` or a row metric."""
+    if summary is None or stage not in summary.get("stages", {}):
+        return None
+    st = summary["stages"][stage]
+    if metric.startswith("eval:"):
+        v = st["summary"].get(metric[5:])
+    elif metric.startswith("train:"):
+        v = st["final_train"].get(metric[6:])
+    else:
+        v = next((r["mean"] for r in st["rows"] if r["metric"] == metric), None)
+    return float(v) if isinstance(v, (int, float)) and math.isfinite(v) else None
+
+
+def also_value(summary: dict | None, stage: str, who: str, mode: str, key: str) -> float | None:
+    """A headline number of the evaluation of `stage`'s final policy (`who` "policy") or of the
+    random policy (`who` "random") in `mode` (`PipelineSettings.also_evaluate_in`)."""
+    if summary is None or stage not in summary.get("stages", {}):
+        return None
+    v = summary["stages"][stage].get("also", {}).get(who, {}).get(mode, {}).get("summary", {}).get(key)
+    return float(v) if isinstance(v, (int, float)) and np.isfinite(v) else None
+
+
+def cells_of(ctx: StudyContext, stage: str, **labels) -> list[Cell]:
+    return [c for c in ctx.cells if c.labels.get("stage") == stage and all(c.labels.get(k) == v for k, v in labels.items())
+            and ("arm" in labels or "arm" not in c.labels)]
 
 
 def values_of(ctx: StudyContext, stage: str, metric: str, **labels) -> list[float | None]:
@@ -29,6 +56,17 @@ def values_of(ctx: StudyContext, stage: str, metric: str, **labels) -> list[floa
                      and ("arm" in labels or "arm" not in c.labels)), None)
         out.append(stage_value(ctx.summaries.get(cell.name), stage, metric) if cell else None)
     return out
+
+
+def curve_arrays(summary: dict | None, stage: str, key: str = "cum_reward_per_1000",
+                 offset: float = 0.0) -> tuple[np.ndarray, np.ndarray] | None:
+    if summary is None or stage not in summary["stages"]:
+        return None
+    pts = [p for p in summary["stages"][stage]["curve"] if p.get(key) is not None and p.get("agent_steps") is not None]
+    if len(pts) < 1:
+        return None
+    x = np.array([p["agent_steps"] for p in pts], float) + offset
+    return x, np.array([p[key] for p in pts], float)
 
 
 def speed_values(ctx: StudyContext, stage: str, threshold: float | None,
@@ -51,10 +89,13 @@ def speed_values(ctx: StudyContext, stage: str, threshold: float | None,
     return means, reach
 
 
-def speed_test(a: list[float | None], b: list[float | None]) -> dict | None:
-    """`stats.rank_test` of steps-to-threshold a vs b on the values present (None if < 2 a side)."""
-    a, b = [v for v in a if v is not None], [v for v in b if v is not None]
-    return stats.rank_test(a, b) if len(a) >= 2 and len(b) >= 2 else None
+def wrong_share(right: list, wrong: list) -> list:
+    """Per seed: wrong / (right + wrong) interactions of an evaluation; "never" where a seed made no
+    interaction at all (no specialization shown: it ranks last in a rank test); None where missing."""
+    out = []
+    for r, w in zip(right, wrong):
+        out.append(None if r is None or w is None else (w / (r + w) if r + w > 0 else "never"))
+    return out
 
 
 def arena_facts(ctx: StudyContext, stage: str, **labels) -> dict | None:
@@ -74,20 +115,6 @@ def arena_facts(ctx: StudyContext, stage: str, **labels) -> dict | None:
             "tasks_per_label": list(tasks), "arena_side_m": side, "arena_area_m2": area,
             "robots_per_100m2": 100.0 * sum(robots) / area, "tasks_per_100m2": 100.0 * sum(tasks) / area,
             "budget": budget}
-
-
-def wrong_share(right: list, wrong: list) -> list:
-    """Per seed: wrong / (right + wrong) interactions of an evaluation; "never" where a seed made no
-    interaction at all (no specialization shown: it ranks last in a rank test); None where missing."""
-    out = []
-    for r, w in zip(right, wrong):
-        out.append(None if r is None or w is None else (w / (r + w) if r + w > 0 else "never"))
-    return out
-
-
-def cells_of(ctx: StudyContext, stage: str, **labels) -> list[Cell]:
-    return [c for c in ctx.cells if c.labels.get("stage") == stage and all(c.labels.get(k) == v for k, v in labels.items())
-            and ("arm" in labels or "arm" not in c.labels)]
 
 
 SELECT_BY = SECONDARY
@@ -130,51 +157,3 @@ def our_row(summary: dict, stage: str) -> dict:
     out["task completion"] = rows.get("task completion")
     out["cumulative reward"] = rows.get("cumulative reward")
     return out
-
-
-def row_cells(row: dict, keys: tuple[str, ...], paper: bool = False) -> str:
-    def one(v):
-        if paper and v is not None and abs(v * 10 - round(v * 10)) > 1e-6:
-            return fmt(v, ".2f")  # keep the paper's two decimals (e.g. 2.18, 50.57)
-        return fmt(v)
-    return " | ".join(one(row.get(k)) for k in keys)
-
-
-def stats_cell(g: dict, spec: str = ".1f") -> str:
-    if not g.get("n"):
-        return "–"
-    if g["n"] < 2:
-        return f"{fmt(g['mean'], spec)} (n=1)"
-    return f"{fmt(g['mean'], spec)} ± {fmt(g['std'], spec)}"
-
-
-def significance(test: dict | None, better: bool = True) -> str:
-    if test is None:
-        return "n/a (needs ≥ 2 seeds each)"
-    sig = test["welch_p"] is not None and math.isfinite(test["welch_p"]) and test["welch_p"] < ALPHA
-    direction = test["mean_diff"] > 0 if better else test["mean_diff"] < 0
-    return "yes" if sig and direction else "no"
-
-
-def header(ctx: StudyContext, title: str, what: str) -> list[str]:
-    o = ctx.options
-    done = sum(1 for c in ctx.cells if ctx.summaries.get(c.name) is not None)
-    world = "" if o.world == DEFAULT_WORLD else (
-        f" World `{o.world}` (`--world {o.world}`, README): rates are per 1000 decisions, delays and waiting "
-        f"in physics steps converted to seconds.")
-    return [f"# {title}", "", what, "",
-            f"Seeds {', '.join(map(str, o.seeds))}; type setups {', '.join(map(str, o.types))}; budgets = the paper's × "
-            f"{o.steps_scale:g}; preset `{o.preset}`; {done}/{len(ctx.cells)} runs available. Regenerate with "
-            f"`--report-only` (from `runs/*.json` alone).{world}", "", DEFINITIONS, ""]
-
-
-def img(name: str, alt: str) -> str:
-    return f"![{alt}]({name})"
-
-
-SETTING = {"het": "Heterogeneous", "seq": "Sequential", "col": "Collaborative"}
-
-
-def tp(r: dict | None, kind: str) -> str:
-    return f"{fmt(r[kind + '_t'], '.2f')} / {fmt_p(r[kind + '_p'])}" if r else "–"
-
