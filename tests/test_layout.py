@@ -1,6 +1,8 @@
 """The architecture as docs/DESIGN.md §4 draws it, checked on the source: modules that say
-their job, no import circle, dependencies pointing one way, short kernel launches, and the
-public names and commands of the README still there."""
+their job, the learner's modules loading without warp, short kernel launches, and the public
+names and commands of the README still there. The layers, what `kernels` and `rl` may import and
+the absence of import circles (every import: module level, in functions, under TYPE_CHECKING) are
+import-linter contracts (pyproject.toml `[tool.importlinter]`, `lint-imports` in .ci/run)."""
 
 from __future__ import annotations
 
@@ -9,8 +11,6 @@ import importlib
 import subprocess
 import sys
 from pathlib import Path
-
-import pytest
 
 ROOT = Path(__file__).resolve().parent.parent
 PACKAGES = ("warp_het", "kernels", "pipelines")
@@ -27,74 +27,12 @@ def modules() -> dict[str, Path]:
     return out
 
 
-def imports_of(name: str, path: Path, known: set[str]) -> set[str]:
-    """Project modules `name` imports at module level (imports inside functions are deferred
-    on purpose — e.g. warp only where arenas are stepped — and cannot form a load-time circle)."""
-    tree = ast.parse(path.read_text())
-    package = name if path.name == "__init__.py" else name.rpartition(".")[0]
-    found = set()
-    for node in tree.body:
-        targets = []
-        if isinstance(node, ast.Import):
-            targets = [alias.name for alias in node.names]
-        elif isinstance(node, ast.ImportFrom):
-            base = node.module or ""
-            if node.level:
-                base = ".".join(package.split(".")[: len(package.split(".")) - node.level + 1] + ([base] if base else []))
-            targets = [base] + [f"{base}.{alias.name}" for alias in node.names]
-        for target in targets:
-            while target and target not in known:
-                target = target.rpartition(".")[0]
-            if target and target != name:
-                found.add(target)
-    return found
-
-
 def test_every_module_says_its_job():
     """Modules are split by concept, not by a line cap; each says what it is for."""
     for name, path in modules().items():
         if path.stat().st_size:
             doc = ast.get_docstring(ast.parse(path.read_text()))
             assert doc and doc.strip(), f"{name} has no module docstring"
-
-
-def test_no_import_circle():
-    mods = modules()
-    graph = {name: imports_of(name, path, set(mods)) for name, path in mods.items()}
-    state: dict[str, int] = {}
-
-    def visit(node, stack):
-        state[node] = 1
-        for nxt in graph[node]:
-            # a package's __init__ importing its own submodules is how re-exports work
-            if nxt.startswith(node + "."):
-                continue
-            if state.get(nxt) == 1:
-                cycle = stack[stack.index(nxt):] + [nxt] if nxt in stack else [node, nxt]
-                pytest.fail("import circle: " + " -> ".join(cycle))
-            if nxt not in state:
-                visit(nxt, stack + [nxt])
-        state[node] = 2
-
-    for name in graph:
-        if name not in state:
-            visit(name, [name])
-
-
-def test_dependencies_point_one_way():
-    mods = modules()
-    graph = {name: imports_of(name, path, set(mods)) for name, path in mods.items()}
-    for name, deps in graph.items():
-        if name.startswith("kernels"):
-            assert all(d.startswith("kernels") for d in deps), (name, deps)
-            assert {a.name for n in ast.parse(mods[name].read_text()).body if isinstance(n, ast.Import)
-                    for a in n.names} <= {"warp"}, name
-        if name.startswith("warp_het.sim"):
-            assert not any(d.startswith(("warp_het.rl", "warp_het.curriculum", "warp_het.studies")) for d in deps), name
-        if name.startswith("warp_het.rl"):
-            assert not any(d.startswith(("warp_het.curriculum", "warp_het.studies")) for d in deps), name
-        if name.startswith("warp_het.curriculum"):
-            assert not any(d.startswith("warp_het.studies") for d in deps), name
 
 
 def test_the_learner_never_imports_warp():
