@@ -201,6 +201,7 @@ def test_packed_policy_is_the_dense_policy(dtype, hidden):
     grad = torch.randn(600, 4, generator=torch.Generator().manual_seed(8))
     with torch.no_grad():
         expected = dense.heads(dense_obs)
+        assert rel(packed.heads_inference(rows), dense.heads_inference(dense_obs)) < tol
         assert rel(packed.heads(rows), expected) < tol
         logits, value = packed(rows)
         assert rel(torch.cat([logits, value[:, None]], 1), expected) < tol

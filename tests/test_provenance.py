@@ -40,7 +40,7 @@ def test_make_summary_records_provenance(tmp_path):
     assert "cpu" not in s and p["cpu"] == cpu_model() != ""
     assert p["dtype"] == str(policy_module.PolicyConfig().resolved_dtype()).removeprefix("torch.")
     assert p["compute_dtype"] == "auto"
-    assert p["torch_threads"] == {"max": min(torch.get_num_threads(), usable_cpus()), "adaptive": True}
+    assert p["learner_threads"] == min(torch.get_num_threads(), usable_cpus())
     assert p["torch"] == torch.__version__ and p["warp"] == importlib.metadata.version("warp-lang") != ""
     assert "provenance" not in s["settings"]  # never part of the pipeline key
     assert summaries.provenance(s) == {"cpu": p["cpu"], "dtype": p["dtype"], "source": "recorded",

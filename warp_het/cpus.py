@@ -1,24 +1,33 @@
-"""How many CPU threads the learner should use now: all it has, unless other work wants them (and
-the CPU's model name, which benchmarks and run summaries record).
+"""The CPUs of this machine: the model name (benchmarks and run summaries record it), how many
+this process may use, and the OpenMP wait policy of the learner's processes.
 
-An update on several OpenMP threads spins at every barrier while it waits for a partner thread;
-when another job's processes hold the cores, two jobs starve each other (BENCHMARKS.md, "2
-training jobs at once"; docs/faults.md). One thread per update avoids that but is slower alone.
-So the update uses its threads only while the CPUs are free, as told by the kernel's CPU
-pressure (PSI: the share of time in which some runnable task waited for a CPU) over the
-interval since the previous update.
+A run's learner uses a fixed number of torch threads, chosen when it is built
+(`warp_het.rl.config.AlgorithmConfig.learner_threads`), never by the machine's load: a thread count
+that followed the load made the result depend on it (bfloat16 matmuls round differently on 1 and 2
+threads). The price of fixed threads is paid where two jobs share the cores: libgomp's default
+threads spin at every barrier for ~300,000 iterations before they sleep, so one job's threads spin
+on the cores the other job's threads need, and two 2-thread jobs fell to 10% of one job's
+throughput together (BENCHMARKS.md, "2 training jobs at once"). `OMP_WAIT_POLICY=PASSIVE` makes
+a waiting thread sleep at once; it must be in the environment before torch loads libgomp, so the
+commands set it where they start (`process_environment`, called by `pipelines/__init__.py` and
+`warp_het/bench/__main__.py` before anything imports torch); runner processes inherit it.
 """
 
 from __future__ import annotations
 
 import os
-import time
 from pathlib import Path
 
-BUSY_PRESSURE = 20.0
-"""CPU pressure (some avg10, %) from which the machine counts as busy: the update then runs on
-one thread."""
-_PRESSURE_FILES = ("/sys/fs/cgroup/cpu.pressure", "/proc/pressure/cpu")
+OPENMP_ENVIRONMENT = {"OMP_WAIT_POLICY": "PASSIVE"}
+"""Set (unless already set) by `process_environment` for every command's processes."""
+
+
+def process_environment() -> None:
+    """Puts `OPENMP_ENVIRONMENT` into os.environ where the user has not set those names. Call it
+    before the first `import torch` of the process (libgomp reads it once, when it loads); it
+    changes the whole process and its children, so only commands call it, never library code."""
+    for name, value in OPENMP_ENVIRONMENT.items():
+        os.environ.setdefault(name, value)
 
 
 def cpu_model() -> str:
@@ -39,52 +48,3 @@ def usable_cpus() -> int:
         return max(1, len(os.sched_getaffinity(0)))
     except (AttributeError, OSError):  # pragma: no cover - not Linux
         return max(1, os.cpu_count() or 1)
-
-
-def _read_pressure() -> tuple[float, float] | None:
-    """(some avg10 in %, some total in microseconds) of the CPU pressure, the cgroup's where it
-    has one; None where the kernel does not report pressure."""
-    for path in _PRESSURE_FILES:
-        try:
-            with open(path) as handle:
-                fields = dict(item.split("=", 1) for item in handle.readline().split()[1:])
-            return float(fields["avg10"]), float(fields["total"])
-        except (OSError, KeyError, ValueError):
-            continue
-    return None
-
-
-class PressureGauge:
-    """CPU pressure since the previous reading (%), so a busy machine is seen within one
-    iteration; the kernel's 10 s average before there is a previous reading."""
-
-    def __init__(self) -> None:
-        self._last: tuple[float, float] | None = None
-
-    def read(self) -> float | None:
-        reading = _read_pressure()
-        if reading is None:
-            return None
-        avg10, total = reading
-        now = time.monotonic()
-        last, self._last = self._last, (now, total)
-        if last is None or now - last[0] < 0.05:
-            return avg10
-        return 100.0 * (total - last[1]) / 1e6 / (now - last[0])
-
-
-_gauge = PressureGauge()
-
-
-def cpu_pressure() -> float | None:
-    """The CPU pressure (%) since the last call (see PressureGauge), or None if not reported."""
-    return _gauge.read()
-
-
-def update_threads(default: int) -> int:
-    """Threads for a learner update: 1 on a busy machine, else min(default, usable CPUs).
-    Without pressure information: min(default, usable CPUs)."""
-    pressure = cpu_pressure()
-    if pressure is not None and pressure >= BUSY_PRESSURE:
-        return 1
-    return max(1, min(int(default), usable_cpus()))

@@ -126,9 +126,3 @@ def main(argv: list[str] | None = None) -> int:
             f"Machine load at start / end: {load_start} / {machine_load()}.")
     publish(args, "concurrent", argv, f"{args.jobs} training jobs at once", body)
     return 0
-
-
-if __name__ == "__main__":
-    from warp_het.cli import run_main
-
-    run_main(main)

@@ -285,9 +285,3 @@ def main(argv: list[str] | None = None) -> int:
              f"{grid_input.auto_grid_layer(dtype)!r}. {load_note(load_start, load_end)}")
     publish(args, "grid-layer", argv, "Grid input layer", body)
     return 0
-
-
-if __name__ == "__main__":
-    from warp_het.cli import run_main
-
-    run_main(main)

@@ -55,7 +55,7 @@ def measure(implementations=IMPLEMENTATIONS, repeats: int = 5, samples: int = 98
         policy = SharedPolicy(obs_dim, PolicyConfig(hidden_sizes=hidden, compute_dtype=compute_dtype,
                                                     grid_layer=grid_layer))
         settings = PPOSettings(epochs=epochs, minibatch_count=minibatches, implementation=implementation)
-        learners[implementation] = Learner(policy, settings, seed=0)
+        learners[implementation] = Learner(policy, settings, seed=0, threads=torch.get_num_threads())
     batch = make_batch(next(iter(learners.values())).policy, samples, obs=obs)
     for learner in learners.values():
         learner.update(batch)  # warm-up: allocator, caches, oneDNN kernels
@@ -99,8 +99,8 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--compute-dtype", default="auto", choices=("auto", "float32", "bfloat16"),
                         help="matmul dtype of the policy")
     parser.add_argument("--threads", type=int, default=None,
-                        help="torch threads the learner may use (default: torch's; the learner still drops to "
-                             "one while the CPUs are busy, see warp_het.cpus)")
+                        help="torch threads of the learner's update (default: torch's; one on minibatches "
+                             "under 2048 rows)")
     return parser
 
 
@@ -143,9 +143,3 @@ def main(argv: list[str] | None = None) -> int:
     title = "Learner update by implementation" + (" (grid sensor, 8,010 inputs)" if args.sensor == "grid" else "")
     publish(args, "learner", argv, title, body)
     return 0
-
-
-if __name__ == "__main__":
-    from warp_het.cli import run_main
-
-    run_main(main)

@@ -125,9 +125,3 @@ def main(argv: list[str] | None = None) -> int:
              f"{load_start} / {machine_load()}.")
     publish(args, "learning", argv, "Learning by sampling mode", body)
     return 0
-
-
-if __name__ == "__main__":
-    from warp_het.cli import run_main
-
-    run_main(main)

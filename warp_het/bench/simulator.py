@@ -184,9 +184,3 @@ def main(argv: list[str] | None = None) -> int:
     title = "Simulator throughput" + (" (grid sensor, 8,010 inputs)" if args.sensor == "grid" else "")
     publish(args, "sim", argv, title, body)
     return 0
-
-
-if __name__ == "__main__":
-    from warp_het.cli import run_main
-
-    run_main(main)

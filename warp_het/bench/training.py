@@ -1,4 +1,4 @@
-"""End-to-end training throughput: `python -m warp_het.bench train` (or `-m warp_het.bench.training`).
+"""End-to-end training throughput: `python -m warp_het.bench train`.
 
 Default PPO settings and default algorithm layout (3-type het, Table I; `--world paper_scale`:
 the grid sensor's 8,010-input policy, decision period 5, agent-steps = decisions), measured for
@@ -172,9 +172,3 @@ def main(argv: list[str] | None = None) -> int:
              f"engineers share these 2 cores; CPU pressure is the % of time some task waited for a core).")
     publish(args, "train", argv, "Training throughput", body)
     return 0
-
-
-if __name__ == "__main__":
-    from warp_het.cli import run_main
-
-    run_main(main)

@@ -303,7 +303,8 @@ class CurriculumPipeline:
                                    "init_from_stage": spec.init_from or "", RUNNING_STAGE_TAG: spec.name}.items():
                     self.client.set_tag(run_id, key, value)
                 tracking.log_params(self.client, run_id, tracking.flatten("", {"stage": spec.to_dict(),
-                                                                              "algorithm": config.to_dict()}))
+                                                                              "algorithm": config.to_dict(),
+                                                                              "execution": algo.execution()}))
             else:
                 tags = {"stage": spec.name, "encoding": s.encoding, "types": str(s.types), "seed": str(s.seed),
                         "world": s.world, "init_from": source["run_id"] if source else "scratch",
@@ -313,7 +314,7 @@ class CurriculumPipeline:
                 run_id = run.info.run_id
                 self._current_child = run_id
                 params = tracking.flatten("", {"pipeline": s.to_dict(), "stage": spec.to_dict(),
-                                               "algorithm": config.to_dict()})
+                                               "algorithm": config.to_dict(), "execution": algo.execution()})
                 tracking.log_params(self.client, run_id, params)
             if not self.single_run:
                 self._current_child = run_id

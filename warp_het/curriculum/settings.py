@@ -15,7 +15,7 @@ from warp_het.sim import presets
 from warp_het.sim.config import ENCODINGS, ArenaConfig
 from warp_het.validation import check_int
 
-__all__ = ["BACKENDS", "PRESETS", "PROTOCOL", "NothingToResume", "PipelineSettings", "build_algorithm",
+__all__ = ["BACKENDS", "PRESETS", "PROTOCOL", "NothingToResume", "PipelineSettings", "algorithm_config", "build_algorithm",
            "stage_seed_offset"]
 
 PRESETS = ("paper", "smoke")
@@ -144,18 +144,23 @@ def stage_seed_offset(settings: PipelineSettings, stage: str) -> int:
     return stage_lib.STAGES.index(stage) + (len(stage_lib.STAGES) if settings.start_from else 0)
 
 
-def build_algorithm(settings: PipelineSettings, stage: str, seed_offset: int = 0):
-    """The PPO algorithm of one stage (arena config of that stage's mode)."""
-    from warp_het.rl.algorithm import PPOConfig
+def algorithm_config(settings: PipelineSettings, stage: str, seed_offset: int = 0):
+    """The PPO configuration of one stage (arena config of that stage's mode), not yet built."""
+    from warp_het.rl.config import PPOConfig
 
     arena = settings.arena_config(stage)
     env_kwargs = {"config": arena, "seed": settings.seed + seed_offset}
     if settings.arenas is not None:
         env_kwargs["arena_count"] = settings.arenas
-    config = (PPOConfig()
-              .environment(**env_kwargs)
-              .env_runners(num_env_runners=settings.runners, backend=settings.backend,
-                           restart_failed=settings.max_runner_restarts > 0,
-                           max_restarts=settings.max_runner_restarts)
-              .training(**_training_kwargs(settings)))
+    return (PPOConfig()
+            .environment(**env_kwargs)
+            .env_runners(num_env_runners=settings.runners, backend=settings.backend,
+                         restart_failed=settings.max_runner_restarts > 0,
+                         max_restarts=settings.max_runner_restarts)
+            .training(**_training_kwargs(settings)))
+
+
+def build_algorithm(settings: PipelineSettings, stage: str, seed_offset: int = 0):
+    """The PPO configuration of one stage and its algorithm, built."""
+    config = algorithm_config(settings, stage, seed_offset)
     return config, config.build()

@@ -27,6 +27,7 @@ import time
 import numpy as np
 import torch
 
+from warp_het.cpus import cpu_model
 from warp_het.files import atomic_path
 from warp_het.rl.config import (STRUCTURAL_SETTINGS, AlgorithmConfig, EnvironmentSettings, PPOConfig,
                                 RunnerSettings, TrainingSettings)
@@ -55,7 +56,7 @@ class Algorithm:
         with torch.random.fork_rng(devices=[]):
             torch.manual_seed(runner_seed(env.seed, 0, 3))
             self.policy = SharedPolicy(env.config.obs_layout, tr.policy)
-        self.learner = Learner(self.policy, tr.ppo, seed=runner_seed(env.seed, 0, 4))
+        self.learner = Learner(self.policy, tr.ppo, seed=runner_seed(env.seed, 0, 4), threads=config.learner_threads())
         self.iteration = 0
         self.agent_steps = 0
         self.weights_version = 0
@@ -84,16 +85,14 @@ class Algorithm:
         clip_fraction, grad_norm, explained_variance), lr, and the arena metrics of this
         rollout per 1000 steps per arena (see `summarize_metrics`).
         """
-        threads = torch.get_num_threads()
-        if self._overlapped:
-            # The runners keep their cores busy during the update: the learner takes the rest
-            # (threads on a core a runner holds would wait at every OpenMP barrier).
-            spare = (os.cpu_count() or 1) - self.config.env_runners.num_env_runners
-            torch.set_num_threads(max(1, min(threads, spare)))
-        try:
-            return self._train()
-        finally:
-            torch.set_num_threads(threads)
+        return self._train()
+
+    def execution(self) -> dict[str, object]:
+        """What the run's numbers depend on beyond its settings (MLflow params, run summaries): the
+        CPU model, the policy's matmul dtype and first grid layer as resolved on this machine, and
+        the learner's torch threads. The same settings, seed and execution give the same run."""
+        return {"cpu": cpu_model(), "dtype": str(self.policy.compute_dtype).removeprefix("torch."),
+                "grid_layer": self.policy.grid_layer or "", "learner_threads": self.learner.threads}
 
     def _push(self) -> None:
         # Marked done only once every runner has the weights: an interrupted push (Ctrl-C) is

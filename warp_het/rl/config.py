@@ -11,6 +11,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field, fields, replace
 from typing import TYPE_CHECKING
 
+import torch
+
+from warp_het.cpus import usable_cpus
 from warp_het.rl.policy import PolicyConfig
 from warp_het.rl.ppo import PPOSettings
 from warp_het.rl.runners import BACKENDS
@@ -99,6 +102,11 @@ class TrainingSettings:
     """Anneal the learning rate linearly to 0 over `anneal_agent_steps`."""
     anneal_agent_steps: int | None = None
     """Agent-steps over which the learning rate is annealed (required with `lr_annealing`)."""
+    learner_threads: int | None = None
+    """torch threads of the learner's update, the same for the whole run, whatever else runs on
+    the machine (bfloat16 matmuls round differently on 1 and 2 threads; a count that followed the
+    load would make the result follow it). None: `AlgorithmConfig.learner_threads` picks them from
+    the machine, once."""
 
     def __post_init__(self):
         if not isinstance(self.ppo, PPOSettings):
@@ -111,6 +119,8 @@ class TrainingSettings:
             check_int("anneal_agent_steps", self.anneal_agent_steps, 1)
         elif self.lr_annealing:
             raise ValueError("lr_annealing=True needs anneal_agent_steps (the agent-steps to anneal over)")
+        if self.learner_threads is not None:
+            check_int("learner_threads", self.learner_threads, 1)
 
 
 @dataclass(frozen=True)
@@ -135,6 +145,19 @@ class AlgorithmConfig:
         if ppo.normalize_advantages and size // ppo.minibatch_count < 2:
             raise ValueError(f"minibatch_count ({ppo.minibatch_count}) leaves minibatches of "
                              f"{size // ppo.minibatch_count} sample(s); normalize_advantages needs >= 2")
+
+    def learner_threads(self) -> int:
+        """The torch threads of this run's learner update: `training.learner_threads`, else the
+        CPUs this process may use (at most torch's own count), less one per runner with
+        `async_sampling` (the runners then keep their cores busy during the update, and a thread
+        on a core a runner holds would wait at every OpenMP barrier). A property of the machine
+        and the settings, never of its load; fixed for the run (docs/DESIGN.md §7)."""
+        if self.training.learner_threads is not None:
+            return self.training.learner_threads
+        threads = max(1, min(torch.get_num_threads(), usable_cpus()))
+        if self.env_runners.async_sampling:
+            threads = max(1, min(threads, usable_cpus() - self.env_runners.num_env_runners))
+        return threads
 
     @property
     def batch_size(self) -> int:
@@ -181,12 +204,13 @@ class PPOConfig:
 
     def training(self, **changes) -> "PPOConfig":
         """Any PPOSettings field (lr, epochs, minibatch_count, implementation, ...), PolicyConfig
-        field (hidden_sizes, activation, compute_dtype), lr_annealing or anneal_agent_steps;
+        field (hidden_sizes, activation, compute_dtype), lr_annealing, anneal_agent_steps or
+        learner_threads;
         any other name is a ValueError naming it and the allowed ones."""
         tr = self._settings.training
         ppo_names = {f.name for f in fields(PPOSettings)}
         policy_names = {f.name for f in fields(PolicyConfig)}
-        own = {"lr_annealing", "anneal_agent_steps"}
+        own = {"lr_annealing", "anneal_agent_steps", "learner_threads"}
         _check_known("training", changes, ppo_names | policy_names | own)
         ppo = replace(tr.ppo, **{k: v for k, v in changes.items() if k in ppo_names})
         if "hidden_sizes" in changes and isinstance(changes["hidden_sizes"], list):

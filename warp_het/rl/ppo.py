@@ -21,10 +21,10 @@ from dataclasses import dataclass
 import torch
 from torch import nn
 
-from warp_het.cpus import update_threads
 from warp_het.rl import fused
 from warp_het.rl.batch import ROLLOUT_KEYS, check_batch
 from warp_het.rl.policy import SharedPolicy
+from warp_het.validation import check_int
 
 
 IMPLEMENTATIONS = ("autograd", "fused")
@@ -232,9 +232,12 @@ class Learner:
     """Runs PPO updates on `policy` (in place) with `optimizer` (Adam; the caller may anneal its
     lr through `optimizer.param_groups`) and `generator` (CPU, seeded: minibatch shuffles)."""
 
-    def __init__(self, policy: SharedPolicy, settings: PPOSettings, seed: int = 0) -> None:
+    def __init__(self, policy: SharedPolicy, settings: PPOSettings, seed: int = 0, threads: int = 1) -> None:
         self.policy = policy
         self.settings = settings
+        # torch threads of every update with minibatches of >= _THREADED_MIN_ROWS rows (one below
+        # that): fixed, so an update's result never depends on the machine's load.
+        self.threads = check_int("threads", threads, 1)
         # fused: one kernel for all parameters; the same state dict format as the default Adam.
         self.optimizer = torch.optim.Adam(policy.parameters(), lr=settings.lr, eps=settings.adam_eps, fused=True)
         self.generator = torch.Generator(device="cpu")
@@ -262,14 +265,10 @@ class Learner:
         before the call); ValueError / KeyError for a malformed batch.
         """
         threads = torch.get_num_threads()
-        if batch["obs"].shape[0] // self.settings.minibatch_count < _THREADED_MIN_ROWS:
-            # Threads gain nothing on small minibatches, and on a busy machine every
-            # multi-threaded op waits milliseconds for its second thread to be scheduled.
-            torch.set_num_threads(1)
-        else:
-            # Threads only while the CPUs are free: another job's processes would leave our
-            # OpenMP threads spinning at every barrier (warp_het.cpus).
-            torch.set_num_threads(update_threads(threads))
+        # Threads gain nothing on small minibatches (and on a busy machine every multi-threaded op
+        # waits for its second thread to be scheduled); the rule depends on the settings only.
+        torch.set_num_threads(self.threads if batch["obs"].shape[0] // self.settings.minibatch_count
+                              >= _THREADED_MIN_ROWS else 1)
         try:
             size = check_batch(batch, self.policy, self.settings)
             snapshot = copy.deepcopy(self.state_dict())
@@ -361,7 +360,7 @@ class Learner:
         out = torch.empty(obs.shape[0], dtype=torch.float32)
         index = actions.long().unsqueeze(-1)
         for lo in range(0, obs.shape[0], _LOGPROB_ROWS):
-            logits = self.policy.heads(obs[lo:lo + _LOGPROB_ROWS])[:, :self.policy.config.action_count]
+            logits = self.policy.heads_inference(obs[lo:lo + _LOGPROB_ROWS])[:, :self.policy.config.action_count]
             out[lo:lo + _LOGPROB_ROWS] = torch.log_softmax(logits, -1).gather(-1, index[lo:lo + _LOGPROB_ROWS]).squeeze(-1)
         return out
 

@@ -25,7 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
-from warp_het.cpus import cpu_model, usable_cpus
+from warp_het.cpus import cpu_model
 from warp_het.files import atomic_write_text
 
 if TYPE_CHECKING:
@@ -178,21 +178,17 @@ def run_provenance(settings: PipelineSettings) -> dict:
     """Where a run is trained, read in the process that runs its learner: the CPU model, the torch
     dtype of the policy's matmuls (the settings' `PolicyConfig` as the pipeline builds it, resolved
     on this machine by `PolicyConfig.resolved_dtype`, as the learner does), the learner's torch
-    threads (`max`; `adaptive`: an update runs on fewer when the CPUs are busy or its minibatches are
-    small, `warp_het.cpus.update_threads`, and the threads used are not logged), torch and warp
-    versions."""
-    import dataclasses
-
+    threads (`AlgorithmConfig.learner_threads`: fixed for the run; summaries before 2026-12-19 hold
+    `torch_threads` instead, the most an update could take while the count followed the load), torch
+    and warp versions."""
     import torch
 
-    from warp_het.rl.config import PPOConfig
-    from warp_het.rl.policy import PolicyConfig
+    from warp_het.curriculum.settings import algorithm_config
 
-    flat = PPOConfig().training(**dict(settings.training)).to_dict()
-    policy = PolicyConfig(**{f.name: flat[f"training.{f.name}"] for f in dataclasses.fields(PolicyConfig)})
+    config = algorithm_config(settings, settings.plan()[0].name).validate()
+    policy = config.training.policy
     return {"cpu": cpu_model(), "dtype": str(policy.resolved_dtype()).removeprefix("torch."),
-            "compute_dtype": policy.compute_dtype,
-            "torch_threads": {"max": max(1, min(torch.get_num_threads(), usable_cpus())), "adaptive": True},
+            "compute_dtype": policy.compute_dtype, "learner_threads": config.learner_threads(),
             "torch": torch.__version__, "warp": importlib.metadata.version("warp-lang")}
 
 
