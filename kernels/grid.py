@@ -1,4 +1,4 @@
-"""Grid sensor: a one-hot tag grid around each robot, in the style of ML-Agents' GridSensor.
+"""Grid sensor: a one-hot tag grid around each robot, ML-Agents' GridSensor with its BoxOverlapChecker.
 
 The grid has rows x cols square cells of side s [m], centred on the robot and rotating with it:
 in the robot frame (u along the heading, v to its left) cell (i, j) covers
@@ -8,19 +8,21 @@ follow world +x and columns world +y). Cell c = i * cols + j. The kernel writes 
 per cell, 0 for an empty cell and 1 + t for tag t: the packed row of warp_het/sim/layout.py, whose
 dense view (the policy's input) puts tag t of cell c at column vector + c * T + t.
 
-Tags (docs/DESIGN.md §3): 0 wall or obstacle, 1 robot (engaged or not; never the robot itself),
-2 + label for a task. A disc tags a cell when it overlaps the cell square (the square's closest
-point to the centre strictly within the radius); a wall tags a cell that lies partly outside
-the arena. ML-Agents keeps one object per cell; here the highest tag wins (task C > task B >
-task A > robot > wall/obstacle), and a cell with nothing is code 0 (all zeros in the dense view).
+What a cell sees is what overlaps it, as ML-Agents' Physics.OverlapBox per cell (docs/DESIGN.md
+§3). Tags: 0 wall or obstacle, 1 robot (engaged or not; never the robot itself), 2 + label for a
+task. A disc tags a cell when it overlaps the cell square (the square's closest point to the
+centre strictly within the radius). The walls are box colliders `grid_wall_thickness` thick just
+outside the bounds: a cell is a wall where it overlaps that band (exact rotated-square test), and
+beyond the band nothing is seen. Where several things overlap a cell the one closest to the
+robot wins (ML-Agents' ProcessClosestColliders): the smallest distance from the robot to the
+thing's point closest to the cell centre, ties to the higher tag.
 
 Speed: on Warp's CPU backend every array element a kernel touches costs nanoseconds, so the
-kernel touches only what is set, one byte per cell (a dense float32 one-hot row is 20x the
-memory: 32 KB against 1.6 KB for 40 x 40 x 5). The caller zeroes the code bytes first (a memset);
-then walls are painted per row as the two column ranges outside the arena (solved, not tested
-cell by cell; four cells a uint32 store when cols is a multiple of 4: 12 ms less per 1024-arena
-step than a byte per cell, the same bytes), and every disc over the cells of its bounding box only, each cell keeping the
-largest code painted into it, so the highest tag is left whatever the order.
+kernel touches only what is set, one byte per cell. The caller zeroes the code bytes first (a
+memset); then walls are painted per row as at most two column ranges (solved, not tested cell by
+cell), and every disc over the cells of its bounding box only. A disc meeting a cell that holds
+another tag (a few cells a row) compares its distance with the smallest of everything of that
+tag over the cell, so the closest thing is left whatever the painting order.
 """
 
 import warp as wp
@@ -73,6 +75,26 @@ def axis_inside_span(p: float, step: float, lo: float, hi: float, count: int) ->
 
 
 @wp.func
+def axis_overlap_span(p: float, step: float, lo: float, hi: float, count: int) -> wp.vec2i:
+    """The j range (inclusive, clamped to [0, count-1]; first > last if empty) with
+    lo < p + step * j < hi (strict: touching is not overlapping)."""
+    a = float(-2.0)
+    b = float(count + 1)
+    if step > 0.0:
+        a = (lo - p) / step
+        b = (hi - p) / step
+    elif step < 0.0:
+        a = (hi - p) / step
+        b = (lo - p) / step
+    elif p <= lo or p >= hi:
+        a = float(count + 1)
+        b = -2.0
+    a = wp.clamp(a, -2.0, float(count + 1))
+    b = wp.clamp(b, -2.0, float(count + 1))
+    return wp.vec2i(wp.max(int(wp.floor(a)) + 1, 0), wp.min(int(wp.ceil(b)) - 1, count - 1))
+
+
+@wp.func
 def row_inside_span(centre0: wp.vec2, step: wp.vec2, ext: float, bounds: wp.vec4, count: int) -> wp.vec2i:
     """Columns j of one grid row whose cells (centres centre0 + step * j, axis-aligned extent
     +- ext) lie wholly inside `bounds`: an inclusive range, first > last if none."""
@@ -82,17 +104,68 @@ def row_inside_span(centre0: wp.vec2, step: wp.vec2, ext: float, bounds: wp.vec4
 
 
 @wp.func
-def set_cell_code(codes: wp.array2d(dtype=wp.uint8), row: int, cell: int, tag: int):
-    """The cell now holds `tag` (code 1 + tag) unless it holds a higher one: the highest tag wins."""
-    code = wp.uint8(tag + 1)
-    if codes[row, cell] < code:
-        codes[row, cell] = code
+def grown(bounds: wp.vec4, w: float) -> wp.vec4:
+    """`bounds` (x0, y0, x1, y1) grown by w on every side: the walls' outer edge."""
+    return wp.vec4(bounds[0] - w, bounds[1] - w, bounds[2] + w, bounds[3] + w)
 
 
 @wp.func
-def paint_disc(codes: wp.array2d(dtype=wp.uint8), row: int, u: float, v: float, q: float, s: float, rows: int,
-               cols: int, tag: int):
-    """Paints `tag` into every cell that the disc (robot frame (u, v), radius q) overlaps.
+def box_half_projection(box: wp.vec4, axis: wp.vec2) -> float:
+    """Half the length of the axis-aligned box's projection onto the unit vector `axis`."""
+    return 0.5 * ((box[2] - box[0]) * wp.abs(axis[0]) + (box[3] - box[1]) * wp.abs(axis[1]))
+
+
+@wp.func
+def box_centre(box: wp.vec4) -> wp.vec2:
+    return wp.vec2(0.5 * (box[0] + box[2]), 0.5 * (box[1] + box[3]))
+
+
+@wp.func
+def band_point_distance_sq(c: wp.vec2, o: wp.vec2, bounds: wp.vec4, w: float) -> float:
+    """Squared distance from the robot at o to the wall band's point closest to the cell centre c
+    (Collider.ClosestPoint of the walls): c itself in the band, the nearest wall face from
+    inside the arena, the band's outer edge from beyond it."""
+    outer = grown(bounds, w)
+    x = wp.vec2(wp.clamp(c[0], outer[0], outer[2]), wp.clamp(c[1], outer[1], outer[3]))
+    if c[0] > bounds[0] and c[0] < bounds[2] and c[1] > bounds[1] and c[1] < bounds[3]:
+        d0 = c[0] - bounds[0]
+        d1 = bounds[2] - c[0]
+        d2 = c[1] - bounds[1]
+        d3 = bounds[3] - c[1]
+        m = wp.min(wp.min(d0, d1), wp.min(d2, d3))
+        if m == d0:
+            x = wp.vec2(bounds[0], c[1])
+        elif m == d1:
+            x = wp.vec2(bounds[2], c[1])
+        elif m == d2:
+            x = wp.vec2(c[0], bounds[1])
+        else:
+            x = wp.vec2(c[0], bounds[3])
+    return wp.length_sq(x - o)
+
+
+@wp.func
+def disc_point_distance_sq(p: wp.vec2, q: float, c: wp.vec2, o: wp.vec2) -> float:
+    """Squared distance from the robot at o to the disc's (centre p, radius q) point closest to c."""
+    d = c - p
+    n = wp.length(d)
+    x = c
+    if n > q:
+        x = p + d * (q / n)
+    return wp.length_sq(x - o)
+
+
+GRID_OWNER_BAND = wp.constant(255)
+GRID_CLASH_RESCAN = wp.constant(1 << 9)
+
+
+@wp.func
+def paint_disc(codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=wp.uint8), row: int, u: float, v: float,
+               q: float, s: float, rows: int, cols: int, tag: int, thing: int) -> int:
+    """Paints `tag` (and owner `thing`) into every empty cell that the disc (robot frame (u, v),
+    radius q) overlaps; returns the cells it overlaps that something else holds, for the
+    kernel to settle (closest wins): bit 3 di + dj of its 3 x 3 box, or GRID_CLASH_RESCAN for a
+    bigger box (0: none, for most discs).
 
     A disc whose cell box is at most 3 x 3 (every task and robot of the presets) takes the
     branch-free path: all 9 cells of a fixed box, each kept or rewritten unchanged by a select,
@@ -100,9 +173,11 @@ def paint_disc(codes: wp.array2d(dtype=wp.uint8), row: int, u: float, v: float, 
     ri = disc_cell_range(u, q, s, rows)
     rj = disc_cell_range(v, q, s, cols)
     if ri[0] > ri[1] or rj[0] > rj[1]:
-        return  # off the grid (about 40% of the tasks of a 20 m arena for a robot off its centre)
+        return 0  # off the grid (about 40% of the tasks of a 20 m arena for a robot off its centre)
+    code = wp.uint8(tag + 1)
+    mine = wp.uint8(thing)
+    clashes = int(0)
     if ri[1] - ri[0] <= 2 and rj[1] - rj[0] <= 2:
-        code = wp.uint8(tag + 1)
         for di in range(3):
             i = wp.min(ri[0] + di, rows - 1)
             u_lo = (float(i) - float(rows) * 0.5) * s
@@ -110,48 +185,43 @@ def paint_disc(codes: wp.array2d(dtype=wp.uint8), row: int, u: float, v: float, 
                 j = wp.min(rj[0] + dj, cols - 1)
                 cell = i * cols + j
                 old = codes[row, cell]
-                hit = ri[0] + di <= ri[1] and rj[0] + dj <= rj[1] and code > old
+                hit = ri[0] + di <= ri[1] and rj[0] + dj <= rj[1]
                 if hit:
                     hit = disc_overlaps_cell(u, v, q, u_lo, (float(j) - float(cols) * 0.5) * s, s)
-                codes[row, cell] = wp.where(hit, code, old)
-        return
+                free = hit and old == wp.uint8(0)
+                if hit and not free:
+                    clashes = clashes | (1 << (3 * di + dj))
+                codes[row, cell] = wp.where(free, code, old)
+                owner[row, wp.where(free, cell, rows * cols)] = mine  # else its spare last column: no load
+        return clashes
     for i in range(ri[0], ri[1] + 1):
         u_lo = (float(i) - float(rows) * 0.5) * s
         for j in range(rj[0], rj[1] + 1):
+            cell = i * cols + j
             if disc_overlaps_cell(u, v, q, u_lo, (float(j) - float(cols) * 0.5) * s, s):
-                set_cell_code(codes, row, i * cols + j, tag)
+                if codes[row, cell] == wp.uint8(0):
+                    codes[row, cell] = code
+                    owner[row, cell] = mine
+                else:
+                    clashes = GRID_CLASH_RESCAN
+    return clashes
 
 
 @wp.func
-def wall_bytes(k: int) -> wp.uint32:
-    """The wall code (1) in the k lowest bytes of a little-endian word, 0 in the others (k in 0..4)."""
-    k = wp.clamp(k, 0, 4)
-    if k == 4:
-        return wp.uint32(0x01010101)
-    return wp.uint32(0x01010101) & ((wp.uint32(1) << wp.uint32(8 * k)) - wp.uint32(1))
-
-
-@wp.func
-def paint_wall_words(words: wp.array2d(dtype=wp.uint32), row: int, base: int, count: int, first: int, last: int):
-    """Walls of one grid row of 4 * count cells (words base .. base + count - 1 of the row's
-    codes, 4 cells a word): every cell before `first` and after `last`, a word at a time, on
-    zeroed codes (4x fewer stores than one per cell)."""
-    full = first / 4
-    for w in range(full):
-        words[row, base + w] = wp.uint32(0x01010101)
-    for w in range((last + 1) / 4, count):
-        words[row, base + w] = wp.uint32(0x01010101) ^ wall_bytes(last + 1 - 4 * w)
-    if full < count:
-        words[row, base + full] = words[row, base + full] | wall_bytes(first - 4 * full)
+def closer(d: float, tag: int, theirs: float, their_tag: int) -> bool:
+    """Whether a thing at (squared) distance d with `tag` wins a cell from one at `theirs` with
+    `their_tag`: nearer, or as near with a higher tag (so no order of painting matters)."""
+    return d < theirs or (d == theirs and tag > their_tag)
 
 
 @wp.kernel
 def write_grid(model: ArenaModel, state: ArenaState, from_step: int, codes: wp.array2d(dtype=wp.uint8),
-               words: wp.array2d(dtype=wp.uint32)):
+               owner: wp.array2d(dtype=wp.uint8)):
     """The cell codes of robot (a, r) into codes[a*R + r, :] (uint8 [A*R, rows*cols]: the packed
-    rows' code bytes, sim/layout.py; `words` is the same memory as uint32 [A*R, rows*cols // 4],
-    used for the walls when cols is a multiple of 4), in the arenas whose episode step is >= from_step (see
-    write_self_obs); those rows must be zero on entry (ArenaBatch zeroes them)."""
+    rows' code bytes, sim/layout.py), in the arenas whose episode step is >= from_step (see
+    write_self_obs); those rows must be zero on entry (ArenaBatch zeroes them). `owner` (uint8
+    [A*R, rows*cols + 1], scratch, read only where a code is set) names the thing holding each
+    cell; its last column takes the stores that paint nothing."""
     a, r = wp.tid()
     if state.episode_step[a] < from_step:
         return
@@ -164,35 +234,99 @@ def write_grid(model: ArenaModel, state: ArenaState, from_step: int, codes: wp.a
     sin_h = wp.sin(state.robot_heading[a, r])
     fwd = wp.vec2(cos_h, sin_h)
     left = wp.vec2(-sin_h, cos_h)
-    # Walls: a cell rotated by the heading lies partly outside the box when its axis-aligned
-    # extent, (|cos| + |sin|) s / 2 about its centre on both axes, does.
+    # Walls: per row, the cells overlapping the grown box (separating axes: world x and y on the
+    # cell's axis-aligned extent, (|cos| + |sin|) s / 2 about its centre; the grid's own axes on
+    # the box's projections) less those wholly inside the arena: two column ranges, first paints.
+    bounds = model.bounds
+    outer = grown(bounds, model.grid_wall_thickness)
+    oc = box_centre(outer) - o
+    u_half = box_half_projection(outer, fwd) + 0.5 * s
+    v_half = box_half_projection(outer, left) + 0.5 * s
+    v_c0 = (0.5 - float(cols) * 0.5) * s
+    jv = axis_overlap_span(v_c0, s, wp.dot(oc, left) - v_half, wp.dot(oc, left) + v_half, cols)
     ext = (wp.abs(cos_h) + wp.abs(sin_h)) * s * 0.5
     step = left * s
+    wall = wp.uint8(GRID_TAG_WALL + 1)
+    band = wp.uint8(GRID_OWNER_BAND)
     for i in range(rows):
-        centre0 = o + fwd * ((float(i) + 0.5 - float(rows) * 0.5) * s) + left * ((0.5 - float(cols) * 0.5) * s)
-        span = row_inside_span(centre0, step, ext, model.bounds, cols)
-        first = wp.min(span[0], cols)
-        last = wp.max(span[1], first - 1)
-        if cols % 4 == 0:
-            paint_wall_words(words, row, i * cols / 4, cols / 4, first, last)
+        u_c = (float(i) + 0.5 - float(rows) * 0.5) * s
+        if wp.abs(u_c - wp.dot(oc, fwd)) >= u_half:
+            continue
+        centre0 = o + fwd * u_c + left * v_c0
+        jx = axis_overlap_span(centre0[0], step[0], outer[0] - ext, outer[2] + ext, cols)
+        jy = axis_overlap_span(centre0[1], step[1], outer[1] - ext, outer[3] + ext, cols)
+        first = wp.max(wp.max(jx[0], jy[0]), jv[0])
+        last = wp.min(wp.min(jx[1], jy[1]), jv[1])
+        inside = row_inside_span(centre0, step, ext, bounds, cols)
+        if inside[0] > inside[1]:
+            inside = wp.vec2i(last + 1, last)
+        for j in range(first, wp.min(inside[0], last + 1)):
+            codes[row, i * cols + j] = wall
+            owner[row, i * cols + j] = band
+        for j in range(wp.max(inside[1] + 1, first), last + 1):
+            codes[row, i * cols + j] = wall
+            owner[row, i * cols + j] = band
+    # Discs, one loop over things 1..O (obstacles), O+1..O+R (robots), then tasks (owner ids;
+    # 255 is the wall band). Where a disc meets a cell something holds (a few a row), the
+    # nearer of the two by the distance from the robot to each one's point closest to the cell
+    # centre keeps it: every cell ends with its closest thing whatever the order. Settled here
+    # in the kernel body: a @wp.func taking the structs would copy them at each call.
+    n_obstacle = state.obstacle_pos.shape[1]
+    n_robot = state.robot_pos.shape[1]
+    w = model.grid_wall_thickness
+    for k in range(n_obstacle + n_robot + state.task_pos.shape[1]):
+        p = wp.vec2(0.0, 0.0)
+        q = float(0.0)
+        tag = int(-1)
+        if k < n_obstacle:
+            p = state.obstacle_pos[a, k]
+            q = state.obstacle_radius[a, k]
+            tag = GRID_TAG_WALL
+        elif k < n_obstacle + n_robot:
+            if k - n_obstacle != r:
+                p = state.robot_pos[a, k - n_obstacle]
+                q = model.robot_radius[a, k - n_obstacle]
+                tag = GRID_TAG_ROBOT
         else:
-            wall = wp.uint8(GRID_TAG_WALL + 1)  # the first paint: a plain store
-            for j in range(first):
-                codes[row, i * cols + j] = wall
-            for j in range(last + 1, cols):
-                codes[row, i * cols + j] = wall
-    for k in range(state.obstacle_pos.shape[1]):
-        d = state.obstacle_pos[a, k] - o
-        paint_disc(codes, row, wp.dot(d, fwd), wp.dot(d, left), state.obstacle_radius[a, k],
-                   s, rows, cols, GRID_TAG_WALL)
-    for k in range(state.robot_pos.shape[1]):
-        if k != r:
-            d = state.robot_pos[a, k] - o
-            paint_disc(codes, row, wp.dot(d, fwd), wp.dot(d, left), model.robot_radius[a, k],
-                       s, rows, cols, GRID_TAG_ROBOT)
-    for k in range(state.task_pos.shape[1]):
-        label = state.task_label[a, k]
-        if label >= 0:
-            d = state.task_pos[a, k] - o
-            paint_disc(codes, row, wp.dot(d, fwd), wp.dot(d, left), model.task_radius[a, k],
-                       s, rows, cols, GRID_TAG_TASK + label)
+            label = state.task_label[a, k - n_obstacle - n_robot]
+            if label >= 0:
+                p = state.task_pos[a, k - n_obstacle - n_robot]
+                q = model.task_radius[a, k - n_obstacle - n_robot]
+                tag = GRID_TAG_TASK + label
+        if tag < 0:
+            continue
+        d = p - o
+        u = wp.dot(d, fwd)
+        v = wp.dot(d, left)
+        clashes = paint_disc(codes, owner, row, u, v, q, s, rows, cols, tag, k + 1)
+        if clashes == 0:
+            continue
+        ri = disc_cell_range(u, q, s, rows)
+        rj = disc_cell_range(v, q, s, cols)
+        for i in range(ri[0], ri[1] + 1):
+            u_lo = (float(i) - float(rows) * 0.5) * s
+            for j in range(rj[0], rj[1] + 1):
+                cell = i * cols + j
+                held = int(owner[row, cell])
+                picked = clashes == GRID_CLASH_RESCAN or (clashes >> (3 * (i - ri[0]) + j - rj[0])) & 1 != 0
+                if not picked or codes[row, cell] == wp.uint8(0) or held == k + 1:
+                    continue
+                v_lo = (float(j) - float(cols) * 0.5) * s
+                if not disc_overlaps_cell(u, v, q, u_lo, v_lo, s):
+                    continue
+                c = o + fwd * (u_lo + 0.5 * s) + left * (v_lo + 0.5 * s)
+                theirs = float(0.0)
+                if held == GRID_OWNER_BAND:
+                    theirs = band_point_distance_sq(c, o, model.bounds, w)
+                elif held <= n_obstacle:
+                    theirs = disc_point_distance_sq(state.obstacle_pos[a, held - 1], state.obstacle_radius[a, held - 1],
+                                                 c, o)
+                elif held <= n_obstacle + n_robot:
+                    theirs = disc_point_distance_sq(state.robot_pos[a, held - 1 - n_obstacle],
+                                                 model.robot_radius[a, held - 1 - n_obstacle], c, o)
+                else:
+                    t = held - 1 - n_obstacle - n_robot
+                    theirs = disc_point_distance_sq(state.task_pos[a, t], model.task_radius[a, t], c, o)
+                if closer(disc_point_distance_sq(p, q, c, o), tag, theirs, int(codes[row, cell]) - 1):
+                    codes[row, cell] = wp.uint8(tag + 1)
+                    owner[row, cell] = wp.uint8(k + 1)

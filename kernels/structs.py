@@ -73,6 +73,8 @@ class ArenaModel:
     """Grid sensor cells across the heading (towards the robot's left)."""
     grid_cell_size: float
     """Side of one grid cell [m]."""
+    grid_wall_thickness: float
+    """Thickness of the walls the grid sees, a band just outside `bounds` [m]."""
 
 
 @wp.struct

@@ -516,10 +516,18 @@ def grid_cells_ref(cfg: ArenaConfig, state: dict, a: int, r: int, eps: float = 0
     """int64 [rows, cols]: the grid tag of each cell of robot (a, r), -1 where nothing is.
 
     Cell (i, j) is the square u in [(i - rows/2) s, (i + 1 - rows/2) s], v in [(j - cols/2) s,
-    (j + 1 - cols/2) s] of the robot frame (u along the heading, v to its left). Tags: 0 a wall
-    (a corner of the cell outside the arena) or an obstacle, 1 another robot, 2 + label a task
-    (a disc overlapping the square: closest point strictly within the radius); the highest
-    tag wins. eps > 0 grows every disc and shrinks the arena by eps, eps < 0 does the opposite.
+    (j + 1 - cols/2) s] of the robot frame (u along the heading, v to its left). What overlaps
+    a cell (ML-Agents' BoxOverlapChecker): the wall band, box colliders `grid_wall_thickness`
+    thick just outside the arena (a cell is in it when a corner lies outside the arena and the
+    square overlaps the grown box: separating axes x, y and the cell's own two, on corners), and
+    discs (obstacles, other robots, tasks: the square's closest point strictly within the
+    radius). Tags: 0 wall or obstacle, 1 robot, 2 + label task. The cell reports the overlapping
+    thing closest to the robot (ProcessClosestColliders): the distance from the robot to the
+    thing's point closest to the cell centre, ties to the higher tag.
+
+    eps > 0 grows every disc and the band (the arena shrinks, the grown box grows, by eps) and
+    favours higher tags by eps per tag in the distance comparison; eps < 0 does the opposite, so
+    cells whose answer two opposite eps disagree on are ambiguous.
     """
     rows, cols = cfg.grid_shape
     s = cfg.cell_size
@@ -529,32 +537,60 @@ def grid_cells_ref(cfg: ArenaConfig, state: dict, a: int, r: int, eps: float = 0
     left = np.array([-math.sin(h), math.cos(h)])
     u_lo = (np.arange(rows) - rows / 2.0) * s  # [rows]
     v_lo = (np.arange(cols) - cols / 2.0) * s  # [cols]
+    centre = (o[None, None, :] + (u_lo[:, None, None] + s / 2) * fwd[None, None, :]
+              + (v_lo[None, :, None] + s / 2) * left[None, None, :])  # [rows, cols, 2] world
+    best = np.full((rows, cols), np.inf)
     tag = np.full((rows, cols), -1, np.int64)
-    # Walls: any of the four corners outside the (shrunk) box.
-    half = cfg.arena_size / 2.0 - eps
-    out = np.zeros((rows, cols), bool)
-    for du in (0.0, s):
-        for dv in (0.0, s):
-            corner = (o[None, None, :] + (u_lo[:, None, None] + du) * fwd[None, None, :]
-                      + (v_lo[None, :, None] + dv) * left[None, None, :])
-            out |= (np.abs(corner) > half).any(axis=2)
-    tag[out] = 0
-    centres = [state["obstacle_pos"][a].reshape(-1, 2), state["robot_pos"][a].reshape(-1, 2),
-               state["task_pos"][a].reshape(-1, 2)]
-    radii = [state["obstacle_radius"][a].reshape(-1), state["robot_radius"][a].reshape(-1),
-             state["task_radius"][a].reshape(-1)]
-    tags = [np.zeros(len(radii[0]), np.int64), np.ones(len(radii[1]), np.int64),
-            2 + state["task_label"][a].astype(np.int64)]
-    for kind, (cs, qs, ts) in enumerate(zip(centres, radii, tags)):
+
+    def offer(hit: np.ndarray, point: np.ndarray, t: int) -> None:
+        """Things of tag t over the cells `hit`, their points closest to the cell centres `point`."""
+        key = np.linalg.norm(point - o, axis=-1) - eps * t
+        win = hit & ((key < best) | ((key == best) & (t > tag)))
+        best[win], tag[win] = key[win], t
+
+    # Walls: the band between the arena (shrunk by eps) and the grown box (grown by eps).
+    half = cfg.arena_size / 2.0
+    inner, outer = half - eps, half + cfg.grid_wall_thickness + eps
+    corners = np.stack([o[None, None, :] + (u_lo[:, None, None] + du) * fwd[None, None, :]
+                        + (v_lo[None, :, None] + dv) * left[None, None, :]
+                        for du in (0.0, s) for dv in (0.0, s)])  # [4, rows, cols, 2]
+    partly_out = (np.abs(corners) > inner).any(axis=(0, 3))
+    over = ((corners.min(axis=0) < outer) & (corners.max(axis=0) > -outer)).all(axis=2)  # world x, y
+    box = np.array([(x, y) for x in (-outer, outer) for y in (-outer, outer)]) - o  # grown box corners
+    bu, bv = box @ fwd, box @ left
+    over &= ((u_lo < bu.max()) & (u_lo + s > bu.min()))[:, None]
+    over &= ((v_lo < bv.max()) & (v_lo + s > bv.min()))[None, :]
+    c = centre
+    point = np.clip(c, -half - cfg.grid_wall_thickness, half + cfg.grid_wall_thickness)
+    inside = (np.abs(c) < half).all(axis=2)  # the nearest wall face from inside
+    gap = half - np.abs(c)  # [rows, cols, 2]
+    axis = np.argmin(gap, axis=2)
+    face = c.copy()
+    for k in (0, 1):
+        pick = inside & (axis == k)
+        face[pick, k] = np.sign(c[pick, k]) * half
+    point = np.where(inside[..., None], face, point)
+    offer(partly_out & over, point, 0)
+    discs = [(state["obstacle_pos"][a].reshape(-1, 2), state["obstacle_radius"][a].reshape(-1),
+              np.zeros(len(state["obstacle_radius"][a].reshape(-1)), np.int64)),
+             (state["robot_pos"][a].reshape(-1, 2), state["robot_radius"][a].reshape(-1),
+              np.ones(len(state["robot_radius"][a].reshape(-1)), np.int64)),
+             (state["task_pos"][a].reshape(-1, 2), state["task_radius"][a].reshape(-1),
+              2 + state["task_label"][a].astype(np.int64))]
+    for kind, (cs, qs, ts) in enumerate(discs):
         for k in range(len(qs)):
             if (kind == 1 and k == r) or ts[k] < 0:
                 continue
-            d = cs[k].astype(np.float64) - o
+            p = cs[k].astype(np.float64)
+            d = p - o
             u, v, q = float(d @ fwd), float(d @ left), float(qs[k]) + eps
             gu = np.maximum(np.maximum(u_lo - u, u - (u_lo + s)), 0.0)
             gv = np.maximum(np.maximum(v_lo - v, v - (v_lo + s)), 0.0)
             hit = gu[:, None] ** 2 + gv[None, :] ** 2 < q * q
-            tag[hit] = np.maximum(tag[hit], ts[k])
+            to_c = c - p
+            n = np.linalg.norm(to_c, axis=-1, keepdims=True)
+            point = np.where(n > q, p + to_c * (q / np.maximum(n, 1e-300)), c)
+            offer(hit, point, int(ts[k]))
     return tag
 
 

@@ -1,8 +1,10 @@
-"""The grid sensor (kernels/grid.py, docs/DESIGN.md §3): layout, geometry, priority, config.
+"""The grid sensor (kernels/grid.py, docs/DESIGN.md §3): layout, geometry, overlaps, config.
 
 Hand-computed cases fix the frame (rows along the heading, columns to the left), the exact
-square-disc test, walls and the tag priority; random states compare the kernel with the float64
-reference `grid_cells_ref` on every cell that the reference does not call ambiguous.
+square-disc test, the wall band (ML-Agents' BoxOverlapChecker: walls are colliders
+`grid_wall_thickness` thick, nothing beyond them) and the closest-thing rule; random states
+compare the kernel with the float64 reference `grid_cells_ref` on every cell that the reference
+does not call ambiguous.
 """
 
 from __future__ import annotations
@@ -44,11 +46,11 @@ def dense(batch: ArenaBatch, obs: np.ndarray | None = None) -> np.ndarray:
     return batch.layout.to_dense(batch.obs_np if obs is None else obs)
 
 
-def open_batch(grid_shape=(20, 20), types=(1, 1, 1), tasks=(1, 1, 1), obstacles=1, **kw) -> ArenaBatch:
+def open_batch(grid_shape=(20, 20), types=(1, 1, 1), tasks=(1, 1, 1), obstacles=1, cell_size=0.5, **kw) -> ArenaBatch:
     """One 20 m arena; robot 0 is the observer. Everything not placed by a test is parked far
     outside the grid (the kernel and the reference take positions as they are)."""
     cfg = ArenaConfig(robots_per_type=types, tasks_per_label=tasks, obstacle_count=obstacles, sensor="grid",
-                      grid_shape=grid_shape, cell_size=0.5, mode="col", **kw)
+                      grid_shape=grid_shape, cell_size=cell_size, mode="col", **kw)
     batch = ArenaBatch(cfg, 1, seed=0)
     batch.reset()
     st_ = batch.state()
@@ -127,6 +129,9 @@ def test_vector_part_is_encoding_forward_turn_sin():
     (dict(cell_size=0.0), r"cell_size must be a positive number, got 0.0"),
     (dict(cell_size=-0.5), r"cell_size must be a positive number, got -0.5"),
     (dict(cell_size="big"), r"cell_size must be a positive number, got 'big'"),
+    (dict(grid_wall_thickness=0.0), r"grid_wall_thickness must be a positive number, got 0.0"),
+    (dict(tasks_per_label=(100, 100, 60), arena_size=60.0),
+     r"the grid sensor sees at most 254 obstacles, robots and tasks per arena .*got 280"),
 ])
 def test_bad_grid_config_values(kwargs, match):
     with pytest.raises(ValueError, match=match):
@@ -136,11 +141,12 @@ def test_bad_grid_config_values(kwargs, match):
 def test_to_dict_leaves_grid_fields_out_of_rays_configs():
     """Rays configs keep the dict (and so the study keys and checkpoint checks) of before the grid."""
     rays = ArenaConfig()
-    assert not {"sensor", "grid_shape", "cell_size"} & set(rays.to_dict())
+    assert not {"sensor", "grid_shape", "cell_size", "grid_wall_thickness"} & set(rays.to_dict())
     assert ArenaConfig(**rays.to_dict()) == rays
-    grid = ArenaConfig(sensor="grid", grid_shape=[8, 6], cell_size=0.25)
+    assert ArenaConfig(tasks_per_label=(100, 100, 60), arena_size=60.0).task_count == 260  # rays: no limit
+    grid = ArenaConfig(sensor="grid", grid_shape=[8, 6], cell_size=0.25, grid_wall_thickness=1)
     d = grid.to_dict()
-    assert (d["sensor"], d["grid_shape"], d["cell_size"]) == ("grid", (8, 6), 0.25)
+    assert (d["sensor"], d["grid_shape"], d["cell_size"], d["grid_wall_thickness"]) == ("grid", (8, 6), 0.25, 1.0)
     assert ArenaConfig(**d) == grid
 
 
@@ -182,40 +188,81 @@ def test_partial_overlap_of_a_cell_corner(radius, corner):
     assert tagged(cells, WALL) == expected and (cells >= 0).sum() == len(expected)
 
 
-@pytest.mark.parametrize("heading,rows", [(0.0, range(14, 20)), (-math.pi, range(0, 6))])
-def test_walls_tag_cells_partly_outside_the_arena(heading, rows):
-    """Observer 2.1 m from the +x wall: the rows whose far edge passes x = 10 are walls."""
-    batch = open_batch()
+@pytest.mark.parametrize("heading,thickness,rows", [(0.0, 0.5, range(14, 16)), (-math.pi, 0.5, range(4, 6)),
+                                                    (0.0, 2.0, range(14, 19))])
+def test_walls_are_a_band_and_nothing_is_seen_beyond(heading, thickness, rows):
+    """Observer 2.1 m from the +x wall (x = 10): the rows overlapping the wall collider,
+    x in [10, 10 + thickness], are walls; the rows beyond it are empty (at heading 0 row i covers
+    x in 7.9 + [(i - 10) / 2, (i - 9) / 2]: rows 14-15 for 0.5 m, 14-18 for 2 m)."""
+    batch = open_batch(grid_wall_thickness=thickness)
     cells = observe(batch, pos=(7.9, 0.0), heading=heading)
     assert tagged(cells, WALL) == {(i, j) for i in rows for j in range(20)}
-    assert (cells >= 0).sum() == 120
+    assert (cells >= 0).sum() == 20 * len(rows)
+    np.testing.assert_array_equal(cells, grid_cells_ref(batch.config, batch.state(), 0, 0))
 
 
-def test_every_tag_and_the_priority_rule():
-    """Heading 0 (u = x, v = y), cell (i, j) covers x in [(i-10)/2, (i-9)/2], y likewise.
-    Two things over one cell: the higher tag wins (task C > B > A > robot > wall/obstacle)."""
+def test_wall_band_at_a_corner_seen_at_45_degrees():
+    """Near the (+10, +10) corner, turned 45 deg: the band is an L of rotated-square overlaps
+    (the exact test, not the cells' bounding boxes), the cells wholly beyond it are empty."""
+    batch = open_batch(grid_shape=(24, 24))
+    cells = observe(batch, pos=(8.3, 8.9), heading=math.pi / 4)
+    np.testing.assert_array_equal(cells, grid_cells_ref(batch.config, batch.state(), 0, 0))
+    walls = tagged(cells, WALL)
+    assert 40 <= len(walls) <= 120 and (cells >= 0).sum() == len(walls)
+    fwd, left = np.array([1.0, 1.0]) / math.sqrt(2), np.array([-1.0, 1.0]) / math.sqrt(2)
+    for i in range(24):
+        for j in range(24):
+            corners = [np.array([8.3, 8.9]) + (i - 12 + du) * 0.5 * fwd + (j - 12 + dv) * 0.5 * left
+                       for du in (0, 1) for dv in (0, 1)]
+            beyond = min(max(c) for c in corners) > 10.5 + 1e-6  # wholly past x = 10.5 or y = 10.5
+            inside = all(max(abs(c)) < 10.0 - 1e-6 for c in corners)
+            if beyond or inside:
+                assert cells[i, j] == -1, (i, j)
+
+
+def test_closest_thing_wins_a_shared_cell():
+    """Heading 0 (u = x, v = y), cell (i, j) covers x in [(i-10)/2, (i-9)/2], y likewise. Two
+    things over one cell: the one whose point closest to the cell centre is nearer the observer
+    wins (ML-Agents' ProcessClosestColliders), whatever their tags."""
     batch = open_batch(types=(2, 1, 1), obstacle_radius_range=(0.35, 0.35), task_radius=0.37)
     st_ = batch.state()
     st_["obstacle_pos"][0, 0] = (1.9, 1.9)  # overlaps the corner (2, 2) of cell (14, 14) ...
     st_["obstacle_radius"][0, 0] = 0.35
-    st_["robot_pos"][0, 1] = (2.6, 2.6)  # ... and so does this robot: robot wins
+    st_["robot_pos"][0, 1] = (2.6, 2.6)  # ... and so does this robot: the obstacle is nearer (3.04 m, 3.38 m)
     st_["robot_engaged"][0, 1] = 1  # engaged robots are robots
-    st_["task_pos"][0, 0] = (1.9, -2.1)  # label C and label A over cell (14, 6): C wins, though
-    st_["task_pos"][0, 2] = (2.6, -1.4)  # A (the later slot) is painted after it
-    st_["task_pos"][0, 1] = (-2.1, 1.9)  # label B over a robot at cell (6, 14): B wins
+    st_["task_pos"][0, 0] = (1.9, -2.1)  # label C and label A over cell (14, 6): C is nearer
+    st_["task_pos"][0, 2] = (2.6, -1.4)  # (2.84 m, 2.87 m), though A (the later slot) is painted after it
+    st_["task_pos"][0, 1] = (-2.1, 1.9)  # label B over a robot at cell (6, 14): B is nearer
     st_["robot_pos"][0, 2] = (-1.4, 2.6)
     st_["task_label"][0] = (2, 1, 0)
     cells = observe(batch)
-    assert cells[14, 14] == ROBOT and cells[13, 13] == WALL and cells[15, 15] == ROBOT
+    assert cells[14, 14] == WALL and cells[13, 13] == WALL and cells[15, 15] == ROBOT
     assert cells[14, 6] == TASK + 2 and cells[13, 5] == TASK + 2 and cells[15, 7] == TASK + 0
     assert cells[6, 14] == TASK + 1 and cells[7, 15] == ROBOT
     assert {int(t) for t in np.unique(cells)} == {-1, WALL, ROBOT, TASK, TASK + 1, TASK + 2}
-    assert (cells == WALL).sum() == 3  # the obstacle's 4 cells less the robot's
+    assert (cells == WALL).sum() == 4  # all the obstacle's cells: it is nearer than the robot
     np.testing.assert_array_equal(cells, grid_cells_ref(batch.config, st_, 0, 0))
-    # A task over wall cells: the task wins there.
+    # The task and the robot of cell (6, 14) swapped: now the robot is nearer (2.83 m, 2.87 m).
+    st_["task_pos"][0, 1], st_["robot_pos"][0, 2] = (-1.4, 2.6), (-2.1, 1.9)
+    cells = observe(batch)
+    assert cells[6, 14] == ROBOT and cells[7, 15] == TASK + 1
+    np.testing.assert_array_equal(cells, grid_cells_ref(batch.config, st_, 0, 0))
+    # A task over wall cells, nearer than the band's points there: the task wins them.
     st_["task_pos"][0, 0] = (9.55, 0.0)  # reaching x = 9.92, into row 14 (from 7.9 + 2.0)
     cells = observe(batch, pos=(7.9, 0.0))
     assert cells[14, 9] == cells[14, 10] == TASK + 2 and cells[14, 8] == WALL
+    np.testing.assert_array_equal(cells, grid_cells_ref(batch.config, st_, 0, 0))
+
+
+def test_equally_close_things_give_the_higher_tag():
+    """A robot standing on a task, both centred on cell (4, 4)'s centre: that centre is each
+    one's closest point, equally near, and the higher tag (the task) wins."""
+    batch = open_batch()
+    st_ = batch.state()
+    st_["robot_pos"][0, 1] = st_["task_pos"][0, 0] = (-2.75, -2.75)
+    cells = observe(batch)
+    assert cells[4, 4] == TASK
+    np.testing.assert_array_equal(cells, grid_cells_ref(batch.config, st_, 0, 0))
 
 
 def test_one_and_two_type_worlds_leave_unused_task_tags_zero():
@@ -275,6 +322,55 @@ def test_grid_property_random_shapes(seed, rows, cols, cell_size):
     scatter(batch, np.random.default_rng(seed), overlap=seed % 2 == 1)
     batch.observe()
     check_against_reference(batch, max_ambiguous=0.05)
+
+
+@settings(max_examples=12, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(x=st.floats(-9.7, 9.7), y=st.floats(-9.7, 9.7), heading=st.floats(-math.pi, math.pi),
+       thickness=st.floats(0.05, 3.0), cell_size=st.floats(0.2, 1.5), rows=st.integers(1, 30),
+       cols=st.integers(1, 30))
+def test_wall_band_property(x, y, heading, thickness, cell_size, rows, cols):
+    """Anywhere, any heading, band and cells: the walls are the reference's, every wall cell
+    overlaps the grown box, and no cell wholly beyond it is set (nothing else is in view)."""
+    batch = open_batch(grid_shape=(rows, cols), cell_size=cell_size, grid_wall_thickness=thickness)
+    observe(batch, pos=(x, y), heading=heading)
+    check_against_reference(batch, max_ambiguous=0.05)
+    cells = obs_cells(batch)[0]
+    fwd = np.array([math.cos(heading), math.sin(heading)])
+    left = np.array([-math.sin(heading), math.cos(heading)])
+    i, j = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+    corners = np.stack([np.array([x, y]) + ((i - rows / 2 + du) * cell_size)[..., None] * fwd
+                        + ((j - cols / 2 + dv) * cell_size)[..., None] * left for du in (0, 1) for dv in (0, 1)])
+    edge = 10.0 + thickness + 1e-4
+    beyond = ((corners[..., 0] > edge).all(0) | (corners[..., 0] < -edge).all(0)
+              | (corners[..., 1] > edge).all(0) | (corners[..., 1] < -edge).all(0))
+    assert (cells[beyond] == -1).all()
+    assert set(np.unique(cells).tolist()) <= {-1, WALL}
+
+
+@settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(seed=st.integers(0, 2**31 - 1))
+def test_painting_order_does_not_matter(seed):
+    """Things overlapping freely (many shared cells): shuffling the task and obstacle slots
+    leaves every cell as it was, the closest thing wins whatever the order."""
+    cfg = ArenaConfig(robots_per_type=(2, 2, 2), tasks_per_label=(4, 4, 4), obstacle_count=4, arena_size=9.0,
+                      obstacle_radius_range=(0.3, 0.6), task_radius=0.5, mode="col", sensor="grid",
+                      grid_shape=(20, 20), cell_size=0.5)
+    batch = ArenaBatch(cfg, 2, seed=0)
+    batch.reset()
+    rng = np.random.default_rng(seed)
+    scatter(batch, rng, overlap=True)
+    batch.observe()
+    before = obs_cells(batch).copy()
+    check_against_reference(batch)
+    st_ = batch.state()
+    for a in range(2):
+        for names, n in ((("task_pos", "task_label"), cfg.task_count),
+                         (("obstacle_pos", "obstacle_radius"), cfg.obstacle_count)):
+            order = rng.permutation(n)
+            for name in names:
+                st_[name][a] = st_[name][a][order].copy()
+    batch.observe()
+    np.testing.assert_array_equal(obs_cells(batch), before)
 
 
 DEBUG_SCRIPT = """

@@ -82,6 +82,9 @@ class ArenaBatch:
         self.sim_metrics = sim_model.build_metrics(config, self.arena_count)
         self._cast_rays = rays.cast_rays_kernel(config.ray_count)
         self._grid = config.sensor == "grid"  # then the rays are not cast (state ray_* stay as they were)
+        self._grid_owner = wp.empty((self.rows, config.grid_cell_count + 1) if self._grid else (0, 0),
+                                    dtype=wp.uint8, device=sim_model.DEVICE)
+        """Grid scratch [rows, cells + 1]: which thing holds each set cell (kernels/grid.py); never zeroed."""
         self.obs_np = np.zeros((self.rows, self.obs_width), np.float32)
         self.reward_np = np.zeros(self.rows, np.float32)
         self._actions = np.zeros(self.rows, np.int32)
@@ -107,7 +110,7 @@ class ArenaBatch:
     def _wrap(self, array: np.ndarray, codes: str = "") -> wp.array:
         """A Warp view of a checked C-contiguous numpy array, cached by (pointer, shape, dtype);
         with `codes="bytes"`, the uint8 [rows, cells] view of the cell codes of packed rows
-        `array`, with `codes="words"` the same memory as uint32 [rows, cells // 4].
+        `array`.
 
         The view does not own or keep alive the memory: it is only launched while `array`
         (or a later array with the same pointer, shape and dtype, i.e. the same memory) is
@@ -119,10 +122,8 @@ class ArenaBatch:
             if len(self._wrappers) >= _WRAPPER_CACHE_SIZE:
                 self._wrappers.clear()
             if codes:
-                size = 1 if codes == "bytes" else 4
-                wrapped = wp.array(ptr=array.ctypes.data + self.layout.code_offset,
-                                   dtype=wp.uint8 if size == 1 else wp.uint32,
-                                   shape=(self.rows, self.layout.cells // size), strides=(array.strides[0], size),
+                wrapped = wp.array(ptr=array.ctypes.data + self.layout.code_offset, dtype=wp.uint8,
+                                   shape=(self.rows, self.layout.cells), strides=(array.strides[0], 1),
                                    device=sim_model.DEVICE)
             else:
                 wrapped = wp.array(ptr=array.ctypes.data, dtype=wp.dtype_from_numpy(array.dtype), shape=array.shape,
@@ -181,7 +182,7 @@ class ArenaBatch:
             else:
                 obs[:, vector:] = 0.0
             self._launch(grid.write_grid, dim2, self.model, self.sim_state, from_step, self._wrap(obs, "bytes"),
-                         self._wrap(obs, "words"))
+                         self._grid_owner)
         else:
             self._launch(self._cast_rays, dim2, self.model, self.sim_state, from_step, obs_wp)
 

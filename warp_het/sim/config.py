@@ -23,12 +23,14 @@ TAG_WALL, TAG_OBSTACLE, TAG_ROBOT, TAG_ROBOT_ENGAGED, TAG_TASK = 0, 1, 2, 3, 4
 TAG_NAMES = ("wall", "obstacle", "robot", "robot_engaged")
 
 # Grid tags (docs/DESIGN.md §3): per cell a one-hot over [wall/obstacle, robot, task 0, task 1, ...]
-# with at least 3 task tags. Where several overlap a cell the highest tag index wins.
+# with at least 3 task tags. Where several overlap a cell the one closest to the robot wins
+# (ML-Agents' ProcessClosestColliders; kernels/grid.py).
 GRID_TAG_WALL, GRID_TAG_ROBOT, GRID_TAG_TASK = 0, 1, 2
 GRID_MIN_TASK_TAGS = 3
+GRID_MAX_THINGS = 254
 # Fields that exist only for the grid sensor: `to_dict` leaves them (and `sensor`) out of a rays
 # config, so configs, checkpoints and study keys from before the grid sensor keep their names.
-GRID_FIELDS = ("sensor", "grid_shape", "cell_size")
+GRID_FIELDS = ("sensor", "grid_shape", "cell_size", "grid_wall_thickness")
 
 # Largest fraction of the arena floor that spawned things (with their margins) may cover;
 # beyond it random free-spot placement becomes slow and unreliable.
@@ -90,6 +92,11 @@ class ArenaConfig:
     cell_size: float = 0.5
     """Side of one grid cell [m]; 40 x 0.5 m = 20 m, the arena's side, so a robot anywhere sees
     most of the room, and a robot (0.6 m) or task (0.8 m) spans about two cells."""
+    grid_wall_thickness: float = 0.5
+    """Thickness of the arena's walls as the grid sensor sees them [m]: box colliders just outside
+    the bounds, as in a Unity arena (ML-Agents' BoxOverlapChecker tags a cell only where a
+    collider overlaps it; nothing is seen beyond the walls). One default cell: a wall shows as a
+    line 1-2 cells deep, like a robot or task."""
     contact_tolerance: float = 0.05
     """A robot touches a task when the gap between them is at most this [m]."""
     spawn_margin: float = 0.1
@@ -135,7 +142,7 @@ class ArenaConfig:
         if not _is_seq(shape) or len(shape) != 2 or not all(_is_int(v) and v >= 1 for v in shape):
             raise ValueError(f"grid_shape must be a (rows, cols) pair of positive ints, got {shape!r}")
         _set(self, "grid_shape", (int(shape[0]), int(shape[1])))
-        for name in ("arena_size", "task_radius", "dt", "ray_length", "cell_size"):
+        for name in ("arena_size", "task_radius", "dt", "ray_length", "cell_size", "grid_wall_thickness"):
             _positive(name, getattr(self, name))
             _set(self, name, float(getattr(self, name)))
         for name in ("ray_cast_radius", "contact_tolerance", "spawn_margin"):
@@ -176,6 +183,10 @@ class ArenaConfig:
             if not _is_number(value) or not math.isfinite(value):
                 raise ValueError(f"{name} must be a finite number, got {value!r}")
             _set(self, name, float(value))
+        things = self.obstacle_count + self.robot_count + self.task_count
+        if self.sensor == "grid" and things > GRID_MAX_THINGS:
+            raise ValueError(f"the grid sensor sees at most {GRID_MAX_THINGS} obstacles, robots and tasks per arena "
+                             f"(one byte per cell names the thing holding it), got {things}")
         self._check_fit()
 
     def _check_fit(self) -> None:

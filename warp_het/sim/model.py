@@ -118,6 +118,7 @@ def build_model(config: ArenaConfig, arena_count: int) -> ArenaModel:
     model.motion_width = c.motion_width
     model.grid_rows, model.grid_cols = c.grid_shape
     model.grid_cell_size = c.cell_size
+    model.grid_wall_thickness = c.grid_wall_thickness
     return model
 
 
