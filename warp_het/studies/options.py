@@ -1,7 +1,8 @@
 """Study options: `StudyOptions` and the command-line flags every study CLI shares.
 
 `add_study_args` adds the flags, `options_from_args` validates them into `StudyOptions` (a
-ValueError names the flag); `grid_dict()` is the part that changes what a cell trains, hashed
+ValueError names the field, the parser's dest; the study CLI, `warp_het.options.parse_or_exit`,
+names its flag); `grid_dict()` is the part that changes what a cell trains, hashed
 into the study key.
 """
 
@@ -59,7 +60,7 @@ class StudyOptions:
     `warp_het.studies.ray_cells`); None: one after another in this process."""
 
     def __post_init__(self) -> None:
-        presets.check_world(self.world, "--world")
+        presets.check_world(self.world)
 
     @property
     def study_root(self) -> Path:
@@ -86,15 +87,15 @@ class StudyOptions:
                 "world": self.world, "protocol": PROTOCOL, **({"seeds_for": dict(self.seeds_for)} if self.seeds_for else {})}
 
 
-def _int_list(text: str, flag: str, minimum: int) -> tuple[int, ...]:
+def _int_list(text: str, field: str, minimum: int) -> tuple[int, ...]:
     try:
         values = tuple(int(v) for v in text.split(",") if v.strip())
     except ValueError:
-        raise ValueError(f"{flag}: expected comma-separated integers, got {text!r}") from None
+        raise ValueError(f"{field}: expected comma-separated integers, got {text!r}") from None
     if not values or any(v < minimum for v in values):
-        raise ValueError(f"{flag}: expected integers >= {minimum}, got {text!r}")
+        raise ValueError(f"{field}: expected integers >= {minimum}, got {text!r}")
     if len(set(values)) != len(values):
-        raise ValueError(f"{flag}: repeats a value in {text!r}")
+        raise ValueError(f"{field}: repeats a value in {text!r}")
     return values
 
 
@@ -107,21 +108,21 @@ def _names(text: str) -> tuple[str, ...]:
 
 
 def parse_encodings(text: str) -> tuple[str, ...]:
-    """--encodings: any of `ENCODINGS`, returned in that order."""
+    """`encodings` (--encodings): any of `ENCODINGS`, returned in that order."""
     names = _names(text)
     unknown = [n for n in names if n not in ENCODINGS]
     if not names or unknown:
-        raise ValueError(f"--encodings: unknown encoding(s) {unknown or [text]}; allowed: {','.join(ENCODINGS)}")
+        raise ValueError(f"encodings: unknown encoding(s) {unknown or [text]}; allowed: {','.join(ENCODINGS)}")
     if len(set(names)) != len(names):
-        raise ValueError(f"--encodings: repeats an encoding in {text!r}")
+        raise ValueError(f"encodings: repeats an encoding in {text!r}")
     return tuple(n for n in ENCODINGS if n in names)
 
 
 def parse_fine_tune(text: str) -> tuple[str, ...]:
-    """--fine-tune: any of `FINE_TUNE`, returned in that order."""
+    """`fine_tune` (--fine-tune): any of `FINE_TUNE`, returned in that order."""
     names = _names(text)
     if not names or any(n not in FINE_TUNE for n in names) or len(set(names)) != len(names):
-        raise ValueError(f"--fine-tune: expected any of {','.join(FINE_TUNE)} without repeats, got {text!r}")
+        raise ValueError(f"fine_tune: expected any of {','.join(FINE_TUNE)} without repeats, got {text!r}")
     return tuple(n for n in FINE_TUNE if n in names)
 
 
@@ -166,49 +167,49 @@ def add_study_args(p: argparse.ArgumentParser, default_types: str = "2,3") -> No
 
 
 def options_from_args(args: argparse.Namespace) -> StudyOptions:
-    """Validated StudyOptions; ValueError naming the flag on bad input."""
+    """Validated StudyOptions; ValueError naming the field (the parser's dest) on bad input."""
     if args.seed_list is not None:
-        seeds = _int_list(args.seed_list, "--seed-list", 0)
+        seeds = _int_list(args.seed_list, "seed_list", 0)
         if len(seeds) < 2:
-            raise ValueError(f"--seed-list: the t-tests need at least 2 seeds per configuration, got {args.seed_list!r}")
+            raise ValueError(f"seed_list: the t-tests need at least 2 seeds per configuration, got {args.seed_list!r}")
     else:
         if args.seeds < 2:
-            raise ValueError(f"--seeds: the t-tests need at least 2 seeds per configuration, got {args.seeds}")
+            raise ValueError(f"seeds: the t-tests need at least 2 seeds per configuration, got {args.seeds}")
         seeds = tuple(range(args.seeds))
-    types = _int_list(args.types, "--types", 2)
+    types = _int_list(args.types, "types", 2)
     seeds_for = ()
     if args.seeds_for:
         try:
             seeds_for = tuple((int(t), int(n)) for t, n in (item.split(":") for item in args.seeds_for.split(",")))
         except ValueError:
-            raise ValueError(f"--seeds-for: expected TYPES:N pairs such as 3:3, got {args.seeds_for!r}") from None
+            raise ValueError(f"seeds_for: expected TYPES:N pairs such as 3:3, got {args.seeds_for!r}") from None
         bad = [(t, n) for t, n in seeds_for if t not in types or n < 2]
         if bad:
-            raise ValueError(f"--seeds-for: each TYPES must be one of --types {args.types} and N >= 2 (the t-tests), "
+            raise ValueError(f"seeds_for: each TYPES must be one of the types {args.types} and N >= 2 (the t-tests), "
                              f"got {args.seeds_for!r}")
     scale = args.steps_scale if args.steps_scale is not None else (SMOKE_SCALE if args.preset == "smoke" else 1.0)
     if not (math.isfinite(scale) and scale > 0):
-        raise ValueError(f"--steps-scale must be a positive number, got {args.steps_scale}")
+        raise ValueError(f"steps_scale must be a positive number, got {args.steps_scale}")
     if args.runners < 1:
-        raise ValueError(f"--runners must be >= 1, got {args.runners}")
+        raise ValueError(f"runners must be >= 1, got {args.runners}")
     if args.arenas is not None and args.arenas < args.runners:
-        raise ValueError(f"--arenas must be >= --runners ({args.runners}), got {args.arenas}")
+        raise ValueError(f"arenas must be >= runners ({args.runners}), got {args.arenas}")
     if args.eval_arenas is not None and args.eval_arenas < 1:
-        raise ValueError(f"--eval-arenas must be >= 1, got {args.eval_arenas}")
+        raise ValueError(f"eval_arenas must be >= 1, got {args.eval_arenas}")
     if args.ray_address is not None:
         uri = args.tracking_uri or os.environ.get("MLFLOW_TRACKING_URI") or DEFAULT_TRACKING_URI
         if not uri.startswith(("http://", "https://")):
-            raise ValueError(f"--ray-address: Ray workers log to MLflow, so give --tracking-uri http://host:port of a "
+            raise ValueError(f"ray_address: Ray workers log to MLflow, so give tracking_uri http://host:port of a "
                              f"tracking server every node reaches (`mlflow server --host 0.0.0.0`), got {uri!r}")
         if not args.ray_address.strip():
-            raise ValueError("--ray-address must be host:port of a Ray head or auto, got ''")
+            raise ValueError("ray_address must be host:port of a Ray head or auto, got ''")
     if args.tracking_uri is not None and "://" not in args.tracking_uri:
-        raise ValueError(f"--tracking-uri must be a URI such as {DEFAULT_TRACKING_URI} or http://host:port, "
+        raise ValueError(f"tracking_uri must be a URI such as {DEFAULT_TRACKING_URI} or http://host:port, "
                          f"got {args.tracking_uri!r}")
     if args.gif_frames is not None and args.gif_frames < 0:
-        raise ValueError(f"--gif-frames must be >= 0, got {args.gif_frames}")
+        raise ValueError(f"gif_frames must be >= 0, got {args.gif_frames}")
     if args.max_runner_restarts < 0:
-        raise ValueError(f"--max-runner-restarts must be >= 0, got {args.max_runner_restarts}")
+        raise ValueError(f"max_runner_restarts must be >= 0, got {args.max_runner_restarts}")
     return StudyOptions(seeds=seeds, types=types, steps_scale=float(scale), runners=args.runners, backend=args.backend,
                         arenas=args.arenas, eval_arenas=args.eval_arenas, preset=args.preset, gif_frames=args.gif_frames,
                         experiment=args.experiment, checkpoint_dir=args.checkpoint_dir,

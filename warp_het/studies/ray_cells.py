@@ -30,7 +30,8 @@ from warp_het.studies.summaries import make_summary
 
 
 class RayUnreachable(ValueError):
-    """No Ray cluster answers at the given address (one line, naming it)."""
+    """No Ray cluster answers at the given address (one line naming the field `ray_address` and the address;
+    the study CLI names its flag)."""
 
 
 def connect(address: str, timeout_s: float = 5.0):
@@ -39,16 +40,16 @@ def connect(address: str, timeout_s: float = 5.0):
     try:
         import ray
     except ImportError as error:
-        raise RayUnreachable("--ray-address needs Ray: pip install 'warp-het[ray]'") from error
+        raise RayUnreachable("ray_address needs Ray: pip install 'warp-het[ray]'") from error
     if address != "auto":
         host, _, port = address.rpartition(":")
         if not host or not port.isdigit():
-            raise RayUnreachable(f"--ray-address must be host:port of a Ray head (or auto), got {address!r}")
+            raise RayUnreachable(f"ray_address must be host:port of a Ray head (or auto), got {address!r}")
         try:
             with socket.create_connection((host, int(port)), timeout=timeout_s):
                 pass
         except OSError as error:
-            raise RayUnreachable(f"--ray-address {address}: no Ray head answers there "
+            raise RayUnreachable(f"ray_address {address}: no Ray head answers there "
                                  f"({error.strerror or error}); start one with `ray start --head`") from None
     if not ray.is_initialized():
         import kernels
@@ -60,7 +61,7 @@ def connect(address: str, timeout_s: float = 5.0):
             ray.init(address=address, include_dashboard=False, log_to_driver=False, logging_level="ERROR",
                      runtime_env={"py_modules": modules})
         except (ConnectionError, RuntimeError, ValueError) as error:
-            raise RayUnreachable(f"--ray-address {address}: cannot join a Ray cluster "
+            raise RayUnreachable(f"ray_address {address}: cannot join a Ray cluster "
                                  f"({str(error).splitlines()[0][:200]})") from None
     return ray
 
