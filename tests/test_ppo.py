@@ -208,7 +208,7 @@ def test_bad_settings_raise(field, value, message):
 
 def test_default_settings():
     s = PPOSettings()
-    assert (s.lr, s.gamma, s.gae_lambda, s.clip, s.epochs, s.minibatch_count) == (3e-4, 0.99, 0.95, 0.2, 3, 4)
+    assert (s.lr, s.gamma, s.gae_lambda, s.clip, s.epochs, s.minibatch_count) == (3e-4, 0.99, 0.95, 0.2, 3, 32)
     assert (s.entropy_coef, s.value_coef, s.max_grad_norm, s.adam_eps) == (5e-3, 0.5, 0.5, 1e-5)
     assert s.normalize_advantages and not s.clip_value_loss
     assert s.implementation == "fused"  # the faster one here (BENCHMARKS.md)
@@ -219,8 +219,9 @@ def test_default_settings():
 
 
 def make_learner(seed: int = 0, policy: PolicyConfig = PolicyConfig(), **settings) -> Learner:
+    """A learner on the small test batches: 4 minibatches unless `settings` says otherwise."""
     torch.manual_seed(seed)
-    return Learner(SharedPolicy(OBS_DIM, policy), PPOSettings(**settings), seed=seed)
+    return Learner(SharedPolicy(OBS_DIM, policy), PPOSettings(**{"minibatch_count": 4, **settings}), seed=seed)
 
 
 def rollout_batch(policy: SharedPolicy, size: int = 64, seed: int = 1) -> dict[str, torch.Tensor]:
@@ -409,7 +410,8 @@ def test_contextual_bandit_is_solved(implementation):
     """Two contexts (one-hot obs); the rewarded action is 0 in context 0 and 2 in context 1."""
     torch.manual_seed(0)
     policy = SharedPolicy(2, PolicyConfig())
-    learner = Learner(policy, PPOSettings(implementation=implementation), seed=0)
+    # 4 minibatches of 16 (the default 32 would leave 2 samples to normalise advantages over)
+    learner = Learner(policy, PPOSettings(minibatch_count=4, implementation=implementation), seed=0)
     gen = torch.Generator().manual_seed(0)
     correct = torch.tensor([0, 2])
     agents = 64

@@ -256,6 +256,14 @@ def test_bad_input_exits_2_naming_the_flag(module, argv, flag, capsys):
     assert flag in capsys.readouterr().err
 
 
+def test_a_dead_tracking_server_exits_2_naming_the_flag(tmp_path, capsys):
+    """Checked before any cell trains; the library's error names the field, the study CLI its flag."""
+    code, _ = run(compare_encodings, ["--tracking-uri", "http://127.0.0.1:9", "--results-dir", str(tmp_path / "r")])
+    err = capsys.readouterr().err
+    assert code == 2 and "does not answer" in err and "pass another --tracking-uri" in err, err
+    assert "Traceback" not in err and not (tmp_path / "r").exists()
+
+
 def test_failed_dependency_skips_its_dependants(env, encoding_done, tmp_path, monkeypatch):
     """het fails -> the fine-tuning cells that need it are skipped (named), nothing is trained."""
     monkeypatch.setenv(FAIL_ENV, "het-2type-ste-seed*")

@@ -52,7 +52,7 @@ def test_world_registry():
             presets.world(bad, 3)
     with pytest.raises(ValueError, match=r"^world must be one of default, paper_scale, got 'foo'"):
         PipelineSettings(world="foo")  # the library names the field; a command line its flag
-    with pytest.raises(ValueError, match=r"--world must be one of default, paper_scale, got 'foo'"):
+    with pytest.raises(ValueError, match=r"^world must be one of default, paper_scale, got 'foo'"):
         StudyOptions(world="foo")
 
 
@@ -120,7 +120,7 @@ def test_seeds_for_cuts_one_type_setup():
     assert len(curriculum_cells(opts)) == 7 * 4 + 3 * 4 and len(scratch_cells(opts)) == 7 * 3 + 3 * 3
     assert opts.grid_dict()["seeds_for"] == {3: 3} and "seeds_for" not in StudyOptions().grid_dict()
     for bad in ("4:2", "3:1", "3"):
-        with pytest.raises(ValueError, match="--seeds-for"):
+        with pytest.raises(ValueError, match="seeds_for"):
             options_from_args(parser.parse_args(["--seeds-for", bad]))
 
 

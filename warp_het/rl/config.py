@@ -92,10 +92,8 @@ class RunnerSettings:
 class TrainingSettings:
     """How the policy learns."""
 
-    ppo: PPOSettings = field(default_factory=lambda: PPOSettings(minibatch_count=32))
-    """PPO hyper-parameters (`.training(lr=..., epochs=...)` sets these fields by name). Default:
-    PPOSettings' defaults but 32 minibatches (3072 samples each with the default layout): many
-    small Adam steps learn faster per sample, and chunked backward keeps them cheap on CPU."""
+    ppo: PPOSettings = field(default_factory=PPOSettings)
+    """PPO hyper-parameters (`.training(lr=..., epochs=...)` sets these fields by name)."""
     policy: PolicyConfig = field(default_factory=PolicyConfig)
     """Network architecture (`.training(hidden_sizes=...)`)."""
     lr_annealing: bool = False

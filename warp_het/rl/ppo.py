@@ -44,8 +44,10 @@ class PPOSettings:
     """PPO ratio clip epsilon (also the value clip range), > 0."""
     epochs: int = 3
     """Passes over the batch per update, >= 1."""
-    minibatch_count: int = 4
-    """Number of minibatches per epoch, >= 1; must divide the batch size N."""
+    minibatch_count: int = 32
+    """Number of minibatches per epoch, >= 1; must divide the batch size N. 32 (3,072 samples each
+    in the default layout): many small Adam steps learn faster per sample, and chunked backward
+    keeps them cheap on CPU."""
     entropy_coef: float = 5e-3
     """Weight of the entropy bonus, >= 0."""
     value_coef: float = 0.5

@@ -339,10 +339,7 @@ def study_cli(name: str, build_parser, plan, argv: list[str] | None = None, out=
             code = study.run(report_only=args.report_only)
         except KeyboardInterrupt as error:
             return exit_code(error)
-        except TrackingUnreachable as error:
-            print(f"{study.command}: error: {error}", file=sys.stderr, flush=True)
-            return 2
-        except RayUnreachable as error:  # names the field: say the flag
+        except (TrackingUnreachable, RayUnreachable) as error:  # they name the field: say the flag
             print(f"{study.command}: error: {options.flag_message(parser, str(error))}", file=sys.stderr, flush=True)
             return 2
         stops.finished()
