@@ -5,7 +5,7 @@ in the robot frame (u along the heading, v to its left) cell (i, j) covers
 u in [(i - rows/2) s, (i + 1 - rows/2) s] and v in [(j - cols/2) s, (j + 1 - cols/2) s], so the
 row index grows along the heading and the column index to the robot's left (at heading 0 rows
 follow world +x and columns world +y). Cell c = i * cols + j. The kernel writes one uint8 code
-per cell, 0 for an empty cell and 1 + t for tag t: the packed row of warp_het/sim/layout.py, whose
+per cell, 0 for an empty cell and 1 + t for tag t: the packed row of warp_het/obs_layout.py, whose
 dense view (the policy's input) puts tag t of cell c at column vector + c * T + t.
 
 What a cell sees is what overlaps it, as ML-Agents' Physics.OverlapBox per cell (docs/DESIGN.md
@@ -218,7 +218,7 @@ def closer(d: float, tag: int, theirs: float, their_tag: int) -> bool:
 def write_grid(model: ArenaModel, state: ArenaState, from_step: int, codes: wp.array2d(dtype=wp.uint8),
                owner: wp.array2d(dtype=wp.uint8)):
     """The cell codes of robot (a, r) into codes[a*R + r, :] (uint8 [A*R, rows*cols]: the packed
-    rows' code bytes, sim/layout.py), in the arenas whose episode step is >= from_step (see
+    rows' code bytes, warp_het/obs_layout.py), in the arenas whose episode step is >= from_step (see
     write_self_obs); those rows must be zero on entry (ArenaBatch zeroes them). `owner` (uint8
     [A*R, rows*cols + 1], scratch, read only where a code is set) names the thing holding each
     cell; its last column takes the stores that paint nothing."""

@@ -20,7 +20,7 @@ from warp_het.curriculum.checkpoints import load_policy
 from warp_het.curriculum.settings import PipelineSettings
 from warp_het.files import atomic_write_text
 from warp_het.options import MODES
-from warp_het.rl.evaluation import EVAL_STEPS, evaluate_policy
+from warp_het.training.evaluation import EVAL_STEPS, evaluate_policy
 
 
 def build_parser():

@@ -9,7 +9,7 @@ import pytest
 import torch
 
 from warp_het.sim import presets
-from warp_het.rl.algorithm import AlgorithmConfig, PPOConfig, summarize_metrics
+from warp_het.training.algorithm import AlgorithmConfig, PPOConfig, summarize_metrics
 
 ARENA = presets.two_type(ray_count=8, episode_length=20)
 

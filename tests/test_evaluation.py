@@ -14,8 +14,8 @@ import torch
 
 from pipelines import evaluate as evaluate_cli
 from warp_het.curriculum.stages import evaluation_table
-from warp_het.rl.algorithm import PPOConfig
-from warp_het.rl.evaluation import UniformPolicy, action_uniforms, evaluate_policy
+from warp_het.training.algorithm import PPOConfig
+from warp_het.training.evaluation import UniformPolicy, action_uniforms, evaluate_policy
 from warp_het.rl.metrics import metric_rows, summarize_metrics
 from warp_het.rl.policy import PolicyConfig, SharedPolicy, sample_actions
 from warp_het.sim import presets
@@ -66,7 +66,7 @@ def test_evaluation_draws_with_the_one_sampler_on_heads_inference(monkeypatch):
     """Evaluation runs `heads_inference` (never the autograd `heads`, whatever the grad mode)
     and `sample_actions` on its (seed, arena, robot, step) uniforms: a recorded run replays
     step by step; the uniform policy goes the same way."""
-    import warp_het.rl.evaluation as evaluation
+    import warp_het.training.evaluation as evaluation
 
     torch.manual_seed(0)
     policy = SharedPolicy(ARENA.obs_layout, PolicyConfig(hidden_sizes=(16,)))
@@ -134,7 +134,7 @@ def test_evaluation_arenas_start_together_while_training_arenas_are_staggered(mo
     """Evaluation batches have no episode offsets (every arena at step 0, ending together);
     the training runners' batches do."""
     from warp_het.rl.policy import PolicyConfig, SharedPolicy
-    from warp_het.rl.runners.runner import EnvRunner
+    from warp_het.training.runners.runner import EnvRunner
     from warp_het.sim.arena import ArenaBatch
 
     starts = []

@@ -13,7 +13,7 @@ from warp_het.rl import fused, grid_input, grid_sparse
 from warp_het.rl.batch import check_batch
 from warp_het.rl.policy import PolicyConfig, SharedPolicy
 from warp_het.rl.ppo import Learner, PPOSettings
-from warp_het.sim.layout import ObsLayout
+from warp_het.obs_layout import ObsLayout
 
 # 61 cells: the codes end inside a word (padding bytes), as a real grid's may.
 LAYOUT = ObsLayout(dim=7 + 61 * 5, vector=7, cells=61, tags=5)

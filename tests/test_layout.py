@@ -36,7 +36,7 @@ def test_every_module_says_its_job():
 
 
 def test_the_learner_never_imports_warp():
-    code = ("import sys; import warp_het.rl.algorithm, warp_het.rl.ppo, warp_het.rl.policy, warp_het.rl.runners; "
+    code = ("import sys; import warp_het.training.algorithm, warp_het.rl.ppo, warp_het.rl.policy, warp_het.training.runners; "
             "print('warp' in sys.modules)")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, check=True)
     assert out.stdout.strip() == "False"
@@ -55,7 +55,7 @@ def test_kernel_launches_take_few_arguments():
 README_IMPORTS = (
     "from warp_het.sim import presets",
     "from warp_het.sim.arena import ArenaBatch",
-    "from warp_het.rl.algorithm import PPOConfig",
+    "from warp_het.training.algorithm import PPOConfig",
     "import warp_het.envs; warp_het.envs.HetArenaParallelEnv; warp_het.envs.HetArenaVectorEnv",
     "from warp_het import ArenaConfig, ArenaBatch, ENCODINGS, MODES",
 )

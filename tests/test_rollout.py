@@ -11,10 +11,10 @@ import torch
 
 from warp_het.sim import presets
 from warp_het.sim.arena import ArenaBatch
-from warp_het.rl.config import RunnerSettings
+from warp_het.training.config import RunnerSettings
 from warp_het.rl.policy import PolicyConfig, SharedPolicy
 from warp_het.shm import SEGMENT_PREFIX
-from warp_het.rl.runners import (
+from warp_het.training.runners import (
     BufferLayout,
     EnvRunner,
     RolloutBuffers,
@@ -150,7 +150,7 @@ def test_runner_samples_by_policy_act_on_heads_inference(monkeypatch):
     """A rollout is `SharedPolicy.act` (the one sampler) with the runner's generator, step by
     step, bit for bit, and its bootstrap and last values are `heads_inference`: the runner never
     runs the autograd `heads`, whatever the grad mode."""
-    from warp_het.rl.runners.runner import runner_seed
+    from warp_het.training.runners.runner import runner_seed
 
     def autograd_heads(obs):
         raise AssertionError("the runner ran the autograd heads")

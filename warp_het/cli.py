@@ -21,7 +21,7 @@ __all__ = ["StopSignals", "exit_code", "fault_line", "is_operator_fault", "repor
 
 def _fault_types() -> tuple[type, ...]:
     from warp_het.curriculum.checkpoints import DamagedCheckpoint
-    from warp_het.rl.runners.group import RunnerError
+    from warp_het.training.runners.group import RunnerError
 
     types: list[type] = [RunnerError, TimeoutError, DamagedCheckpoint, OSError]
     try:

@@ -2,7 +2,7 @@
 this process may use, and the OpenMP wait policy of the learner's processes.
 
 A run's learner uses a fixed number of torch threads, chosen when it is built
-(`warp_het.rl.config.AlgorithmConfig.learner_threads`), never by the machine's load: a thread count
+(`warp_het.training.config.AlgorithmConfig.learner_threads`), never by the machine's load: a thread count
 that followed the load made the result depend on it (bfloat16 matmuls round differently on 1 and 2
 threads). The price of fixed threads is paid where two jobs share the cores: libgomp's default
 threads spin at every barrier for ~300,000 iterations before they sleep, so one job's threads spin

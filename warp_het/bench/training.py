@@ -46,7 +46,7 @@ def make_config(backend: str = "process", runners: int = 2, arenas: int | None =
                 async_sampling: bool = False, world: str = "default", **training):
     """The default PPOConfig with the benchmark's layout (3-type het Table I preset of `world`)."""
     from warp_het.sim import presets
-    from warp_het.rl.algorithm import PPOConfig
+    from warp_het.training.algorithm import PPOConfig
 
     config = PPOConfig().environment(config=presets.world(world, types)).env_runners(
         num_env_runners=runners, backend=backend, async_sampling=async_sampling)

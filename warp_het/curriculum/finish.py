@@ -1,7 +1,7 @@
 """The end of a trained stage: its evaluations, checkpoint set, MLflow artifacts and metrics, result.
 
 `finish_stage(pipeline, ...)` is `CurriculumPipeline`'s last step of a stage: the one evaluation
-(`warp_het.rl.evaluation.evaluate_policy`) in the stage's mode on `eval_arenas` fresh arenas,
+(`warp_het.training.evaluation.evaluate_policy`) in the stage's mode on `eval_arenas` fresh arenas,
 `evaluate_also` (the policy in `settings.also_evaluate_in`'s other modes and a uniform-random
 policy, on the same arenas), the final checkpoint set with the evaluation table, the artifacts
 (evaluation.json/.md, training curves, GIF, checkpoint; under `<stage>/` in a single-run
@@ -20,7 +20,7 @@ import numpy as np
 from warp_het.curriculum import stages as stage_lib
 from warp_het.curriculum.artifacts import make_gif, plot_curves
 from warp_het.curriculum.checkpoints import CheckpointStore
-from warp_het.rl.evaluation import UniformPolicy, evaluate_policy
+from warp_het.training.evaluation import UniformPolicy, evaluate_policy
 
 FINAL_TRAIN_MIN_ITERATIONS = 5
 

@@ -9,10 +9,9 @@ from dataclasses import dataclass
 
 from warp_het.curriculum import stages as stage_lib
 from warp_het.curriculum import tracking
-from warp_het.rl.config import RunnerSettings
-from warp_het.rl.runners.group import BACKENDS
 from warp_het.sim import presets
 from warp_het.sim.config import ENCODINGS, ArenaConfig
+from warp_het.training.config import BACKENDS, RunnerSettings
 from warp_het.validation import check_int
 
 __all__ = ["BACKENDS", "PRESETS", "PROTOCOL", "NothingToResume", "PipelineSettings", "algorithm_config", "build_algorithm",
@@ -146,7 +145,7 @@ def stage_seed_offset(settings: PipelineSettings, stage: str) -> int:
 
 def algorithm_config(settings: PipelineSettings, stage: str, seed_offset: int = 0):
     """The PPO configuration of one stage (arena config of that stage's mode), not yet built."""
-    from warp_het.rl.config import PPOConfig
+    from warp_het.training.algorithm import PPOConfig
 
     arena = settings.arena_config(stage)
     env_kwargs = {"config": arena, "seed": settings.seed + seed_offset}

@@ -4,7 +4,7 @@ A stage is a task mode (`het`, `seq`, `col`) with a step budget and the stage wh
 weights it starts from (`None`: from scratch). The observation width is the same in every mode,
 so seq and col fine-tune the het policy with no change of architecture.
 
-The evaluation itself is `warp_het.rl.evaluation.evaluate_policy`;
+The evaluation itself is `warp_het.training.evaluation.evaluate_policy`;
 `evaluation_table` turns its per-arena counters into the paper's rows (the one aggregation of
 `warp_het.rl.metrics`): right and wrong interactions per task type, interaction delay, waiting
 per robot type, task completion, full completions and cumulative reward, per arena per 1000
@@ -19,7 +19,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 
-from warp_het.rl.evaluation import EVAL_STEPS
+from warp_het.training.evaluation import EVAL_STEPS
 from warp_het.rl.metrics import metric_rows, right_wrong_ratio
 from warp_het.sim import presets
 from warp_het.sim.config import MODES, ArenaConfig

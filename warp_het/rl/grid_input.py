@@ -1,6 +1,6 @@
 """The policy's first layer on packed grid rows: Linear(dim, hidden) without the dense input.
 
-A 3-type grid row is stored as 410 float32 words (`warp_het.sim.layout.ObsLayout`): 10 vector
+A 3-type grid row is stored as 410 float32 words (`warp_het.obs_layout.ObsLayout`): 10 vector
 features, then one uint8 code per cell (0 empty, 1 + t = tag t). The network is Table II's
 Linear(8010, 256) on the dense row X = `layout.to_dense(rows)`; `grid_linear` computes
 z = X W^T + b and its gradient for W and b (never for the rows) without materialising X for the
@@ -57,7 +57,7 @@ from __future__ import annotations
 import torch
 
 from warp_het.rl import grid_sparse
-from warp_het.sim.layout import ObsLayout
+from warp_het.obs_layout import ObsLayout
 
 GRID_LAYERS = ("auto", "dense", "dense_by_tag", "set_cells")
 EXPAND_ROWS = 512

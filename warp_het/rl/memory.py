@@ -4,7 +4,7 @@
 starts, not by a library constructor (a `Learner` built inside someone's program must not retune
 that program's allocator): `warp_het.cli.run_main`, the entry point of every command (pipelines
 and benchmarks), for the learner's process; the `before` hook of a served runner process
-(`warp_het.rl.runners.process`), the entry point of that process; and a study cell's Ray task
+(`warp_het.training.runners.process`), the entry point of that process; and a study cell's Ray task
 (`warp_het.studies.ray_cells.train_cell`), where a Ray worker becomes a learner's process.
 """
 

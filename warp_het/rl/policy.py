@@ -7,7 +7,7 @@ its observation, never a separate set of weights.
                                                value head  Linear(1) -> value  [B])
 
 With the grid sensor the input is Table II's 8,010 floats, but observations arrive packed
-(`warp_het.sim.layout.ObsLayout`: [B, 410] float32 words holding the vector part and one byte
+(`warp_het.obs_layout.ObsLayout`: [B, 410] float32 words holding the vector part and one byte
 per cell): `SharedPolicy(layout)` takes those rows, and its first layer runs on them directly
 (`warp_het.rl.grid_input`, method `PolicyConfig.grid_layer`); the weights are the dense
 network's, so a checkpoint loads in either form.
@@ -25,7 +25,7 @@ import torch.nn.functional as F
 from torch import nn
 
 from warp_het.rl import fused, grid_input
-from warp_het.sim.layout import ObsLayout
+from warp_het.obs_layout import ObsLayout
 
 _ACTIVATIONS: dict[str, type[nn.Module]] = {"relu": nn.ReLU, "tanh": nn.Tanh}
 

@@ -30,7 +30,7 @@ class ArenaBatch:
 
     Observations are float32 [arena_count * robot_count, obs_width], row `a * robot_count + r`
     is robot r of arena a (`layout.to_dense(obs)`: the policy's input, [rows, obs_dim]; they are
-    the same for the rays, and packed cell codes for the grid, sim/layout.py); actions are
+    the same for the rays, and packed cell codes for the grid, warp_het/obs_layout.py); actions are
     integers of the same row order. Arena a's random stream
     is keyed by (seed, first_arena + a), so a batch holding arenas 8..15 of a run reproduces
     exactly those arenas of a batch holding 0..15.
@@ -67,7 +67,7 @@ class ArenaBatch:
         self.obs_dim = config.obs_dim
         """Width of the policy's input vector (Table II's 8,010 for a 3-type grid)."""
         self.layout = config.obs_layout
-        """How a row is stored (sim/layout.py): dense for rays, packed cell codes for the grid."""
+        """How a row is stored (warp_het/obs_layout.py): dense for rays, packed cell codes for the grid."""
         self.obs_width = self.layout.width
         """float32 words per stored observation row (obs_dim for rays, 410 for a 3-type grid)."""
         if not isinstance(episode_offsets, (bool, np.bool_)):

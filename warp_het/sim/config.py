@@ -10,7 +10,7 @@ import math
 import numbers
 from dataclasses import dataclass, fields, replace
 
-from warp_het.sim.layout import ObsLayout
+from warp_het.obs_layout import ObsLayout
 
 MODES = ("het", "seq", "col")
 ENCODINGS = ("none", "ohe", "ste", "ohe_centered", "ohe_scaled")
@@ -269,7 +269,7 @@ class ArenaConfig:
 
     @property
     def obs_layout(self) -> ObsLayout:
-        """How a row is stored: dense float32 (rays), or packed cell codes (grid; sim/layout.py)."""
+        """How a row is stored: dense float32 (rays), or packed cell codes (grid; warp_het/obs_layout.py)."""
         if self.sensor == "rays":
             return ObsLayout.dense(self.obs_dim)
         return ObsLayout(dim=self.obs_dim, vector=self.sensor_offset, cells=self.grid_cell_count,

@@ -10,22 +10,18 @@ and the restart policy: a runner that raises, dies or times out is replaced up t
 from __future__ import annotations
 
 import time
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from warp_het.rl.policy import PolicyConfig, SharedPolicy
-from warp_het.rl.runners.buffers import BufferLayout
-from warp_het.rl.runners.runner import EnvRunner, flatten_weights
 from warp_het.sim.config import ArenaConfig
+from warp_het.training.config import RunnerSettings
+from warp_het.training.runners.buffers import BufferLayout
+from warp_het.training.runners.runner import EnvRunner, flatten_weights
 from warp_het.validation import check_int
 
-if TYPE_CHECKING:
-    from warp_het.rl.config import RunnerSettings
+__all__ = ["RunnerError", "RunnerGroup", "split_arenas", "warm_kernel_cache"]
 
-__all__ = ["BACKENDS", "RunnerError", "RunnerGroup", "split_arenas", "warm_kernel_cache"]
-
-BACKENDS = ("inline", "process", "ray")
 # Seconds a new runner process may take to import torch + warp and build its arenas.
 START_TIMEOUT_S = 300.0
 
@@ -87,7 +83,7 @@ class RunnerGroup:
 
     backend = "?"
 
-    def __init__(self, arena_config: ArenaConfig, arena_count: int, settings: "RunnerSettings", seed: int = 0,
+    def __init__(self, arena_config: ArenaConfig, arena_count: int, settings: RunnerSettings, seed: int = 0,
                  policy_config: PolicyConfig = PolicyConfig(), runner_class=EnvRunner):
         if not isinstance(arena_config, ArenaConfig):
             raise ValueError(f"arena_config must be an ArenaConfig, got {type(arena_config).__name__}")
@@ -205,7 +201,7 @@ class RunnerGroup:
         """Per-arena metrics of `arena_count` evaluation arenas (default: as many as training) of
         evaluation seed `seed` (default: the training seed), split among the runners like
         training arenas; arrays are in global arena order, identical to one
-        `warp_het.rl.evaluation.evaluate_policy` over all of them."""
+        `warp_het.training.evaluation.evaluate_policy` over all of them."""
         arena_count = self.arena_count if arena_count is None else arena_count
         check_int("arena_count", arena_count, 1)
         seed = self.seed if seed is None else seed

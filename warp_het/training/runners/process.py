@@ -2,7 +2,7 @@
 
 All runners write disjoint row ranges of ONE shared-memory segment, so the learner sees a single
 [T, total_rows, ...] rollout with no copies and no per-step pickling; the weights go through a
-second segment, once per iteration. Each runner is a `warp_het.rl.runners.served` child.
+second segment, once per iteration. Each runner is a `warp_het.training.runners.served` child.
 """
 
 from __future__ import annotations
@@ -15,9 +15,9 @@ from multiprocessing import get_context
 import numpy as np
 
 from warp_het.rl.memory import keep_freed_memory
-from warp_het.rl.runners.buffers import RolloutBuffers, SharedBufferSpec
-from warp_het.rl.runners.group import START_TIMEOUT_S, RunnerError, RunnerGroup, warm_kernel_cache
-from warp_het.rl.runners.served import ChildDied, ChildFailed, ServedProcess, stop_all
+from warp_het.training.runners.buffers import RolloutBuffers, SharedBufferSpec
+from warp_het.training.runners.group import START_TIMEOUT_S, RunnerError, RunnerGroup, warm_kernel_cache
+from warp_het.training.runners.served import ChildDied, ChildFailed, ServedProcess, stop_all
 from warp_het.shm import Segment, attach_segment, create_segment, sweep_stale_segments
 from warp_het.signals import shielded
 

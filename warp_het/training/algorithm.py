@@ -10,7 +10,8 @@
         algo.save("runs/het.pt")              # atomic: new file, then rename
         table = algo.evaluate(steps=1000)     # per-arena metrics on fresh arenas
 
-The settings and the builder live in `warp_het.rl.config` (re-exported here).
+The settings live in `warp_het.training.config` (re-exported here); the builder `PPOConfig` is
+at the end of this module.
 
 By default PPO is synchronous: the runners sample while the learner waits, then the learner
 updates while the runners wait. With `env_runners(async_sampling=True)` (process and ray
@@ -23,18 +24,20 @@ from __future__ import annotations
 
 import os
 import time
+from dataclasses import fields, replace
 
 import numpy as np
 import torch
 
 from warp_het.cpus import cpu_model
 from warp_het.files import atomic_path
-from warp_het.rl.config import (STRUCTURAL_SETTINGS, AlgorithmConfig, EnvironmentSettings, PPOConfig,
-                                RunnerSettings, TrainingSettings)
 from warp_het.rl.metrics import summarize_metrics
-from warp_het.rl.policy import SharedPolicy
-from warp_het.rl.ppo import Learner, compute_gae
-from warp_het.rl.runners import RolloutBuffers, make_runners, runner_seed
+from warp_het.rl.policy import PolicyConfig, SharedPolicy
+from warp_het.rl.ppo import Learner, PPOSettings, compute_gae
+from warp_het.sim.config import ArenaConfig
+from warp_het.training.config import (STRUCTURAL_SETTINGS, AlgorithmConfig, EnvironmentSettings, RunnerSettings,
+                                      TrainingSettings)
+from warp_het.training.runners import RolloutBuffers, make_runners, runner_seed
 from warp_het.validation import check_int
 
 __all__ = ["Algorithm", "AlgorithmConfig", "EnvironmentSettings", "PPOConfig", "RunnerSettings",
@@ -239,7 +242,7 @@ class Algorithm:
         """Per-arena metrics (`ArenaBatch.metrics` arrays, global arena order) of the current
         policy over `steps` steps on evaluation arenas (default: as many as training) of
         evaluation seed `seed` (default: the training seed) — the numbers of
-        `warp_het.rl.evaluation.evaluate_policy` with the same arguments. Training state is
+        `warp_het.training.evaluation.evaluate_policy` with the same arguments. Training state is
         untouched. `summarize_metrics(result, algo.type_names)` gives the means."""
         self._drain()
         if not self._pushed:
@@ -372,3 +375,73 @@ def _unpack(packed: dict) -> dict:
         "weights_version": packed["weights_version"],
         "arrays": {k: array(v) for k, v in packed["arrays"].items()},
     }
+
+
+class PPOConfig:
+    """RLlib-style builder: every method returns the builder; `build()` makes the Algorithm."""
+
+    def __init__(self, settings: AlgorithmConfig | None = None):
+        self._settings = settings or AlgorithmConfig()
+
+    def environment(self, config: ArenaConfig | None = None, arena_count: int | None = None,
+                    seed: int | None = None) -> "PPOConfig":
+        env = self._settings.environment
+        changes = {k: v for k, v in (("config", config), ("arena_count", arena_count), ("seed", seed)) if v is not None}
+        return self._replace(environment=replace(env, **changes))
+
+    def env_runners(self, **changes) -> "PPOConfig":
+        """num_env_runners, backend, rollout_length, timeout_s, restart_failed, max_restarts,
+        async_sampling."""
+        _check_known("env_runners", changes, {f.name for f in fields(RunnerSettings)})
+        return self._replace(env_runners=replace(self._settings.env_runners, **changes))
+
+    def training(self, **changes) -> "PPOConfig":
+        """Any PPOSettings field (lr, epochs, minibatch_count, implementation, ...), PolicyConfig
+        field (hidden_sizes, activation, compute_dtype), lr_annealing, anneal_agent_steps or
+        learner_threads;
+        any other name is a ValueError naming it and the allowed ones."""
+        tr = self._settings.training
+        ppo_names = {f.name for f in fields(PPOSettings)}
+        policy_names = {f.name for f in fields(PolicyConfig)}
+        own = {"lr_annealing", "anneal_agent_steps", "learner_threads"}
+        _check_known("training", changes, ppo_names | policy_names | own)
+        ppo = replace(tr.ppo, **{k: v for k, v in changes.items() if k in ppo_names})
+        if "hidden_sizes" in changes and isinstance(changes["hidden_sizes"], list):
+            changes["hidden_sizes"] = tuple(changes["hidden_sizes"])
+        policy = replace(tr.policy, **{k: v for k, v in changes.items() if k in policy_names})
+        return self._replace(training=replace(tr, ppo=ppo, policy=policy,
+                                              **{k: v for k, v in changes.items() if k in own}))
+
+    def _replace(self, **sections) -> "PPOConfig":
+        # Cross-section checks (runners vs arenas, batch divisibility) run in build(), once all is set.
+        self._settings = _unchecked_replace(self._settings, **sections)
+        return self
+
+    def validate(self) -> AlgorithmConfig:
+        """The settings, checked across sections (raises ValueError naming the setting)."""
+        s = self._settings
+        return AlgorithmConfig(s.environment, s.env_runners, s.training)
+
+    def to_dict(self) -> dict:
+        return self._settings.to_dict()
+
+    def build(self) -> Algorithm:
+        return Algorithm(self.validate())
+
+    def __repr__(self):
+        return f"PPOConfig({self._settings!r})"
+
+
+def _unchecked_replace(settings: AlgorithmConfig, **sections) -> AlgorithmConfig:
+    """AlgorithmConfig with sections swapped, skipping cross-section checks (the builder may
+    pass through invalid intermediate states, e.g. more runners before more arenas)."""
+    out = object.__new__(AlgorithmConfig)
+    for f in fields(AlgorithmConfig):
+        object.__setattr__(out, f.name, sections.get(f.name, getattr(settings, f.name)))
+    return out
+
+
+def _check_known(section, changes, known):
+    unknown = sorted(set(changes) - known)
+    if unknown:
+        raise ValueError(f"unknown {section} setting(s) {unknown}; allowed: {sorted(known)}")

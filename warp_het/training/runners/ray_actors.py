@@ -7,8 +7,8 @@ import time
 
 import numpy as np
 
-from warp_het.rl.runners.buffers import RolloutBuffers
-from warp_het.rl.runners.group import START_TIMEOUT_S, RunnerError, RunnerGroup
+from warp_het.training.runners.buffers import RolloutBuffers
+from warp_het.training.runners.group import START_TIMEOUT_S, RunnerError, RunnerGroup
 
 __all__ = ["RayRunnerGroup"]
 

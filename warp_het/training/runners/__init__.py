@@ -12,33 +12,29 @@ in one of three backends:
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING
-
 from warp_het.rl.policy import PolicyConfig
-from warp_het.rl.runners.buffers import FIELD_NAMES, BufferLayout, RolloutBuffers, SharedBufferSpec
-from warp_het.rl.runners.group import BACKENDS, RunnerError, RunnerGroup, split_arenas, warm_kernel_cache
-from warp_het.rl.runners.inline import InlineRunnerGroup
-from warp_het.rl.runners.process import ProcessRunnerGroup
-from warp_het.rl.runners.ray_actors import RayRunnerGroup
-from warp_het.rl.runners.runner import EnvRunner, flatten_weights, runner_seed
 from warp_het.sim.config import ArenaConfig
+from warp_het.training.config import RunnerSettings
+from warp_het.training.runners.buffers import FIELD_NAMES, BufferLayout, RolloutBuffers, SharedBufferSpec
+from warp_het.training.runners.group import RunnerError, RunnerGroup, split_arenas, warm_kernel_cache
+from warp_het.training.runners.inline import InlineRunnerGroup
+from warp_het.training.runners.process import ProcessRunnerGroup
+from warp_het.training.runners.ray_actors import RayRunnerGroup
+from warp_het.training.runners.runner import EnvRunner, flatten_weights, runner_seed
 
-if TYPE_CHECKING:
-    from warp_het.rl.config import RunnerSettings
-
-__all__ = ["BACKENDS", "FIELD_NAMES", "BufferLayout", "EnvRunner", "InlineRunnerGroup", "ProcessRunnerGroup",
+__all__ = ["FIELD_NAMES", "BufferLayout", "EnvRunner", "InlineRunnerGroup", "ProcessRunnerGroup",
            "RayRunnerGroup", "RolloutBuffers", "RunnerError", "RunnerGroup", "SharedBufferSpec", "flatten_weights",
            "make_runners", "runner_seed", "split_arenas", "warm_kernel_cache"]
 
 _GROUPS = {"inline": InlineRunnerGroup, "process": ProcessRunnerGroup, "ray": RayRunnerGroup}
 
 
-def make_runners(arena_config: ArenaConfig, arena_count: int, settings: "RunnerSettings | None" = None,
+def make_runners(arena_config: ArenaConfig, arena_count: int, settings: RunnerSettings | None = None,
                  seed: int = 0, policy_config: PolicyConfig = PolicyConfig(), runner_class=EnvRunner) -> RunnerGroup:
     """A `RunnerGroup` of `settings.num_env_runners` runners of `settings.backend` splitting
     `arena_count` arenas.
 
-    settings: a `warp_het.rl.config.RunnerSettings` (None: its defaults, the one place they are
+    settings: a `warp_het.training.config.RunnerSettings` (None: its defaults, the one place they are
     defined): backend, runner count, rollout length, timeout and restart policy. With
     `restart_failed` (process and ray backends) a runner that raises, dies or times out is
     replaced (fresh arenas, latest weights) up to `max_restarts` times, each restart recorded
@@ -46,7 +42,5 @@ def make_runners(arena_config: ArenaConfig, arena_count: int, settings: "RunnerS
     runner_class: EnvRunner or a subclass (importable at module level, for process/ray).
     """
     if settings is None:
-        from warp_het.rl.config import RunnerSettings  # it imports this package (BACKENDS)
-
         settings = RunnerSettings()
     return _GROUPS[settings.backend](arena_config, arena_count, settings, seed, policy_config, runner_class)

@@ -6,8 +6,8 @@ import traceback
 
 import torch
 
-from warp_het.rl.runners.buffers import RolloutBuffers
-from warp_het.rl.runners.group import RunnerError, RunnerGroup
+from warp_het.training.runners.buffers import RolloutBuffers
+from warp_het.training.runners.group import RunnerError, RunnerGroup
 
 __all__ = ["InlineRunnerGroup"]
 

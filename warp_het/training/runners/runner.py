@@ -5,7 +5,7 @@ global arena id), so dynamics do not depend on how arenas are split among runner
 `SharedPolicy.act` (the one sampler, `warp_het.rl.policy.sample_actions`) with one seeded
 torch.Generator per runner, keyed by (seed, first_arena): samples are reproducible for a given
 layout, and identical across backends for the same layout.
-Evaluation does not use that generator: it is `warp_het.rl.evaluation.evaluate_policy`.
+Evaluation does not use that generator: it is `warp_het.training.evaluation.evaluate_policy`.
 A runner's batch staggers its arenas' first episodes (`ArenaBatch(episode_offsets=True)`), so
 resets are spread over the steps and every rollout mixes episode phases.
 """
@@ -18,7 +18,7 @@ import numpy as np
 import torch
 
 from warp_het.rl.policy import PolicyConfig, SharedPolicy
-from warp_het.rl.runners.buffers import BufferLayout, RolloutBuffers, SharedBufferSpec
+from warp_het.training.runners.buffers import BufferLayout, RolloutBuffers, SharedBufferSpec
 from warp_het.sim.config import ArenaConfig
 from warp_het.validation import check_int
 
@@ -193,10 +193,10 @@ class EnvRunner:
 
     def evaluate(self, steps: int = 1000, arena_count: int | None = None, first_arena: int | None = None,
                  seed: int | None = None, greedy: bool = False) -> dict:
-        """`warp_het.rl.evaluation.evaluate_policy` of the current policy on arenas first_arena ...
+        """`warp_het.training.evaluation.evaluate_policy` of the current policy on arenas first_arena ...
         (default: this runner's arena count and ids) of evaluation seed `seed` (default: the
         training seed); returns their per-arena metrics. The training batch is not touched."""
-        from warp_het.rl.evaluation import evaluate_policy
+        from warp_het.training.evaluation import evaluate_policy
 
         metrics, _ = evaluate_policy(self.policy, self.arena_config,
                                      arena_count=self.batch.arena_count if arena_count is None else arena_count,

@@ -1,31 +1,30 @@
-"""The configuration of a run: settings sections, their checks, and the RLlib-style PPOConfig builder.
+"""The configuration of a run: three frozen settings sections and the `AlgorithmConfig` they make.
 
-`PPOConfig` is a builder over three frozen dataclasses (EnvironmentSettings, RunnerSettings,
-TrainingSettings) gathered in a frozen `AlgorithmConfig`; every setting is checked where it is
-set (ValueError naming it), the checks across sections when the builder validates or builds.
-`config.to_dict()` flattens them for MLflow params and checkpoints.
+EnvironmentSettings, RunnerSettings and TrainingSettings are gathered in a frozen
+`AlgorithmConfig`; every setting is checked where it is set (ValueError naming it), the checks
+across sections when the AlgorithmConfig is made. `to_dict()` flattens them for MLflow params
+and checkpoints. The RLlib-style builder over them, `PPOConfig`, lives beside the `Algorithm` it
+builds (training/algorithm.py).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field, fields, replace
-from typing import TYPE_CHECKING
+from dataclasses import dataclass, field, fields
 
 import torch
 
 from warp_het.cpus import usable_cpus
 from warp_het.rl.policy import PolicyConfig
 from warp_het.rl.ppo import PPOSettings
-from warp_het.rl.runners import BACKENDS
 from warp_het.sim.config import ArenaConfig
 from warp_het.sim.presets import three_type
 from warp_het.validation import check_int
 
-if TYPE_CHECKING:
-    from warp_het.rl.algorithm import Algorithm
-
-__all__ = ["AlgorithmConfig", "EnvironmentSettings", "PPOConfig", "RunnerSettings", "TrainingSettings",
+__all__ = ["BACKENDS", "AlgorithmConfig", "EnvironmentSettings", "RunnerSettings", "TrainingSettings",
            "STRUCTURAL_SETTINGS"]
+
+BACKENDS = ("inline", "process", "ray")
+"""Where env runners run (RunnerSettings.backend; training/runners/ hosts each)."""
 
 
 @dataclass(frozen=True)
@@ -149,7 +148,7 @@ class AlgorithmConfig:
         CPUs this process may use (at most torch's own count), less one per runner with
         `async_sampling` (the runners then keep their cores busy during the update, and a thread
         on a core a runner holds would wait at every OpenMP barrier). A property of the machine
-        and the settings, never of its load; fixed for the run (docs/DESIGN.md §7)."""
+        and the settings, never of its load; fixed for the run (docs/DESIGN.md §6)."""
         if self.training.learner_threads is not None:
             return self.training.learner_threads
         threads = max(1, min(torch.get_num_threads(), usable_cpus()))
@@ -180,75 +179,3 @@ class AlgorithmConfig:
 # Settings a checkpoint must share with the algorithm restoring it (the rest may change).
 STRUCTURAL_SETTINGS = ("environment.", "env_runners.num_env_runners", "env_runners.rollout_length",
                "training.hidden_sizes", "training.activation", "training.action_count")
-
-
-class PPOConfig:
-    """RLlib-style builder: every method returns the builder; `build()` makes the Algorithm."""
-
-    def __init__(self, settings: AlgorithmConfig | None = None):
-        self._settings = settings or AlgorithmConfig()
-
-    def environment(self, config: ArenaConfig | None = None, arena_count: int | None = None,
-                    seed: int | None = None) -> "PPOConfig":
-        env = self._settings.environment
-        changes = {k: v for k, v in (("config", config), ("arena_count", arena_count), ("seed", seed)) if v is not None}
-        return self._replace(environment=replace(env, **changes))
-
-    def env_runners(self, **changes) -> "PPOConfig":
-        """num_env_runners, backend, rollout_length, timeout_s, restart_failed, max_restarts,
-        async_sampling."""
-        _check_known("env_runners", changes, {f.name for f in fields(RunnerSettings)})
-        return self._replace(env_runners=replace(self._settings.env_runners, **changes))
-
-    def training(self, **changes) -> "PPOConfig":
-        """Any PPOSettings field (lr, epochs, minibatch_count, implementation, ...), PolicyConfig
-        field (hidden_sizes, activation, compute_dtype), lr_annealing, anneal_agent_steps or
-        learner_threads;
-        any other name is a ValueError naming it and the allowed ones."""
-        tr = self._settings.training
-        ppo_names = {f.name for f in fields(PPOSettings)}
-        policy_names = {f.name for f in fields(PolicyConfig)}
-        own = {"lr_annealing", "anneal_agent_steps", "learner_threads"}
-        _check_known("training", changes, ppo_names | policy_names | own)
-        ppo = replace(tr.ppo, **{k: v for k, v in changes.items() if k in ppo_names})
-        if "hidden_sizes" in changes and isinstance(changes["hidden_sizes"], list):
-            changes["hidden_sizes"] = tuple(changes["hidden_sizes"])
-        policy = replace(tr.policy, **{k: v for k, v in changes.items() if k in policy_names})
-        return self._replace(training=replace(tr, ppo=ppo, policy=policy,
-                                              **{k: v for k, v in changes.items() if k in own}))
-
-    def _replace(self, **sections) -> "PPOConfig":
-        # Cross-section checks (runners vs arenas, batch divisibility) run in build(), once all is set.
-        self._settings = _unchecked_replace(self._settings, **sections)
-        return self
-
-    def validate(self) -> AlgorithmConfig:
-        """The settings, checked across sections (raises ValueError naming the setting)."""
-        s = self._settings
-        return AlgorithmConfig(s.environment, s.env_runners, s.training)
-
-    def to_dict(self) -> dict:
-        return self._settings.to_dict()
-
-    def build(self) -> "Algorithm":
-        from warp_het.rl.algorithm import Algorithm
-
-        return Algorithm(self.validate())
-
-    def __repr__(self):
-        return f"PPOConfig({self._settings!r})"
-
-
-def _unchecked_replace(settings: AlgorithmConfig, **sections) -> AlgorithmConfig:
-    """AlgorithmConfig with sections swapped, skipping cross-section checks (the builder may
-    pass through invalid intermediate states, e.g. more runners before more arenas)."""
-    out = object.__new__(AlgorithmConfig)
-    for f in fields(AlgorithmConfig):
-        object.__setattr__(out, f.name, sections.get(f.name, getattr(settings, f.name)))
-    return out
-
-
-def _check_known(section, changes, known):
-    unknown = sorted(set(changes) - known)
-    if unknown:
-        raise ValueError(f"unknown {section} setting(s) {unknown}; allowed: {sorted(known)}")
