@@ -19,7 +19,7 @@ from warp_het.sim import presets
 from warp_het.sim.config import ENCODINGS
 from warp_het.studies.cells import curriculum_cells, encoding_cells, scratch_cells
 from warp_het.studies.options import StudyOptions, options_from_args
-from warp_het.studies.summaries import SummaryIndex
+from warp_het.studies.summaries import RETIRED, SummaryIndex
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER_SCALE_FIELDS = {"sensor": "grid", "dt": 0.02, "decision_period": 5, "episode_length": 5000}
@@ -83,22 +83,32 @@ def test_keys_hold_the_world_and_the_protocol(monkeypatch):
     assert default.key() != paper.key()
     assert default.other_world_keys() == {"paper_scale": paper.key()}
     assert StudyOptions().grid_dict()["world"] == "default"
-    assert StudyOptions().grid_dict()["protocol"] == settings_module.PROTOCOL
-    # The same settings under older code (another protocol) are another pipeline: never reused.
-    key = default.key()
-    monkeypatch.setattr(settings_module, "PROTOCOL", settings_module.PROTOCOL - 1)
+    for world in presets.WORLDS:
+        assert StudyOptions(world=world).grid_dict()["protocol"] == settings_module.PROTOCOLS[world]
+    # The same settings under older code (another protocol of their world) are another pipeline:
+    # never reused; a world's protocol moves its keys only.
+    key, paper_key = default.key(), paper.key()
+    monkeypatch.setitem(settings_module.PROTOCOLS, "paper_scale", settings_module.PROTOCOLS["paper_scale"] + 1)
+    assert PipelineSettings(world="paper_scale").key() != paper_key and PipelineSettings().key() == key
+    monkeypatch.setitem(settings_module.PROTOCOLS, "default", settings_module.PROTOCOLS["default"] - 1)
     assert PipelineSettings().key() != key
 
 
-def test_committed_summaries_have_the_keys_of_their_cells():
+def test_committed_summaries_have_the_keys_of_their_cells(monkeypatch):
     """Every study's committed summaries are found under the keys its cells have today (so a
-    rerun of the recorded command reuses them)."""
+    rerun of the recorded command reuses them); retired results (`summaries.RETIRED`) under the
+    keys the same cells had under the protocol they were trained under (a control cell's
+    `start_from` is its het cell's key, so the whole grid is built under that protocol)."""
     builders = {"compare_encodings": lambda o: encoding_cells(o, ENCODINGS), "curriculum_study": curriculum_cells,
                 "scratch_vs_curriculum": scratch_cells}
-    for world in presets.WORLDS:
-        index = SummaryIndex(ROOT / "results" / world)
+    folders = {w: (w, settings_module.PROTOCOLS[w]) for w in presets.WORLDS}
+    folders |= {f: (r.world, r.protocol) for f, r in RETIRED.items()}
+    checked = set()
+    for folder, (world, protocol) in folders.items():
+        monkeypatch.setitem(settings_module.PROTOCOLS, world, protocol)
+        index = SummaryIndex(ROOT / "results" / folder)
         for study, cells in builders.items():
-            path = ROOT / "results" / world / study / "invocations.json"
+            path = ROOT / "results" / folder / study / "invocations.json"
             if not path.exists():
                 continue
             options = json.loads(path.read_text())[-1]["options"]
@@ -109,7 +119,9 @@ def test_committed_summaries_have_the_keys_of_their_cells():
             keys = {c.key for c in cells(opts)}
             stray = [summary["cell"] for _, summary in index.by_key.values()
                      if summary["study"] == study and summary["key"] not in keys]
-            assert not stray, (world, study, stray[:5])
+            assert not stray, (folder, study, stray[:5])
+            checked.add(folder)
+    assert {"default", *RETIRED} <= checked
 
 
 def test_seeds_for_cuts_one_type_setup():

@@ -14,15 +14,24 @@ from warp_het.sim.config import ENCODINGS, ArenaConfig
 from warp_het.training.config import BACKENDS, RunnerSettings
 from warp_het.validation import check_int
 
-__all__ = ["BACKENDS", "PRESETS", "PROTOCOL", "NothingToResume", "PipelineSettings", "algorithm_config", "build_algorithm",
-           "stage_seed_offset"]
+__all__ = ["BACKENDS", "PRESETS", "PROTOCOLS", "NothingToResume", "PipelineSettings", "algorithm_config",
+           "build_algorithm", "stage_seed_offset"]
 
 PRESETS = ("paper", "smoke")
-PROTOCOL = 2
-"""Part of every pipeline key beside the settings: bumped when the code changes what the same
-settings train, so a result of older code is never reused as a current one (1: every training
-arena started its first episode at step 0; 2: training arenas stagger their first episodes,
-docs/DESIGN.md §2)."""
+PROTOCOLS = {presets.DEFAULT_WORLD: 2, "paper_scale": 3}
+"""The protocol of each world, part of every pipeline key beside the settings: bumped for a world
+when the code changes what the same settings train in it, so a result of older code is never
+reused as a current one; per world, so a change to one world's simulator leaves the other
+world's results current. 1 (both worlds): every training arena started its first episode at
+step 0. 2 (both): training arenas stagger their first episodes (docs/DESIGN.md §2). 3
+(paper_scale, commit c93f0e4, 2026-12-19): the grid sensor's walls follow ML-Agents' GridSensor
+rule, box colliders `grid_wall_thickness` (0.5 m) thick just outside the arena with nothing seen
+beyond them, a cell shared by several things reporting the one closest to the robot
+(kernels/grid.py). The rule before it painted every cell outside the arena as wall: of the
+~1,030 cells (of 1,600) set in a robot's grid, about 790 were wall, most of them outside the
+arena, where ML-Agents' BoxOverlapChecker tags nothing (it tags a cell only where a collider
+with a detectable tag overlaps it). The paper_scale results of protocol 2 are kept, retired, in
+results/paper_scale_v1/ (`warp_het.studies.summaries.RETIRED`)."""
 
 
 @dataclass(frozen=True)
@@ -114,10 +123,11 @@ class PipelineSettings:
             out["also_evaluate_in"] = ",".join(self.also_evaluate_in)
         return out
 
-    def key(self) -> str:
+    def key(self, protocol: int | None = None) -> str:
         """Identifies 'the same pipeline' for --resume and reuse: everything that changes the
-        result, and `PROTOCOL`."""
-        d = {**self.to_dict(), "protocol": PROTOCOL}
+        result, and its world's protocol (`PROTOCOLS`). `protocol` (None: that one) gives the key
+        the same settings had under an older protocol, the key a retired summary was filed under."""
+        d = {**self.to_dict(), "protocol": PROTOCOLS[self.world] if protocol is None else protocol}
         for name in ("checkpoint_every_s", "experiment", "checkpoint_dir", "max_runner_restarts"):
             d.pop(name, None)
         return hashlib.sha1(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]

@@ -16,7 +16,7 @@ from pathlib import Path
 
 from warp_het import options
 from warp_het.curriculum.pipeline import PRESETS, PipelineSettings
-from warp_het.curriculum.settings import PROTOCOL
+from warp_het.curriculum.settings import PROTOCOLS
 from warp_het.curriculum.tracking import DEFAULT_TRACKING_URI
 from warp_het.sim import presets
 from warp_het.sim.config import ENCODINGS
@@ -80,11 +80,12 @@ class StudyOptions:
 
     def grid_dict(self) -> dict:
         """The options that change what a cell trains (not seeds, reuse, paths or output), and
-        the pipelines' `PROTOCOL`."""
+        the world's protocol (`PROTOCOLS`), as in every cell's pipeline key."""
         return {"types": list(self.types), "steps_scale": self.steps_scale, "runners": self.runners,
                 "backend": self.backend, "arenas": self.arenas, "eval_arenas": self.eval_arenas,
                 "preset": self.preset, "gif_frames": self.gif_frames, "experiment": self.experiment,
-                "world": self.world, "protocol": PROTOCOL, **({"seeds_for": dict(self.seeds_for)} if self.seeds_for else {})}
+                "world": self.world, "protocol": PROTOCOLS[self.world],
+                **({"seeds_for": dict(self.seeds_for)} if self.seeds_for else {})}
 
 
 def _int_list(text: str, field: str, minimum: int) -> tuple[int, ...]:
