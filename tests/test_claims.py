@@ -265,6 +265,45 @@ def test_a_dtype_mix_is_flagged(tmp_path):
     assert "2-type runs compared here: arms mix dtypes: bfloat16 13, float32 1." in section
 
 
+def test_retired_results_are_a_column_of_their_own_judged_by_the_same_rules(tmp_path):
+    """results/paper_scale_v1/ (`summaries.RETIRED`): a report there gives the verdicts and rows the
+    same report gives in its world's folder; beside it the world's own column reads not yet run,
+    a study the retired results lack reads not run, and the header says why the world changed."""
+    from warp_het.studies.summaries import RETIRED
+
+    per_seed = {"2/ste": {"final": STE_FINAL, "train_end": STE_FINAL, "curve_mean": [700.0, 710.0, 705.0, 695.0,
+                                                                                     702.0, 708.0, 699.0],
+                          "reach": [2e6, 2.2e6, 2.1e6, 1.9e6, 2.05e6, 2.0e6, 2.1e6]},
+                "2/ohe": {"final": OHE_FINAL, "train_end": OHE_FINAL, "curve_mean": [640.0, 650.0, 645.0, 638.0,
+                                                                                     648.0, 642.0, 644.0],
+                          "reach": [4e6, 4.5e6, "never", 4.2e6, 3.9e6, 4.1e6, 4.4e6]}}
+    rep = encoding_report(per_seed, encodings=("ohe", "ste"))
+    rep["wall"] = {"cells_wall_s": 1.0, "invocations": 1, "invocations_wall_s": 1.0}
+    for folder in ("paper_scale", "paper_scale_v1"):
+        path = tmp_path / folder / folder / "compare_encodings" / "report.json"
+        path.parent.mkdir(parents=True)
+        path.write_text(json.dumps(rep))
+    _, current = reproduction.reproduction_markdown(tmp_path / "paper_scale")
+    text, retired = reproduction.reproduction_markdown(tmp_path / "paper_scale_v1")
+    assert [c.folder for c in reproduction.COLUMNS] == ["default", "paper_scale", "paper_scale_v1"]
+    for claim in reproduction.CLAIMS:
+        was, now = current["verdicts"]["paper_scale"][claim.key], retired["verdicts"]["paper_scale_v1"][claim.key]
+        if claim.text.study == "compare_encodings":
+            assert now == was
+            assert retired["rows"]["paper_scale_v1"][claim.key] == current["rows"]["paper_scale"][claim.key]
+        else:
+            assert (was, now) == (NOT_RUN, reproduction.RETIRED_NOT_RUN)
+        assert retired["verdicts"]["paper_scale"][claim.key] == NOT_RUN
+    assert retired["verdicts"]["paper_scale_v1"]["C2"] == PARTLY
+    assert "| claim | `default` world | `paper_scale` world | `paper_scale` world, retired wall rule (v1) |" in text
+    assert "[compare_encodings](results/paper_scale_v1/compare_encodings/report.md)" in text
+    assert "**`paper_scale` world, retired wall rule (v1): partly reproduced**" in text
+    assert "| **not run** before the rule was retired |" in text  # C5: no scratch study under the retired rule
+    assert RETIRED["paper_scale_v1"].why in text and "protocol 2)" in text and "holds protocol 3 now" in text
+    walls = text[text.index("## Wall time on this machine"):]
+    assert "| paper_scale, retired wall rule (v1) | curriculum_study | – | – | – | – | not run before the" in walls
+
+
 def test_statistics_against_scipy_and_textbook_values():
     assert stats.holm([0.01, 0.04, 0.03, 0.2]) == pytest.approx([0.04, 0.09, 0.09, 0.2])
     a, b = [1.2, 2.3, 3.1, 4.8, 5.0], [3.3, 4.1, 6.0, 7.2, 8.4, 9.9]
