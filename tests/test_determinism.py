@@ -81,3 +81,15 @@ def test_same_seed_same_run_alone_and_beside_a_busy_machine(tmp_path):
     assert all(torch.equal(weights_a[k], weights_b[k]) for k in weights_a)
     threads = str(max(1, min(torch.get_num_threads(), usable_cpus())))
     assert _learner_threads(alone) == _learner_threads(busy) == threads
+
+
+@pytest.mark.parametrize("preset, expected", [(None, "1000"), ("5", "5")])
+def test_commands_bound_the_openmp_spin_unless_the_user_did(preset, expected):
+    """Every command sets GOMP_SPINCOUNT before torch loads (warp_het.cpus.process_environment);
+    a value already in the environment is the user's and stays."""
+    env = {k: v for k, v in os.environ.items() if k != "GOMP_SPINCOUNT"}
+    if preset is not None:
+        env["GOMP_SPINCOUNT"] = preset
+    code = "import sys, os, pipelines; print(os.environ['GOMP_SPINCOUNT'], 'torch' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, check=True)
+    assert out.stdout.split() == [expected, "False"]

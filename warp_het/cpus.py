@@ -1,16 +1,22 @@
 """The CPUs of this machine: the model name (benchmarks and run summaries record it), how many
-this process may use, and the OpenMP wait policy of the learner's processes.
+this process may use, and the OpenMP spin of the learner's processes.
 
 A run's learner uses a fixed number of torch threads, chosen when it is built
-(`warp_het.training.config.AlgorithmConfig.learner_threads`), never by the machine's load: a thread count
-that followed the load made the result depend on it (bfloat16 matmuls round differently on 1 and 2
-threads). The price of fixed threads is paid where two jobs share the cores: libgomp's default
-threads spin at every barrier for ~300,000 iterations before they sleep, so one job's threads spin
-on the cores the other job's threads need, and two 2-thread jobs fell to 10% of one job's
-throughput together (BENCHMARKS.md, "2 training jobs at once"). `OMP_WAIT_POLICY=PASSIVE` makes
-a waiting thread sleep at once; it must be in the environment before torch loads libgomp, so the
-commands set it where they start (`process_environment`, called by `pipelines/__init__.py` and
-`warp_het/bench/__main__.py` before anything imports torch); runner processes inherit it.
+(`warp_het.training.config.AlgorithmConfig.learner_threads`), never by the machine's load: a
+thread count that followed the load made the result depend on it (bfloat16 matmuls round
+differently on 1 and 2 threads). The price of fixed threads is paid where two jobs share the
+cores. libgomp's threads spin at every barrier before they sleep, 300,000 times by default, so
+one job's update threads spun on the cores the other job's threads needed: two 2-thread jobs fell
+to 10% of one job's throughput together (BENCHMARKS.md, "2 training jobs at once"). Sleeping at
+once (`OMP_WAIT_POLICY=PASSIVE`) cured that but cost one job alone 15% (every parallel region then
+wakes its threads through the kernel); `GOMP_SPINCOUNT=1000` keeps both: a thread spins long
+enough to catch the next torch op of the same update, not long enough to starve another job
+(on the 2-core AMD EPYC, family 26, 2026-12-24: het alone 289k agent-steps/s against 298k at
+30,000 spins and 209k passive; two jobs 111% of one alone against 23% at 30,000 spins; "Spin
+of the learner's OpenMP threads" in BENCHMARKS.md). The variable must be in the environment
+before torch loads libgomp, so the commands set it where they start (`process_environment`,
+called by `pipelines/__init__.py` and `warp_het/bench/__main__.py` before anything imports
+torch); runner processes inherit it. A user's own setting wins.
 """
 
 from __future__ import annotations
@@ -18,7 +24,7 @@ from __future__ import annotations
 import os
 from pathlib import Path
 
-OPENMP_ENVIRONMENT = {"OMP_WAIT_POLICY": "PASSIVE"}
+OPENMP_ENVIRONMENT = {"GOMP_SPINCOUNT": "1000"}
 """Set (unless already set) by `process_environment` for every command's processes."""
 
 
@@ -31,15 +37,26 @@ def process_environment() -> None:
 
 
 def cpu_model() -> str:
-    """The CPU's model name (/proc/cpuinfo), else the platform's processor or machine name."""
+    """The CPU's model name (/proc/cpuinfo) with its family and model numbers where the kernel
+    gives them, else the platform's processor or machine name.
+
+    The numbers tell CPUs apart that share a marketing name: "AMD EPYC" has been a Zen 3 with
+    AVX2 only (float32 matmuls) and a family-26 part with AVX512-BF16 (bfloat16 matmuls) on this
+    project's machines; their figures and runs must not be filed under one name."""
     import platform
 
     try:
         lines = Path("/proc/cpuinfo").read_text().splitlines()
     except OSError:
         lines = []
-    names = [line.split(":", 1)[1].strip() for line in lines if line.startswith("model name")]
-    return names[0] if names else platform.processor() or platform.machine()
+    fields: dict[str, str] = {}
+    for line in lines:
+        key, _, value = line.partition(":")
+        fields.setdefault(key.strip(), value.strip())  # the first core's (all cores alike)
+    name = fields.get("model name") or platform.processor() or platform.machine()
+    if fields.get("cpu family") and fields.get("model"):
+        name += f" (family {fields['cpu family']}, model {fields['model']})"
+    return name
 
 
 def usable_cpus() -> int:
