@@ -68,7 +68,7 @@ def machine_load() -> str:
 
 
 def default_dtype() -> str:
-    """The matmul dtype of `compute_dtype="auto"` on this machine (bfloat16 where the CPU has AMX)."""
+    """The matmul dtype of `compute_dtype="auto"` on this machine (bfloat16 where the CPU has AMX or AVX512-BF16)."""
     from warp_het.rl.policy import bfloat16_matmul_is_fast  # torch: not for every benchmark's --help
 
     return "bfloat16" if bfloat16_matmul_is_fast() else "float32"

@@ -119,7 +119,8 @@ def format_table(found: list[dict]) -> str:
                      f"{_cell(entry.get('dtype'))} | {_cell(entry['date'])} | {_cell(figure)} | {_cell(_runs(entry))} | "
                      f"[{_cell(title)}](#{entry['anchor']}) |")
     lines += ["", "Each row is the newest section of the log below for its benchmark, setting and CPU; dtype is "
-              "that of the matmuls (bfloat16 where the CPU has AMX, `compute_dtype=\"auto\"`). The log keeps every "
+              "that of the matmuls (bfloat16 where the CPU has AMX or AVX512-BF16, `compute_dtype=\"auto\"`; "
+              "\"AMD EPYC\" without family and model: the AVX2-only EPYC of 2026-12-17/19). The log keeps every "
               "measurement, newest last.", "", TABLE_END]
     return "\n".join(lines)
 
