@@ -6,9 +6,8 @@ of `warp_het.rl.grid_input`, at 1 and 2 torch threads, beside the float32 nn.Lin
 rows already dense (the dense policy's path) and, where numba is installed, a numba version of
 "set_cells" (`warp_het.bench.grid_layer_numba`, a candidate only). The rows are real: 64 arenas
 of the 3-type grid preset stepped with random actions (after some warm-up steps, so the robots
-have moved), about 1,030 of the 1,600 cells non-empty; `--thin-walls` keeps only the edge of
-each row's wall region (a wall cell with a non-wall 4-neighbour), about 350 cells, the density
-a wall rule marking only the cells the arena's boundary crosses would give. Methods and thread
+have moved): about 450 of the 1,600 cells non-empty under ML-Agents' wall rule (kernels/grid.py;
+about 1,030 under the rule before it, when `--thin-walls` emulated today's density). Methods and thread
 counts run interleaved (A, B, ..., A, B, ...) so a change in a shared machine's load hits them
 alike; the median of the repeats is reported in samples/s. The table is printed and appended to
 BENCHMARKS.md under "Grid input layer".
@@ -35,18 +34,6 @@ NUMBA = "set_cells_numba"
 METHODS = tuple(name for name in grid_input.GRID_LAYERS if name != "auto")
 CANDIDATES = METHODS + (NUMBA,)
 FLOAT32_ONLY = (REFERENCE, "set_cells", NUMBA)
-
-
-def thin_walls(rows: torch.Tensor, layout, shape: tuple[int, int] = (40, 40)) -> torch.Tensor:
-    """A copy of packed rows with only the edge of each row's wall region kept: a wall cell
-    (code 1) whose four neighbours (cells outside the grid count as walls) are all walls is
-    emptied."""
-    rows = rows.clone()
-    codes = grid_input.cell_codes(rows, layout).view(-1, *shape)
-    wall = torch.nn.functional.pad(codes == 1, (1, 1, 1, 1), value=True)
-    inner = wall[:, 1:-1, 1:-1] & wall[:, :-2, 1:-1] & wall[:, 2:, 1:-1] & wall[:, 1:-1, :-2] & wall[:, 1:-1, 2:]
-    codes[inner] = 0
-    return rows
 
 
 def arena_rows(samples: int, arenas: int = 64, warmup: int = 20, seed: int = 0):
@@ -93,12 +80,9 @@ def pass_function(method: str, layout, rows: torch.Tensor, dtype: torch.dtype, h
 
 
 def measure(methods, threads=(1, 2), repeats: int = 5, samples: int = 3072, dtype: torch.dtype = torch.bfloat16,
-            progress: bool = False, walls: str = "real") -> tuple[dict[tuple[str, int], list[float]], float]:
-    """({(method, threads): [samples/s per repeat]}, mean non-empty cells per row); `walls`
-    "thin": the rows through `thin_walls`."""
+            progress: bool = False) -> tuple[dict[tuple[str, int], list[float]], float]:
+    """({(method, threads): [samples/s per repeat]}, mean non-empty cells per row)."""
     layout, rows = arena_rows(samples)
-    if walls == "thin":
-        rows = thin_walls(rows, layout)
     active = float((grid_input.cell_codes(rows, layout) != 0).sum(1).double().mean())
     runs = {method: pass_function(method, layout, rows, dtype) for method in methods}
     before = torch.get_num_threads()
@@ -205,8 +189,6 @@ def build_parser() -> argparse.ArgumentParser:
                           "the medians to BENCHMARKS.md.")
     parser.add_argument("--methods", default=",".join(CANDIDATES),
                         help=f"comma-separated, of {list(CANDIDATES)} ({NUMBA}: left out where numba is missing)")
-    parser.add_argument("--thin-walls", action="store_true",
-                        help="keep only the edge of each row's wall region (about 350 of 1,600 cells set)")
     parser.add_argument("--threads", default="1,2", help="comma-separated torch thread counts")
     parser.add_argument("--repeats", type=int, default=5, help="timed passes per method and thread count")
     parser.add_argument("--samples", type=int, default=3072, help="rows per minibatch")
@@ -274,12 +256,11 @@ def main(argv: list[str] | None = None) -> int:
     dtype = PolicyConfig(compute_dtype=args.compute_dtype).resolved_dtype()
     load_start = os.getloadavg()[0]
     rates, active = measure(methods + (() if args.no_reference else (REFERENCE,)), threads, args.repeats,
-                            args.samples, dtype, progress=True, walls="thin" if args.thin_walls else "real")
+                            args.samples, dtype, progress=True)
     load_end = os.getloadavg()[0]
     body = format_table(rates, dtype)
-    thin = ", walls thinned to their edge (`--thin-walls`)" if args.thin_walls else ""
     body += (f"\n\nForward + backward (weight and bias gradients) of Linear(8010, 256) on {args.samples:,} packed "
-             f"3-type grid rows from 64 arenas stepped with random actions{thin} ({active:.0f} of 1,600 cells "
+             f"3-type grid rows from 64 arenas stepped with random actions ({active:.0f} of 1,600 cells "
              f"non-empty per row on average), samples/s, median of {args.repeats} passes per figure, methods and "
              f"thread counts interleaved. `auto` with matmuls in {str(dtype).removeprefix('torch.')} is "
              f"{grid_input.auto_grid_layer(dtype)!r}. {load_note(load_start, load_end)}")
