@@ -31,7 +31,8 @@ def cell_settings(opts: StudyOptions, types: int, encoding: str, seed: int, stag
     """The pipeline of one cell; the same inputs give the same settings (and key) in every study.
 
     Budgets: `steps` where given, else the paper's (stages.paper_steps) times `steps_scale`;
-    arenas, evaluation arenas and GIF frames: the options' where given, else the preset's."""
+    arenas, evaluation arenas and GIF frames: the options' where given, else the preset's; the
+    matmul dtype: the options' (`StudyOptions.compute_dtype`)."""
     budget = {s: (steps or {}).get(s, scaled(paper_steps(types, s), opts.steps_scale)) for s in stages}
     smoke = opts.preset == "smoke"
     preset = PipelineSettings.smoke(stages=stages) if smoke else PipelineSettings(stages=stages)
@@ -44,7 +45,8 @@ def cell_settings(opts: StudyOptions, types: int, encoding: str, seed: int, stag
         preset=opts.preset, experiment=opts.experiment or PipelineSettings.experiment, checkpoint_dir=opts.checkpoint_dir,
         checkpoint_every_s=min(opts.checkpoint_every_s, preset.checkpoint_every_s) if smoke else opts.checkpoint_every_s,
         max_runner_restarts=opts.max_runner_restarts, world=opts.world, also_evaluate_in=also_evaluate_in,
-        start_from=start_from)
+        start_from=start_from,
+        training=(("compute_dtype", opts.compute_dtype),) if opts.compute_dtype != "auto" else ())
 
 
 TRANSFER_MODES = ("seq", "col")

@@ -22,6 +22,11 @@ from warp_het.sim import presets
 from warp_het.sim.config import ENCODINGS
 from warp_het.studies.summaries import RESULTS_DIR
 
+WORLD_COMPUTE_DTYPES = {"paper_scale": "float32"}
+"""The matmul dtype (`PolicyConfig.compute_dtype`) of a world's study cells where it is not "auto"
+(bfloat16 on a CPU with AMX or AVX512-BF16, float32 elsewhere): paper_scale pins float32, so a grid
+resumed on an AMX machine and on an AVX2 machine does not mix dtypes."""
+
 SMOKE_SCALE = 0.03
 """--steps-scale of `--preset smoke` when none is given."""
 
@@ -55,6 +60,9 @@ class StudyOptions:
     seeds_for: tuple[tuple[int, int], ...] = ()
     """(types, n): only the first n of `seeds` for that type setup (`--seeds-for 3:3`), e.g. where a
     world's 3-type runs cost too much for every seed."""
+    compute_dtype: str = "auto"
+    """`PolicyConfig.compute_dtype` of every cell ("auto" leaves it out of the cells' settings and
+    keys); the study commands take their world's (`WORLD_COMPUTE_DTYPES`)."""
     ray_address: str | None = None
     """Run the cells as Ray tasks on the cluster at this address ("host:port" or "auto";
     `warp_het.studies.ray_cells`); None: one after another in this process."""
@@ -85,7 +93,8 @@ class StudyOptions:
                 "backend": self.backend, "arenas": self.arenas, "eval_arenas": self.eval_arenas,
                 "preset": self.preset, "gif_frames": self.gif_frames, "experiment": self.experiment,
                 "world": self.world, "protocol": PROTOCOLS[self.world],
-                **({"seeds_for": dict(self.seeds_for)} if self.seeds_for else {})}
+                **({"seeds_for": dict(self.seeds_for)} if self.seeds_for else {}),
+                **({"compute_dtype": self.compute_dtype} if self.compute_dtype != "auto" else {})}
 
 
 def _int_list(text: str, field: str, minimum: int) -> tuple[int, ...]:
@@ -217,5 +226,5 @@ def options_from_args(args: argparse.Namespace) -> StudyOptions:
                         checkpoint_every_s=args.checkpoint_every, reuse=args.reuse, results_dir=args.results_dir,
                         tracking_uri=args.tracking_uri, progress=not args.no_progress,
                         max_runner_restarts=args.max_runner_restarts, world=args.world, ray_address=args.ray_address,
-                        seeds_for=seeds_for)
+                        seeds_for=seeds_for, compute_dtype=WORLD_COMPUTE_DTYPES.get(args.world, "auto"))
 
