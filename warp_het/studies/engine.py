@@ -16,6 +16,9 @@ study's cells and can group them by any tag. For every cell, first found wins:
 4. otherwise it is trained. Stages named in `Cell.given` are adopted from another cell's result
    (their checkpoint) instead of being trained again.
 
+`run_grid` runs several studies' cells in one order (the whole grid of a world,
+`warp_het.studies.grid`), each cell in every study that has its key, with the same reuse.
+
 A cell that raises is recorded (cell, error) and the study goes on; its dependants are skipped
 and the exit status is 1. Ctrl-C, SIGTERM or SIGHUP marks the cell's runs KILLED (exit 130 / 143 / 129);
 the same command continues; the report written at the stop counts every finished cell, reached or not
@@ -207,6 +210,20 @@ class Study:
         if kind == "failed" and not fault:
             self._say("".join(traceback.format_exception(error))[-3000:])
 
+    def _say_cell(self, cell: Cell) -> None:
+        self._say(f"\n== study {self.name}: cell {self.cells.index(cell) + 1}/{len(self.cells)} {cell.name} ==")
+
+    def run_cell(self, cell: Cell, by_name: dict[str, Cell]) -> None:
+        """One cell: its summary, or its failure recorded (one failing cell must not stop the others)."""
+        self._say_cell(cell)
+        try:
+            self.summaries[cell.name] = self._process(cell, by_name)
+            self._say(f"[{cell.name}] {self.sources.get(cell.name)}")
+        except KeyboardInterrupt:
+            raise
+        except Exception as error:
+            self._failed(cell, error)
+
     # The study -----------------------------------------------------------------------------
     def run(self, report_only: bool = False) -> int:
         """Exit status: 0 all cells done, 1 some failed, 130 interrupted."""
@@ -220,15 +237,8 @@ class Study:
                 by_name = {c.name: c for c in self.cells}
                 if self.opts.ray_address:
                     ray_cells.run_on_ray(self, by_name)
-                for i, cell in enumerate(self.cells if not self.opts.ray_address else []):
-                    self._say(f"\n== study {self.name}: cell {i + 1}/{len(self.cells)} {cell.name} ==")
-                    try:
-                        self.summaries[cell.name] = self._process(cell, by_name)
-                        self._say(f"[{cell.name}] {self.sources.get(cell.name)}")
-                    except KeyboardInterrupt:
-                        raise
-                    except Exception as error:
-                        self._failed(cell, error)
+                for cell in self.cells if not self.opts.ray_address else []:
+                    self.run_cell(cell, by_name)
                 status = "failed" if self.failures else "finished"
         except KeyboardInterrupt as error:
             status = "interrupted"
@@ -236,16 +246,14 @@ class Study:
         with shielded() if status == "interrupted" else contextlib.nullcontext():
             return self._close(status, started, t0, report_only)
 
-    def _close(self, status: str, started: str, t0: float, report_only: bool) -> int:
-        """Records the invocation, writes the report, sets the study experiment's status tags; the exit status."""
-        wall = time.monotonic() - t0
+    def _close(self, status: str, started: str, t0: float, report_only: bool, wall: float | None = None) -> int:
+        """Records the invocation, writes the report, sets the study experiment's status tags; the exit status.
+
+        `wall`: the invocation's time spent on this study (`run_grid`); None: all of it since `t0`."""
+        wall = time.monotonic() - t0 if wall is None else wall
         if not report_only:
             self._record_invocation(started, wall, status)
-        if report_only or self.opts.reuse:  # cells not reached (a stop): as --report-only and a rerun would
-            for cell in [c for c in self.cells if c.name not in self.summaries]:
-                self.summaries[cell.name] = found = self.index.get(cell.key)
-                if found is not None:
-                    self.sources[cell.name] = "results"
+        self._find_unreached(report_only)
         self._write_report(report_only)
         if self.client is not None and self.exp_id is not None:
             self._finish_tracking(status)
@@ -261,6 +269,23 @@ class Study:
                       f"{shlex.join(self.argv or [])}); finished cells are reused, the interrupted one resumes")
             return self.stop_code
         return 1 if self.failures else 0
+
+    def _find_unreached(self, report_only: bool) -> None:
+        """Cells not reached (a stop, or not yet in a grid): their finished summary, as --report-only
+        and a rerun would find it."""
+        if report_only or self.opts.reuse:
+            for cell in [c for c in self.cells if c.name not in self.summaries]:
+                self.summaries[cell.name] = found = self.index.get(cell.key)
+                if found is not None:
+                    self.sources[cell.name] = "results"
+
+    def write_interim_report(self) -> None:
+        """The report as it stands mid-invocation (cells not reached yet as a rerun would find them),
+        leaving this invocation's own record (what it trained and reused) untouched."""
+        summaries, sources = dict(self.summaries), dict(self.sources)
+        self._find_unreached(False)
+        self._write_report(False)
+        self.summaries, self.sources = summaries, sources
 
     def _record_invocation(self, started: str, wall: float, status: str) -> None:
         path = self.study_dir / "invocations.json"
@@ -310,6 +335,68 @@ class Study:
                 "warp_het.report": str(self.study_dir.resolve() / "report.md")}
         for k, v in tags.items():
             self.client.set_experiment_tag(self.exp_id, k, v)
+
+
+def run_grid(studies: list[Study], groups: list[list[tuple[str, Cell]]], after_group=lambda: None,
+             report_only: bool = False) -> int:
+    """Several studies' cells in one order (`groups` of (owning study, cell), e.g.
+    `warp_het.studies.grid.grid_order`), each cell run by every study that has its key, the owner
+    first: the others then reuse its summary, as a later study command would. After each group
+    every study's report is written from what has finished and `after_group()` is called, so a stop
+    loses at most the group in flight; at the end (or a stop) each study closes as `Study.run` does,
+    its invocation's wall time being the time spent on its own cells. Exit status as `Study.run`'s:
+    the stop's, else 1 if a cell of any study failed, else 0."""
+    keyed = {study.name: {c.key: c for c in study.cells} for study in studies}
+    by_name = {study.name: {c.name: c for c in study.cells} for study in studies}
+    busy = {study.name: 0.0 for study in studies}
+    named = {study.name: study for study in studies}
+    started, t0 = now(), time.monotonic()
+    stop = None
+    try:
+        if not report_only:
+            for study in studies:
+                study._open_tracking()
+            for g, group in enumerate(groups):
+                studies[0]._say(f"\n=== grid: group {g + 1}/{len(groups)}, {len(group)} runs from {group[0][1].name} ===")
+                for owner, cell in group:
+                    for study in [s for s in studies if cell.key in keyed[s.name]]:
+                        t = time.monotonic()
+                        try:
+                            _grid_cell(study, keyed[study.name][cell.key], by_name[study.name], named[owner], cell)
+                        finally:
+                            busy[study.name] += time.monotonic() - t
+                for study in studies:
+                    study.write_interim_report()
+                after_group()
+    except KeyboardInterrupt as error:
+        stop = exit_code(error)
+    with shielded() if stop is not None else contextlib.nullcontext():
+        codes = []
+        for study in studies:
+            study.stop_code = stop or study.stop_code
+            status = "interrupted" if stop is not None else "failed" if study.failures else "finished"
+            codes.append(study._close(status, started, t0, report_only, wall=busy[study.name]))
+        after_group()
+    return stop if stop is not None else max(codes)
+
+
+def _grid_cell(study: Study, cell: Cell, by_name: dict[str, Cell], owner: Study, owner_cell: Cell) -> None:
+    """`cell` in `study` (`Study.run_cell`). When another study, `owner`, has just run the same key
+    (`owner_cell`): its failure is this cell's (not tried twice), a summary it wrote is made visible
+    to this study's index (which then reuses it as a later study command would), and with
+    --no-reuse its fresh result is taken as it is (not trained twice)."""
+    if owner is not study:
+        theirs = owner.summaries.get(owner_cell.name)
+        if theirs is None:
+            study._say_cell(cell)
+            study._failed(cell, CellSkipped(f"{owner.name} has no result for it"))
+            return
+        if owner.sources.get(owner_cell.name) in ("trained", "resumed", "store"):
+            study.index = SummaryIndex(study.opts.study_root, study=study.name)
+        if not study.opts.reuse:
+            study.summaries[cell.name], study.sources[cell.name] = theirs, "results"
+            return
+    study.run_cell(cell, by_name)
 
 
 def study_parser(name: str, description: str, own_flag: tuple[str, str, str] | None = None,
