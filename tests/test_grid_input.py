@@ -165,15 +165,16 @@ def test_errors_name_the_problem():
 # ----------------------------------------------------------------------------- the policy
 
 
-def policy_pair(dtype: str, grid_layer: str = "auto", hidden=(64,), seed: int = 0):
-    """(packed-input policy, dense-input policy) with the same weights, heads made non-trivial."""
+def policy_pair(dtype: str, grid_layer: str = "auto", hidden=(64,), seed: int = 0, dense_dtype: str | None = None):
+    """(packed-input policy, dense-input policy) with the same weights, heads made non-trivial;
+    the dense one's matmuls in `dense_dtype` (None: `dtype`)."""
     torch.manual_seed(seed)
     config = PolicyConfig(hidden_sizes=hidden, compute_dtype=dtype, grid_layer=grid_layer)
     packed = SharedPolicy(LAYOUT, config)
     with torch.no_grad():
         packed.policy_head.weight.normal_(0, 0.3)
         packed.trunk[0].bias.normal_(0, 0.1)
-    dense = SharedPolicy(LAYOUT.dim, config)
+    dense = SharedPolicy(LAYOUT.dim, PolicyConfig(hidden_sizes=hidden, compute_dtype=dense_dtype or dtype))
     dense.load_state_dict(packed.state_dict())
     return packed, dense
 
@@ -189,14 +190,20 @@ def test_a_packed_policy_has_the_dense_parameters():
     packed.load_state_dict(dense.state_dict())
 
 
-@pytest.mark.parametrize("dtype", ["float32", "bfloat16"])
+@pytest.mark.parametrize("dtype, grid_layer, dense_dtype, tol, grad_tol", [
+    ("float32", "auto", "float32", 1e-5, 3e-5),  # float32 rounding
+    # the dense bfloat16 policy's rounding, within a bfloat16 flip (measured 2e-4)
+    ("bfloat16", "dense_by_tag", "bfloat16", 3e-3, 9e-3),
+    # set_cells' first layer is float32 in a bfloat16 policy: against the float32 dense policy,
+    # the bfloat16 rounding of the layers after it (measured: outputs 3.7e-3, gradients 5.3e-2)
+    ("bfloat16", "set_cells", "float32", 1e-2, 1e-1),
+])
 @pytest.mark.parametrize("hidden", [(64,), (32, 16)])
-def test_packed_policy_is_the_dense_policy(dtype, hidden):
+def test_packed_policy_is_the_dense_policy(dtype, grid_layer, dense_dtype, tol, grad_tol, hidden):
     """Logits and value (no-grad sampling path, autograd `heads`, `fused.mlp_heads`) and every
-    parameter's gradient on packed rows equal the dense policy's on their dense form: to float32
-    rounding in float32, within a bfloat16 rounding flip in bfloat16 (measured: 2e-4)."""
-    tol = 1e-5 if dtype == "float32" else 3e-3
-    packed, dense = policy_pair(dtype, hidden=hidden)
+    parameter's gradient on packed rows equal the dense policy's on their dense form, to the
+    rounding the two differ by."""
+    packed, dense = policy_pair(dtype, grid_layer, hidden=hidden, dense_dtype=dense_dtype)
     rows, dense_obs = random_rows(600, seed=7)
     grad = torch.randn(600, 4, generator=torch.Generator().manual_seed(8))
     with torch.no_grad():
@@ -215,7 +222,7 @@ def test_packed_policy_is_the_dense_policy(dtype, hidden):
         out.backward(grad)
         for (name, param), ref in zip(packed.named_parameters(), dense.parameters()):
             assert param.grad.dtype == torch.float32
-            assert rel(param.grad, ref.grad) < 3 * tol, (network, name)
+            assert rel(param.grad, ref.grad) < grad_tol, (network, name)
 
 
 # ----------------------------------------------------------------------------- the PPO update
@@ -239,7 +246,7 @@ def test_ppo_update_on_packed_rows_is_the_dense_update(implementation, grid_laye
     float32: the same metrics and parameters to float rounding."""
     packed, dense = policy_pair("float32", grid_layer)
     batch, dense_batch = packed_batch(packed, 512, seed=9)
-    settings = PPOSettings(implementation=implementation, entropy_coef=0.05)
+    settings = PPOSettings(minibatch_count=4, implementation=implementation, entropy_coef=0.05)
     got = Learner(packed, settings, seed=3).update(batch)
     expected = Learner(dense, settings, seed=3).update(dense_batch)
     assert got.keys() == expected.keys()
@@ -250,12 +257,13 @@ def test_ppo_update_on_packed_rows_is_the_dense_update(implementation, grid_laye
 
 
 def test_ppo_update_in_bfloat16_on_packed_rows_stays_close():
-    """The default (auto) configuration: bfloat16 matmuls on packed rows, proximal update; the
-    policy stays within Adam's step size of the dense bfloat16 update."""
+    """bfloat16 matmuls on packed rows (the default first layer of this CPU), proximal update, 3
+    epochs x 4 minibatches; the policy stays within Adam's step size of the dense bfloat16 update."""
     packed, dense = policy_pair("bfloat16")
     batch, dense_batch = packed_batch(packed, 512, seed=10)
-    got = Learner(packed, PPOSettings(), seed=3).update(batch, proximal=True)
-    expected = Learner(dense, PPOSettings(), seed=3).update(dense_batch, proximal=True)
+    settings = PPOSettings(minibatch_count=4)
+    got = Learner(packed, settings, seed=3).update(batch, proximal=True)
+    expected = Learner(dense, settings, seed=3).update(dense_batch, proximal=True)
     assert got["policy_loss"] == pytest.approx(expected["policy_loss"], rel=0.05, abs=1e-3)
     assert got["value_loss"] == pytest.approx(expected["value_loss"], rel=0.01)
     for a, b in zip(packed.parameters(), dense.parameters()):
@@ -414,13 +422,18 @@ def test_set_cells_without_a_compiler_falls_back_to_torch(monkeypatch):
         assert rel(a, b) < 1e-5
 
 
-def test_auto_is_dense_by_tag_in_bfloat16_and_set_cells_in_float32():
-    assert grid_input.auto_grid_layer(torch.bfloat16) == "dense_by_tag"
-    assert grid_input.auto_grid_layer(torch.float32) == "set_cells"
-    assert grid_input.resolve_grid_layer("auto", torch.bfloat16) == "dense_by_tag"
+def test_auto_is_dense_by_tag_in_bfloat16_with_amx_and_set_cells_elsewhere(monkeypatch):
+    assert grid_input.auto_grid_layer(torch.bfloat16, amx=True) == "dense_by_tag"
+    assert grid_input.auto_grid_layer(torch.bfloat16, amx=False) == "set_cells"  # AVX512-BF16 without AMX
+    assert grid_input.auto_grid_layer(torch.float32, amx=True) == "set_cells"
+    assert grid_input.auto_grid_layer(torch.float32, amx=False) == "set_cells"
+    here = "dense_by_tag" if grid_input.amx_tiles() else "set_cells"
+    assert grid_input.resolve_grid_layer("auto", torch.bfloat16) == here
     assert grid_input.resolve_grid_layer("auto", torch.float32) == "set_cells"  # the kernel builds here
-    assert policy_pair("bfloat16")[0].grid_layer == "dense_by_tag"
+    assert policy_pair("bfloat16")[0].grid_layer == here
     assert policy_pair("float32")[0].grid_layer == "set_cells"
+    monkeypatch.setattr(grid_input, "amx_tiles", lambda: True)
+    assert grid_input.resolve_grid_layer("auto", torch.bfloat16) == "dense_by_tag"
     assert SharedPolicy(LAYOUT, PolicyConfig(grid_layer="dense")).grid_layer == "dense"
 
 

@@ -3,7 +3,8 @@
 Default PPO settings and default algorithm layout (3-type het, Table I; `--world paper_scale`:
 the grid sensor's 8,010-input policy, decision period 5, agent-steps = decisions), measured for
 the inline backend, 1 process runner and 2 process runners; `--grid-layers` measures each
-first-layer method of the grid policy (`PolicyConfig.grid_layer`) side by side. A figure is all agent-steps of
+first-layer method of the grid policy (`PolicyConfig.grid_layer`), each in a matmul dtype of its own if
+asked (`dense:float32`), side by side. A figure is all agent-steps of
 `--iterations` training iterations (sample + update + weight push) over their wall time, after
 one untimed warm-up iteration; each is the median of `--repeats` such windows. The time split
 says where an iteration goes: sampling (of which the runners' policy inference and simulator
@@ -23,6 +24,7 @@ from warp_het.sim.presets import WORLDS
 
 WORLD_NAMES = tuple(WORLDS)
 GRID_LAYER_NAMES = tuple(m for m in GRID_LAYERS if m != "auto")
+COMPUTE_DTYPES = ("auto", "float32", "bfloat16")
 
 DEFAULT_LAYOUTS = (("inline", 1, False), ("process", 1, False), ("process", 2, False), ("process", 1, True),
                    ("process", 2, True))
@@ -78,7 +80,8 @@ def measure(backend: str, runners: int, iterations: int = 5, repeats: int = 3, a
         return statistics.fmean(r[key] for r in results)
 
     return {
-        "backend": backend, "runners": runners, "mode": mode, "grid_layer": training.get("grid_layer", ""), "arenas": settings.environment.arena_count,
+        "backend": backend, "runners": runners, "mode": mode, "arenas": settings.environment.arena_count,
+        "grid_layer": training.get("grid_layer", "") + (f" ({training['compute_dtype']})" if "compute_dtype" in training else ""),
         "batch_size": settings.batch_size, "agent_steps_per_s": statistics.median(rates),
         "rates": rates, "iteration_s": mean("time_iteration_s"), "sample_s": mean("time_sample_s"),
         "inference_s": mean("time_inference_s"), "sim_s": mean("time_sim_s"), "update_s": mean("time_update_s"),
@@ -89,10 +92,31 @@ def measure(backend: str, runners: int, iterations: int = 5, repeats: int = 3, a
 def run(layouts=DEFAULT_LAYOUTS, iterations: int = 5, repeats: int = 3, arenas: int | None = None,
         types: int = 3, progress: bool = False, world: str = "default", grid_layers=(None,), **training) -> list[dict]:
     """`measure` for each (backend, runners, async_sampling) layout, and each first-layer method
-    in `grid_layers` (None: the default)."""
+    in `grid_layers`: None (the default), a method, or (method, compute dtype)."""
     return [measure(backend, runners, iterations, repeats, arenas, types, progress, mode, world,
-                    **training, **({} if layer is None else {"grid_layer": layer}))
+                    **training, **_layer_settings(layer))
             for backend, runners, mode in layouts for layer in grid_layers]
+
+
+def _layer_settings(layer) -> dict:
+    if layer is None:
+        return {}
+    method, dtype = layer if isinstance(layer, tuple) else (layer, None)
+    return {"grid_layer": method, **({} if dtype is None else {"compute_dtype": dtype})}
+
+
+def _grid_layers(text: str) -> tuple:
+    """`method[:dtype],...` -> (method or (method, dtype), ...); ValueError naming what is wrong."""
+    out = []
+    for item in text.split(","):
+        method, _, dtype = item.strip().partition(":")
+        if method not in GRID_LAYER_NAMES:
+            raise ValueError(f"--grid-layers must name methods of {', '.join(GRID_LAYER_NAMES)}, got {method!r}")
+        if dtype and dtype not in COMPUTE_DTYPES:
+            raise ValueError(f"--grid-layers: a method's dtype must be one of {', '.join(COMPUTE_DTYPES)}, "
+                             f"got {dtype!r}")
+        out.append((method, dtype) if dtype else method)
+    return tuple(out)
 
 
 def format_table(rows: list[dict]) -> str:
@@ -124,9 +148,11 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--types", type=int, default=3, help="robot types of the Table I preset")
     parser.add_argument("--world", default="default", choices=WORLD_NAMES,
                         help="the world: default (16 rays) or paper_scale (the grid's 8,010 inputs, decision period 5)")
-    parser.add_argument("--grid-layers", default=None, metavar="M,M",
+    parser.add_argument("--grid-layers", default=None, metavar="M[:DTYPE],...",
                         help=f"comma-separated first-layer methods of the grid policy to measure side by side, of "
-                             f"{', '.join(GRID_LAYER_NAMES)} (default: the default method only)")
+                             f"{', '.join(GRID_LAYER_NAMES)}, each optionally with the policy's matmul dtype "
+                             f"({', '.join(COMPUTE_DTYPES)}), e.g. set_cells,dense:float32 (default: the default "
+                             f"method only)")
     parser.add_argument("--layouts", type=_layouts, default=DEFAULT_LAYOUTS,
                         help="comma-separated backend[:runners[:sync|async]] (async: async_sampling=True; "
                              "default: inline,process:1,process:2,process:1:async,process:2:async)")
@@ -142,10 +168,10 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--{name} must be >= 1, got {getattr(args, name)}")
     if args.arenas is not None and args.arenas < 1:
         parser.error(f"--arenas must be >= 1, got {args.arenas}")
-    layers = (None,) if args.grid_layers is None else tuple(m.strip() for m in args.grid_layers.split(","))
-    bad = [m for m in layers if m is not None and m not in GRID_LAYER_NAMES]
-    if bad:
-        parser.error(f"--grid-layers must name methods of {', '.join(GRID_LAYER_NAMES)}, got {bad[0]!r}")
+    try:
+        layers = (None,) if args.grid_layers is None else _grid_layers(args.grid_layers)
+    except ValueError as error:
+        parser.error(str(error))
     try:
         for backend, runners, mode in args.layouts:
             make_config(backend, runners, args.arenas, args.types, mode, args.world).validate()

@@ -20,10 +20,10 @@ Methods (`PolicyConfig.grid_layer`):
   `codes == 1 + t`, written by fast vectorised compares instead of strided ones. The backward
   splits dW by tag instead of by rows: dW_t = G^T M_t over all rows, one matmul per tag, so
   nothing is accumulated across chunks (and dW equals the one big matmul's).
-- "auto" (`auto_grid_layer`): "dense_by_tag" when the policy's matmuls are bfloat16 (its
-  compute_dtype "auto" on a CPU with AMX or AVX512-BF16), "set_cells" when they are float32
-  (every other CPU). Where the kernel cannot be built (no compiler, no ninja, a failed build)
-  "set_cells" warns once and runs FALLBACK_GRID_LAYER, the fastest torch method in float32.
+- "auto" (`auto_grid_layer`): "dense_by_tag" when the policy's matmuls are bfloat16 on a CPU
+  with AMX tiles, "set_cells" everywhere else (float32 matmuls; bfloat16 on AVX512-BF16 without
+  AMX). Where the kernel cannot be built (no compiler, no ninja, a failed build) "set_cells"
+  warns once and runs FALLBACK_GRID_LAYER, the fastest torch method in float32.
 
 The dense methods run in the compute dtype (bfloat16 where the CPU has AMX: the one-hot is
 exact, the weight and the vector features are rounded as in the dense policy); "set_cells" in
@@ -47,6 +47,14 @@ both machines (0.1x dense_by_tag on the Xeon, 0.47x and 0.68x on the EPYC) and w
 set_cells does their arithmetic without their per-entry overhead. In a whole PPO update (98,304
 rows, float32, same load) set_cells took 17.6 s against dense_by_tag's 41.4 s, and paper_scale
 training ran 2.24x faster (BENCHMARKS.md, "The set_cells first layer").
+
+Under ML-Agents' wall rule (about 453 cells set) on the 2-core AMD EPYC of family 26 (AVX-512
+with AVX512-BF16, no AMX), 2026-12-24: the kernel alone makes 66.5k / 116.6k samples/s at one /
+two threads (16-float registers; 56.3k / 109.5k with 8-float ones), and paper_scale training
+(`bench train --world paper_scale`, 2 process runners) 33,074 decisions/s with set_cells
+against 17,535 with dense_by_tag in bfloat16 (AVX512-BF16 runs bfloat16 on the vector units, at
+most twice float32's rate, so the dense matmul's 87% zeros still cost) and 5,310 with the
+float32 dense layer: so "auto" keeps dense_by_tag only where AMX runs the bfloat16 matmul.
 
 Pure torch and a C++ extension (never imports warp); the packed words are only copied and
 reinterpreted as bytes.
@@ -75,11 +83,26 @@ def check_grid_layer(name: str) -> str:
     return name
 
 
-def auto_grid_layer(dtype: torch.dtype) -> str:
-    """What "auto" stands for with matmuls in `dtype`: "dense_by_tag" in bfloat16 (the policy's
-    compute dtype on a CPU with bfloat16 matrix instructions, AMX or AVX512-BF16), "set_cells"
-    in float32 (every other CPU)."""
-    return "dense_by_tag" if dtype == torch.bfloat16 else "set_cells"
+def amx_tiles() -> bool:
+    """Whether this CPU has Intel AMX tiles (bfloat16 matrix multiplies at several times the
+    vector units' rate)."""
+    check = getattr(getattr(torch, "cpu", None), "_is_amx_tile_supported", None)
+    try:
+        return bool(check and check())
+    except RuntimeError:
+        return False
+
+
+def auto_grid_layer(dtype: torch.dtype, amx: bool | None = None) -> str:
+    """What "auto" stands for with matmuls in `dtype` on a CPU with (`amx`; None: this CPU's
+    `amx_tiles()`) or without AMX tiles: "dense_by_tag" for bfloat16 with AMX, "set_cells"
+    otherwise. Measured (module doc, BENCHMARKS.md): dense_by_tag in bfloat16 on the AMX Xeon
+    trained paper_scale at 20,224 decisions/s before set_cells existed, so it stays there until
+    set_cells is measured on such a CPU; on the AVX512-BF16 EPYC, whose bfloat16 runs on the
+    vector units, set_cells made 33,074 against dense_by_tag's 17,535."""
+    if amx is None:
+        amx = amx_tiles()
+    return "dense_by_tag" if dtype == torch.bfloat16 and amx else "set_cells"
 
 
 def resolve_grid_layer(name: str, dtype: torch.dtype = torch.float32) -> str:

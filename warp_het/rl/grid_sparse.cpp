@@ -13,7 +13,7 @@
 //   column) sum is taken by one thread over the rows in ascending order, so the bits do not
 //   depend on the thread count.
 //
-// Compiled per machine (-O3 -march=native: the HB-wide loops are GCC vector types, AVX2 there).
+// Compiled per machine (-O3 -march=native: the HB-wide loops are GCC vector types, AVX-512 or AVX2).
 // The GS_* macros override the block sizes (for tuning builds only).
 
 #include <torch/extension.h>
@@ -25,7 +25,19 @@
 
 namespace {
 
-constexpr int64_t HB = 64;          // hidden units per block: 8 AVX2 registers of accumulators
+// Vector width: 16-float registers with AVX-512, else 8-float (AVX2) ones. The hidden block is 64
+// units either way (4 or 8 registers of accumulators): on the AVX-512 EPYC (family 26) 128 units
+// gained nothing at 2 threads and lost at 1. The block sizes below fix the order of every sum, so
+// the bits do not depend on the vector width (nor on the thread count).
+#ifndef GS_VEC
+#if defined(__AVX512F__)
+#define GS_VEC 16
+#else
+#define GS_VEC 8
+#endif
+#endif
+constexpr int64_t VEC = GS_VEC;
+constexpr int64_t HB = 64;  // hidden units per block
 #ifndef GS_CELL_CHUNK
 #define GS_CELL_CHUNK 16
 #endif
@@ -59,28 +71,30 @@ Rows check_rows(const torch::Tensor& rows, int64_t vector, int64_t code_offset, 
   return Rows{rows.data_ptr<float>(), rows.size(0), rows.stride(0), vector, code_offset, cells, tags};
 }
 
-// GCC/Clang vector types: AVX2 registers under -march=native on x86, whatever SIMD exists elsewhere.
-typedef float v8 __attribute__((vector_size(32)));
-typedef float v8u __attribute__((vector_size(32), aligned(4)));  // an unaligned load or store
-constexpr int64_t LANES = HB / 8;
+// GCC/Clang vector types: AVX-512 or AVX2 registers under -march=native on x86, whatever SIMD
+// exists elsewhere.
+typedef float vf __attribute__((vector_size(4 * GS_VEC)));
+typedef float vfu __attribute__((vector_size(4 * GS_VEC), aligned(4)));  // an unaligned load or store
+constexpr int64_t LANES = HB / VEC;
+static_assert(HB % VEC == 0, "the hidden block must be whole registers");
 
 struct Block {  // HB floats in registers
-  v8 v[LANES];
+  vf v[LANES];
   void zero() {
 #pragma GCC unroll 8
-    for (int64_t l = 0; l < LANES; ++l) v[l] = v8{};
+    for (int64_t l = 0; l < LANES; ++l) v[l] = vf{};
   }
   void load(const float* p) {
 #pragma GCC unroll 8
-    for (int64_t l = 0; l < LANES; ++l) v[l] = *reinterpret_cast<const v8u*>(p + 8 * l);
+    for (int64_t l = 0; l < LANES; ++l) v[l] = *reinterpret_cast<const vfu*>(p + VEC * l);
   }
   void store(float* p) const {
 #pragma GCC unroll 8
-    for (int64_t l = 0; l < LANES; ++l) *reinterpret_cast<v8u*>(p + 8 * l) = v[l];
+    for (int64_t l = 0; l < LANES; ++l) *reinterpret_cast<vfu*>(p + VEC * l) = v[l];
   }
   void add(const float* p) {
 #pragma GCC unroll 8
-    for (int64_t l = 0; l < LANES; ++l) v[l] += *reinterpret_cast<const v8u*>(p + 8 * l);
+    for (int64_t l = 0; l < LANES; ++l) v[l] += *reinterpret_cast<const vfu*>(p + VEC * l);
   }
   void add(const Block& o) {
 #pragma GCC unroll 8
