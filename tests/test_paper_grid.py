@@ -130,7 +130,6 @@ def test_a_failed_run_is_tried_once_and_its_dependants_are_skipped(tmp_path, mon
 
 
 
-@pytest.mark.slow
 def test_grid_end_to_end_then_everything_reused(tmp_path):
     """Both setups at 2 seeds, one-hot and STE: 2 x 2 x (2 het + seq + col + control) + 2 scratch = 22 runs."""
     import torch
