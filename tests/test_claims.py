@@ -129,6 +129,15 @@ def test_a_scratch_seed_that_learns_makes_c5_partly():
     assert verdicts.claim_verdict(rows) == PARTLY
 
 
+def test_c5_waits_while_an_arm_has_no_runs():
+    """The grid's first group has curriculum col runs and no scratch run yet: interim, no error."""
+    report = scratch_report([])
+    report["arms"] = report["train_arms"] = {**report["arms"], "3/scratch": group_stats([])}
+    report["per_seed"]["3"] = {"rows": [], "learned": 0, "known": 0}
+    rows = judged(curriculum.claim_scratch(report))
+    assert rows[0].outcomes[0].p is None and verdicts.claim_verdict(rows) == INTERIM
+
+
 def encoding_report(per_seed, types=(2,), seeds=7, encodings=("none", "ohe", "ste"), seeds_for=None):
     extra = {"seeds_for": seeds_for} if seeds_for else {}
     return {"study": "compare_encodings", "options": options(types, seeds, **extra), "encodings": list(encodings),

@@ -116,7 +116,7 @@ def claim_scratch(report: dict | None) -> list[Row]:
         for r, source in ((rows[0], "arms"), (rows[1], "train_arms")):
             s, c = report[source][f"{t}/scratch"], report[source][f"{t}/curriculum"]
             o = oc.welch(setup, c.get("values"), s.get("values"), ("curriculum", "scratch"), plan)
-            if o.known:
+            if o.p is not None:  # tested (an arm without runs yet is a missing outcome, with no means)
                 quarter = s["mean"] < 0.25 * c["mean"]
                 o.direction = o.direction and quarter
                 o.line += f"; scratch's mean {'below' if quarter else 'not below'} a quarter of the curriculum's"
