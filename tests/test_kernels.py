@@ -85,8 +85,10 @@ def check_rays(batch: ArenaBatch, max_ambiguous: float = 0.01) -> int:
     return ambiguous
 
 
-def check_step(batch: ArenaBatch, shadow: Shadow, actions: np.ndarray, check_ray: bool = False) -> dict:
-    """Steps batch and shadow from the batch's current geometry; compares every output."""
+def check_step(batch: ArenaBatch, shadow: Shadow, actions: np.ndarray, check_ray: bool = False,
+               max_ambiguous: float = 0.01) -> dict:
+    """Steps batch and shadow from the batch's current geometry; compares every output (the rays
+    with `check_rays(batch, max_ambiguous)` when `check_ray`)."""
     cfg, R = batch.config, batch.robot_count
     shadow.load(batch.state())
     exp_reward, respawned, ended = shadow.step(actions)
@@ -116,7 +118,7 @@ def check_step(batch: ArenaBatch, shadow: Shadow, actions: np.ndarray, check_ray
         np.testing.assert_allclose(obs[rows, E + 3], np.cos(ar.heading), atol=1e-5)
         assert max(penetrations(st, a).values()) <= 1e-4
     if check_ray:
-        check_rays(batch)
+        check_rays(batch, max_ambiguous)
     return {"respawned": respawned, "reset": bool(ended.all()), "ended": ended}
 
 
