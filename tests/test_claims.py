@@ -148,14 +148,20 @@ STE_FINAL = [1005.0, 1008.0, 1001.0, 1004.0, 1010.0, 1006.0, 1003.0]
 OHE_FINAL = [1006.0, 1003.0, 1007.0, 1002.0, 1009.0, 1004.0, 1005.0]
 
 
+def faster_not_better() -> dict:
+    """Per-seed numbers of a 2-type STE vs one-hot study: equal final rewards, STE's curve higher
+    and its threshold reached sooner."""
+    return {"2/ste": {"final": STE_FINAL, "train_end": STE_FINAL,
+                      "curve_mean": [700.0, 710.0, 705.0, 695.0, 702.0, 708.0, 699.0],
+                      "reach": [2e6, 2.2e6, 2.1e6, 1.9e6, 2.05e6, 2.0e6, 2.1e6]},
+            "2/ohe": {"final": OHE_FINAL, "train_end": OHE_FINAL,
+                      "curve_mean": [640.0, 650.0, 645.0, 638.0, 648.0, 642.0, 644.0],
+                      "reach": [4e6, 4.5e6, "never", 4.2e6, 3.9e6, 4.1e6, 4.4e6]}}
+
+
 def test_faster_but_not_better_is_partly_c2():
     """Equal final rewards, STE's curve higher and its threshold reached sooner: the speed rows hold."""
-    per_seed = {"2/ste": {"final": STE_FINAL, "train_end": STE_FINAL, "curve_mean": [700.0, 710.0, 705.0, 695.0,
-                                                                                     702.0, 708.0, 699.0],
-                          "reach": [2e6, 2.2e6, 2.1e6, 1.9e6, 2.05e6, 2.0e6, 2.1e6]},
-                "2/ohe": {"final": OHE_FINAL, "train_end": OHE_FINAL, "curve_mean": [640.0, 650.0, 645.0, 638.0,
-                                                                                     648.0, 642.0, 644.0],
-                          "reach": [4e6, 4.5e6, "never", 4.2e6, 3.9e6, 4.1e6, 4.4e6]}}
+    per_seed = faster_not_better()
     rows = judged(encoding.claim_encoding(encoding_report(per_seed), "ohe"))
     by_id = {r.rule.id: r for r in rows}
     assert [by_id[k].verdict for k in ("C2.final", "C2.curve", "C2.steps")] == [NOT, REPRODUCED, REPRODUCED]
@@ -280,12 +286,7 @@ def test_retired_results_are_a_column_of_their_own_judged_by_the_same_rules(tmp_
     a study the retired results lack reads not run, and the header says why the world changed."""
     from warp_het.studies.summaries import RETIRED
 
-    per_seed = {"2/ste": {"final": STE_FINAL, "train_end": STE_FINAL, "curve_mean": [700.0, 710.0, 705.0, 695.0,
-                                                                                     702.0, 708.0, 699.0],
-                          "reach": [2e6, 2.2e6, 2.1e6, 1.9e6, 2.05e6, 2.0e6, 2.1e6]},
-                "2/ohe": {"final": OHE_FINAL, "train_end": OHE_FINAL, "curve_mean": [640.0, 650.0, 645.0, 638.0,
-                                                                                     648.0, 642.0, 644.0],
-                          "reach": [4e6, 4.5e6, "never", 4.2e6, 3.9e6, 4.1e6, 4.4e6]}}
+    per_seed = faster_not_better()
     rep = encoding_report(per_seed, encodings=("ohe", "ste"))
     rep["wall"] = {"cells_wall_s": 1.0, "invocations": 1, "invocations_wall_s": 1.0}
     for folder in ("paper_scale", "paper_scale_v1"):
