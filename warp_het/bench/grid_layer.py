@@ -28,6 +28,7 @@ import torch.nn.functional as F
 from warp_het.bench import grid_layer_numba
 from warp_het.bench.common import bench_parser, load_note, publish
 from warp_het.rl import grid_input
+from warp_het.rl.policy import COMPUTE_DTYPES
 
 REFERENCE = "dense float32 (nn.Linear on dense rows)"
 NUMBA = "set_cells_numba"
@@ -192,7 +193,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--threads", default="1,2", help="comma-separated torch thread counts")
     parser.add_argument("--repeats", type=int, default=5, help="timed passes per method and thread count")
     parser.add_argument("--samples", type=int, default=3072, help="rows per minibatch")
-    parser.add_argument("--compute-dtype", default="auto", choices=("auto", "float32", "bfloat16"),
+    parser.add_argument("--compute-dtype", default="auto", choices=tuple(COMPUTE_DTYPES),
                         help="matmul dtype of the dense methods")
     parser.add_argument("--no-reference", action="store_true", help="skip the dense float32 nn.Linear reference")
     return parser

@@ -24,6 +24,7 @@ import torch
 
 from warp_het.bench.common import bench_parser, machine_load, publish
 from warp_het.rl.grid_input import GRID_LAYERS, resolve_grid_layer
+from warp_het.rl.policy import COMPUTE_DTYPES
 from warp_het.rl.policy import PolicyConfig, SharedPolicy
 from warp_het.rl.ppo import IMPLEMENTATIONS, Learner, PPOSettings
 
@@ -96,7 +97,7 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--epochs", type=int, default=3, help="PPO epochs")
     parser.add_argument("--minibatches", type=int, default=32, help="minibatches per epoch")
     parser.add_argument("--hidden", default="256", help="comma-separated hidden sizes")
-    parser.add_argument("--compute-dtype", default="auto", choices=("auto", "float32", "bfloat16"),
+    parser.add_argument("--compute-dtype", default="auto", choices=tuple(COMPUTE_DTYPES),
                         help="matmul dtype of the policy")
     parser.add_argument("--threads", type=int, default=None,
                         help="torch threads of the learner's update (default: torch's; one on minibatches "

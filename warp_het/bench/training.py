@@ -20,11 +20,11 @@ import sys
 
 from warp_het.bench.common import bench_parser, machine_load, publish
 from warp_het.rl.grid_input import GRID_LAYERS
+from warp_het.rl.policy import COMPUTE_DTYPES
 from warp_het.sim.presets import WORLDS
 
 WORLD_NAMES = tuple(WORLDS)
 GRID_LAYER_NAMES = tuple(m for m in GRID_LAYERS if m != "auto")
-COMPUTE_DTYPES = ("auto", "float32", "bfloat16")
 
 DEFAULT_LAYOUTS = (("inline", 1, False), ("process", 1, False), ("process", 2, False), ("process", 1, True),
                    ("process", 2, True))

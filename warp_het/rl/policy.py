@@ -72,9 +72,9 @@ class PolicyConfig:
             )
         if isinstance(self.action_count, bool) or not isinstance(self.action_count, int) or self.action_count < 2:
             raise ValueError(f"action_count must be an int >= 2, got {self.action_count!r}")
-        if self.compute_dtype not in _COMPUTE_DTYPES:
+        if self.compute_dtype not in COMPUTE_DTYPES:
             raise ValueError(
-                f"compute_dtype must be one of {list(_COMPUTE_DTYPES)}, got {self.compute_dtype!r}"
+                f"compute_dtype must be one of {list(COMPUTE_DTYPES)}, got {self.compute_dtype!r}"
             )
         grid_input.check_grid_layer(self.grid_layer)  # validates only: building a kernel waits for a policy
 
@@ -82,10 +82,10 @@ class PolicyConfig:
         """The torch dtype `compute_dtype` stands for on this machine."""
         if self.compute_dtype == "auto":
             return torch.bfloat16 if bfloat16_matmul_is_fast() else torch.float32
-        return _COMPUTE_DTYPES[self.compute_dtype]
+        return COMPUTE_DTYPES[self.compute_dtype]
 
 
-_COMPUTE_DTYPES = {"auto": None, "float32": torch.float32, "bfloat16": torch.bfloat16}
+COMPUTE_DTYPES = {"auto": None, "float32": torch.float32, "bfloat16": torch.bfloat16}
 
 
 def bfloat16_matmul_is_fast() -> bool:
