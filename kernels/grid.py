@@ -19,10 +19,14 @@ thing's point closest to the cell centre, ties to the higher tag.
 
 Speed: on Warp's CPU backend every array element a kernel touches costs nanoseconds, so the
 kernel touches only what is set, one byte per cell. The caller zeroes the code bytes first (a
-memset); then walls are painted per row as at most two column ranges (solved, not tested cell by
-cell), and every disc over the cells of its bounding box only. A disc meeting a cell that holds
-another tag (a few cells a row) compares its distance with the smallest of everything of that
-tag over the cell, so the closest thing is left whatever the painting order.
+memset). Every disc is painted over the cells of its bounding box only (a disc certainly off
+the grid costs two comparisons); then the walls, per row as at most two column ranges (solved,
+not tested cell by cell). Where a disc meets a cell that another disc holds (a few cells a row)
+it compares its distance with the holder's (named by a scratch owner byte per cell), and a wall
+cell that a disc holds compares the band's distance with that disc's, so every cell ends with
+its closest thing whatever the painting order (tests/test_grid.py holds the kernel to the
+float64 reference and to any order). Painting the walls last means no cell ever needs the
+band's owner byte.
 """
 
 import warp as wp
@@ -155,7 +159,6 @@ def disc_point_distance_sq(p: wp.vec2, q: float, c: wp.vec2, o: wp.vec2) -> floa
     return wp.length_sq(x - o)
 
 
-GRID_OWNER_BAND = wp.constant(255)
 GRID_CLASH_RESCAN = wp.constant(1 << 9)
 
 
@@ -170,10 +173,12 @@ def paint_disc(codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=wp.uin
     A disc whose cell box is at most 3 x 3 (every task and robot of the presets) takes the
     branch-free path: all 9 cells of a fixed box, each kept or rewritten unchanged by a select,
     so no mispredicted branch per cell (2x faster here than the loop below, same cells)."""
+    if wp.abs(u) - q > (float(rows) * 0.5 + 1.0) * s or wp.abs(v) - q > (float(cols) * 0.5 + 1.0) * s:
+        return 0  # a cell or more off the grid (about 40% of the tasks of a 20 m arena for a robot off its centre)
     ri = disc_cell_range(u, q, s, rows)
     rj = disc_cell_range(v, q, s, cols)
     if ri[0] > ri[1] or rj[0] > rj[1]:
-        return 0  # off the grid (about 40% of the tasks of a 20 m arena for a robot off its centre)
+        return 0
     code = wp.uint8(tag + 1)
     mine = wp.uint8(thing)
     clashes = int(0)
@@ -214,14 +219,113 @@ def closer(d: float, tag: int, theirs: float, their_tag: int) -> bool:
     return d < theirs or (d == theirs and tag > their_tag)
 
 
+@wp.func
+def thing_distance_sq(thing: int, a: int, c: wp.vec2, o: wp.vec2, obstacle_pos: wp.array2d(dtype=wp.vec2),
+                      obstacle_radius: wp.array2d(dtype=float), robot_pos: wp.array2d(dtype=wp.vec2),
+                      robot_radius: wp.array2d(dtype=float), task_pos: wp.array2d(dtype=wp.vec2),
+                      task_radius: wp.array2d(dtype=float)) -> float:
+    """disc_point_distance_sq of disc `thing` of arena a (owner ids: 1..O obstacles, O+1..O+R
+    robots, then the tasks). One exit: the early-return form made the whole kernel 45% slower."""
+    n_obstacle = obstacle_pos.shape[1]
+    n_robot = robot_pos.shape[1]
+    p = wp.vec2(0.0, 0.0)
+    q = float(0.0)
+    if thing <= n_obstacle:
+        p = obstacle_pos[a, thing - 1]
+        q = obstacle_radius[a, thing - 1]
+    elif thing <= n_obstacle + n_robot:
+        p = robot_pos[a, thing - 1 - n_obstacle]
+        q = robot_radius[a, thing - 1 - n_obstacle]
+    else:
+        p = task_pos[a, thing - 1 - n_obstacle - n_robot]
+        q = task_radius[a, thing - 1 - n_obstacle - n_robot]
+    return disc_point_distance_sq(p, q, c, o)
+
+
+@wp.func
+def cell_centre(i: int, j: int, o: wp.vec2, fwd: wp.vec2, left: wp.vec2, s: float, rows: int, cols: int) -> wp.vec2:
+    """World position of the centre of cell (i, j) of the grid of the robot at o."""
+    u_lo = (float(i) - float(rows) * 0.5) * s
+    v_lo = (float(j) - float(cols) * 0.5) * s
+    return o + fwd * (u_lo + 0.5 * s) + left * (v_lo + 0.5 * s)
+
+
+@wp.func
+def settle_cell(codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=wp.uint8), row: int, i: int, j: int,
+                a: int, thing: int, tag: int, p: wp.vec2, q: float, o: wp.vec2, fwd: wp.vec2, left: wp.vec2, s: float,
+                rows: int, cols: int, obstacle_pos: wp.array2d(dtype=wp.vec2),
+                obstacle_radius: wp.array2d(dtype=float), robot_pos: wp.array2d(dtype=wp.vec2),
+                robot_radius: wp.array2d(dtype=float), task_pos: wp.array2d(dtype=wp.vec2),
+                task_radius: wp.array2d(dtype=float)):
+    """Cell (i, j), which disc `thing` (tag, centre p, radius q) overlaps and another disc holds,
+    goes to the nearer of the two."""
+    cell = i * cols + j
+    c = cell_centre(i, j, o, fwd, left, s, rows, cols)
+    theirs = thing_distance_sq(int(owner[row, cell]), a, c, o, obstacle_pos, obstacle_radius, robot_pos, robot_radius,
+                               task_pos, task_radius)
+    if closer(disc_point_distance_sq(p, q, c, o), tag, theirs, int(codes[row, cell]) - 1):
+        codes[row, cell] = wp.uint8(tag + 1)
+        owner[row, cell] = wp.uint8(thing)
+
+
+@wp.func
+def settle_disc(codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=wp.uint8), row: int, a: int, thing: int,
+                tag: int, p: wp.vec2, q: float, u: float, v: float, clashes: int, o: wp.vec2, fwd: wp.vec2,
+                left: wp.vec2, s: float, rows: int, cols: int, obstacle_pos: wp.array2d(dtype=wp.vec2),
+                obstacle_radius: wp.array2d(dtype=float), robot_pos: wp.array2d(dtype=wp.vec2),
+                robot_radius: wp.array2d(dtype=float), task_pos: wp.array2d(dtype=wp.vec2),
+                task_radius: wp.array2d(dtype=float)):
+    """Settles the cells that disc `thing` (robot frame (u, v)) overlaps but found held
+    (`clashes` from paint_disc): the set bits of its 3 x 3 box, or every held cell of a bigger box."""
+    ri = disc_cell_range(u, q, s, rows)
+    rj = disc_cell_range(v, q, s, cols)
+    if clashes == GRID_CLASH_RESCAN:
+        for i in range(ri[0], ri[1] + 1):
+            u_lo = (float(i) - float(rows) * 0.5) * s
+            for j in range(rj[0], rj[1] + 1):
+                cell = i * cols + j
+                if codes[row, cell] == wp.uint8(0) or int(owner[row, cell]) == thing:
+                    continue
+                if disc_overlaps_cell(u, v, q, u_lo, (float(j) - float(cols) * 0.5) * s, s):
+                    settle_cell(codes, owner, row, i, j, a, thing, tag, p, q, o, fwd, left, s, rows, cols,
+                                obstacle_pos, obstacle_radius, robot_pos, robot_radius, task_pos, task_radius)
+        return
+    bits = clashes
+    while bits != 0:  # one pass per set bit, lowest first (a loop over all 9 would mispredict)
+        b = wp.bit_count((bits & (-bits)) - 1)
+        bits = bits & (bits - 1)
+        settle_cell(codes, owner, row, ri[0] + b / 3, rj[0] + b % 3, a, thing, tag, p, q, o, fwd, left, s, rows, cols,
+                    obstacle_pos, obstacle_radius, robot_pos, robot_radius, task_pos, task_radius)
+
+
+@wp.func
+def paint_band_cell(codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=wp.uint8), row: int, i: int, j: int,
+                    a: int, o: wp.vec2, fwd: wp.vec2, left: wp.vec2, s: float, rows: int, cols: int, bounds: wp.vec4,
+                    w: float, obstacle_pos: wp.array2d(dtype=wp.vec2), obstacle_radius: wp.array2d(dtype=float),
+                    robot_pos: wp.array2d(dtype=wp.vec2), robot_radius: wp.array2d(dtype=float),
+                    task_pos: wp.array2d(dtype=wp.vec2), task_radius: wp.array2d(dtype=float)):
+    """Cell (i, j), which overlaps the wall band, after every disc is painted: a wall if empty or
+    if the band is nearer than the disc holding it (an obstacle holds it as a wall either way)."""
+    cell = i * cols + j
+    old = codes[row, cell]
+    if old == wp.uint8(0):
+        codes[row, cell] = wp.uint8(GRID_TAG_WALL + 1)
+    elif old != wp.uint8(GRID_TAG_WALL + 1):
+        c = cell_centre(i, j, o, fwd, left, s, rows, cols)
+        theirs = thing_distance_sq(int(owner[row, cell]), a, c, o, obstacle_pos, obstacle_radius, robot_pos,
+                                   robot_radius, task_pos, task_radius)
+        if closer(band_point_distance_sq(c, o, bounds, w), GRID_TAG_WALL, theirs, int(old) - 1):
+            codes[row, cell] = wp.uint8(GRID_TAG_WALL + 1)
+
+
 @wp.kernel
 def write_grid(model: ArenaModel, state: ArenaState, from_step: int, codes: wp.array2d(dtype=wp.uint8),
                owner: wp.array2d(dtype=wp.uint8)):
     """The cell codes of robot (a, r) into codes[a*R + r, :] (uint8 [A*R, rows*cols]: the packed
     rows' code bytes, warp_het/obs_layout.py), in the arenas whose episode step is >= from_step (see
     write_self_obs); those rows must be zero on entry (ArenaBatch zeroes them). `owner` (uint8
-    [A*R, rows*cols + 1], scratch, read only where a code is set) names the thing holding each
-    cell; its last column takes the stores that paint nothing."""
+    [A*R, rows*cols + 1], scratch, read only where a disc's code is set) names the disc holding
+    each cell; its last column takes the stores that paint nothing."""
     a, r = wp.tid()
     if state.episode_step[a] < from_step:
         return
@@ -234,46 +338,11 @@ def write_grid(model: ArenaModel, state: ArenaState, from_step: int, codes: wp.a
     sin_h = wp.sin(state.robot_heading[a, r])
     fwd = wp.vec2(cos_h, sin_h)
     left = wp.vec2(-sin_h, cos_h)
-    # Walls: per row, the cells overlapping the grown box (separating axes: world x and y on the
-    # cell's axis-aligned extent, (|cos| + |sin|) s / 2 about its centre; the grid's own axes on
-    # the box's projections) less those wholly inside the arena: two column ranges, first paints.
-    bounds = model.bounds
-    outer = grown(bounds, model.grid_wall_thickness)
-    oc = box_centre(outer) - o
-    u_half = box_half_projection(outer, fwd) + 0.5 * s
-    v_half = box_half_projection(outer, left) + 0.5 * s
-    v_c0 = (0.5 - float(cols) * 0.5) * s
-    jv = axis_overlap_span(v_c0, s, wp.dot(oc, left) - v_half, wp.dot(oc, left) + v_half, cols)
-    ext = (wp.abs(cos_h) + wp.abs(sin_h)) * s * 0.5
-    step = left * s
-    wall = wp.uint8(GRID_TAG_WALL + 1)
-    band = wp.uint8(GRID_OWNER_BAND)
-    for i in range(rows):
-        u_c = (float(i) + 0.5 - float(rows) * 0.5) * s
-        if wp.abs(u_c - wp.dot(oc, fwd)) >= u_half:
-            continue
-        centre0 = o + fwd * u_c + left * v_c0
-        jx = axis_overlap_span(centre0[0], step[0], outer[0] - ext, outer[2] + ext, cols)
-        jy = axis_overlap_span(centre0[1], step[1], outer[1] - ext, outer[3] + ext, cols)
-        first = wp.max(wp.max(jx[0], jy[0]), jv[0])
-        last = wp.min(wp.min(jx[1], jy[1]), jv[1])
-        inside = row_inside_span(centre0, step, ext, bounds, cols)
-        if inside[0] > inside[1]:
-            inside = wp.vec2i(last + 1, last)
-        for j in range(first, wp.min(inside[0], last + 1)):
-            codes[row, i * cols + j] = wall
-            owner[row, i * cols + j] = band
-        for j in range(wp.max(inside[1] + 1, first), last + 1):
-            codes[row, i * cols + j] = wall
-            owner[row, i * cols + j] = band
-    # Discs, one loop over things 1..O (obstacles), O+1..O+R (robots), then tasks (owner ids;
-    # 255 is the wall band). Where a disc meets a cell something holds (a few a row), the
-    # nearer of the two by the distance from the robot to each one's point closest to the cell
-    # centre keeps it: every cell ends with its closest thing whatever the order. Settled here
-    # in the kernel body: a @wp.func taking the structs would copy them at each call.
+    # Discs, one loop over things 1..O (obstacles), O+1..O+R (robots), then tasks (the owner
+    # ids). Where a disc meets a cell another holds (a few a row), the nearer of the two by the
+    # distance from the robot to each one's point closest to the cell centre keeps it.
     n_obstacle = state.obstacle_pos.shape[1]
     n_robot = state.robot_pos.shape[1]
-    w = model.grid_wall_thickness
     for k in range(n_obstacle + n_robot + state.task_pos.shape[1]):
         p = wp.vec2(0.0, 0.0)
         q = float(0.0)
@@ -299,34 +368,40 @@ def write_grid(model: ArenaModel, state: ArenaState, from_step: int, codes: wp.a
         u = wp.dot(d, fwd)
         v = wp.dot(d, left)
         clashes = paint_disc(codes, owner, row, u, v, q, s, rows, cols, tag, k + 1)
-        if clashes == 0:
+        if clashes != 0:
+            settle_disc(codes, owner, row, a, k + 1, tag, p, q, u, v, clashes, o, fwd, left, s, rows, cols,
+                        state.obstacle_pos, state.obstacle_radius, state.robot_pos, model.robot_radius,
+                        state.task_pos, model.task_radius)
+    # Walls, last: per row, the cells overlapping the grown box (separating axes: world x and y
+    # on the cell's axis-aligned extent, (|cos| + |sin|) s / 2 about its centre; the grid's own
+    # axes on the box's projections) less those wholly inside the arena: two column ranges.
+    bounds = model.bounds
+    w = model.grid_wall_thickness
+    outer = grown(bounds, w)
+    oc = box_centre(outer) - o
+    u_half = box_half_projection(outer, fwd) + 0.5 * s
+    v_half = box_half_projection(outer, left) + 0.5 * s
+    v_c0 = (0.5 - float(cols) * 0.5) * s
+    jv = axis_overlap_span(v_c0, s, wp.dot(oc, left) - v_half, wp.dot(oc, left) + v_half, cols)
+    ext = (wp.abs(cos_h) + wp.abs(sin_h)) * s * 0.5
+    step = left * s
+    for i in range(rows):
+        u_c = (float(i) + 0.5 - float(rows) * 0.5) * s
+        if wp.abs(u_c - wp.dot(oc, fwd)) >= u_half:
             continue
-        ri = disc_cell_range(u, q, s, rows)
-        rj = disc_cell_range(v, q, s, cols)
-        for i in range(ri[0], ri[1] + 1):
-            u_lo = (float(i) - float(rows) * 0.5) * s
-            for j in range(rj[0], rj[1] + 1):
-                cell = i * cols + j
-                held = int(owner[row, cell])
-                picked = clashes == GRID_CLASH_RESCAN or (clashes >> (3 * (i - ri[0]) + j - rj[0])) & 1 != 0
-                if not picked or codes[row, cell] == wp.uint8(0) or held == k + 1:
-                    continue
-                v_lo = (float(j) - float(cols) * 0.5) * s
-                if not disc_overlaps_cell(u, v, q, u_lo, v_lo, s):
-                    continue
-                c = o + fwd * (u_lo + 0.5 * s) + left * (v_lo + 0.5 * s)
-                theirs = float(0.0)
-                if held == GRID_OWNER_BAND:
-                    theirs = band_point_distance_sq(c, o, model.bounds, w)
-                elif held <= n_obstacle:
-                    theirs = disc_point_distance_sq(state.obstacle_pos[a, held - 1], state.obstacle_radius[a, held - 1],
-                                                 c, o)
-                elif held <= n_obstacle + n_robot:
-                    theirs = disc_point_distance_sq(state.robot_pos[a, held - 1 - n_obstacle],
-                                                 model.robot_radius[a, held - 1 - n_obstacle], c, o)
-                else:
-                    t = held - 1 - n_obstacle - n_robot
-                    theirs = disc_point_distance_sq(state.task_pos[a, t], model.task_radius[a, t], c, o)
-                if closer(disc_point_distance_sq(p, q, c, o), tag, theirs, int(codes[row, cell]) - 1):
-                    codes[row, cell] = wp.uint8(tag + 1)
-                    owner[row, cell] = wp.uint8(k + 1)
+        centre0 = o + fwd * u_c + left * v_c0
+        jx = axis_overlap_span(centre0[0], step[0], outer[0] - ext, outer[2] + ext, cols)
+        jy = axis_overlap_span(centre0[1], step[1], outer[1] - ext, outer[3] + ext, cols)
+        first = wp.max(wp.max(jx[0], jy[0]), jv[0])
+        last = wp.min(wp.min(jx[1], jy[1]), jv[1])
+        inside = row_inside_span(centre0, step, ext, bounds, cols)
+        if inside[0] > inside[1]:
+            inside = wp.vec2i(last + 1, last)
+        for j in range(first, wp.min(inside[0], last + 1)):
+            paint_band_cell(codes, owner, row, i, j, a, o, fwd, left, s, rows, cols, bounds, w, state.obstacle_pos,
+                            state.obstacle_radius, state.robot_pos, model.robot_radius, state.task_pos,
+                            model.task_radius)
+        for j in range(wp.max(inside[1] + 1, first), last + 1):
+            paint_band_cell(codes, owner, row, i, j, a, o, fwd, left, s, rows, cols, bounds, w, state.obstacle_pos,
+                            state.obstacle_radius, state.robot_pos, model.robot_radius, state.task_pos,
+                            model.task_radius)
