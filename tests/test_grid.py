@@ -134,7 +134,7 @@ def test_vector_part_is_encoding_forward_turn_sin():
     (dict(cell_size="big"), r"cell_size must be a positive number, got 'big'"),
     (dict(grid_wall_thickness=0.0), r"grid_wall_thickness must be a positive number, got 0.0"),
     (dict(tasks_per_label=(100, 100, 60), arena_size=60.0),
-     r"the grid sensor sees at most 254 obstacles, robots and tasks per arena .*got 280"),
+     r"the grid sensor sees at most 255 obstacles, robots and tasks per arena .*got 280"),
 ])
 def test_bad_grid_config_values(kwargs, match):
     with pytest.raises(ValueError, match=match):

@@ -27,7 +27,7 @@ TAG_NAMES = ("wall", "obstacle", "robot", "robot_engaged")
 # (ML-Agents' ProcessClosestColliders; kernels/grid.py).
 GRID_TAG_WALL, GRID_TAG_ROBOT, GRID_TAG_TASK = 0, 1, 2
 GRID_MIN_TASK_TAGS = 3
-GRID_MAX_THINGS = 254
+GRID_MAX_THINGS = 255
 # Fields that exist only for the grid sensor: `to_dict` leaves them (and `sensor`) out of a rays
 # config, so configs, checkpoints and study keys from before the grid sensor keep their names.
 GRID_FIELDS = ("sensor", "grid_shape", "cell_size", "grid_wall_thickness")
