@@ -13,7 +13,9 @@ from warp_het import options
 from warp_het.cli import StopSignals, exit_code, is_operator_fault, report_fault, run_main
 from warp_het.curriculum import stages as stage_lib
 from warp_het.curriculum.pipeline import PRESETS, CurriculumPipeline, NothingToResume, PipelineSettings
+from warp_het.curriculum.settings import world_compute_dtype
 from warp_het.curriculum.tracking import DEFAULT_TRACKING_URI, TrackingUnreachable
+from warp_het.rl.policy import COMPUTE_DTYPES
 
 _SUFFIX = {"": 1, "k": 1_000, "K": 1_000, "m": 1_000_000, "M": 1_000_000}
 
@@ -51,6 +53,9 @@ def build_parser() -> argparse.ArgumentParser:
     p.add_argument("--encoding", default=PipelineSettings.encoding, choices=options.ENCODINGS,
                    help="type encoding in the observation (Eq. 2-4)")
     options.add_world(p)
+    p.add_argument("--compute-dtype", default=None, choices=tuple(COMPUTE_DTYPES),
+                   help="the policy's matmul dtype; auto: bfloat16 on a CPU with AMX or AVX512-BF16, float32 elsewhere "
+                        "(default: the world's, float32 in paper_scale like its study grid, auto elsewhere)")
     p.add_argument("--seed", type=int, default=PipelineSettings.seed, help="random seed (arena streams, policy init, sampling)")
     p.add_argument("--steps", action="append", default=[], metavar="STAGE=N",
                    help="agent-step budget of a stage, e.g. --steps het=20M --steps col=5M (repeatable); "
@@ -80,6 +85,9 @@ def settings_from_args(args: argparse.Namespace) -> PipelineSettings:
                   runners=args.runners, backend=args.backend, eval_arenas=args.eval_arenas,
                   experiment=args.experiment, checkpoint_dir=args.checkpoint_dir,
                   checkpoint_every_s=args.checkpoint_every, max_runner_restarts=args.max_runner_restarts)
+    dtype = args.compute_dtype or world_compute_dtype(args.world)
+    if dtype != "auto":  # "auto" stays out of the settings, so the keys of runs without a dtype stay what they were
+        kwargs["training"] = (("compute_dtype", dtype),)
     steps = parse_steps(args.steps)
     if args.preset == "smoke":
         settings = PipelineSettings.smoke(**kwargs)

@@ -66,6 +66,25 @@ def test_world_is_parsed_into_the_pipeline_settings():
     assert PipelineSettings().arena_config("het") == presets.three_type()
 
 
+def test_curriculum_command_takes_its_worlds_compute_dtype():
+    """paper_scale pins float32 like its study grid (WORLD_COMPUTE_DTYPES); "auto" stays out of
+    the settings (the default world's keys do not change); --compute-dtype overrides either."""
+    parser = curriculum.build_parser()
+    training = {tuple(argv): dict(curriculum.settings_from_args(parser.parse_args(argv)).training)
+                for argv in ([], ["--world", "paper_scale"], ["--world", "paper_scale", "--compute-dtype", "auto"],
+                             ["--compute-dtype", "bfloat16"], ["--world", "paper_scale", "--preset", "smoke"])}
+    assert training == {(): {}, ("--world", "paper_scale"): {"compute_dtype": "float32"},
+                        ("--world", "paper_scale", "--compute-dtype", "auto"): {},
+                        ("--compute-dtype", "bfloat16"): {"compute_dtype": "bfloat16"},
+                        ("--world", "paper_scale", "--preset", "smoke"): {"compute_dtype": "float32"}}
+    assert curriculum.settings_from_args(parser.parse_args([])) == PipelineSettings(steps=())
+    assert settings_module.world_compute_dtype("paper_scale") == "float32"
+    assert settings_module.world_compute_dtype("default") == "auto"
+    with pytest.raises(SystemExit) as exit_info:
+        parser.parse_args(["--compute-dtype", "half"])
+    assert exit_info.value.code == 2
+
+
 @pytest.mark.parametrize("module", [curriculum, compare_encodings, curriculum_study, scratch_vs_curriculum])
 def test_unknown_world_exits_2_naming_the_worlds(module, capsys):
     with pytest.raises(SystemExit) as exit_info:

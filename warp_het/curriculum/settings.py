@@ -14,8 +14,8 @@ from warp_het.sim.config import ENCODINGS, ArenaConfig
 from warp_het.training.config import BACKENDS, RunnerSettings
 from warp_het.validation import check_int
 
-__all__ = ["BACKENDS", "PRESETS", "PROTOCOLS", "NothingToResume", "PipelineSettings", "algorithm_config",
-           "build_algorithm", "stage_seed_offset"]
+__all__ = ["BACKENDS", "PRESETS", "PROTOCOLS", "WORLD_COMPUTE_DTYPES", "NothingToResume", "PipelineSettings",
+           "algorithm_config", "build_algorithm", "stage_seed_offset", "world_compute_dtype"]
 
 PRESETS = ("paper", "smoke")
 PROTOCOLS = {presets.DEFAULT_WORLD: 2, "paper_scale": 3}
@@ -32,6 +32,17 @@ beyond them, a cell shared by several things reporting the one closest to the ro
 arena, where ML-Agents' BoxOverlapChecker tags nothing (it tags a cell only where a collider
 with a detectable tag overlaps it). The paper_scale results of protocol 2 are kept, retired, in
 results/paper_scale_v1/ (`warp_het.studies.summaries.RETIRED`)."""
+
+WORLD_COMPUTE_DTYPES = {"paper_scale": "float32"}
+"""The matmul dtype (`PolicyConfig.compute_dtype`) of a world's runs where it is not "auto"
+(bfloat16 on a CPU with AMX or AVX512-BF16, float32 elsewhere): paper_scale pins float32, so a grid
+resumed on an AMX machine and on an AVX2 machine does not mix dtypes, and a single run of the
+curriculum command matches the grid's."""
+
+
+def world_compute_dtype(world: str) -> str:
+    """The compute dtype a world's runs take by default (`WORLD_COMPUTE_DTYPES`, else "auto")."""
+    return WORLD_COMPUTE_DTYPES.get(presets.check_world(world), "auto")
 
 
 @dataclass(frozen=True)

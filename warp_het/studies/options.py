@@ -17,15 +17,11 @@ from pathlib import Path
 from warp_het import options
 from warp_het.curriculum.pipeline import PRESETS, PipelineSettings
 from warp_het.curriculum.settings import PROTOCOLS
+from warp_het.curriculum.settings import world_compute_dtype
 from warp_het.curriculum.tracking import DEFAULT_TRACKING_URI
 from warp_het.sim import presets
 from warp_het.sim.config import ENCODINGS
 from warp_het.studies.summaries import RESULTS_DIR
-
-WORLD_COMPUTE_DTYPES = {"paper_scale": "float32"}
-"""The matmul dtype (`PolicyConfig.compute_dtype`) of a world's study cells where it is not "auto"
-(bfloat16 on a CPU with AMX or AVX512-BF16, float32 elsewhere): paper_scale pins float32, so a grid
-resumed on an AMX machine and on an AVX2 machine does not mix dtypes."""
 
 SMOKE_SCALE = 0.03
 """--steps-scale of `--preset smoke` when none is given."""
@@ -62,7 +58,7 @@ class StudyOptions:
     world's 3-type runs cost too much for every seed."""
     compute_dtype: str = "auto"
     """`PolicyConfig.compute_dtype` of every cell ("auto" leaves it out of the cells' settings and
-    keys); the study commands take their world's (`WORLD_COMPUTE_DTYPES`)."""
+    keys); the study commands take their world's (`curriculum.settings.WORLD_COMPUTE_DTYPES`)."""
     ray_address: str | None = None
     """Run the cells as Ray tasks on the cluster at this address ("host:port" or "auto";
     `warp_het.studies.ray_cells`); None: one after another in this process."""
@@ -226,5 +222,5 @@ def options_from_args(args: argparse.Namespace) -> StudyOptions:
                         checkpoint_every_s=args.checkpoint_every, reuse=args.reuse, results_dir=args.results_dir,
                         tracking_uri=args.tracking_uri, progress=not args.no_progress,
                         max_runner_restarts=args.max_runner_restarts, world=args.world, ray_address=args.ray_address,
-                        seeds_for=seeds_for, compute_dtype=WORLD_COMPUTE_DTYPES.get(args.world, "auto"))
+                        seeds_for=seeds_for, compute_dtype=world_compute_dtype(args.world))
 
