@@ -33,7 +33,10 @@ import warp as wp
 
 from .structs import ArenaModel, ArenaState
 
-wp.set_module_options({"enable_backward": False, "optimization_level": 3})
+# Without LLVM's vectorizers: they pack this kernel's scalar geometry into shuffled vector registers,
+# and write_grid is 3.7% faster without (same bits; BENCHMARKS.md, 2026-12-24).
+wp.set_module_options({"enable_backward": False, "optimization_level": 3,
+                       "cpu_compiler_flags": (wp.config.cpu_compiler_flags or "-march=native") + " -fno-slp-vectorize -fno-vectorize"})
 
 GRID_TAG_WALL = wp.constant(0)
 GRID_TAG_ROBOT = wp.constant(1)
