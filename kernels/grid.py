@@ -35,8 +35,8 @@ from .structs import ArenaModel, ArenaState
 
 # Without LLVM's vectorizers: they pack this kernel's scalar geometry into shuffled vector registers,
 # and write_grid is 3.7% faster without (same bits; BENCHMARKS.md, 2026-12-24).
-wp.set_module_options({"enable_backward": False, "optimization_level": 3,
-                       "cpu_compiler_flags": (wp.config.cpu_compiler_flags or "-march=native") + " -fno-slp-vectorize -fno-vectorize"})
+_FLAGS = (wp.config.cpu_compiler_flags or "-march=native") + " -fno-slp-vectorize -fno-vectorize"
+wp.set_module_options({"enable_backward": False, "optimization_level": 3, "cpu_compiler_flags": _FLAGS})
 
 GRID_TAG_WALL = wp.constant(0)
 GRID_TAG_ROBOT = wp.constant(1)
