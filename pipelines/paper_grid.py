@@ -13,8 +13,9 @@ import functools
 
 from warp_het.cli import run_main
 from warp_het.sim.config import ENCODINGS
+from warp_het.studies.cells import SCRATCH_TYPES
 from warp_het.studies.engine import study_parser
-from warp_het.studies.grid import GRID_ENCODINGS, SCRATCH_TYPES, grid_cli
+from warp_het.studies.grid import GRID_ENCODINGS, grid_cli
 
 
 def build_parser():

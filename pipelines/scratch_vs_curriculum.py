@@ -10,7 +10,7 @@ from __future__ import annotations
 import functools
 
 from warp_het.cli import run_main
-from warp_het.studies.cells import scratch_cells
+from warp_het.studies.cells import SCRATCH_TYPES, scratch_cells
 from warp_het.studies.engine import study_cli, study_parser
 from warp_het.studies.reports.scratch import scratch_report
 
@@ -20,7 +20,7 @@ def build_parser():
         scratch for the full budget (3-type: 20M + 10M = 30M agent-steps, x --steps-scale) against het 20M then col
         10M fine-tuned from it, over seeds, STE. Report: final cumulative reward of both arms, Student/Welch t-tests,
         Cohen's d, P(curriculum > scratch), Fig. 7 curves. Use the same run flags as the other studies so their runs
-        are reused.""", default_types="3")
+        are reused.""", default_types=",".join(map(str, SCRATCH_TYPES)))
 
 
 main = functools.partial(study_cli, "scratch_vs_curriculum", build_parser,

@@ -130,6 +130,27 @@ def test_a_failed_run_is_tried_once_and_its_dependants_are_skipped(tmp_path, mon
 
 
 
+def test_a_stop_says_once_how_to_continue(tmp_path, monkeypatch):
+    """A stop in the first run (nothing trains): exit 130, every study closes and writes its report,
+    and the hint to rerun names the grid's command once, not once per study."""
+    from warp_het.studies import engine
+
+    def stop(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(engine, "_grid_cell", stop)
+    out = io.StringIO()
+    code = paper_grid.main(RUN_FLAGS + ["--results-dir", str(tmp_path / "results"), "--tracking-uri",
+                                        f"sqlite:///{tmp_path}/mlflow.db", "--reproduction-out", str(tmp_path / "R.md")],
+                           out=out)
+    text = out.getvalue()
+    assert code == 130, text[-3000:]
+    assert text.count("interrupted: rerun the same command to continue (python -m pipelines.paper_grid ") == 1
+    assert text.count(" cells done (") == len(STUDIES)
+    for study in STUDIES:
+        assert (tmp_path / "results" / "default" / study / "report.md").exists(), study
+
+
 def test_grid_end_to_end_then_everything_reused(tmp_path):
     """Both setups at 2 seeds, one-hot and STE: 2 x 2 x (2 het + seq + col + control) + 2 scratch = 22 runs."""
     import torch

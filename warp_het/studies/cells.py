@@ -132,6 +132,11 @@ def curriculum_cells(opts: StudyOptions, fine_tune: tuple[str, ...] = ("seq", "c
     return cells
 
 
+SCRATCH_TYPES = (3,)
+"""The type setups of scratch_vs_curriculum by default (Fig. 7 is 3-type): its command's --types and
+the paper grid's --scratch-types."""
+
+
 def scratch_cells(opts: StudyOptions) -> list[Cell]:
     cells = []
     for s in opts.seeds:

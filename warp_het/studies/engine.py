@@ -246,10 +246,12 @@ class Study:
         with shielded() if status == "interrupted" else contextlib.nullcontext():
             return self._close(status, started, t0, report_only)
 
-    def _close(self, status: str, started: str, t0: float, report_only: bool, wall: float | None = None) -> int:
+    def _close(self, status: str, started: str, t0: float, report_only: bool, wall: float | None = None,
+               rerun_hint: bool = True) -> int:
         """Records the invocation, writes the report, sets the study experiment's status tags; the exit status.
 
-        `wall`: the invocation's time spent on this study (`run_grid`); None: all of it since `t0`."""
+        `wall`: the invocation's time spent on this study (`run_grid`); None: all of it since `t0`.
+        `rerun_hint`: whether a stop says how to continue (`run_grid` says it once, after its last study)."""
         wall = time.monotonic() - t0 if wall is None else wall
         if not report_only:
             self._record_invocation(started, wall, status)
@@ -265,8 +267,9 @@ class Study:
         for name, error in self.failures.items():
             self._say(f"  {name}: {error}")
         if status == "interrupted":
-            self._say(f"interrupted: rerun the same command to continue ({self.command} "
-                      f"{shlex.join(self.argv or [])}); finished cells are reused, the interrupted one resumes")
+            if rerun_hint:
+                self._say(f"interrupted: rerun the same command to continue ({self.command} "
+                          f"{shlex.join(self.argv or [])}); finished cells are reused, the interrupted one resumes")
             return self.stop_code
         return 1 if self.failures else 0
 
@@ -372,10 +375,11 @@ def run_grid(studies: list[Study], groups: list[list[tuple[str, Cell]]], after_g
         stop = exit_code(error)
     with shielded() if stop is not None else contextlib.nullcontext():
         codes = []
-        for study in studies:
+        for i, study in enumerate(studies):
             study.stop_code = stop or study.stop_code
             status = "interrupted" if stop is not None else "failed" if study.failures else "finished"
-            codes.append(study._close(status, started, t0, report_only, wall=busy[study.name]))
+            codes.append(study._close(status, started, t0, report_only, wall=busy[study.name],
+                                      rerun_hint=i == len(studies) - 1))
         after_group()
     return stop if stop is not None else max(codes)
 

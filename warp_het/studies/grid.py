@@ -36,10 +36,6 @@ GRID_ENCODINGS = {"paper_scale": ("none", "ohe", "ste")}
 """compare_encodings' encodings in a world's grid (default: all of `ENCODINGS`): the ablations
 (ohe_centered, ohe_scaled) are a question of the default world."""
 
-SCRATCH_TYPES = (3,)
-"""The type setups of scratch_vs_curriculum (Fig. 7 is 3-type), as its command's default --types."""
-
-
 def grid_order(plans: dict[str, list[Cell]]) -> list[list[tuple[str, Cell]]]:
     """The cells of several studies ({study: cells}, in the order the study commands run) as
     groups, one per (types, seed) in the order the groups first appear, each a list of (study,
