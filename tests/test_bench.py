@@ -142,3 +142,26 @@ def test_the_table_subcommand(tmp_path):
     assert _rows(path.read_text()) == EXPECTED_ROWS
     out = subprocess.run([sys.executable, "-m", "warp_het.bench", "table", "--help"], capture_output=True, text=True)
     assert "usage: python -m warp_het.bench table" in out.stdout and "--check" in out.stdout
+
+
+def test_outside_walls_tag_the_cells_partly_outside_the_arena():
+    """`bench grid-layer --outside-walls` (the retired rule's density): a robot 5 m east of the
+    centre facing east sees the last 10 of its 40 rows (cells of 0.5 m) beyond x = 10 m, and only
+    empty cells change, to wall."""
+    import numpy as np
+
+    from warp_het.bench.grid_layer import _paint_outside
+    from warp_het.sim import presets
+
+    config = presets.three_type(sensor="grid")
+    layout = config.obs_layout
+    rows = np.zeros((2, layout.width), np.float32)
+    codes = layout.codes(rows)
+    codes[0, 39 * 40 + 5] = 3  # a task in a cell beyond the wall keeps its tag
+    state = {"robot_pos": np.array([[[5.0, 0.0], [0.0, 0.0]]], np.float32),
+             "robot_heading": np.array([[0.0, 0.0]], np.float32)}
+    _paint_outside(rows, layout, config, state)
+    grid = layout.codes(rows).reshape(2, 40, 40)
+    assert (grid[0, :30] == 0).all() and grid[0, 39, 5] == 3
+    assert (grid[0, 30:] == 1).sum() == 10 * 40 - 1
+    assert (grid[1] == 0).all()  # at the centre, facing along x, the 20 m grid is the 20 m arena

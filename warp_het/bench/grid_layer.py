@@ -6,8 +6,9 @@ of `warp_het.rl.grid_input`, at 1 and 2 torch threads, beside the float32 nn.Lin
 rows already dense (the dense policy's path) and, where numba is installed, a numba version of
 "set_cells" (`warp_het.bench.grid_layer_numba`, a candidate only). The rows are real: 64 arenas
 of the 3-type grid preset stepped with random actions (after some warm-up steps, so the robots
-have moved): about 450 of the 1,600 cells non-empty under ML-Agents' wall rule (kernels/grid.py;
-about 1,030 under the rule before it, when `--thin-walls` emulated today's density). Methods and thread
+have moved): about 450 of the 1,600 cells non-empty under ML-Agents' wall rule (kernels/grid.py).
+`--outside-walls` paints every empty cell partly outside the arena as wall as well, the retired
+rule's density (about 1,030 cells set), to measure what ML-Agents' rule saves the layer. Methods and thread
 counts run interleaved (A, B, ..., A, B, ...) so a change in a shared machine's load hits them
 alike; the median of the repeats is reported in samples/s. The table is printed and appended to
 BENCHMARKS.md under "Grid input layer".
@@ -37,9 +38,11 @@ CANDIDATES = METHODS + (NUMBA,)
 FLOAT32_ONLY = (REFERENCE, "set_cells", NUMBA)
 
 
-def arena_rows(samples: int, arenas: int = 64, warmup: int = 20, seed: int = 0):
+def arena_rows(samples: int, arenas: int = 64, warmup: int = 20, seed: int = 0, outside_walls: bool = False):
     """(layout, packed rows float32 [samples, width]) of the 3-type grid preset, `arenas`
-    arenas stepped `warmup` steps with random actions, then rows from the following steps."""
+    arenas stepped `warmup` steps with random actions, then rows from the following steps; with
+    `outside_walls`, every empty cell partly outside the arena tagged wall (the retired rule's
+    test: the cell's axis-aligned extent, (|cos| + |sin|) s / 2 about its centre, leaves the bounds)."""
     from warp_het.sim import presets
     from warp_het.sim.arena import ArenaBatch
 
@@ -52,9 +55,30 @@ def arena_rows(samples: int, arenas: int = 64, warmup: int = 20, seed: int = 0):
     for step in range(warmup + -(-samples // batch.rows)):
         obs = batch.step(rng.integers(0, 3, batch.rows).astype(np.int32))[0]
         if step >= warmup:
-            rows = obs if obs.shape[1] == layout.width else layout.pack(obs)
-            out.append(np.array(rows, np.float32, copy=True))
+            rows = np.array(obs if obs.shape[1] == layout.width else layout.pack(obs), np.float32, copy=True)
+            if outside_walls:
+                _paint_outside(rows, layout, config, batch.state())
+            out.append(rows)
     return layout, torch.from_numpy(np.concatenate(out)[:samples])
+
+
+def _paint_outside(rows: np.ndarray, layout, config, state: dict) -> None:
+    """Tags wall (code 1) every empty cell of `rows` (packed, in place) that lies partly outside
+    the arena, for the robot poses of `state`."""
+    grid_rows, grid_cols = config.grid_shape
+    s, half = config.cell_size, config.arena_size / 2
+    heading = state["robot_heading"].reshape(-1, 1)
+    pos = state["robot_pos"].reshape(-1, 1, 2)
+    u = (np.arange(grid_rows) + 0.5 - grid_rows / 2) * s
+    v = (np.arange(grid_cols) + 0.5 - grid_cols / 2) * s
+    uu, vv = (a.ravel()[None, :] for a in np.meshgrid(u, v, indexing="ij"))  # cell c = i * cols + j
+    cos, sin = np.cos(heading), np.sin(heading)
+    x = pos[..., 0] + cos * uu - sin * vv
+    y = pos[..., 1] + sin * uu + cos * vv
+    ext = (np.abs(cos) + np.abs(sin)) * s / 2
+    outside = (x - ext < -half) | (x + ext > half) | (y - ext < -half) | (y + ext > half)
+    codes = layout.codes(rows)
+    codes[(codes == 0) & outside] = 1
 
 
 def pass_function(method: str, layout, rows: torch.Tensor, dtype: torch.dtype, hidden: int = 256):
@@ -81,9 +105,9 @@ def pass_function(method: str, layout, rows: torch.Tensor, dtype: torch.dtype, h
 
 
 def measure(methods, threads=(1, 2), repeats: int = 5, samples: int = 3072, dtype: torch.dtype = torch.bfloat16,
-            progress: bool = False) -> tuple[dict[tuple[str, int], list[float]], float]:
+            progress: bool = False, outside_walls: bool = False) -> tuple[dict[tuple[str, int], list[float]], float]:
     """({(method, threads): [samples/s per repeat]}, mean non-empty cells per row)."""
-    layout, rows = arena_rows(samples)
+    layout, rows = arena_rows(samples, outside_walls=outside_walls)
     active = float((grid_input.cell_codes(rows, layout) != 0).sum(1).double().mean())
     runs = {method: pass_function(method, layout, rows, dtype) for method in methods}
     before = torch.get_num_threads()
@@ -196,6 +220,9 @@ def build_parser() -> argparse.ArgumentParser:
     parser.add_argument("--compute-dtype", default="auto", choices=tuple(COMPUTE_DTYPES),
                         help="matmul dtype of the dense methods")
     parser.add_argument("--no-reference", action="store_true", help="skip the dense float32 nn.Linear reference")
+    parser.add_argument("--outside-walls", action="store_true",
+                        help="also tag every empty cell partly outside the arena as wall: the retired rule's density "
+                             "(~1,030 cells set), to measure what ML-Agents' rule saves")
     return parser
 
 
@@ -257,12 +284,13 @@ def main(argv: list[str] | None = None) -> int:
     dtype = PolicyConfig(compute_dtype=args.compute_dtype).resolved_dtype()
     load_start = os.getloadavg()[0]
     rates, active = measure(methods + (() if args.no_reference else (REFERENCE,)), threads, args.repeats,
-                            args.samples, dtype, progress=True)
+                            args.samples, dtype, progress=True, outside_walls=args.outside_walls)
     load_end = os.getloadavg()[0]
     body = format_table(rates, dtype)
+    outside = ", every empty cell partly outside the arena tagged wall as the retired rule did" * args.outside_walls
     body += (f"\n\nForward + backward (weight and bias gradients) of Linear(8010, 256) on {args.samples:,} packed "
              f"3-type grid rows from 64 arenas stepped with random actions ({active:.0f} of 1,600 cells "
-             f"non-empty per row on average), samples/s, median of {args.repeats} passes per figure, methods and "
+             f"non-empty per row on average{outside}), samples/s, median of {args.repeats} passes per figure, methods and "
              f"thread counts interleaved. `auto` with matmuls in {str(dtype).removeprefix('torch.')} is "
              f"{grid_input.auto_grid_layer(dtype)!r}. {load_note(load_start, load_end)}")
     publish(args, "grid-layer", argv, "Grid input layer", body)
