@@ -23,6 +23,15 @@ RUN_FLAGS = ["--types", "2,3", "--scratch-types", "3", "--seeds", "2", "--encodi
 STUDIES = ("compare_encodings", "curriculum_study", "scratch_vs_curriculum")
 
 
+def run_in(tmp_path) -> tuple[int, str]:
+    """(exit status, output) of the grid at RUN_FLAGS writing under tmp_path."""
+    out = io.StringIO()
+    code = paper_grid.main(RUN_FLAGS + ["--results-dir", str(tmp_path / "results"), "--tracking-uri",
+                                        f"sqlite:///{tmp_path}/mlflow.db", "--reproduction-out", str(tmp_path / "R.md")],
+                           out=out)
+    return code, out.getvalue()
+
+
 def plans(opts: StudyOptions) -> dict:
     return {name: cells for name, (cells, _, _) in grid_plans(opts, ENCODINGS, (3,)).items()}
 
@@ -112,11 +121,7 @@ def test_a_failed_run_is_tried_once_and_its_dependants_are_skipped(tmp_path, mon
     by several studies is tried by its owner only, the others record it skipped, its dependants are
     skipped too, and every study's report lists them."""
     monkeypatch.setenv(FAIL_ENV, "het-*,colscratch-*")
-    out = io.StringIO()
-    code = paper_grid.main(RUN_FLAGS + ["--results-dir", str(tmp_path / "results"), "--tracking-uri",
-                                        f"sqlite:///{tmp_path}/mlflow.db", "--reproduction-out", str(tmp_path / "R.md")],
-                           out=out)
-    text = out.getvalue()
+    code, text = run_in(tmp_path)
     assert code == 1, text[-3000:]
     assert text.count("=== grid: group ") == 4
     assert text.count("] failed: RuntimeError: injected failure") == 2 * 2 * 2 + 2  # het one-hot and STE, scratch
@@ -128,8 +133,6 @@ def test_a_failed_run_is_tried_once_and_its_dependants_are_skipped(tmp_path, mon
         assert "## Failed or missing runs" in report and "| het-3type-ste-seed1 | " in report, study
 
 
-
-
 def test_a_stop_says_once_how_to_continue(tmp_path, monkeypatch):
     """A stop in the first run (nothing trains): exit 130, every study closes and writes its report,
     and the hint to rerun names the grid's command once, not once per study."""
@@ -139,11 +142,7 @@ def test_a_stop_says_once_how_to_continue(tmp_path, monkeypatch):
         raise KeyboardInterrupt
 
     monkeypatch.setattr(engine, "_grid_cell", stop)
-    out = io.StringIO()
-    code = paper_grid.main(RUN_FLAGS + ["--results-dir", str(tmp_path / "results"), "--tracking-uri",
-                                        f"sqlite:///{tmp_path}/mlflow.db", "--reproduction-out", str(tmp_path / "R.md")],
-                           out=out)
-    text = out.getvalue()
+    code, text = run_in(tmp_path)
     assert code == 130, text[-3000:]
     assert text.count("interrupted: rerun the same command to continue (python -m pipelines.paper_grid ") == 1
     assert text.count(" cells done (") == len(STUDIES)
