@@ -311,7 +311,7 @@ def test_retired_results_are_a_column_of_their_own_judged_by_the_same_rules(tmp_
     assert "| **not run** before the rule was retired |" in text  # C5: no scratch study under the retired rule
     assert RETIRED["paper_scale_v1"].why in text and "protocol 2)" in text and "holds protocol 3 now" in text
     walls = text[text.index("## Wall time on this machine"):]
-    assert "| paper_scale, retired wall rule (v1) | curriculum_study | – | – | – | – | not run before the" in walls
+    assert "| paper_scale, retired wall rule (v1) | curriculum_study | – | – | – | – | – | not run before the" in walls
 
 
 def test_statistics_against_scipy_and_textbook_values():

@@ -432,7 +432,9 @@ def test_reproduction_markdown(env, scratch_done, paper_scale_done, scaling_done
     walls = table_rows(text, "## Wall time on this machine")
     assert {r[0] for r in walls} == {"default", "paper_scale", "paper_scale, retired wall rule (v1)"}
     assert "**the paper's grid**" in walls[-1][1]
-    assert ["paper_scale", "type_scaling", "–", "–", "–", "–", "default world only"] in walls
+    assert ["paper_scale", "type_scaling", "–", "–", "–", "–", "–", "default world only"] in walls
+    trained = [r for r in walls if r[0] == "default" and r[1] == "compare_encodings"][0]
+    assert re.fullmatch(r"(.+, .+: \d+)(; .+, .+: \d+)*", trained[4]), trained  # "CPU, dtype: runs" per provenance
     assert "## Discussion" not in text
     # The discussion's numbers are references into the report files, filled in here.
     results = tmp_path / "results"

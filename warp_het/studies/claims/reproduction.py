@@ -22,7 +22,8 @@ from warp_het.studies.reports.groups import ALPHA
 from warp_het.studies.reports.markdown import fmt, hms
 from warp_het.studies.reports.scaling import scaling_markdown
 from warp_het.studies.reports.sections import all_seeds_wall_s
-from warp_het.studies.summaries import RESULTS_DIR, RETIRED, Retired, load_report, mixed_provenance
+from warp_het.studies.summaries import (RESULTS_DIR, RETIRED, Retired, describe_provenance, load_report,
+                                       mixed_provenance)
 
 PAPER_STUDIES = ("compare_encodings", "curriculum_study", "scratch_vs_curriculum")
 """The paper's grid, run in every world; type_scaling goes beyond the paper, in the default world."""
@@ -297,8 +298,8 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
 
 def _wall_lines(reports: dict) -> list[str]:
     lines = ["## Wall time on this machine", "",
-             "| world | study | runs | compute wall time of the runs it trained | invocations | their wall "
-             "time | failed or missing |", "| --- | --- | ---: | ---: | ---: | ---: | --- |"]
+             "| world | study | runs | compute wall time of the runs it trained | CPU, matmul dtype: runs | "
+             "invocations | their wall time | failed or missing |", "| --- | --- | ---: | ---: | --- | ---: | ---: | --- |"]
     notes = []
     for col in COLUMNS:
         total, got = 0.0, reports[col.folder]
@@ -307,16 +308,18 @@ def _wall_lines(reports: dict) -> list[str]:
             if rep is None:
                 where = ("default world only" if study not in PAPER_STUDIES and col.world != DEFAULT_WORLD
                          else "not run before the rule was retired" if col.retired else "not yet run")
-                lines.append(f"| {col.name} | {study} | – | – | – | – | {where} |")
+                lines.append(f"| {col.name} | {study} | – | – | – | – | – | {where} |")
                 continue
             wall, cells = rep["wall"], rep["cells"]
             missing = [n for n, cell in cells.items() if not cell["available"]]
             total += (wall.get("cells_wall_s") or 0.0) if study in PAPER_STUDIES else 0.0
             shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
-            lines.append(f"| {col.name} | {study} | {runs_count(rep)} | {hms(wall.get('cells_wall_s'))} | "
+            trained_on = "; ".join(f"{describe_provenance(p['cpu'], p['dtype'], p['source'])}: {p['runs']}"
+                                   for p in wall.get("provenance") or []) or "–"
+            lines.append(f"| {col.name} | {study} | {runs_count(rep)} | {hms(wall.get('cells_wall_s'))} | {trained_on} | "
                          f"{wall.get('invocations')} | {hms(wall.get('invocations_wall_s'))} | {shown or 'none'} |")
         grid = hms(total) if any(got[s] for s in PAPER_STUDIES) else "–"
-        lines.append(f"| {col.name} | **the paper's grid** ({', '.join(PAPER_STUDIES)}) | | **{grid}** | | | |")
+        lines.append(f"| {col.name} | **the paper's grid** ({', '.join(PAPER_STUDIES)}) | | **{grid}** | | | | |")
         estimates = [(s, e) for s in PAPER_STUDIES
                      if got[s] is not None and (e := all_seeds_wall_s(got[s])) is not None]
         if estimates and (o := got[estimates[0][0]]["options"]):
