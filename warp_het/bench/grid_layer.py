@@ -8,8 +8,8 @@ rows already dense (the dense policy's path) and, where numba is installed, a nu
 of the 3-type grid preset stepped with random actions (after some warm-up steps, so the robots
 have moved): about 450 of the 1,600 cells non-empty under ML-Agents' wall rule (kernels/grid.py).
 `--outside-walls` paints every empty cell partly outside the arena as wall as well, the retired
-rule's density (about 1,030 cells set), to measure what ML-Agents' rule saves the layer. Methods and thread
-counts run interleaved (A, B, ..., A, B, ...) so a change in a shared machine's load hits them
+rule's density (about 1,030 cells set), to measure what ML-Agents' rule saves the layer. Methods
+and thread counts run interleaved (A, B, ..., A, B, ...) so a change in a shared machine's load hits them
 alike; the median of the repeats is reported in samples/s. The table is printed and appended to
 BENCHMARKS.md under "Grid input layer".
 """
@@ -290,8 +290,8 @@ def main(argv: list[str] | None = None) -> int:
     outside = ", every empty cell partly outside the arena tagged wall as the retired rule did" * args.outside_walls
     body += (f"\n\nForward + backward (weight and bias gradients) of Linear(8010, 256) on {args.samples:,} packed "
              f"3-type grid rows from 64 arenas stepped with random actions ({active:.0f} of 1,600 cells "
-             f"non-empty per row on average{outside}), samples/s, median of {args.repeats} passes per figure, methods and "
-             f"thread counts interleaved. `auto` with matmuls in {str(dtype).removeprefix('torch.')} is "
+             f"non-empty per row on average{outside}), samples/s, median of {args.repeats} passes per figure, "
+             f"methods and thread counts interleaved. `auto` with matmuls in {str(dtype).removeprefix('torch.')} is "
              f"{grid_input.auto_grid_layer(dtype)!r}. {load_note(load_start, load_end)}")
     publish(args, "grid-layer", argv, "Grid input layer", body)
     return 0

@@ -16,8 +16,7 @@ from pathlib import Path
 
 from warp_het import options
 from warp_het.curriculum.pipeline import PRESETS, PipelineSettings
-from warp_het.curriculum.settings import PROTOCOLS
-from warp_het.curriculum.settings import world_compute_dtype
+from warp_het.curriculum.settings import PROTOCOLS, world_compute_dtype
 from warp_het.curriculum.tracking import DEFAULT_TRACKING_URI
 from warp_het.sim import presets
 from warp_het.sim.config import ENCODINGS
