@@ -13,7 +13,7 @@ from warp_het import options
 from warp_het.cli import StopSignals, exit_code, is_operator_fault, report_fault, run_main
 from warp_het.curriculum import stages as stage_lib
 from warp_het.curriculum.pipeline import PRESETS, CurriculumPipeline, NothingToResume, PipelineSettings
-from warp_het.curriculum.settings import world_compute_dtype
+from warp_het.curriculum.settings import dtype_training, world_compute_dtype
 from warp_het.curriculum.tracking import DEFAULT_TRACKING_URI, TrackingUnreachable
 from warp_het.rl.policy import COMPUTE_DTYPES
 
@@ -85,9 +85,7 @@ def settings_from_args(args: argparse.Namespace) -> PipelineSettings:
                   runners=args.runners, backend=args.backend, eval_arenas=args.eval_arenas,
                   experiment=args.experiment, checkpoint_dir=args.checkpoint_dir,
                   checkpoint_every_s=args.checkpoint_every, max_runner_restarts=args.max_runner_restarts)
-    dtype = args.compute_dtype or world_compute_dtype(args.world)
-    if dtype != "auto":  # "auto" stays out of the settings, so the keys of runs without a dtype stay what they were
-        kwargs["training"] = (("compute_dtype", dtype),)
+    kwargs["training"] = dtype_training(args.compute_dtype or world_compute_dtype(args.world))
     steps = parse_steps(args.steps)
     if args.preset == "smoke":
         settings = PipelineSettings.smoke(**kwargs)

@@ -15,7 +15,7 @@ from warp_het.training.config import BACKENDS, RunnerSettings
 from warp_het.validation import check_int
 
 __all__ = ["BACKENDS", "PRESETS", "PROTOCOLS", "WORLD_COMPUTE_DTYPES", "NothingToResume", "PipelineSettings",
-           "algorithm_config", "build_algorithm", "stage_seed_offset", "world_compute_dtype"]
+           "algorithm_config", "build_algorithm", "dtype_training", "stage_seed_offset", "world_compute_dtype"]
 
 PRESETS = ("paper", "smoke")
 PROTOCOLS = {presets.DEFAULT_WORLD: 2, "paper_scale": 3}
@@ -43,6 +43,11 @@ curriculum command matches the grid's."""
 def world_compute_dtype(world: str) -> str:
     """The compute dtype a world's runs take by default (`WORLD_COMPUTE_DTYPES`, else "auto")."""
     return WORLD_COMPUTE_DTYPES.get(presets.check_world(world), "auto")
+
+
+def dtype_training(compute_dtype: str) -> tuple[tuple[str, object], ...]:
+    """`PipelineSettings.training` pinning `compute_dtype`; "auto" stays out (keys without it keep theirs)."""
+    return (("compute_dtype", compute_dtype),) if compute_dtype != "auto" else ()
 
 
 @dataclass(frozen=True)

@@ -15,7 +15,7 @@ the scratch study reuses the curriculum study's col runs.
 
 from __future__ import annotations
 
-from warp_het.curriculum.settings import PipelineSettings
+from warp_het.curriculum.settings import PipelineSettings, dtype_training
 from warp_het.curriculum.stages import paper_steps
 from warp_het.studies.cell import Cell
 from warp_het.studies.options import StudyOptions
@@ -46,7 +46,7 @@ def cell_settings(opts: StudyOptions, types: int, encoding: str, seed: int, stag
         checkpoint_every_s=min(opts.checkpoint_every_s, preset.checkpoint_every_s) if smoke else opts.checkpoint_every_s,
         max_runner_restarts=opts.max_runner_restarts, world=opts.world, also_evaluate_in=also_evaluate_in,
         start_from=start_from,
-        training=(("compute_dtype", opts.compute_dtype),) if opts.compute_dtype != "auto" else ())
+        training=dtype_training(opts.compute_dtype))
 
 
 TRANSFER_MODES = ("seq", "col")
