@@ -19,14 +19,20 @@ thing's point closest to the cell centre, ties to the higher tag.
 
 Speed: on Warp's CPU backend every array element a kernel touches costs nanoseconds, so the
 kernel touches only what is set, one byte per cell. The caller zeroes the code bytes first (a
-memset). Every disc is painted over the cells of its bounding box only (a disc certainly off
-the grid costs two comparisons); then the walls, per row as at most two column ranges (solved,
-not tested cell by cell). Where a disc meets a cell that another disc holds (a few cells a row)
+memset) and packs every disc of an arena into one table (`pack_things`: position, radius, tag),
+so the loops over things read one array without a branch on the kind of thing. A first pass
+marks, without a branch, the things that may touch the grid (about a third of a 20 m arena's
+tasks are a cell or more off the grid of a robot away from its centre); only those are painted,
+each over the cells of its bounding box. Then the walls, per row as at most two column ranges
+(solved, not tested cell by cell) in native code (`paint_empty_band`, the rows' ranges 16 at a
+time in vector registers). Where a disc meets a cell that another disc holds (a few cells a row)
 it compares its distance with the holder's (named by a scratch owner byte per cell), and a wall
 cell that a disc holds compares the band's distance with that disc's, so every cell ends with
 its closest thing whatever the painting order (tests/test_grid.py holds the kernel to the
 float64 reference and to any order). Painting the walls last means no cell ever needs the
-band's owner byte.
+band's owner byte. The hot geometry takes max and clamp without wp.max's and wp.clamp's NaN
+checks (`fmax`, `fclamp`: no NaN reaches them; same results). Every step of this was checked to
+give the same bytes as the kernel before it (BENCHMARKS.md, 2026-12-24).
 """
 
 import warp as wp
@@ -34,13 +40,24 @@ import warp as wp
 from .structs import ArenaModel, ArenaState
 
 # Without LLVM's vectorizers: they pack this kernel's scalar geometry into shuffled vector registers,
-# and write_grid is 3.7% faster without (same bits; BENCHMARKS.md, 2026-12-24).
+# and write_grid is 3.7% faster without (same bits; BENCHMARKS.md, 2026-12-24). The one loop that
+# gains from them, over the rows' wall ranges in `paint_empty_band`, asks for them by a pragma.
 _FLAGS = (wp.config.cpu_compiler_flags or "-march=native") + " -fno-slp-vectorize -fno-vectorize"
 wp.set_module_options({"enable_backward": False, "optimization_level": 3, "cpu_compiler_flags": _FLAGS})
 
 GRID_TAG_WALL = wp.constant(0)
 GRID_TAG_ROBOT = wp.constant(1)
 GRID_TAG_TASK = wp.constant(2)
+GRID_HELD_CAP = 64
+"""Width of the held-cells scratch (uint16 [A*R, GRID_HELD_CAP]): the wall band's cells a robot or a
+task holds, listed by `paint_empty_band` for write_grid to settle; a row with more (or a grid of
+more than 65,536 cells) settles them by walking its band again."""
+
+
+@wp.func
+def fclamp(x: float, lo: float, hi: float) -> float:
+    """wp.clamp(x, lo, hi) for an x that is never NaN, without wp.clamp's NaN checks."""
+    return wp.where(x < lo, lo, wp.where(x > hi, hi, x))
 
 
 @wp.func
@@ -48,16 +65,23 @@ def disc_cell_range(centre: float, radius: float, s: float, count: int) -> wp.ve
     """First and last cell index along one grid axis (count cells of side s, centred at 0) that
     the interval centre +- radius touches; first > last when it misses the grid."""
     half = float(count) * 0.5
-    lo = wp.clamp((centre - radius) / s + half, -1.0, float(count))
-    hi = wp.clamp((centre + radius) / s + half, -1.0, float(count))
+    lo = fclamp((centre - radius) / s + half, -1.0, float(count))
+    hi = fclamp((centre + radius) / s + half, -1.0, float(count))
     return wp.vec2i(wp.max(int(wp.floor(lo)), 0), wp.min(int(wp.floor(hi)), count - 1))
+
+
+@wp.func
+def fmax(a: float, b: float) -> float:
+    """max(a, b) for operands that are never NaN: one instruction (wp.max checks for NaN); the
+    larger of two equal values may differ from wp.max's only in the sign of a zero."""
+    return wp.where(a > b, a, b)
 
 
 @wp.func
 def disc_overlaps_cell(u: float, v: float, q: float, u_lo: float, v_lo: float, s: float) -> bool:
     """Whether the disc (centre (u, v), radius q) overlaps the square [u_lo, u_lo+s] x [v_lo, v_lo+s]."""
-    du = wp.max(wp.max(u_lo - u, u - (u_lo + s)), 0.0)
-    dv = wp.max(wp.max(v_lo - v, v - (v_lo + s)), 0.0)
+    du = fmax(fmax(u_lo - u, u - (u_lo + s)), 0.0)
+    dv = fmax(fmax(v_lo - v, v - (v_lo + s)), 0.0)
     return du * du + dv * dv < q * q
 
 
@@ -223,26 +247,10 @@ def closer(d: float, tag: int, theirs: float, their_tag: int) -> bool:
 
 
 @wp.func
-def thing_distance_sq(thing: int, a: int, c: wp.vec2, o: wp.vec2, obstacle_pos: wp.array2d(dtype=wp.vec2),
-                      obstacle_radius: wp.array2d(dtype=float), robot_pos: wp.array2d(dtype=wp.vec2),
-                      robot_radius: wp.array2d(dtype=float), task_pos: wp.array2d(dtype=wp.vec2),
-                      task_radius: wp.array2d(dtype=float)) -> float:
-    """disc_point_distance_sq of disc `thing` of arena a (owner ids: 1..O obstacles, O+1..O+R
-    robots, then the tasks). One exit: the early-return form made the whole kernel 45% slower."""
-    n_obstacle = obstacle_pos.shape[1]
-    n_robot = robot_pos.shape[1]
-    p = wp.vec2(0.0, 0.0)
-    q = float(0.0)
-    if thing <= n_obstacle:
-        p = obstacle_pos[a, thing - 1]
-        q = obstacle_radius[a, thing - 1]
-    elif thing <= n_obstacle + n_robot:
-        p = robot_pos[a, thing - 1 - n_obstacle]
-        q = robot_radius[a, thing - 1 - n_obstacle]
-    else:
-        p = task_pos[a, thing - 1 - n_obstacle - n_robot]
-        q = task_radius[a, thing - 1 - n_obstacle - n_robot]
-    return disc_point_distance_sq(p, q, c, o)
+def thing_distance_sq(thing: int, a: int, c: wp.vec2, o: wp.vec2, things: wp.array2d(dtype=wp.vec4)) -> float:
+    """disc_point_distance_sq of the disc with owner id `thing` of arena a."""
+    t = things[a, thing - 1]
+    return disc_point_distance_sq(wp.vec2(t[0], t[1]), t[2], c, o)
 
 
 @wp.func
@@ -256,16 +264,12 @@ def cell_centre(i: int, j: int, o: wp.vec2, fwd: wp.vec2, left: wp.vec2, s: floa
 @wp.func
 def settle_cell(codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=wp.uint8), row: int, i: int, j: int,
                 a: int, thing: int, tag: int, p: wp.vec2, q: float, o: wp.vec2, fwd: wp.vec2, left: wp.vec2, s: float,
-                rows: int, cols: int, obstacle_pos: wp.array2d(dtype=wp.vec2),
-                obstacle_radius: wp.array2d(dtype=float), robot_pos: wp.array2d(dtype=wp.vec2),
-                robot_radius: wp.array2d(dtype=float), task_pos: wp.array2d(dtype=wp.vec2),
-                task_radius: wp.array2d(dtype=float)):
+                rows: int, cols: int, things: wp.array2d(dtype=wp.vec4)):
     """Cell (i, j), which disc `thing` (tag, centre p, radius q) overlaps and another disc holds,
     goes to the nearer of the two."""
     cell = i * cols + j
     c = cell_centre(i, j, o, fwd, left, s, rows, cols)
-    theirs = thing_distance_sq(int(owner[row, cell]), a, c, o, obstacle_pos, obstacle_radius, robot_pos, robot_radius,
-                               task_pos, task_radius)
+    theirs = thing_distance_sq(int(owner[row, cell]), a, c, o, things)
     if closer(disc_point_distance_sq(p, q, c, o), tag, theirs, int(codes[row, cell]) - 1):
         codes[row, cell] = wp.uint8(tag + 1)
         owner[row, cell] = wp.uint8(thing)
@@ -274,10 +278,7 @@ def settle_cell(codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=wp.ui
 @wp.func
 def settle_disc(codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=wp.uint8), row: int, a: int, thing: int,
                 tag: int, p: wp.vec2, q: float, u: float, v: float, clashes: int, o: wp.vec2, fwd: wp.vec2,
-                left: wp.vec2, s: float, rows: int, cols: int, obstacle_pos: wp.array2d(dtype=wp.vec2),
-                obstacle_radius: wp.array2d(dtype=float), robot_pos: wp.array2d(dtype=wp.vec2),
-                robot_radius: wp.array2d(dtype=float), task_pos: wp.array2d(dtype=wp.vec2),
-                task_radius: wp.array2d(dtype=float)):
+                left: wp.vec2, s: float, rows: int, cols: int, things: wp.array2d(dtype=wp.vec4)):
     """Settles the cells that disc `thing` (robot frame (u, v)) overlaps but found held
     (`clashes` from paint_disc): the set bits of its 3 x 3 box, or every held cell of a bigger box."""
     ri = disc_cell_range(u, q, s, rows)
@@ -291,22 +292,20 @@ def settle_disc(codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=wp.ui
                     continue
                 if disc_overlaps_cell(u, v, q, u_lo, (float(j) - float(cols) * 0.5) * s, s):
                     settle_cell(codes, owner, row, i, j, a, thing, tag, p, q, o, fwd, left, s, rows, cols,
-                                obstacle_pos, obstacle_radius, robot_pos, robot_radius, task_pos, task_radius)
+                                things)
         return
     bits = clashes
     while bits != 0:  # one pass per set bit, lowest first (3% faster here than walking the 3 x 3 box)
         b = wp.bit_count((bits & (-bits)) - 1)
         bits = bits & (bits - 1)
         settle_cell(codes, owner, row, ri[0] + b / 3, rj[0] + b % 3, a, thing, tag, p, q, o, fwd, left, s, rows, cols,
-                    obstacle_pos, obstacle_radius, robot_pos, robot_radius, task_pos, task_radius)
+                    things)
 
 
 @wp.func
 def paint_band_cell(codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=wp.uint8), row: int, i: int, j: int,
                     a: int, o: wp.vec2, fwd: wp.vec2, left: wp.vec2, s: float, rows: int, cols: int, bounds: wp.vec4,
-                    w: float, obstacle_pos: wp.array2d(dtype=wp.vec2), obstacle_radius: wp.array2d(dtype=float),
-                    robot_pos: wp.array2d(dtype=wp.vec2), robot_radius: wp.array2d(dtype=float),
-                    task_pos: wp.array2d(dtype=wp.vec2), task_radius: wp.array2d(dtype=float)):
+                    w: float, things: wp.array2d(dtype=wp.vec4)):
     """Cell (i, j), which overlaps the wall band, after every disc is painted: a wall if empty or
     if the band is nearer than the disc holding it (an obstacle holds it as a wall either way)."""
     cell = i * cols + j
@@ -315,20 +314,144 @@ def paint_band_cell(codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=w
         codes[row, cell] = wp.uint8(GRID_TAG_WALL + 1)
     elif old != wp.uint8(GRID_TAG_WALL + 1):
         c = cell_centre(i, j, o, fwd, left, s, rows, cols)
-        theirs = thing_distance_sq(int(owner[row, cell]), a, c, o, obstacle_pos, obstacle_radius, robot_pos,
-                                   robot_radius, task_pos, task_radius)
+        theirs = thing_distance_sq(int(owner[row, cell]), a, c, o, things)
         if closer(band_point_distance_sq(c, o, bounds, w), GRID_TAG_WALL, theirs, int(old) - 1):
             codes[row, cell] = wp.uint8(GRID_TAG_WALL + 1)
 
+_PAINT_EMPTY_BAND = r"""
+#pragma clang fp contract(off)
+// Per grid row, the wall band's column ranges, op for op as write_grid's walk over the rows
+// computes them (axis_overlap_span, row_inside_span; no contraction into FMAs, so the same floats
+// and the same cells), for 64 rows at a time in a loop the vectorizer runs over 16 rows per
+// register; then each range's empty cells are painted wall, and the cells a robot or a task
+// holds are listed in held_cells (up to its width; a grid of more than 65,536 cells lists none).
+const int top = cols + 1;
+const float lo_x = outer.c[0] - ext, hi_x = outer.c[2] + ext, lo_y = outer.c[1] - ext, hi_y = outer.c[3] + ext;
+const float in_lo_x = bounds.c[0] + ext, in_hi_x = bounds.c[2] - ext;
+const float in_lo_y = bounds.c[1] + ext, in_hi_y = bounds.c[3] - ext;
+uint8_t* base = (uint8_t*)codes.data + size_t(row) * codes.strides[0];
+const size_t cs = codes.strides[1];
+uint16_t* listed = (uint16_t*)((uint8_t*)held_cells.data + size_t(row) * held_cells.strides[0]);
+const int cap = rows * cols <= 65536 ? held_cells.shape[1] : 0;
+int held = 0;
+int run1_first[64], run1_end[64], run2_first[64], run2_end[64];
+for (int i0 = 0; i0 < rows; i0 += 64) {
+    const int n = rows - i0 < 64 ? rows - i0 : 64;
+#pragma clang loop vectorize(enable)
+    for (int k = 0; k < n; ++k) {
+        const float u_c = (((float)(i0 + k) + 0.5f) - (float)(rows) * 0.5f) * s;
+        const bool skip = wp::abs(u_c - oc_fwd) >= u_half;
+        const float px = (o.c[0] + fwd.c[0] * u_c) + left.c[0] * v_c0;
+        const float py = (o.c[1] + fwd.c[1] * u_c) + left.c[1] * v_c0;
+        const float sx = step.c[0], sy = step.c[1];
+        // axis_overlap_span(px, sx, lo_x, hi_x, cols) and the same on y
+        const bool out_x = px <= lo_x || px >= hi_x, out_y = py <= lo_y || py >= hi_y;
+        float ax = sx > 0.0f ? (lo_x - px) / sx : sx < 0.0f ? (hi_x - px) / sx : out_x ? (float)(top) : -2.0f;
+        float bx = sx > 0.0f ? (hi_x - px) / sx : sx < 0.0f ? (lo_x - px) / sx : out_x ? -2.0f : (float)(top);
+        float ay = sy > 0.0f ? (lo_y - py) / sy : sy < 0.0f ? (hi_y - py) / sy : out_y ? (float)(top) : -2.0f;
+        float by = sy > 0.0f ? (hi_y - py) / sy : sy < 0.0f ? (lo_y - py) / sy : out_y ? -2.0f : (float)(top);
+        ax = wp::clamp(ax, -2.0f, (float)(top));
+        bx = wp::clamp(bx, -2.0f, (float)(top));
+        ay = wp::clamp(ay, -2.0f, (float)(top));
+        by = wp::clamp(by, -2.0f, (float)(top));
+        const int f = wp::max(wp::max(wp::max((int)(wp::floor(ax)) + 1, 0), wp::max((int)(wp::floor(ay)) + 1, 0)), jv0);
+        const int l = wp::min(wp::min(wp::min((int)(wp::ceil(bx)) - 1, cols - 1),
+                                      wp::min((int)(wp::ceil(by)) - 1, cols - 1)), jv1);
+        // row_inside_span: axis_inside_span(px, sx, in_lo_x, in_hi_x, cols) and the same on y
+        const bool off_x = px < in_lo_x || px > in_hi_x, off_y = py < in_lo_y || py > in_hi_y;
+        float cx = sx > 0.0f ? (in_lo_x - px) / sx : sx < 0.0f ? (in_hi_x - px) / sx : off_x ? (float)(cols) : 0.0f;
+        float dx = sx > 0.0f ? (in_hi_x - px) / sx : sx < 0.0f ? (in_lo_x - px) / sx
+                 : off_x ? -1.0f : (float)(cols - 1);
+        float cy = sy > 0.0f ? (in_lo_y - py) / sy : sy < 0.0f ? (in_hi_y - py) / sy : off_y ? (float)(cols) : 0.0f;
+        float dy = sy > 0.0f ? (in_hi_y - py) / sy : sy < 0.0f ? (in_lo_y - py) / sy
+                 : off_y ? -1.0f : (float)(cols - 1);
+        cx = wp::clamp(cx, -1.0f, (float)(cols));
+        dx = wp::clamp(dx, -1.0f, (float)(cols));
+        cy = wp::clamp(cy, -1.0f, (float)(cols));
+        dy = wp::clamp(dy, -1.0f, (float)(cols));
+        int in0 = wp::max(wp::max((int)(wp::ceil(cx)), 0), wp::max((int)(wp::ceil(cy)), 0));
+        int in1 = wp::min(wp::min((int)(wp::floor(dx)), cols - 1), wp::min((int)(wp::floor(dy)), cols - 1));
+        const bool none = in0 > in1;
+        in0 = none ? l + 1 : in0;
+        in1 = none ? l : in1;
+        run1_first[k] = skip ? 0 : f;
+        run1_end[k] = skip ? 0 : wp::min(in0, l + 1);
+        run2_first[k] = skip ? 0 : wp::max(in1 + 1, f);
+        run2_end[k] = skip ? 0 : l + 1;
+    }
+    for (int k = 0; k < n; ++k) {
+        const int cell0 = (i0 + k) * cols;
+        for (int run = 0; run < 2; ++run) {
+            const int first = run ? run2_first[k] : run1_first[k], end = run ? run2_end[k] : run1_end[k];
+            for (int j = first; j < end; ++j) {
+                uint8_t* c = base + size_t(cell0 + j) * cs;
+                if (*c == 0) {
+                    *c = 1;
+                } else if (*c != 1) {
+                    if (held < cap) listed[held] = (uint16_t)(cell0 + j);
+                    ++held;
+                }
+            }
+        }
+    }
+}
+return held <= cap ? held : -1;
+"""
+
+
+@wp.func_native(_PAINT_EMPTY_BAND)
+def paint_empty_band(codes: wp.array2d(dtype=wp.uint8), held_cells: wp.array2d(dtype=wp.uint16), row: int,
+                     o: wp.vec2, fwd: wp.vec2, left: wp.vec2, step: wp.vec2, s: float, rows: int, cols: int,
+                     outer: wp.vec4, bounds: wp.vec4, ext: float, u_half: float, oc_fwd: float, v_c0: float,
+                     jv0: int, jv1: int) -> int:
+    """Paints wall into every empty cell of the wall band in codes[row] (the cells write_grid's walk
+    over the rows visits: the same ranges, from the same floats) and lists in held_cells[row] the
+    band's cells that a robot or a task holds; returns how many, or -1 if it could not list them
+    all (more than GRID_HELD_CAP, or a grid of more than 65,536 cells, whose indices a uint16
+    cannot hold). The arguments are write_grid's names for the robot's grid and walls.
+    Native code because Warp compiles a loop of its own one iteration at a time: this one computes
+    16 rows' ranges at once (write_grid's walls 2x faster; BENCHMARKS.md, 2026-12-24)."""
+    ...
+
 
 @wp.kernel
-def write_grid(model: ArenaModel, state: ArenaState, from_step: int, codes: wp.array2d(dtype=wp.uint8),
-               owner: wp.array2d(dtype=wp.uint8)):
+def pack_things(model: ArenaModel, state: ArenaState, things: wp.array2d(dtype=wp.vec4)):
+    """things[a, k] = (x, y, radius, grid tag) of thing k of arena a (owner id k + 1: obstacles,
+    robots, then tasks), the tag -1 for a task not present: what write_grid reads of the things."""
+    a, k = wp.tid()
+    n_obstacle = state.obstacle_pos.shape[1]
+    n_robot = state.robot_pos.shape[1]
+    p = wp.vec2(0.0, 0.0)
+    q = float(0.0)
+    tag = int(-1)
+    if k < n_obstacle:
+        p = state.obstacle_pos[a, k]
+        q = state.obstacle_radius[a, k]
+        tag = GRID_TAG_WALL
+    elif k < n_obstacle + n_robot:
+        p = state.robot_pos[a, k - n_obstacle]
+        q = model.robot_radius[a, k - n_obstacle]
+        tag = GRID_TAG_ROBOT
+    else:
+        label = state.task_label[a, k - n_obstacle - n_robot]
+        p = state.task_pos[a, k - n_obstacle - n_robot]
+        q = model.task_radius[a, k - n_obstacle - n_robot]
+        if label >= 0:
+            tag = GRID_TAG_TASK + label
+    things[a, k] = wp.vec4(p[0], p[1], q, float(tag))
+
+
+@wp.kernel
+def write_grid(model: ArenaModel, state: ArenaState, things: wp.array2d(dtype=wp.vec4), from_step: int,
+               codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=wp.uint8),
+               held_cells: wp.array2d(dtype=wp.uint16)):
     """The cell codes of robot (a, r) into codes[a*R + r, :] (uint8 [A*R, rows*cols]: the packed
     rows' code bytes, warp_het/obs_layout.py), in the arenas whose episode step is >= from_step (see
-    write_self_obs); those rows must be zero on entry (ArenaBatch zeroes them). `owner` (uint8
+    write_self_obs); those rows must be zero on entry (ArenaBatch zeroes them). `things` is
+    pack_things' table of the current state. `owner` (uint8
     [A*R, rows*cols + 1], scratch, read only where a disc's code is set) names the disc holding
-    each cell; its last column takes the stores that paint nothing."""
+    each cell; its last column takes the stores that paint nothing. `held_cells` (uint16 [A*R,
+    GRID_HELD_CAP], scratch) lists the wall band's cells that a disc holds (paint_empty_band)."""
     a, r = wp.tid()
     if state.episode_step[a] < from_step:
         return
@@ -341,43 +464,47 @@ def write_grid(model: ArenaModel, state: ArenaState, from_step: int, codes: wp.a
     sin_h = wp.sin(state.robot_heading[a, r])
     fwd = wp.vec2(cos_h, sin_h)
     left = wp.vec2(-sin_h, cos_h)
-    # Discs, one loop over things 1..O (obstacles), O+1..O+R (robots), then tasks (the owner
-    # ids). Where a disc meets a cell another holds (a few a row), the nearer of the two by the
-    # distance from the robot to each one's point closest to the cell centre keeps it.
-    n_obstacle = state.obstacle_pos.shape[1]
-    n_robot = state.robot_pos.shape[1]
-    for k in range(n_obstacle + n_robot + state.task_pos.shape[1]):
-        p = wp.vec2(0.0, 0.0)
-        q = float(0.0)
-        tag = int(-1)
-        if k < n_obstacle:
-            p = state.obstacle_pos[a, k]
-            q = state.obstacle_radius[a, k]
-            tag = GRID_TAG_WALL
-        elif k < n_obstacle + n_robot:
-            if k - n_obstacle != r:
-                p = state.robot_pos[a, k - n_obstacle]
-                q = model.robot_radius[a, k - n_obstacle]
-                tag = GRID_TAG_ROBOT
-        else:
-            label = state.task_label[a, k - n_obstacle - n_robot]
-            if label >= 0:
-                p = state.task_pos[a, k - n_obstacle - n_robot]
-                q = model.task_radius[a, k - n_obstacle - n_robot]
-                tag = GRID_TAG_TASK + label
-        if tag < 0:
-            continue
-        d = p - o
-        u = wp.dot(d, fwd)
-        v = wp.dot(d, left)
-        clashes = paint_disc(codes, owner, row, u, v, q, s, rows, cols, tag, k + 1)
-        if clashes != 0:
-            settle_disc(codes, owner, row, a, k + 1, tag, p, q, u, v, clashes, o, fwd, left, s, rows, cols,
-                        state.obstacle_pos, state.obstacle_radius, state.robot_pos, model.robot_radius,
-                        state.task_pos, model.task_radius)
+    # Discs, things 1..O (obstacles), O+1..O+R (robots), then tasks (the owner ids), 30 at a
+    # time: first which of them may touch the grid (paint_disc's own first test, without a branch),
+    # then only those painted, so the third or so off the grid cost no mispredicted branch. Where
+    # a disc meets a cell another holds (a few a row), the nearer of the two by the distance from
+    # the robot to each one's point closest to the cell centre keeps it.
+    n_things = things.shape[1]
+    me = state.obstacle_pos.shape[1] + r  # the robot's own index in `things`
+    lim_u = (float(rows) * 0.5 + 1.0) * s
+    lim_v = (float(cols) * 0.5 + 1.0) * s
+    for w0 in range(0, n_things, 30):
+        bits = int(0)
+        for b in range(wp.min(30, n_things - w0)):
+            th = things[a, w0 + b]
+            if w0 + b == me:
+                th = wp.vec4(0.0, 0.0, 0.0, -1.0)
+            d = wp.vec2(th[0], th[1]) - o
+            u = wp.dot(d, fwd)
+            v = wp.dot(d, left)
+            keep = wp.where(th[3] >= 0.0, 1, 0) & wp.where(wp.abs(u) - th[2] > lim_u, 0, 1)
+            keep = keep & wp.where(wp.abs(v) - th[2] > lim_v, 0, 1)
+            bits = bits | (keep << b)
+        while bits != 0:
+            b = wp.bit_count((bits & (-bits)) - 1)
+            bits = bits & (bits - 1)
+            k = w0 + b
+            th = things[a, k]
+            p = wp.vec2(th[0], th[1])
+            q = th[2]
+            tag = int(th[3])
+            d = p - o
+            u = wp.dot(d, fwd)
+            v = wp.dot(d, left)
+            clashes = paint_disc(codes, owner, row, u, v, q, s, rows, cols, tag, k + 1)
+            if clashes != 0:
+                settle_disc(codes, owner, row, a, k + 1, tag, p, q, u, v, clashes, o, fwd, left, s, rows, cols,
+                            things)
     # Walls, last: per row, the cells overlapping the grown box (separating axes: world x and y
     # on the cell's axis-aligned extent, (|cos| + |sin|) s / 2 about its centre; the grid's own
     # axes on the box's projections) less those wholly inside the arena: two column ranges.
+    # paint_empty_band paints their empty cells and lists the held ones, which are settled here;
+    # if it could not list them all, the walk over the rows below visits every band cell again.
     bounds = model.bounds
     w = model.grid_wall_thickness
     outer = grown(bounds, w)
@@ -388,6 +515,14 @@ def write_grid(model: ArenaModel, state: ArenaState, from_step: int, codes: wp.a
     jv = axis_overlap_span(v_c0, s, wp.dot(oc, left) - v_half, wp.dot(oc, left) + v_half, cols)
     ext = (wp.abs(cos_h) + wp.abs(sin_h)) * s * 0.5
     step = left * s
+    n_held = paint_empty_band(codes, held_cells, row, o, fwd, left, step, s, rows, cols, outer, bounds, ext, u_half,
+                              wp.dot(oc, fwd), v_c0, jv[0], jv[1])
+    if n_held >= 0:
+        for t in range(n_held):
+            cell = int(held_cells[row, t])
+            paint_band_cell(codes, owner, row, cell / cols, cell % cols, a, o, fwd, left, s, rows, cols, bounds, w,
+                            things)
+        return
     for i in range(rows):
         u_c = (float(i) + 0.5 - float(rows) * 0.5) * s
         if wp.abs(u_c - wp.dot(oc, fwd)) >= u_half:
@@ -401,10 +536,6 @@ def write_grid(model: ArenaModel, state: ArenaState, from_step: int, codes: wp.a
         if inside[0] > inside[1]:
             inside = wp.vec2i(last + 1, last)
         for j in range(first, wp.min(inside[0], last + 1)):
-            paint_band_cell(codes, owner, row, i, j, a, o, fwd, left, s, rows, cols, bounds, w, state.obstacle_pos,
-                            state.obstacle_radius, state.robot_pos, model.robot_radius, state.task_pos,
-                            model.task_radius)
+            paint_band_cell(codes, owner, row, i, j, a, o, fwd, left, s, rows, cols, bounds, w, things)
         for j in range(wp.max(inside[1] + 1, first), last + 1):
-            paint_band_cell(codes, owner, row, i, j, a, o, fwd, left, s, rows, cols, bounds, w, state.obstacle_pos,
-                            state.obstacle_radius, state.robot_pos, model.robot_radius, state.task_pos,
-                            model.task_radius)
+            paint_band_cell(codes, owner, row, i, j, a, o, fwd, left, s, rows, cols, bounds, w, things)

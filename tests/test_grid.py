@@ -21,6 +21,7 @@ from hypothesis import HealthCheck, example, given, settings, strategies as st
 
 from sim_reference import grid_cells_ref, grid_obs_ref
 from test_kernels import TURN, greedy_actions, scatter
+from kernels.grid import GRID_HELD_CAP
 from warp_het.sim.arena import ArenaBatch
 from warp_het.sim.config import ENCODINGS, GRID_TAG_ROBOT as ROBOT, GRID_TAG_TASK as TASK, GRID_TAG_WALL as WALL, ArenaConfig
 
@@ -257,6 +258,47 @@ def test_closest_thing_wins_a_shared_cell():
     np.testing.assert_array_equal(cells, grid_cells_ref(batch.config, st_, 0, 0))
 
 
+def test_more_held_band_cells_than_the_scratch_lists_settle_as_the_reference():
+    """90 tasks hugging two walls hold more of the band's cells than paint_empty_band lists
+    (GRID_HELD_CAP): write_grid then walks the band again, and every cell is the reference's."""
+    batch = open_batch(grid_shape=(44, 44), tasks=(30, 30, 30))
+    st_ = batch.state()
+    ys = np.linspace(-9.6, 9.6, 45)
+    st_["task_pos"][0, :90] = [(9.75, y) for y in ys] + [(-9.75, y) for y in ys]
+    cells = observe(batch, heading=0.3)
+    np.testing.assert_array_equal(cells, grid_cells_ref(batch.config, st_, 0, 0))
+    # Band cells a task holds (beyond the arena by a corner, overlapping a task): more than listed.
+    s, (rows, cols) = batch.config.cell_size, batch.config.grid_shape
+    fwd, left = np.array([math.cos(0.3), math.sin(0.3)]), np.array([-math.sin(0.3), math.cos(0.3)])
+    i, j = np.meshgrid(np.arange(rows), np.arange(cols), indexing="ij")
+    corners = np.stack([((i - rows / 2 + du) * s)[..., None] * fwd + ((j - cols / 2 + dv) * s)[..., None] * left
+                        for du in (0, 1) for dv in (0, 1)])
+    partly_out = (np.abs(corners) > 10.0).any(axis=(0, 3))
+    u_lo, v_lo = (i - rows / 2) * s, (j - cols / 2) * s
+    over_task = np.zeros_like(partly_out)
+    for p in st_["task_pos"][0, :90]:
+        u, v = p @ fwd, p @ left
+        gu = np.maximum(np.maximum(u_lo - u, u - (u_lo + s)), 0.0)
+        gv = np.maximum(np.maximum(v_lo - v, v - (v_lo + s)), 0.0)
+        over_task |= gu ** 2 + gv ** 2 < batch.config.task_radius ** 2
+    assert (partly_out & over_task).sum() > GRID_HELD_CAP
+    assert ((cells >= TASK) & partly_out).sum() > GRID_HELD_CAP
+
+
+def test_a_grid_of_more_cells_than_uint16_counts_is_the_reference():
+    """257 x 256 cells (65,792): held band cells are not listed (their index would not fit the
+    scratch's uint16), so the band is walked again; the cells are still the reference's, and the
+    same in every run (the unlisted scratch is never read)."""
+    batch = open_batch(grid_shape=(257, 256), cell_size=0.09, tasks=(2, 2, 2))
+    st_ = batch.state()
+    st_["task_pos"][0, :3] = [(9.8, 1.0), (-3.0, 9.8), (2.0, 2.0)]
+    cells = observe(batch, pos=(1.5, -0.5), heading=2.0)
+    check_against_reference(batch)
+    assert (cells == WALL).sum() > 1000 and (cells >= TASK).sum() > 50
+    for _ in range(3):
+        np.testing.assert_array_equal(observe(batch, pos=(1.5, -0.5), heading=2.0), cells)
+
+
 def test_equally_close_things_give_the_higher_tag():
     """A robot standing on a task, both centred on cell (4, 4)'s centre: that centre is each
     one's closest point, equally near, and the higher tag (the task) wins."""
@@ -332,6 +374,8 @@ def test_grid_property_random_shapes(seed, rows, cols, cell_size):
        thickness=st.floats(0.05, 3.0), cell_size=st.floats(0.2, 1.5), rows=st.integers(1, 30),
        cols=st.integers(1, 30))
 @example(x=0.0, y=0.0, heading=0.0, thickness=1.0, cell_size=0.2, rows=1, cols=6)
+@example(x=6.1, y=-3.3, heading=0.7, thickness=0.5, cell_size=0.3, rows=70, cols=9)  # rows past one block of 64
+@example(x=-8.2, y=7.4, heading=-2.3, thickness=1.7, cell_size=0.2, rows=130, cols=5)
 def test_wall_band_property(x, y, heading, thickness, cell_size, rows, cols):
     """Anywhere, any heading, band and cells: the walls are the reference's, every wall cell
     overlaps the grown box, and no cell wholly beyond it is set (nothing else is in view)."""

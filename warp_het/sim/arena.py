@@ -85,6 +85,11 @@ class ArenaBatch:
         self._grid_owner = wp.empty((self.rows, config.grid_cell_count + 1) if self._grid else (0, 0),
                                     dtype=wp.uint8, device=sim_model.DEVICE)
         """Grid scratch [rows, cells + 1]: which thing holds each set cell (kernels/grid.py); never zeroed."""
+        self._grid_things = wp.empty((arena_count, config.obstacle_count + config.robot_count + config.task_count)
+                                     if self._grid else (0, 0), dtype=wp.vec4, device=sim_model.DEVICE)
+        self._grid_held = wp.empty((self.rows, grid.GRID_HELD_CAP) if self._grid else (0, 0), dtype=wp.uint16,
+                                   device=sim_model.DEVICE)
+        """Grid scratch [rows, GRID_HELD_CAP]: the wall band's cells a disc holds (kernels/grid.py)."""
         self.obs_np = np.zeros((self.rows, self.obs_width), np.float32)
         self.reward_np = np.zeros(self.rows, np.float32)
         self._actions = np.zeros(self.rows, np.int32)
@@ -181,8 +186,9 @@ class ArenaBatch:
                     self._episode_step_np >= from_step, :, vector:] = 0.0
             else:
                 obs[:, vector:] = 0.0
-            self._launch(grid.write_grid, dim2, self.model, self.sim_state, from_step, self._wrap(obs, "bytes"),
-                         self._grid_owner)
+            self._launch(grid.pack_things, self._grid_things.shape, self.model, self.sim_state, self._grid_things)
+            self._launch(grid.write_grid, dim2, self.model, self.sim_state, self._grid_things, from_step,
+                         self._wrap(obs, "bytes"), self._grid_owner, self._grid_held)
         else:
             self._launch(self._cast_rays, dim2, self.model, self.sim_state, from_step, obs_wp)
 
