@@ -414,6 +414,55 @@ def paint_empty_band(codes: wp.array2d(dtype=wp.uint8), held_cells: wp.array2d(d
     ...
 
 
+@wp.func
+def paint_walls(codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=wp.uint8),
+                held_cells: wp.array2d(dtype=wp.uint16), row: int, a: int, o: wp.vec2, fwd: wp.vec2, left: wp.vec2,
+                s: float, rows: int, cols: int, bounds: wp.vec4, w: float, things: wp.array2d(dtype=wp.vec4),
+                native: bool):
+    """The wall band into codes[row] (robot of arena a at o, heading fwd), after every disc; with
+    `native` False the plain walk over the rows alone (tests/test_grid.py holds the two equal)."""
+    # Walls, last: per row, the cells overlapping the grown box (separating axes: world x and y
+    # on the cell's axis-aligned extent, (|cos| + |sin|) s / 2 about its centre; the grid's own
+    # axes on the box's projections) less those wholly inside the arena: two column ranges.
+    # paint_empty_band paints their empty cells and lists the held ones, which are settled here;
+    # if it could not list them all (or `native` is False), the walk over the rows below visits
+    # every band cell again (painting the empty ones where paint_empty_band did not).
+    outer = grown(bounds, w)
+    oc = box_centre(outer) - o
+    u_half = box_half_projection(outer, fwd) + 0.5 * s
+    v_half = box_half_projection(outer, left) + 0.5 * s
+    v_c0 = (0.5 - float(cols) * 0.5) * s
+    jv = axis_overlap_span(v_c0, s, wp.dot(oc, left) - v_half, wp.dot(oc, left) + v_half, cols)
+    ext = (wp.abs(fwd[0]) + wp.abs(fwd[1])) * s * 0.5
+    step = left * s
+    n_held = int(-1)
+    if native:
+        n_held = paint_empty_band(codes, held_cells, row, o, fwd, left, step, s, rows, cols, outer, bounds, ext,
+                                  u_half, wp.dot(oc, fwd), v_c0, jv[0], jv[1])
+    if n_held >= 0:
+        for t in range(n_held):
+            cell = int(held_cells[row, t])
+            paint_band_cell(codes, owner, row, cell / cols, cell % cols, a, o, fwd, left, s, rows, cols, bounds, w,
+                            things)
+        return
+    for i in range(rows):
+        u_c = (float(i) + 0.5 - float(rows) * 0.5) * s
+        if wp.abs(u_c - wp.dot(oc, fwd)) >= u_half:
+            continue
+        centre0 = o + fwd * u_c + left * v_c0
+        jx = axis_overlap_span(centre0[0], step[0], outer[0] - ext, outer[2] + ext, cols)
+        jy = axis_overlap_span(centre0[1], step[1], outer[1] - ext, outer[3] + ext, cols)
+        first = wp.max(wp.max(jx[0], jy[0]), jv[0])
+        last = wp.min(wp.min(jx[1], jy[1]), jv[1])
+        inside = row_inside_span(centre0, step, ext, bounds, cols)
+        if inside[0] > inside[1]:
+            inside = wp.vec2i(last + 1, last)
+        for j in range(first, wp.min(inside[0], last + 1)):
+            paint_band_cell(codes, owner, row, i, j, a, o, fwd, left, s, rows, cols, bounds, w, things)
+        for j in range(wp.max(inside[1] + 1, first), last + 1):
+            paint_band_cell(codes, owner, row, i, j, a, o, fwd, left, s, rows, cols, bounds, w, things)
+
+
 @wp.kernel
 def pack_things(model: ArenaModel, state: ArenaState, things: wp.array2d(dtype=wp.vec4)):
     """things[a, k] = (x, y, radius, grid tag) of thing k of arena a (owner id k + 1: obstacles,
@@ -500,42 +549,6 @@ def write_grid(model: ArenaModel, state: ArenaState, things: wp.array2d(dtype=wp
             if clashes != 0:
                 settle_disc(codes, owner, row, a, k + 1, tag, p, q, u, v, clashes, o, fwd, left, s, rows, cols,
                             things)
-    # Walls, last: per row, the cells overlapping the grown box (separating axes: world x and y
-    # on the cell's axis-aligned extent, (|cos| + |sin|) s / 2 about its centre; the grid's own
-    # axes on the box's projections) less those wholly inside the arena: two column ranges.
-    # paint_empty_band paints their empty cells and lists the held ones, which are settled here;
-    # if it could not list them all, the walk over the rows below visits every band cell again.
-    bounds = model.bounds
-    w = model.grid_wall_thickness
-    outer = grown(bounds, w)
-    oc = box_centre(outer) - o
-    u_half = box_half_projection(outer, fwd) + 0.5 * s
-    v_half = box_half_projection(outer, left) + 0.5 * s
-    v_c0 = (0.5 - float(cols) * 0.5) * s
-    jv = axis_overlap_span(v_c0, s, wp.dot(oc, left) - v_half, wp.dot(oc, left) + v_half, cols)
-    ext = (wp.abs(cos_h) + wp.abs(sin_h)) * s * 0.5
-    step = left * s
-    n_held = paint_empty_band(codes, held_cells, row, o, fwd, left, step, s, rows, cols, outer, bounds, ext, u_half,
-                              wp.dot(oc, fwd), v_c0, jv[0], jv[1])
-    if n_held >= 0:
-        for t in range(n_held):
-            cell = int(held_cells[row, t])
-            paint_band_cell(codes, owner, row, cell / cols, cell % cols, a, o, fwd, left, s, rows, cols, bounds, w,
-                            things)
-        return
-    for i in range(rows):
-        u_c = (float(i) + 0.5 - float(rows) * 0.5) * s
-        if wp.abs(u_c - wp.dot(oc, fwd)) >= u_half:
-            continue
-        centre0 = o + fwd * u_c + left * v_c0
-        jx = axis_overlap_span(centre0[0], step[0], outer[0] - ext, outer[2] + ext, cols)
-        jy = axis_overlap_span(centre0[1], step[1], outer[1] - ext, outer[3] + ext, cols)
-        first = wp.max(wp.max(jx[0], jy[0]), jv[0])
-        last = wp.min(wp.min(jx[1], jy[1]), jv[1])
-        inside = row_inside_span(centre0, step, ext, bounds, cols)
-        if inside[0] > inside[1]:
-            inside = wp.vec2i(last + 1, last)
-        for j in range(first, wp.min(inside[0], last + 1)):
-            paint_band_cell(codes, owner, row, i, j, a, o, fwd, left, s, rows, cols, bounds, w, things)
-        for j in range(wp.max(inside[1] + 1, first), last + 1):
-            paint_band_cell(codes, owner, row, i, j, a, o, fwd, left, s, rows, cols, bounds, w, things)
+    # Walls, last.
+    paint_walls(codes, owner, held_cells, row, a, o, fwd, left, s, rows, cols, model.bounds,
+                model.grid_wall_thickness, things, True)

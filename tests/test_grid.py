@@ -21,7 +21,11 @@ from hypothesis import HealthCheck, example, given, settings, strategies as st
 
 from sim_reference import grid_cells_ref, grid_obs_ref
 from test_kernels import TURN, greedy_actions, scatter
+import warp as wp
+
+from kernels import grid
 from kernels.grid import GRID_HELD_CAP
+from kernels.structs import ArenaModel, ArenaState
 from warp_het.sim.arena import ArenaBatch
 from warp_het.sim.config import ENCODINGS, GRID_TAG_ROBOT as ROBOT, GRID_TAG_TASK as TASK, GRID_TAG_WALL as WALL, ArenaConfig
 
@@ -396,6 +400,62 @@ def test_wall_band_property(x, y, heading, thickness, cell_size, rows, cols):
               | (corners[..., 1] > edge).all(0) | (corners[..., 1] < -edge).all(0))
     assert (cells[beyond] == -1).all()
     assert set(np.unique(cells).tolist()) <= {-1, WALL}
+
+
+@wp.kernel
+def walls_both_ways(model: ArenaModel, state: ArenaState, things: wp.array2d(dtype=wp.vec4),
+                    owner: wp.array2d(dtype=wp.uint8), held: wp.array2d(dtype=wp.uint16),
+                    native: wp.array2d(dtype=wp.uint8), plain: wp.array2d(dtype=wp.uint8)):
+    """Each robot's wall band alone (no discs) twice: paint_empty_band's native ranges and the plain
+    walk over the rows."""
+    a, r = wp.tid()
+    row = a * state.robot_pos.shape[1] + r
+    h = state.robot_heading[a, r]
+    fwd = wp.vec2(wp.cos(h), wp.sin(h))
+    left = wp.vec2(-wp.sin(h), wp.cos(h))
+    for fast in range(2):
+        codes = plain
+        if fast == 1:
+            codes = native
+        grid.paint_walls(codes, owner, held, row, a, state.robot_pos[a, r], fwd, left, model.grid_cell_size,
+                         model.grid_rows, model.grid_cols, model.bounds, model.grid_wall_thickness, things, fast == 1)
+
+
+def walls_two_ways(x, y, heading, thickness, cell_size, rows, cols) -> tuple[np.ndarray, np.ndarray]:
+    """The observer's wall band codes [robots, cells] painted by paint_empty_band and by the walk."""
+    batch = open_batch(grid_shape=(rows, cols), cell_size=cell_size, grid_wall_thickness=thickness)
+    st_ = batch.state()
+    st_["robot_pos"][0, 0], st_["robot_heading"][0, 0] = (x, y), heading
+    cells = rows * cols
+    out = [wp.zeros((batch.rows, cells), dtype=wp.uint8, device="cpu") for _ in range(2)]
+    wp.launch(walls_both_ways, dim=(1, batch.robot_count), device="cpu",
+              inputs=[batch.model, batch.sim_state, wp.zeros((1, 1), dtype=wp.vec4, device="cpu"),
+                      wp.zeros((batch.rows, cells + 1), dtype=wp.uint8, device="cpu"),
+                      wp.zeros((batch.rows, GRID_HELD_CAP), dtype=wp.uint16, device="cpu"), *out])
+    return out[0].numpy()[0], out[1].numpy()[0]
+
+
+@settings(max_examples=25, deadline=None, suppress_health_check=[HealthCheck.too_slow])
+@given(x=st.floats(-12.0, 12.0), y=st.floats(-12.0, 12.0), heading=st.floats(-math.pi, math.pi),
+       thickness=st.floats(0.05, 3.0), cell_size=st.floats(0.05, 1.5), rows=st.integers(1, 150),
+       cols=st.integers(1, 40))
+@example(x=0.0, y=0.0, heading=0.0, thickness=1.0, cell_size=0.2, rows=1, cols=6)
+def test_native_wall_ranges_are_the_plain_walk(x, y, heading, thickness, cell_size, rows, cols):
+    """paint_empty_band computes the band's column ranges in native code, 16 rows to a vector
+    register: anywhere (inside the arena or beyond it), any heading, band and grid (more than one
+    block of 64 rows too), it paints exactly the cells the plain Warp walk over the rows paints."""
+    native, plain = walls_two_ways(x, y, heading, thickness, cell_size, rows, cols)
+    np.testing.assert_array_equal(native, plain)
+    assert set(np.unique(native).tolist()) <= {0, WALL + 1}
+
+
+@pytest.mark.parametrize("x,y,heading,rows,cols", [(7.9, 0.0, math.pi / 2, 129, 40), (8.3, 8.9, math.pi / 4, 64, 24),
+                                                   (-9.9, 3.0, 2.5, 65, 7), (10.4, -10.2, -0.3, 200, 3)])
+def test_native_wall_ranges_paint_the_band(x, y, heading, rows, cols):
+    """Near walls and corners, across blocks of 64 rows: both ways paint the same band, and it is there."""
+    native, plain = walls_two_ways(x, y, heading, 0.5, 0.3, rows, cols)
+    np.testing.assert_array_equal(native, plain)
+    assert (native == WALL + 1).sum() >= rows // 8
 
 
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
