@@ -224,8 +224,8 @@ def _retired_lines(column: Column) -> str:
     return (f"{r.why} The world's results from before that change (`results/{column.folder}/`, trained under "
             f"its protocol {r.protocol}) are the column “{column.title}”, judged by the same registered tests and "
             "kept until the world's current code has results of its own. They are retired: no study reuses them "
-            f"(a `{r.world}` pipeline key holds protocol {PROTOCOLS[r.world]} now), and the `{r.world}` world's "
-            "own column reads *not yet run* until its studies run again.")
+            f"(a `{r.world}` pipeline key holds protocol {PROTOCOLS[r.world]} now); the `{r.world}` world's own "
+            "column is judged from its current runs alone, *interim* until they are all in.")
 
 
 def _intro(columns: tuple[Column, ...]) -> list[str]:
