@@ -497,10 +497,10 @@ def write_grid(model: ArenaModel, state: ArenaState, things: wp.array2d(dtype=wp
     """The cell codes of robot (a, r) into codes[a*R + r, :] (uint8 [A*R, rows*cols]: the packed
     rows' code bytes, warp_het/obs_layout.py), in the arenas whose episode step is >= from_step (see
     write_self_obs); those rows must be zero on entry (ArenaBatch zeroes them). `things` is
-    pack_things' table of the current state. `owner` (uint8
-    [A*R, rows*cols + 1], scratch, read only where a disc's code is set) names the disc holding
-    each cell; its last column takes the stores that paint nothing. `held_cells` (uint16 [A*R,
-    GRID_HELD_CAP], scratch) lists the wall band's cells that a disc holds (paint_empty_band)."""
+    pack_things' table of the current state. `owner` (uint8 [A*R, rows*cols + 1], scratch, read
+    only where a disc's code is set) names the disc holding each cell; its last column takes the
+    stores that paint nothing. `held_cells` (uint16 [A*R, GRID_HELD_CAP], scratch) lists the wall
+    band's cells that a disc holds (paint_empty_band)."""
     a, r = wp.tid()
     if state.episode_step[a] < from_step:
         return
