@@ -17,12 +17,11 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import warp as wp
 from hypothesis import HealthCheck, example, given, settings, strategies as st
 
 from sim_reference import grid_cells_ref, grid_obs_ref
 from test_kernels import TURN, greedy_actions, scatter
-import warp as wp
-
 from kernels import grid
 from kernels.grid import GRID_HELD_CAP
 from kernels.structs import ArenaModel, ArenaState

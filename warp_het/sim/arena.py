@@ -87,6 +87,7 @@ class ArenaBatch:
         """Grid scratch [rows, cells + 1]: which thing holds each set cell (kernels/grid.py); never zeroed."""
         self._grid_things = wp.empty((arena_count, config.obstacle_count + config.robot_count + config.task_count)
                                      if self._grid else (0, 0), dtype=wp.vec4, device=sim_model.DEVICE)
+        """Grid scratch [arenas, things]: each disc's (x, y, radius, tag), packed per observation (kernels/grid.py)."""
         self._grid_held = wp.empty((self.rows, grid.GRID_HELD_CAP) if self._grid else (0, 0), dtype=wp.uint16,
                                    device=sim_model.DEVICE)
         """Grid scratch [rows, GRID_HELD_CAP]: the wall band's cells a disc holds (kernels/grid.py)."""
