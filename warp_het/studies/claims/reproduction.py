@@ -28,11 +28,12 @@ from warp_het.studies.summaries import (RESULTS_DIR, RETIRED, Retired, describe_
 PAPER_STUDIES = ("compare_encodings", "curriculum_study", "scratch_vs_curriculum")
 """The paper's grid, run in every world; type_scaling goes beyond the paper, in the default world."""
 STUDIES = PAPER_STUDIES + ("type_scaling",)
-ALL_SEEDS_BUDGET_S = 12 * 3600
-"""A world's grid runs every seed if that fits in this much compute, else `--seeds-for` cuts it: 12 h,
-so the paper_scale grid runs the paper's 7 seeds for both setups (about 11.5 h on the 2-core AMD EPYC
-of family 26 at the median iteration times of its first runs, 35,300 decisions/s 2-type and 31,100
-3-type, float32; the default world's grid needs far less)."""
+ALL_SEEDS_BUDGET_S = 16 * 3600
+"""A world's grid runs every seed if that fits in this much compute, else `--seeds-for` cuts it: 16 h,
+so the paper_scale grid runs the paper's 7 seeds for both setups (about 14.8 h on the 2-core AMD EPYC
+of family 26: the median wall time of each kind of run in its first 7 (setup, seed) groups x 7,
+float32; 12 h before that, from the first runs' iteration times, which left out that the 3-type het
+runs without STE and the scratch runs take longest; the default world's grid needs far less)."""
 DISCUSSION_FILE = "discussion.md"
 RETIRED_NOT_RUN = "not run"
 """The verdict of a claim whose study retired results do not hold: it was not run before the code
