@@ -32,8 +32,8 @@ ALL_SEEDS_BUDGET_S = 16 * 3600
 """A world's grid runs every seed if that fits in this much compute, else `--seeds-for` cuts it: 16 h,
 so the paper_scale grid runs the paper's 7 seeds for both setups (about 14.8 h on the 2-core AMD EPYC
 of family 26: the median wall time of each kind of run in its first 7 (setup, seed) groups x 7,
-float32; 12 h before that, from the first runs' iteration times, which left out that the 3-type het
-runs without STE and the scratch runs take longest; the default world's grid needs far less)."""
+float32; 12 h before that, from the iteration times of runs that had the machine to themselves; the
+default world's grid needs far less)."""
 DISCUSSION_FILE = "discussion.md"
 RETIRED_NOT_RUN = "not run"
 """The verdict of a claim whose study retired results do not hold: it was not run before the code
