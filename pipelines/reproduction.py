@@ -1,7 +1,6 @@
 """`python -m pipelines.reproduction`: REPRODUCTION.md from the studies' results/<world>/<study>/report.json.
 
-Every claim of the paper (C1-C7, C3 and C4 in three parts each) judged in each world, and in the
-retired results kept beside a world's current ones (`warp_het.studies.summaries.RETIRED`), by its
+Every claim of the paper (C1-C7, C3 and C4 in three parts each) judged in each world by its
 registered tests (warp_het/studies/claims/rules.py): the paper's sentences quoted, raw and
 Holm-adjusted p, effect sizes with 95% CIs, why each setup has its seeds, the type-scaling
 regression, results/discussion.md (its number references filled in), the registered tests and how
@@ -28,7 +27,7 @@ def build_parser():
         "STE improves task specialization; C7 and stability) judged in each world by their registered tests from "
         "the reports of compare_encodings, curriculum_study, scratch_vs_curriculum (and type_scaling). Trains nothing.")
     p.add_argument("--results-dir", default=RESULTS_DIR,
-                   help="folder holding <world>/<study>/report.json and the retired results' <folder>/<study>/")
+                   help="folder holding <world>/<study>/report.json")
     p.add_argument("--out", default="REPRODUCTION.md", help="markdown file to write")
     return p
 
@@ -37,9 +36,9 @@ def main(argv: list[str] | None = None, out=sys.stdout) -> int:
     args = build_parser().parse_args(argv)
     text, data = reproduction_markdown(args.results_dir)
     atomic_write(Path(args.out), text)
-    for folder, verdicts in data["verdicts"].items():
+    for world, verdicts in data["verdicts"].items():
         for claim, verdict in verdicts.items():
-            print(f"{folder:>14}  {claim}  {verdict}", file=out)
+            print(f"{world:>14}  {claim}  {verdict}", file=out)
     print(f"wrote {args.out}", file=out)
     return 0
 

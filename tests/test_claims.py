@@ -280,38 +280,32 @@ def test_a_dtype_mix_is_flagged(tmp_path):
     assert "2-type runs compared here: arms mix dtypes: bfloat16 13, float32 1." in section
 
 
-def test_retired_results_are_a_column_of_their_own_judged_by_the_same_rules(tmp_path):
-    """results/paper_scale_v1/ (`summaries.RETIRED`): a report there gives the verdicts and rows the
-    same report gives in its world's folder; beside it the world's own column reads not yet run,
-    a study the retired results lack reads not run, and the header says why the world changed."""
-    from warp_het.studies.summaries import RETIRED
-
+def test_each_world_is_a_column_judged_by_the_same_rules(tmp_path):
+    """The same report in results/default/ and results/paper_scale/ gives the same verdicts and rows
+    in both columns; a study a world lacks reads not yet run, with the command that runs it."""
     per_seed = faster_not_better()
     rep = encoding_report(per_seed, encodings=("ohe", "ste"))
     rep["wall"] = {"cells_wall_s": 1.0, "invocations": 1, "invocations_wall_s": 1.0}
-    for folder in ("paper_scale", "paper_scale_v1"):
-        path = tmp_path / folder / folder / "compare_encodings" / "report.json"
+    for world in ("default", "paper_scale"):
+        path = tmp_path / world / "compare_encodings" / "report.json"
         path.parent.mkdir(parents=True)
         path.write_text(json.dumps(rep))
-    _, current = reproduction.reproduction_markdown(tmp_path / "paper_scale")
-    text, retired = reproduction.reproduction_markdown(tmp_path / "paper_scale_v1")
-    assert [c.folder for c in reproduction.COLUMNS] == ["default", "paper_scale", "paper_scale_v1"]
+    text, data = reproduction.reproduction_markdown(tmp_path)
+    assert set(data["verdicts"]) == {"default", "paper_scale"}
     for claim in reproduction.CLAIMS:
-        was, now = current["verdicts"]["paper_scale"][claim.key], retired["verdicts"]["paper_scale_v1"][claim.key]
+        verdicts = [data["verdicts"][w][claim.key] for w in ("default", "paper_scale")]
         if claim.text.study == "compare_encodings":
-            assert now == was
-            assert retired["rows"]["paper_scale_v1"][claim.key] == current["rows"]["paper_scale"][claim.key]
+            assert verdicts[0] == verdicts[1]
+            assert data["rows"]["default"][claim.key] == data["rows"]["paper_scale"][claim.key]
         else:
-            assert (was, now) == (NOT_RUN, reproduction.RETIRED_NOT_RUN)
-        assert retired["verdicts"]["paper_scale"][claim.key] == NOT_RUN
-    assert retired["verdicts"]["paper_scale_v1"]["C2"] == PARTLY
-    assert "| claim | `default` world | `paper_scale` world | `paper_scale` world, retired wall rule (v1) |" in text
-    assert "[compare_encodings](results/paper_scale_v1/compare_encodings/report.md)" in text
-    assert "**`paper_scale` world, retired wall rule (v1): partly reproduced**" in text
-    assert "| **not run** before the rule was retired |" in text  # C5: no scratch study under the retired rule
-    assert RETIRED["paper_scale_v1"].why in text and "protocol 2)" in text and "holds protocol 3 now" in text
+            assert verdicts == [NOT_RUN, NOT_RUN]
+    assert data["verdicts"]["paper_scale"]["C2"] == PARTLY
+    assert "| claim | `default` world | `paper_scale` world |\n" in text
+    assert "[compare_encodings](results/paper_scale/compare_encodings/report.md)" in text
+    assert "**`paper_scale` world: partly reproduced**" in text
+    assert "- not yet run: `python -m pipelines.scratch_vs_curriculum --world paper_scale`" in text
     walls = text[text.index("## Wall time on this machine"):]
-    assert "| paper_scale, retired wall rule (v1) | curriculum_study | – | – | – | – | – | not run before the" in walls
+    assert "| paper_scale | curriculum_study | – | – | – | – | – | not yet run |" in walls
 
 
 def test_statistics_against_scipy_and_textbook_values():

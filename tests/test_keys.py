@@ -2,9 +2,7 @@
 records, read back into `PipelineSettings` (a field it does not name takes its default), must
 give the key it was filed under. A new settings field that entered the keys of existing runs
 at its default would fail here; such a change must be a stated protocol decision instead
-(`warp_het.curriculum.settings.PROTOCOLS`, one protocol per world). Retired results
-(`warp_het.studies.summaries.RETIRED`) were filed under their world's protocol of then: checked
-against that one, and shown to be found by no current study of their world."""
+(`warp_het.curriculum.settings.PROTOCOLS`, one protocol per world)."""
 
 from __future__ import annotations
 
@@ -17,15 +15,9 @@ import pytest
 
 from warp_het.curriculum.settings import PROTOCOLS, PipelineSettings
 from warp_het.sim import presets
-from warp_het.sim.config import ENCODINGS
-from warp_het.studies.cells import curriculum_cells, encoding_cells
-from warp_het.studies.options import StudyOptions
-from warp_het.studies.summaries import RETIRED, SummaryIndex
 
 ROOT = Path(__file__).resolve().parent.parent
 SUMMARIES = sorted((ROOT / "results").glob("*/*/runs/*.json"))
-RETIRED_COUNTS = {"paper_scale_v1": 34}
-"""The summaries each retired folder holds: retired results never gain or lose one."""
 
 
 def settings_of(recorded: dict) -> PipelineSettings:
@@ -47,64 +39,35 @@ def folder_of(path: Path) -> str:
     return path.parts[-4]
 
 
-def test_every_committed_summary_is_found_in_a_world_or_a_retired_folder():
-    """`SUMMARIES` holds every summary under results/ (none sits deeper or shallower), each in a
-    world's folder or a retired one: the 34 of paper_scale_v1 and every default-world one."""
+def test_every_committed_summary_is_in_its_worlds_folder():
+    """`SUMMARIES` holds every summary under results/ (none sits deeper or shallower), each in the
+    folder of a world."""
     assert SUMMARIES == sorted((ROOT / "results").rglob("runs/*.json"))
     by_folder = Counter(folder_of(p) for p in SUMMARIES)
-    assert set(by_folder) <= set(presets.WORLDS) | set(RETIRED), sorted(by_folder)
-    assert {f: by_folder[f] for f in RETIRED} == RETIRED_COUNTS
+    assert set(by_folder) == set(presets.WORLDS), sorted(by_folder)
     assert by_folder["default"] > 100
 
 
 @pytest.mark.parametrize("path", SUMMARIES, ids=lambda p: f"{p.parts[-4]}/{p.parts[-3]}/{p.stem}")
 def test_a_committed_summary_is_found_by_its_settings(path):
-    """...under the protocol it was made under: its world's current one, or its retired folder's."""
+    """...under its world's current protocol."""
     summary = json.loads(path.read_text())
     settings = settings_of(summary["settings"])
     assert settings.to_dict() == summary["settings"]
-    retired = RETIRED.get(folder_of(path))
-    assert settings.world == (retired.world if retired else folder_of(path))
-    if retired is None:
-        assert settings.key() == summary["key"]
-    else:
-        assert settings.key(protocol=retired.protocol) == summary["key"] != settings.key()
+    assert settings.world == folder_of(path)
+    assert settings.key() == summary["key"]
 
 
 def test_protocols_are_per_world_and_the_default_world_keeps_its_keys():
-    """Every world has a protocol, the one in its keys. The paper_scale grid rule (c93f0e4) moved
-    paper_scale's past that of its retired results and left the default world's at the protocol
-    both worlds had then, the one its committed summaries hold (checked one by one above)."""
+    """Every world has a protocol, the one in its keys, and each earlier protocol gives other keys.
+    The paper_scale grid rule (c93f0e4) moved paper_scale's to 3 and left the default world's at
+    the 2 both worlds had then, the one its committed summaries hold (checked one by one above)."""
     assert set(PROTOCOLS) == set(presets.WORLDS)
     for world in presets.WORLDS:
         settings = PipelineSettings(world=world)
         assert settings.key() == settings.key(protocol=PROTOCOLS[world])
         assert all(settings.key() != settings.key(protocol=p) for p in range(1, PROTOCOLS[world]))
-    for retired in RETIRED.values():
-        assert PROTOCOLS[retired.world] > retired.protocol
-    assert PROTOCOLS["default"] == RETIRED["paper_scale_v1"].protocol
-
-
-@pytest.mark.parametrize("folder", sorted(RETIRED))
-def test_a_study_of_the_world_reuses_no_retired_summary(folder):
-    """`--world paper_scale` finds no summary of results/paper_scale_v1/: its index reads
-    results/paper_scale/ only, and the keys of the same settings, and of the cells the retired
-    studies' own options give today, hold protocol 3, so not even an index over the retired folder
-    has one of them."""
-    retired = RETIRED[folder]
-    summaries = [json.loads(p.read_text()) for p in SUMMARIES if folder_of(p) == folder]
-    keys = {s["key"] for s in summaries}
-    current = {settings_of(s["settings"]).key() for s in summaries}
-    assert len(current) == len(summaries) and not current & keys
-    assert not set(SummaryIndex(ROOT / "results" / retired.world).by_key) & keys
-    for study, build in {"compare_encodings": lambda o: encoding_cells(o, ENCODINGS),
-                         "curriculum_study": curriculum_cells}.items():
-        options = json.loads((ROOT / "results" / folder / study / "invocations.json").read_text())[-1]["options"]
-        assert (options.pop("protocol"), options["world"]) == (retired.protocol, retired.world)
-        seeds_for = tuple((int(t), n) for t, n in options.pop("seeds_for", {}).items())
-        opts = StudyOptions(**{**options, "types": tuple(options["types"]), "seeds": tuple(options["seeds"]),
-                               "seeds_for": seeds_for})
-        assert not {c.key for c in build(opts)} & keys, study
+    assert PROTOCOLS == {"default": 2, "paper_scale": 3}
 
 
 def test_fields_added_later_leave_the_key_at_their_default():

@@ -414,8 +414,7 @@ def test_reproduction_markdown(env, scratch_done, paper_scale_done, scaling_done
         assert re.match(verdict, r[2]) and "results/paper_scale/compare_encodings/report.md" in r[2], r
     assert all(r[2].startswith("**not yet run**") and "reduced" not in r[2] for r in [rows[0], *rows[2:9]])
     assert "- not yet run: `python -m pipelines.curriculum_study --world paper_scale`" in text
-    retired = "**not run** before the rule was retired"  # results/paper_scale_v1/ is not in this results dir
-    assert all(r[3] == retired for r in rows) and "`paper_scale` world, retired wall rule (v1) |" in text
+    assert all(len(r) == 3 for r in rows)  # a column per world
     for line in ("learning speed: training-curve mean over the budget", "(a) the transferred π_het completes seq",
                  "(b′) … and over the compute-matched control", "(c) seq-in-seq task completion above het-in-het",
                  "every seed: no scratch run learns something", "wrong share of all interactions",
@@ -430,7 +429,7 @@ def test_reproduction_markdown(env, scratch_done, paper_scale_done, scaling_done
     assert [r[0] for r in scaling] == ["2", "4"] and all(finite(v) for r in scaling for v in (r[1], r[2], r[4], r[5]))
     assert "(results/default/type_scaling/type_scaling.png)" in text
     walls = table_rows(text, "## Wall time on this machine")
-    assert {r[0] for r in walls} == {"default", "paper_scale", "paper_scale, retired wall rule (v1)"}
+    assert {r[0] for r in walls} == {"default", "paper_scale"}
     assert "**the paper's grid**" in walls[-1][1]
     assert ["paper_scale", "type_scaling", "–", "–", "–", "–", "–", "default world only"] in walls
     trained = [r for r in walls if r[0] == "default" and r[1] == "compare_encodings"][0]
@@ -453,7 +452,6 @@ def test_reproduction_markdown(env, scratch_done, paper_scale_done, scaling_done
     empty.mkdir()
     code, _ = run(reproduction, ["--results-dir", str(empty), "--out", str(out_file)])
     assert code == 0 and out_file.read_text().count("**not yet run**") == 2 * 11
-    assert out_file.read_text().count("**not run** before the rule was retired") == 11
 
 
 def test_evaluate_checkpoint_and_run_id(env, curriculum_done, tmp_path):

@@ -19,7 +19,7 @@ from warp_het.sim import presets
 from warp_het.sim.config import ENCODINGS
 from warp_het.studies.cells import curriculum_cells, encoding_cells, scratch_cells
 from warp_het.studies.options import StudyOptions, options_from_args
-from warp_het.studies.summaries import RETIRED, SummaryIndex
+from warp_het.studies.summaries import SummaryIndex
 
 ROOT = Path(__file__).resolve().parent.parent
 PAPER_SCALE_FIELDS = {"sensor": "grid", "dt": 0.02, "decision_period": 5, "episode_length": 5000}
@@ -113,18 +113,13 @@ def test_keys_hold_the_world_and_the_protocol(monkeypatch):
     assert PipelineSettings().key() != key
 
 
-def test_committed_summaries_have_the_keys_of_their_cells(monkeypatch):
+def test_committed_summaries_have_the_keys_of_their_cells():
     """Every study's committed summaries are found under the keys its cells have today (so a
-    rerun of the recorded command reuses them); retired results (`summaries.RETIRED`) under the
-    keys the same cells had under the protocol they were trained under (a control cell's
-    `start_from` is its het cell's key, so the whole grid is built under that protocol)."""
+    rerun of the recorded command reuses them)."""
     builders = {"compare_encodings": lambda o: encoding_cells(o, ENCODINGS), "curriculum_study": curriculum_cells,
                 "scratch_vs_curriculum": scratch_cells}
-    folders = {w: (w, settings_module.PROTOCOLS[w]) for w in presets.WORLDS}
-    folders |= {f: (r.world, r.protocol) for f, r in RETIRED.items()}
     checked = set()
-    for folder, (world, protocol) in folders.items():
-        monkeypatch.setitem(settings_module.PROTOCOLS, world, protocol)
+    for folder in presets.WORLDS:
         index = SummaryIndex(ROOT / "results" / folder)
         for study, cells in builders.items():
             path = ROOT / "results" / folder / study / "invocations.json"
@@ -140,7 +135,7 @@ def test_committed_summaries_have_the_keys_of_their_cells(monkeypatch):
                      if summary["study"] == study and summary["key"] not in keys]
             assert not stray, (folder, study, stray[:5])
             checked.add(folder)
-    assert {"default", *RETIRED} <= checked
+    assert checked == set(presets.WORLDS)
 
 
 def test_seeds_for_cuts_one_type_setup():

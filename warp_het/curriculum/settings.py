@@ -30,8 +30,8 @@ beyond them, a cell shared by several things reporting the one closest to the ro
 (kernels/grid.py). The rule before it painted every cell outside the arena as wall: of the
 ~1,030 cells (of 1,600) set in a robot's grid, about 790 were wall, most of them outside the
 arena, where ML-Agents' BoxOverlapChecker tags nothing (it tags a cell only where a collider
-with a detectable tag overlaps it). The paper_scale results of protocol 2 are kept, retired, in
-results/paper_scale_v1/ (`warp_het.studies.summaries.RETIRED`)."""
+with a detectable tag overlaps it). The paper_scale results of protocol 2 were retired
+when the grid of protocol 3 was complete (git history: results/paper_scale_v1/)."""
 
 WORLD_COMPUTE_DTYPES = {"paper_scale": "float32"}
 """The matmul dtype (`PolicyConfig.compute_dtype`) of a world's runs where it is not "auto"
@@ -142,7 +142,7 @@ class PipelineSettings:
     def key(self, protocol: int | None = None) -> str:
         """Identifies 'the same pipeline' for --resume and reuse: everything that changes the
         result, and its world's protocol (`PROTOCOLS`). `protocol` (None: that one) gives the key
-        the same settings had under an older protocol, the key a retired summary was filed under."""
+        the same settings had under another protocol."""
         d = {**self.to_dict(), "protocol": PROTOCOLS[self.world] if protocol is None else protocol}
         for name in ("checkpoint_every_s", "experiment", "checkpoint_dir", "max_runner_restarts"):
             d.pop(name, None)

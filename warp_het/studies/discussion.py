@@ -1,8 +1,7 @@
 """results/discussion.md: hand-written prose whose numbers are references into the study reports.
 
 `render_discussion(text, results_dir)` replaces each `{{world:study:path|format}}` by the value at
-`path` (dots; list indices as numbers) of results/<world>/<study>/report.json (`world` may name a
-folder of retired results, `paper_scale_v1`), e.g.
+`path` (dots; list indices as numbers) of results/<world>/<study>/report.json, e.g.
 `{{default:compare_encodings:groups.2/ste.mean|.1f}}` (formats: a Python spec, `p` for a p-value,
 `M` for agent-steps in millions), so no number in the discussion is typed by hand.
 """

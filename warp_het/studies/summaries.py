@@ -19,7 +19,6 @@ import math
 import os
 import socket
 from collections import Counter
-from dataclasses import dataclass
 from datetime import datetime, timezone
 from pathlib import Path
 from typing import TYPE_CHECKING
@@ -36,32 +35,6 @@ if TYPE_CHECKING:
 RESULTS_DIR = "results"
 """Where results/<world>/<study>/ (report, plots, runs/) is written by default."""
 
-
-@dataclass(frozen=True)
-class Retired:
-    """Results of a world trained by code its protocol has since moved past: kept as a record and
-    shown in REPRODUCTION.md beside the world's current results, reused by no study."""
-
-    world: str
-    protocol: int
-    """The world's protocol when they were trained: the one their summaries' keys hold."""
-    label: str
-    """How REPRODUCTION.md names them beside the world's name."""
-    why: str
-    """What changed in the world since, in a sentence or two."""
-
-
-RETIRED = {"paper_scale_v1": Retired(
-    world="paper_scale", protocol=2, label="retired wall rule (v1)",
-    why="The `paper_scale` world's grid sensor changed on 2026-12-19 (commit c93f0e4) to ML-Agents' GridSensor "
-        "rule: the walls are box colliders 0.5 m thick just outside the arena and nothing beyond them is seen; a "
-        "cell that several things overlap reports the one closest to the robot. The rule before it painted every "
-        "cell outside the arena as wall: of the ~1,030 cells (of 1,600) set in a robot's grid, about 790 were "
-        "wall, most of them outside the arena, where ML-Agents' BoxOverlapChecker tags nothing (it tags a cell "
-        "only where a collider with a detectable tag overlaps it).")}
-"""results/<folder>/ holding retired results, by folder. A study of their world never finds them:
-its `SummaryIndex` reads results/<world>/ only, and its cells' keys hold the world's current
-protocol (`warp_het.curriculum.settings.PROTOCOLS`), not `Retired.protocol`."""
 
 SUMMARY_FORMAT = 1
 

@@ -1,6 +1,5 @@
-"""REPRODUCTION.md from the studies' report.json files of every world and of the retired results
-kept beside a world's current ones (`summaries.RETIRED`): each claim's verdict side by side per
-column, its quoted sentences, its tests with raw and Holm-adjusted p, effect sizes and intervals;
+"""REPRODUCTION.md from the studies' report.json files of every world: each claim's verdict side
+by side per world, its quoted sentences, its tests with raw and Holm-adjusted p, effect sizes and intervals;
 why each setup has the seeds it has; the registered tests and how they changed; the type-scaling
 section; results/discussion.md with its references filled in; the wall time."""
 
@@ -10,7 +9,6 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Callable
 
-from warp_het.curriculum.settings import PROTOCOLS
 from warp_het.sim.presets import DEFAULT_WORLD, WORLDS
 from warp_het.studies import stats
 from warp_het.studies.claims import curriculum, encoding
@@ -22,8 +20,7 @@ from warp_het.studies.reports.groups import ALPHA
 from warp_het.studies.reports.markdown import fmt, hms
 from warp_het.studies.reports.scaling import scaling_markdown
 from warp_het.studies.reports.sections import all_seeds_wall_s
-from warp_het.studies.summaries import (RESULTS_DIR, RETIRED, Retired, describe_provenance, load_report,
-                                       mixed_provenance)
+from warp_het.studies.summaries import RESULTS_DIR, describe_provenance, load_report, mixed_provenance
 
 PAPER_STUDIES = ("compare_encodings", "curriculum_study", "scratch_vs_curriculum")
 """The paper's grid, run in every world; type_scaling goes beyond the paper, in the default world."""
@@ -35,40 +32,6 @@ of family 26: the median wall time of each kind of run in its first 7 (setup, se
 float32; 12 h before that, from the iteration times of runs that had the machine to themselves; the
 default world's grid needs far less)."""
 DISCUSSION_FILE = "discussion.md"
-RETIRED_NOT_RUN = "not run"
-"""The verdict of a claim whose study retired results do not hold: it was not run before the code
-moved on, and cannot be now."""
-
-
-@dataclass(frozen=True)
-class Column:
-    """One column of the verdicts: the reports under results/<folder>/, trained in `world`; a
-    world's current results (folder = world) or retired ones (`retired`)."""
-
-    folder: str
-    world: str
-    retired: Retired | None = None
-
-    @property
-    def name(self) -> str:
-        """The column in the seeds and wall-time tables."""
-        return self.world + (f", {self.retired.label}" if self.retired else "")
-
-    @property
-    def title(self) -> str:
-        """The column in the verdict table and the evidence."""
-        return f"`{self.world}` world" + (f", {self.retired.label}" if self.retired else "")
-
-    @property
-    def cited(self) -> str:
-        """The column in a note."""
-        return f"`{self.world}`" + (f", {self.retired.label}" if self.retired else "")
-
-
-COLUMNS = (tuple(Column(w, w) for w in WORLDS)
-           + tuple(Column(folder, r.world, r) for folder, r in RETIRED.items()))
-
-
 @dataclass(frozen=True)
 class Claim:
     text: ClaimText
@@ -141,20 +104,14 @@ def _provenance_lines(claim: Claim, report: dict) -> list[str]:
     return out
 
 
-def _verdict(column: Column, rows: list[Row], report: dict | None) -> str:
-    return RETIRED_NOT_RUN if column.retired and report is None else claim_verdict(rows)
-
-
-def _verdict_cell(claim: Claim, rows: list[Row], report: dict | None, column: Column) -> str:
-    verdict = _verdict(column, rows, report)
-    if verdict == RETIRED_NOT_RUN:
-        return f"**{verdict}** before the rule was retired"
+def _verdict_cell(claim: Claim, rows: list[Row], report: dict | None, world: str) -> str:
+    verdict = claim_verdict(rows)
     shown = f"**{verdict}**{undecided_note(rows)}"
     if report is not None and report["options"]["steps_scale"] != 1 and verdict != NOT_RUN:
         shown += " (reduced budget)"
     if report is None:
         return shown
-    return (f"{shown} — [{claim.text.study}](results/{column.folder}/{claim.text.study}/report.md), "
+    return (f"{shown} — [{claim.text.study}](results/{world}/{claim.text.study}/report.md), "
             f"{runs_note(report)}")
 
 
@@ -171,7 +128,7 @@ def _row_lines(r: Row) -> list[str]:
 
 
 def _seed_lines(reports: dict) -> list[str]:
-    """Per column (world or retired results) and setup: its seed count, why, and what a two-sided
+    """Per world and setup: its seed count, why, and what a two-sided
     Welch test at α detects there."""
     lines = ["## Seeds: why each setup has the count it has, and what it can detect", "",
              "Seven seeds per setup is the paper's count (Section V: “seven independent training runs”). A world "
@@ -183,8 +140,8 @@ def _seed_lines(reports: dict) -> list[str]:
              "Permutation tests need n ≥ 4 a side to reach p < 0.05 at all.", "",
              "| world | setup | seeds | why | detectable d (80% power) | ≈ final reward / 1000 steps |",
              "| --- | --- | ---: | --- | ---: | ---: |"]
-    for column in COLUMNS:
-        rep = reports[column.folder].get("compare_encodings")
+    for world in WORLDS:
+        rep = reports[world].get("compare_encodings")
         if rep is None:
             continue
         cut = rep["options"].get("seeds_for") or {}
@@ -195,7 +152,7 @@ def _seed_lines(reports: dict) -> list[str]:
             d = stats.detectable_effect(n, n) if n >= 2 else None
             sds = [rep.get("groups", {}).get(f"{t}/{e}", {}).get("std") for e in ("ste", "ohe")]
             pooled = (sum(s * s for s in sds) / 2) ** 0.5 if all(s is not None for s in sds) else None
-            lines.append(f"| {column.name} | {t}-type | {n} | {why} | {fmt(d, '.2f')} | "
+            lines.append(f"| {world} | {t}-type | {n} | {why} | {fmt(d, '.2f')} | "
                          f"{fmt(d * pooled) if d is not None and pooled is not None else '–'} |")
     return lines + [""]
 
@@ -219,18 +176,7 @@ def _rules_lines() -> list[str]:
     return lines + [""]
 
 
-def _retired_lines(column: Column) -> str:
-    """Why a column of retired results exists, what it shows and how long it stays."""
-    r = column.retired
-    return (f"{r.why} The world's results from before that change (`results/{column.folder}/`, trained under "
-            f"its protocol {r.protocol}) are the column “{column.title}”, judged by the same registered tests and "
-            "kept until the world's current code has results of its own. They are retired: no study reuses them "
-            f"(a `{r.world}` pipeline key holds protocol {PROTOCOLS[r.world]} now); the `{r.world}` world's own "
-            "column is judged from its current runs alone, *interim* until they are all in.")
-
-
-def _intro(columns: tuple[Column, ...]) -> list[str]:
-    retired = [_retired_lines(c) for c in columns if c.retired]
+def _intro() -> list[str]:
     return ["# Reproduction of the paper's claims", "",
             "Generated by `python -m pipelines.reproduction` from `results/<world>/<study>/report.json` (each study's "
             "`report.md` has the full tables and plots), in both worlds: `default` (16 rays, one decision per 0.1 s "
@@ -239,43 +185,36 @@ def _intro(columns: tuple[Column, ...]) -> list[str]:
             f"verdict, after Holm's correction within the claim in that world (α = {ALPHA:g}): *reproduced* when "
             "every deciding test holds, *not reproduced* when none does, *partly* otherwise; a test whose smallest "
             "attainable p at its n is not below α *cannot be decided* and is left out; *interim* while runs are "
-            "still to come; *not yet run* without results (retired results: *not run*, a study not run before "
-            "they were retired). The tests and when they were fixed: “Registered tests” and “How the tests "
+            "still to come; *not yet run* without results. The tests and when they were fixed: “Registered tests” and “How the tests "
             "changed” below. Numbers: per arena per 1000 steps (paper_scale: per 1000 decisions) "
             "in a 1000-step evaluation of each seed's final policy on fresh arenas; mean ± sample SD over seeds; "
             "Δ with its 95% CI. Our worlds are 2-D Warp abstractions of the paper's Unity scene (docs/DESIGN.md §2): "
             "absolute numbers are not expected to match the paper's; the comparisons are what is tested.", "",
-            *[line for text in retired for line in (text, "")],
-            "| claim | " + " | ".join(c.title for c in columns) + " |",
-            "| --- | " + " | ".join("---" for _ in columns) + " |"]
+            "| claim | " + " | ".join(f"`{w}` world" for w in WORLDS) + " |",
+            "| --- | " + " | ".join("---" for _ in WORLDS) + " |"]
 
 
 def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, dict]:
-    """REPRODUCTION.md and its verdicts ({"verdicts": {folder: {claim: verdict}}, "rows": ...}, by
-    results folder: each world's and each retired one's, `COLUMNS`)."""
+    """REPRODUCTION.md and its verdicts ({"verdicts": {world: {claim: verdict}}, "rows": ...})."""
     results_dir = Path(results_dir)
-    folders = [c.folder for c in COLUMNS]
-    reports = {f: {s: load_report(results_dir, f, s) for s in STUDIES} for f in folders}
-    judged = {f: {c.key: _judged(c, reports[f][c.text.study]) for c in CLAIMS} for f in folders}
-    verdicts = {col.folder: {c.key: _verdict(col, judged[col.folder][c.key], reports[col.folder][c.text.study])
-                             for c in CLAIMS} for col in COLUMNS}
-    lines = _intro(COLUMNS)
+    reports = {w: {s: load_report(results_dir, w, s) for s in STUDIES} for w in WORLDS}
+    judged = {w: {c.key: _judged(c, reports[w][c.text.study]) for c in CLAIMS} for w in WORLDS}
+    verdicts = {w: {c.key: claim_verdict(judged[w][c.key]) for c in CLAIMS} for w in WORLDS}
+    lines = _intro()
     for c in CLAIMS:
-        cells = [_verdict_cell(c, judged[col.folder][c.key], reports[col.folder][c.text.study], col)
-                 for col in COLUMNS]
+        cells = [_verdict_cell(c, judged[w][c.key], reports[w][c.text.study], w) for w in WORLDS]
         lines.append(f"| {c.key}: {c.text.title} | " + " | ".join(cells) + " |")
     lines += ["", "## Evidence", ""]
     for c in CLAIMS:
         lines += [f"### {c.key}: {c.text.title}", ""]
         lines += [f"> {where}: “{sentence}”" for where, sentence in c.text.quotes] + [""]
-        for col in COLUMNS:
-            rep, rows = reports[col.folder][c.text.study], judged[col.folder][c.key]
-            lines += [f"**{col.title}: {verdicts[col.folder][c.key]}**{undecided_note(rows)}"
+        for w in WORLDS:
+            rep, rows = reports[w][c.text.study], judged[w][c.key]
+            lines += [f"**`{w}` world: {verdicts[w][c.key]}**{undecided_note(rows)}"
                       + (f" ({runs_note(rep)})" if rep else ""), ""]
             if rep is None:
-                flag = "" if col.world == DEFAULT_WORLD else f" --world {col.world}"
-                lines += ["- not run before the rule was retired" if col.retired else
-                          f"- not yet run: `python -m pipelines.{c.text.study}{flag}`", ""]
+                flag = "" if w == DEFAULT_WORLD else f" --world {w}"
+                lines += [f"- not yet run: `python -m pipelines.{c.text.study}{flag}`", ""]
                 continue
             for r in rows:
                 lines += _row_lines(r)
@@ -290,10 +229,10 @@ def reproduction_markdown(results_dir: str | Path = RESULTS_DIR) -> tuple[str, d
     lines += _rules_lines()
     lines += _wall_lines(reports)
     data = {"verdicts": verdicts,
-            "rows": {f: {k: [{"id": r.rule.id, "deciding": r.deciding, "verdict": r.verdict,
+            "rows": {w: {k: [{"id": r.rule.id, "deciding": r.deciding, "verdict": r.verdict,
                               "outcomes": [{"setup": o.setup, "p": o.p, "p_adj": o.p_adj, "status": o.status}
                                            for o in r.outcomes]}
-                             for r in rows] for k, rows in judged[f].items()} for f in folders}}
+                             for r in rows] for k, rows in judged[w].items()} for w in WORLDS}}
     return "\n".join(lines) + "\n", data
 
 
@@ -302,14 +241,14 @@ def _wall_lines(reports: dict) -> list[str]:
              "| world | study | runs | compute wall time of the runs it trained | CPU, matmul dtype: runs | "
              "invocations | their wall time | failed or missing |", "| --- | --- | ---: | ---: | --- | ---: | ---: | --- |"]
     notes = []
-    for col in COLUMNS:
-        total, got = 0.0, reports[col.folder]
+    for world in WORLDS:
+        total, got = 0.0, reports[world]
         for study in STUDIES:
             rep = got[study]
             if rep is None:
-                where = ("default world only" if study not in PAPER_STUDIES and col.world != DEFAULT_WORLD
-                         else "not run before the rule was retired" if col.retired else "not yet run")
-                lines.append(f"| {col.name} | {study} | – | – | – | – | – | {where} |")
+                where = ("default world only" if study not in PAPER_STUDIES and world != DEFAULT_WORLD
+                         else "not yet run")
+                lines.append(f"| {world} | {study} | – | – | – | – | – | {where} |")
                 continue
             wall, cells = rep["wall"], rep["cells"]
             missing = [n for n, cell in cells.items() if not cell["available"]]
@@ -317,17 +256,17 @@ def _wall_lines(reports: dict) -> list[str]:
             shown = ", ".join(missing[:6]) + (f" and {len(missing) - 6} more" if len(missing) > 6 else "")
             trained_on = "; ".join(f"{describe_provenance(p['cpu'], p['dtype'], p['source'])}: {p['runs']}"
                                    for p in wall.get("provenance") or []) or "–"
-            lines.append(f"| {col.name} | {study} | {runs_count(rep)} | {hms(wall.get('cells_wall_s'))} | {trained_on} | "
+            lines.append(f"| {world} | {study} | {runs_count(rep)} | {hms(wall.get('cells_wall_s'))} | {trained_on} | "
                          f"{wall.get('invocations')} | {hms(wall.get('invocations_wall_s'))} | {shown or 'none'} |")
         grid = hms(total) if any(got[s] for s in PAPER_STUDIES) else "–"
-        lines.append(f"| {col.name} | **the paper's grid** ({', '.join(PAPER_STUDIES)}) | | **{grid}** | | | | |")
+        lines.append(f"| {world} | **the paper's grid** ({', '.join(PAPER_STUDIES)}) | | **{grid}** | | | | |")
         estimates = [(s, e) for s in PAPER_STUDIES
                      if got[s] is not None and (e := all_seeds_wall_s(got[s])) is not None]
         if estimates and (o := got[estimates[0][0]]["options"]):
             cut = ", ".join(f"{t}-type the first {n}" for t, n in o["seeds_for"].items())
             per, total_e = ", ".join(f"{s} {hms(e)}" for s, e in estimates), sum(e for _, e in estimates)
             over = f", over the {hms(ALL_SEEDS_BUDGET_S)} allowed for all seeds" * (total_e > ALL_SEEDS_BUDGET_S)
-            notes.append(f"{col.cited}: seeds cut by `--seeds-for` ({cut} of {len(o['seeds'])}). At all the seeds (the "
+            notes.append(f"`{world}`: seeds cut by `--seeds-for` ({cut} of {len(o['seeds'])}). At all the seeds (the "
                          f"median measured wall time of each kind of run × the seeds): {per}; together "
                          f"**{hms(total_e)}**{over}.")
     lines += ["", "A run shared by studies (the STE het runs, the curriculum col runs) is counted once, in the study "
@@ -339,5 +278,5 @@ def _wall_lines(reports: dict) -> list[str]:
     return lines + (["", *notes] if notes else [])
 
 
-__all__ = ["CLAIMS", "COLUMNS", "PAPER_STUDIES", "STUDIES", "ALL_SEEDS_BUDGET_S", "Column", "RETIRED_NOT_RUN",
-           "reproduction_markdown", "runs_available", "NOT_RUN"]
+__all__ = ["CLAIMS", "PAPER_STUDIES", "STUDIES", "ALL_SEEDS_BUDGET_S", "reproduction_markdown", "runs_available",
+           "NOT_RUN"]
