@@ -1,6 +1,6 @@
 """REPRODUCTION.md from the studies' report.json files of every world: each claim's verdict side
-by side per world, its quoted sentences, its tests with raw and Holm-adjusted p, effect sizes and intervals;
-why each setup has the seeds it has; the registered tests and how they changed; the type-scaling
+by side per world, its quoted sentences, its tests with raw and Holm-adjusted p, effect sizes and
+intervals; why each setup has the seeds it has; the registered tests and how they changed; the type-scaling
 section; results/discussion.md with its references filled in; the wall time."""
 
 from __future__ import annotations
@@ -189,7 +189,9 @@ def _intro() -> list[str]:
             "changed” below. Numbers: per arena per 1000 steps (paper_scale: per 1000 decisions) "
             "in a 1000-step evaluation of each seed's final policy on fresh arenas; mean ± sample SD over seeds; "
             "Δ with its 95% CI. Our worlds are 2-D Warp abstractions of the paper's Unity scene (docs/DESIGN.md §2): "
-            "absolute numbers are not expected to match the paper's; the comparisons are what is tested.", "",
+            "absolute numbers are not expected to match the paper's; the comparisons are what is tested. The "
+            "`paper_scale` world's grid sensor follows ML-Agents' GridSensor wall rule since 2026-12-19 (commit "
+            "c93f0e4); its results under the rule before it are retired (results/README.md).", "",
             "| claim | " + " | ".join(f"`{w}` world" for w in WORLDS) + " |",
             "| --- | " + " | ".join("---" for _ in WORLDS) + " |"]
 
