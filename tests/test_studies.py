@@ -431,6 +431,10 @@ def test_reproduction_markdown(env, scratch_done, paper_scale_done, scaling_done
     walls = table_rows(text, "## Wall time on this machine")
     assert {r[0] for r in walls} == {"default", "paper_scale"}
     assert "**the paper's grid**" in walls[-1][1]
+    grid = re.fullmatch(r"\*\*(\d+):(\d\d):(\d\d)\*\* \((\d+\.\d)× the 6:00:00 goal\)", walls[-1][3])
+    assert grid, walls[-1][3]
+    h, m, sec, ratio = grid.groups()
+    assert abs(float(ratio) - (int(h) * 3600 + int(m) * 60 + int(sec)) / (6 * 3600)) <= 0.05 + 1e-4
     assert ["paper_scale", "type_scaling", "–", "–", "–", "–", "–", "default world only"] in walls
     trained = [r for r in walls if r[0] == "default" and r[1] == "compare_encodings"][0]
     assert re.fullmatch(r"(.+, .+: \d+)(; .+, .+: \d+)*", trained[4]), trained  # "CPU, dtype: runs" per provenance

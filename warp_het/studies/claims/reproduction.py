@@ -31,6 +31,9 @@ so the paper_scale grid runs the paper's 7 seeds for both setups (about 14.8 h o
 of family 26: the median wall time of each kind of run in its first 7 (setup, seed) groups x 7,
 float32; 12 h before that, from the iteration times of runs that had the machine to themselves; the
 default world's grid needs far less)."""
+GRID_GOAL_S = 6 * 3600
+"""The goal for the compute of a world's paper grid on this 2-core machine (issue 28): 6 h; the wall-time
+table says how far each world's measured grid is from it."""
 DISCUSSION_FILE = "discussion.md"
 @dataclass(frozen=True)
 class Claim:
@@ -260,8 +263,9 @@ def _wall_lines(reports: dict) -> list[str]:
                                    for p in wall.get("provenance") or []) or "–"
             lines.append(f"| {world} | {study} | {runs_count(rep)} | {hms(wall.get('cells_wall_s'))} | {trained_on} | "
                          f"{wall.get('invocations')} | {hms(wall.get('invocations_wall_s'))} | {shown or 'none'} |")
-        grid = hms(total) if any(got[s] for s in PAPER_STUDIES) else "–"
-        lines.append(f"| {world} | **the paper's grid** ({', '.join(PAPER_STUDIES)}) | | **{grid}** | | | | |")
+        grid = (f"**{hms(total)}** ({total / GRID_GOAL_S:.1f}× the {hms(GRID_GOAL_S)} goal)"
+                if any(got[s] for s in PAPER_STUDIES) else "–")
+        lines.append(f"| {world} | **the paper's grid** ({', '.join(PAPER_STUDIES)}) | | {grid} | | | | |")
         estimates = [(s, e) for s in PAPER_STUDIES
                      if got[s] is not None and (e := all_seeds_wall_s(got[s])) is not None]
         if estimates and (o := got[estimates[0][0]]["options"]):
@@ -280,5 +284,5 @@ def _wall_lines(reports: dict) -> list[str]:
     return lines + (["", *notes] if notes else [])
 
 
-__all__ = ["CLAIMS", "PAPER_STUDIES", "STUDIES", "ALL_SEEDS_BUDGET_S", "reproduction_markdown", "runs_available",
+__all__ = ["CLAIMS", "PAPER_STUDIES", "STUDIES", "ALL_SEEDS_BUDGET_S", "GRID_GOAL_S", "reproduction_markdown", "runs_available",
            "NOT_RUN"]
