@@ -421,7 +421,7 @@ def test_reproduction_states_the_cut_seeds_and_the_full_grid_estimate(tmp_path):
         cell["wall_s"] *= 100  # all seeds would take 33.6 h: over the budget that lets a grid run every seed
     path.write_text(json.dumps(slow))
     text, _ = reproduction.reproduction_markdown(tmp_path)
-    assert "compare_encodings 33:38:20; together **33:38:20**, over the 16:00:00 allowed for all seeds." in text
+    assert "compare_encodings 33:38:20; together **33:38:20**, over the 17:00:00 allowed for all seeds." in text
 
 
 

@@ -25,12 +25,11 @@ from warp_het.studies.summaries import RESULTS_DIR, describe_provenance, load_re
 PAPER_STUDIES = ("compare_encodings", "curriculum_study", "scratch_vs_curriculum")
 """The paper's grid, run in every world; type_scaling goes beyond the paper, in the default world."""
 STUDIES = PAPER_STUDIES + ("type_scaling",)
-ALL_SEEDS_BUDGET_S = 16 * 3600
-"""A world's grid runs every seed if that fits in this much compute, else `--seeds-for` cuts it: 16 h,
-so the paper_scale grid runs the paper's 7 seeds for both setups (about 14.8 h on the 2-core AMD EPYC
-of family 26: the median wall time of each kind of run in its first 7 (setup, seed) groups x 7,
-float32; 12 h before that, from the iteration times of runs that had the machine to themselves; the
-default world's grid needs far less)."""
+ALL_SEEDS_BUDGET_S = 17 * 3600
+"""A world's grid runs every seed if that fits in this much compute, else `--seeds-for` cuts it: 17 h,
+so the paper_scale grid runs the paper's 7 seeds for both setups (its 91 runs took 16:40:48 of compute
+on the 2-core AMD EPYC of family 26, float32, the wall-time table's figure; the default world's grid
+needs far less)."""
 GRID_GOAL_S = 6 * 3600
 """The goal for the compute of a world's paper grid on this 2-core machine (issue 28): 6 h; the wall-time
 table says how far each world's measured grid is from it."""
