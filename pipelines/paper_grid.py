@@ -30,6 +30,9 @@ def build_parser():
                       + ", all elsewhere"))
     p.add_argument("--scratch-types", default=",".join(map(str, SCRATCH_TYPES)),
                    help="type setups of scratch_vs_curriculum (of --types)")
+    p.add_argument("--require-dtype", default=None, choices=("float32", "bfloat16"),
+                   help="train only if this machine resolves every run's matmul dtype to this one (a grid that "
+                        "spans sittings on different CPUs must not mix dtypes); default: no check")
     p.add_argument("--reproduction-out", default="REPRODUCTION.md",
                    help="where REPRODUCTION.md (pipelines.reproduction, from every world's reports) is written")
     return p

@@ -257,7 +257,8 @@ def test_every_rule_is_registered_with_its_date_and_every_claim_quotes_the_paper
     assert all(r.since[0].startswith("2026-12-") and r.seen for r in rules.RULES)
     assert all(c.quotes and all(len(q) > 40 for _, q in c.quotes) for c in rules.CLAIM_TEXTS)
     assert [c.key for c in reproduction.CLAIMS] == [c.key for c in rules.CLAIM_TEXTS]
-    assert rules.HISTORY[-1].when == rules.REGISTERED
+    assert rules.REGISTERED in [c.when for c in rules.HISTORY]
+    assert [c.when[0] for c in rules.HISTORY] == sorted(c.when[0] for c in rules.HISTORY)  # in date order
 
 
 def test_a_dtype_mix_is_flagged(tmp_path):

@@ -12,6 +12,7 @@ import json
 import pytest
 
 from pipelines import paper_grid
+from warp_het import code_version
 from warp_het.faults import FAIL_ENV
 from warp_het.studies.grid import grid_order, grid_plans
 from warp_het.studies.options import StudyOptions, options_from_args
@@ -116,6 +117,22 @@ def test_bad_input_exits_2_naming_the_flag(argv, flag, capsys):
     assert exit_info.value.code == 2 and flag in capsys.readouterr().err
 
 
+@pytest.mark.parametrize("fast_bfloat16", [True, False])
+def test_require_dtype_refuses_a_machine_that_resolves_another(fast_bfloat16, tmp_path, monkeypatch, capsys):
+    """A grid spanning sittings must not mix dtypes: --require-dtype stops before anything trains
+    when this machine resolves "auto" to the other dtype (exit 2, naming the flag and both dtypes)."""
+    from warp_het.rl import policy as policy_module
+
+    monkeypatch.setattr(policy_module, "bfloat16_matmul_is_fast", lambda: fast_bfloat16)
+    wanted, found = ("float32", "bfloat16") if fast_bfloat16 else ("bfloat16", "float32")
+    with pytest.raises(SystemExit) as exit_info:
+        paper_grid.main(RUN_FLAGS + ["--require-dtype", wanted, "--results-dir", str(tmp_path / "results"),
+                                     "--tracking-uri", f"sqlite:///{tmp_path}/mlflow.db"])
+    err = capsys.readouterr().err
+    assert exit_info.value.code == 2 and "--require-dtype" in err and f"to {found}, not {wanted}" in err
+    assert not (tmp_path / "results").exists() and not (tmp_path / "mlflow.db").exists()
+
+
 def test_a_failed_run_is_tried_once_and_its_dependants_are_skipped(tmp_path, monkeypatch):
     """Every het and scratch cell failing at once (the FAIL_ENV hook; nothing trains): a key shared
     by several studies is tried by its owner only, the others record it skipped, its dependants are
@@ -168,6 +185,10 @@ def test_grid_end_to_end_then_everything_reused(tmp_path):
         assert {s: sum(c["available"] for c in r["cells"].values()) for s, r in reports.items()} == {
             "compare_encodings": 8, "curriculum_study": 16, "scratch_vs_curriculum": 6}
         runs = {s: len(list((results / "default" / s / "runs").glob("*.json"))) for s in STUDIES}
+        summary = json.loads(next((results / "default" / "compare_encodings" / "runs").glob("*.json")).read_text())
+        code = {k: summary["provenance"][k] for k in ("commit", "dirty", "code_hash")}
+        assert code == {k: code_version.code_version()[k] for k in code} and code["code_hash"] == code_version.code_hash()
+        assert all(c["code"] == code for r in reports.values() for c in r["cells"].values())  # one code for all
         assert runs == {"compare_encodings": 8, "curriculum_study": 12, "scratch_vs_curriculum": 2}  # each run once
         assert "# Reproduction" in out_file.read_text() and f"wrote {out_file}" in first
         # depth-first: seed 0's 2-type het, its fine-tunes and control, then one-hot, before any seed-1 run

@@ -36,6 +36,25 @@ def process_environment() -> None:
         os.environ.setdefault(name, value)
 
 
+def _cpuinfo_first_core() -> dict[str, str]:
+    """/proc/cpuinfo's fields of the first core (all cores alike); {} where there is none."""
+    try:
+        lines = Path("/proc/cpuinfo").read_text().splitlines()
+    except OSError:
+        lines = []
+    fields: dict[str, str] = {}
+    for line in lines:
+        key, _, value = line.partition(":")
+        fields.setdefault(key.strip(), value.strip())
+    return fields
+
+
+def cpu_flags() -> frozenset[str]:
+    """The CPU's instruction-set flags (/proc/cpuinfo "flags", or "Features" on ARM); empty where unknown."""
+    fields = _cpuinfo_first_core()
+    return frozenset((fields.get("flags") or fields.get("Features") or "").split())
+
+
 def cpu_model() -> str:
     """The CPU's model name (/proc/cpuinfo) with its family and model numbers where the kernel
     gives them, else the platform's processor or machine name.
@@ -45,14 +64,7 @@ def cpu_model() -> str:
     project's machines; their figures and runs must not be filed under one name."""
     import platform
 
-    try:
-        lines = Path("/proc/cpuinfo").read_text().splitlines()
-    except OSError:
-        lines = []
-    fields: dict[str, str] = {}
-    for line in lines:
-        key, _, value = line.partition(":")
-        fields.setdefault(key.strip(), value.strip())  # the first core's (all cores alike)
+    fields = _cpuinfo_first_core()
     name = fields.get("model name") or platform.processor() or platform.machine()
     if fields.get("cpu family") and fields.get("model"):
         name += f" (family {fields['cpu family']}, model {fields['model']})"

@@ -55,7 +55,7 @@ from warp_het.studies import ray_cells
 from warp_het.studies.ray_cells import RayUnreachable
 from warp_het.studies.reports.markdown import hms
 from warp_het.studies.reports.sections import runs_section, wall_times
-from warp_het.studies.summaries import SummaryIndex, atomic_write, clean, make_summary, now, provenance
+from warp_het.studies.summaries import SummaryIndex, atomic_write, clean, code_of, make_summary, now, provenance
 
 
 class Study:
@@ -325,7 +325,8 @@ class Study:
                                    "labels": c.labels, "wall_s": (self.summaries.get(c.name) or {}).get("wall_s"),
                                    "trained_in": (self.summaries.get(c.name) or {}).get("study"),
                                    "trained_first_in": again.get(c.name),
-                                   **({"provenance": provenance(s)} if (s := self.summaries.get(c.name)) else {})}
+                                   **({"provenance": provenance(s), "code": code_of(s)}
+                                      if (s := self.summaries.get(c.name)) else {})}
                           for c in self.cells}, **data}
         atomic_write(self.study_dir / "report.md", markdown)
         atomic_write(self.study_dir / "report.json", json.dumps(clean(data), indent=1))

@@ -20,6 +20,7 @@ from pathlib import Path
 
 from warp_het import options
 from warp_het.cli import StopSignals, exit_code
+from warp_het.cpus import cpu_model
 from warp_het.curriculum.tracking import TrackingUnreachable
 from warp_het.sim.config import ENCODINGS
 from warp_het.studies.cell import Cell
@@ -30,7 +31,7 @@ from warp_het.studies.options import FINE_TUNE, StudyOptions, options_from_args,
 from warp_het.studies.reports.curriculum import curriculum_report
 from warp_het.studies.reports.encoding import encoding_report
 from warp_het.studies.reports.scratch import scratch_report
-from warp_het.studies.summaries import atomic_write
+from warp_het.studies.summaries import atomic_write, run_provenance
 
 GRID_ENCODINGS = {"paper_scale": ("none", "ohe", "ste")}
 """compare_encodings' encodings in a world's grid (default: all of `ENCODINGS`): the ablations
@@ -106,6 +107,24 @@ def _plan(args) -> tuple[StudyOptions, tuple[str, ...], tuple[int, ...]]:
     return opts, encodings, scratch_types
 
 
+MATMUL_DTYPES = ("float32", "bfloat16")
+
+
+def check_dtype(required: str | None, cells: list[Cell]) -> None:
+    """ValueError naming `require_dtype` unless every cell's matmuls resolve to `required` on this
+    machine (`run_provenance`, as the learner resolves them); None checks nothing. A grid that spans
+    sittings on machines whose CPUs resolve "auto" differently then stops instead of mixing dtypes."""
+    if required is None:
+        return
+    if required not in MATMUL_DTYPES:
+        raise ValueError(f"require_dtype must be one of {MATMUL_DTYPES}, got {required!r}")
+    found = sorted({run_provenance(c.settings)["dtype"] for c in cells})
+    if found != [required]:
+        raise ValueError(f"require_dtype: this machine ({cpu_model()}) resolves the cells' matmuls to "
+                         f"{', '.join(found)}, not {required}; run on a CPU that resolves {required} "
+                         f"(its runs must not mix dtypes)")
+
+
 def grid_cli(build_parser, argv: list[str] | None = None, out=sys.stdout) -> int:
     """`python -m pipelines.paper_grid`: parse `argv`, run the grid (`run_grid`), write
     REPRODUCTION.md (`--reproduction-out`) after every group. Exit statuses as `study_cli`'s."""
@@ -114,6 +133,9 @@ def grid_cli(build_parser, argv: list[str] | None = None, out=sys.stdout) -> int
     args = parser.parse_args(argv)
     opts, encodings, scratch_types = options.parse_or_exit(parser, lambda: _plan(args))
     plans = grid_plans(opts, encodings, scratch_types)
+    if not args.report_only:
+        options.parse_or_exit(parser, lambda: check_dtype(args.require_dtype,
+                                                          [c for cells, _, _ in plans.values() for c in cells]))
     command = "python -m pipelines.paper_grid"
     studies = [Study(name, cells, study_opts, report, argv=argv, out=out, command=command)
                for name, (cells, report, study_opts) in plans.items()]

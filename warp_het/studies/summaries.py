@@ -6,14 +6,14 @@ final metrics, evaluation rows, the evaluations in other modes and of the random
 to rebuild a report anywhere (`--report-only`). `SummaryIndex` finds them under
 `results/<world>/*/runs/` by pipeline key, so one study reuses another's runs.
 
-Each summary records where it was trained (`provenance`: CPU model, the matmul dtype, the learner's
-torch threads, torch and warp versions), since wall times and bfloat16 rounding depend on it;
+Each summary records where and by what code it was trained (`provenance`: CPU model and flags, the
+matmul dtype, the learner's torch threads, library versions, the commit, tree state and code hash),
+since wall times and bfloat16 rounding depend on it;
 `provenance(summary)` also says what can honestly be told of older summaries that lack it.
 """
 
 from __future__ import annotations
 
-import importlib.metadata
 import json
 import math
 import os
@@ -25,6 +25,7 @@ from typing import TYPE_CHECKING
 
 import numpy as np
 
+from warp_het import code_version
 from warp_het.cpus import cpu_model
 from warp_het.files import atomic_write_text
 
@@ -183,15 +184,13 @@ def run_provenance(settings: PipelineSettings) -> dict:
     threads (`AlgorithmConfig.learner_threads`: fixed for the run; summaries before 2026-12-19 hold
     `torch_threads` instead, the most an update could take while the count followed the load), torch
     and warp versions."""
-    import torch
-
     from warp_het.curriculum.settings import algorithm_config
 
     config = algorithm_config(settings, settings.plan()[0].name).validate()
     policy = config.training.policy
     return {"cpu": cpu_model(), "dtype": str(policy.resolved_dtype()).removeprefix("torch."),
             "compute_dtype": policy.compute_dtype, "learner_threads": config.learner_threads(),
-            "torch": torch.__version__, "warp": importlib.metadata.version("warp-lang")}
+            **code_version.record()}
 
 
 def _slowest_stage_rate(summary: dict) -> tuple[float, str] | None:
@@ -261,6 +260,13 @@ def provenance(summary: dict) -> dict:
                 "why": f"inferred: AMX bfloat16 (from its iteration times: {rate}, above {limit})"}
     return {"cpu": cpu, "dtype": None, "source": "unknown",
             "why": f"unknown: {rate}, not above {limit} (bfloat16 on shared cores can run this slowly)"}
+
+
+def code_of(summary: dict) -> dict:
+    """{"commit", "dirty", "code_hash"} of the code that trained a summary's run (`run_provenance`);
+    None values for summaries written before 2026-12-25, which did not record it."""
+    recorded = summary.get("provenance") or {}
+    return {name: recorded.get(name) for name in ("commit", "dirty", "code_hash")}
 
 
 def describe_provenance(cpu: str | None, dtype: str | None, source: str) -> str:

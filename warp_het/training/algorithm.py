@@ -29,6 +29,7 @@ from dataclasses import fields, replace
 import numpy as np
 import torch
 
+from warp_het import code_version
 from warp_het.cpus import cpu_model
 from warp_het.files import atomic_path
 from warp_het.rl.metrics import summarize_metrics
@@ -92,10 +93,13 @@ class Algorithm:
 
     def execution(self) -> dict[str, object]:
         """What the run's numbers depend on beyond its settings (MLflow params, run summaries): the
-        CPU model, the policy's matmul dtype and first grid layer as resolved on this machine, and
-        the learner's torch threads. The same settings, seed and execution give the same run."""
+        CPU model, the policy's matmul dtype and first grid layer as resolved on this machine, the
+        learner's torch threads, and the code and libraries (`warp_het.code_version.record`: commit,
+        tree state, code hash, versions, CPU flags, compiler). The same settings, seed and execution
+        give the same run."""
         return {"cpu": cpu_model(), "dtype": str(self.policy.compute_dtype).removeprefix("torch."),
-                "grid_layer": self.policy.grid_layer or "", "learner_threads": self.learner.threads}
+                "grid_layer": self.policy.grid_layer or "", "learner_threads": self.learner.threads,
+                **code_version.record()}
 
     def _push(self) -> None:
         # Marked done only once every runner has the weights: an interrupted push (Ctrl-C) is

@@ -22,10 +22,17 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-REGISTERED = ("2026-12-18", "f1a80ab")
-"""When the present rules were fixed: after every run summary committed so far existed (the
-default world's whole grid; the paper_scale world's compare_encodings and 14 of 40 curriculum
-runs). Nothing here is pre-registered for those runs; it is for every run after it."""
+REGISTERED = ("2026-12-19", "f1a80ab")
+"""When the present rules were fixed (f1a80ab, 2026-12-19 00:16 UTC; labelled 2026-12-18 until
+2026-12-25, see `HISTORY`): after every run summary committed so far existed (the default world's
+whole grid; the paper_scale world's compare_encodings and 14 of 40 curriculum runs). Nothing here
+is pre-registered for those runs; it is for every run after it."""
+
+REPLICATION_SEEDS = tuple(range(7, 14))
+"""The default world's registered replication (issue 38, 2026-12-25): its paper grid again on seeds
+7–13, which no rule has seen, results under results/replication/default/. It is judged by these
+rules as they stand at the commit it starts from (this file, `verdicts`, `outcomes`, `encoding`,
+`curriculum` and `studies.stats`); no rule was changed for it. Seeds 0–6 keep their verdicts."""
 
 FIRST_RULES = ("2026-12-14", "4b1c985")
 """The first rules (one test per claim), committed before any study had run."""
@@ -224,4 +231,28 @@ HISTORY = (
            "and C7 (stability, Brown–Forsythe); Holm within each claim and world; exact permutation p for rank "
            "tests; a test that cannot reach p < 0.05 at its n is not a verdict; interim rows are not verdicts; the "
            "training-curve end shown beside each final-reward test.", _ALL_SEEN),
+    # Recorded on 2026-12-25 (issue 38): changes an audit found missing above, each under its own date.
+    Change(REGISTERED, "Not said in the entry above: C4a's row (a) (π_het above the uniform-random policy in col) "
+           "and C4b's row (b′) (fine-tuned above the compute-matched control) became deciding at the registration; "
+           "under the rules of 2026-12-16 only C4's row (b) decided. Both were promoted after the default world's "
+           "runs they judge existed and had been read.", _ALL_SEEN,
+           "protocol-2 grid (2fbb12c, 2026-12-17), C4 with only (b) deciding: default reproduced"),
+    Change(("2026-12-19", "c93f0e4"), "Not a test change, a change of the data a column is judged on: the "
+           "paper_scale world's grid sensor took ML-Agents' wall rule (protocol 3), and its 34 runs under the old "
+           "rule (results/paper_scale_v1/: compare_encodings at 7 seeds 2-type and 3 seeds 3-type, 14 of 40 "
+           "curriculum runs) were judged by the registered tests in a column of their own until the protocol-3 grid "
+           "was complete, then retired (479c071, 2026-12-24; git history keeps them).",
+           "34 paper_scale runs under the old wall rule",
+           "retired column (v1, as last rendered before 479c071): C1 reproduced, C2 partly, C3a reproduced, C4a "
+           "partly, C6 reproduced, C7 partly; C3b, C3c, C4b, C4c interim; C5 not run"),
+    Change(("2026-12-24", "479c071"), "Not a test change: the seed allowance (`ALL_SEEDS_BUDGET_S`, a world's "
+           "grid runs every seed when its compute fits) went 5 h (6e7dab7, 2026-12-17) → 12 h (ea5f12d, "
+           "2026-12-24, from the first paper_scale runs' iteration times) → 16 h (c0616f3, 2026-12-24, from 45 "
+           "runs' wall times) → 17 h (479c071), each time after paper_scale runs had shown what the grid costs; "
+           "the last after the complete grid had used 16:40:48, which the 16 h allowance would have cut. The "
+           "paper_scale grid ran all 7 seeds for both setups throughout: no verdict rests on the allowance.",
+           "the complete paper_scale grid (91 runs)"),
+    Change(("2026-12-25", "—"), "The registration's label: `REGISTERED` read 2026-12-18 while its commit f1a80ab "
+           "is dated 2026-12-19 00:16 UTC; it now reads 2026-12-19. Every rule fixed “on 2026-12-18 (f1a80ab)” "
+           "was fixed by that commit.", "every run of both worlds' grids"),
 )
