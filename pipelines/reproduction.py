@@ -4,7 +4,8 @@ Every claim of the paper (C1-C7, C3 and C4 in three parts each) judged in each w
 registered tests (warp_het/studies/claims/rules.py): the paper's sentences quoted, raw and
 Holm-adjusted p, effect sizes with 95% CIs, why each setup has its seeds, the type-scaling
 regression, results/discussion.md (its number references filled in), the registered tests and how
-they changed, and each study's wall time. Trains nothing.
+they changed, and each study's wall time; the default world's registered replication on seeds 7-13
+beside its original (`warp_het.studies.replication`) and the power of each deciding test. Trains nothing.
 """
 
 from __future__ import annotations
@@ -14,7 +15,7 @@ from pathlib import Path
 
 from warp_het import options
 from warp_het.cli import run_main
-from warp_het.studies.claims.reproduction import reproduction_markdown
+from warp_het.studies.replication import reproduction_page
 from warp_het.studies.summaries import RESULTS_DIR, atomic_write
 
 
@@ -34,11 +35,14 @@ def build_parser():
 
 def main(argv: list[str] | None = None, out=sys.stdout) -> int:
     args = build_parser().parse_args(argv)
-    text, data = reproduction_markdown(args.results_dir)
+    text, data = reproduction_page(args.results_dir)
     atomic_write(Path(args.out), text)
     for world, verdicts in data["verdicts"].items():
         for claim, verdict in verdicts.items():
             print(f"{world:>14}  {claim}  {verdict}", file=out)
+    for claim, found in data["replication"].items():
+        agree = {True: "agrees with seeds 0-6", False: "DISAGREES with seeds 0-6", None: "not finished"}[found["agree"]]
+        print(f"{'replication':>14}  {claim}  {found['replicated']} ({agree})", file=out)
     print(f"wrote {args.out}", file=out)
     return 0
 

@@ -15,9 +15,14 @@ import pytest
 
 from warp_het.curriculum.settings import PROTOCOLS, PipelineSettings
 from warp_het.sim import presets
+from warp_het.studies.claims.rules import REPLICATION_SEEDS
+from warp_het.studies.summaries import REPLICATION as REPLICATION_FOLDER
+from warp_het.studies.summaries import RESULTS_DIR
 
 ROOT = Path(__file__).resolve().parent.parent
-SUMMARIES = sorted((ROOT / "results").glob("*/*/runs/*.json"))
+REPLICATION = ROOT / RESULTS_DIR / REPLICATION_FOLDER
+SUMMARIES = sorted([p for p in (ROOT / "results").glob("*/*/runs/*.json") if REPLICATION not in p.parents]
+                   + list(REPLICATION.glob("*/*/runs/*.json")))
 
 
 def settings_of(recorded: dict) -> PipelineSettings:
@@ -44,6 +49,7 @@ def test_every_committed_summary_is_in_its_worlds_folder():
     folder of a world."""
     assert SUMMARIES == sorted((ROOT / "results").rglob("runs/*.json"))
     by_folder = Counter(folder_of(p) for p in SUMMARIES)
+    assert {folder_of(p) for p in REPLICATION.glob("*/*/runs/*.json")} <= {"default"}
     assert set(by_folder) == set(presets.WORLDS), sorted(by_folder)
     assert by_folder["default"] > 100
 
@@ -77,3 +83,39 @@ def test_fields_added_later_leave_the_key_at_their_default():
     assert "start_from" not in settings.to_dict() and "also_evaluate_in" not in settings.to_dict()
     assert PipelineSettings(start_from="abc").key() != settings.key()
     assert PipelineSettings(also_evaluate_in=("seq",)).key() != settings.key()
+
+
+REPLICATED = sorted(REPLICATION.glob("*/*/runs/*.json"))
+
+
+def test_every_replication_run_is_traced_to_one_clean_commit():
+    """The registered replication (seeds 7-13 of the default world): every run on a replication seed,
+    trained by one commit from a clean tree (a pinned install), with one code hash, one CPU model
+    and one resolved matmul dtype; none of them reused from, or filed beside, the original's runs."""
+    summaries = [json.loads(p.read_text()) for p in REPLICATED]
+    assert all(s["settings"].get("seed", 0) in REPLICATION_SEEDS for s in summaries)
+    code = {(s["provenance"]["commit"], s["provenance"]["dirty"], s["provenance"]["code_hash"]) for s in summaries}
+    assert len(code) <= 1 and all(commit and dirty is False and h for commit, dirty, h in code), code
+    assert len({(s["provenance"]["cpu"], s["provenance"]["dtype"]) for s in summaries}) <= 1
+    assert all(s["source"] in ("trained", "resumed") for s in summaries)
+    originals = {json.loads(p.read_text())["key"] for p in SUMMARIES if REPLICATION not in p.parents}
+    assert not originals & {s["key"] for s in summaries}
+
+
+def test_replication_runs_are_the_original_cells_on_new_seeds():
+    """Each replication run is the cell of seeds 0-6 of the same name on seed s - 7: the same
+    settings but its seed (and the key of the run it starts from, which follows the seed)."""
+    originals = {}
+    for p in SUMMARIES:
+        if REPLICATION not in p.parents:
+            s = json.loads(p.read_text())
+            originals.setdefault(s["cell"], s["settings"])
+    shift = REPLICATION_SEEDS[0]
+    for p in REPLICATED:
+        s = json.loads(p.read_text())
+        seed = s["settings"]["seed"]
+        name = s["cell"].removesuffix(f"seed{seed}") + f"seed{seed - shift}"
+        original = originals[name]
+        drop = ("seed", "start_from")
+        assert {k: v for k, v in s["settings"].items() if k not in drop} == \
+            {k: v for k, v in original.items() if k not in drop}, p.name

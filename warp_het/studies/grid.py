@@ -25,11 +25,11 @@ from warp_het.curriculum.tracking import TrackingUnreachable
 from warp_het.sim.config import ENCODINGS
 from warp_het.studies.cell import Cell
 from warp_het.studies.cells import curriculum_cells, encoding_cells, scratch_cells
-from warp_het.studies.claims.reproduction import reproduction_markdown
 from warp_het.studies.engine import Study, run_grid
 from warp_het.studies.options import FINE_TUNE, StudyOptions, options_from_args, parse_encodings
 from warp_het.studies.reports.curriculum import curriculum_report
 from warp_het.studies.reports.encoding import encoding_report
+from warp_het.studies.replication import reproduction_page
 from warp_het.studies.reports.scratch import scratch_report
 from warp_het.studies.summaries import atomic_write, run_provenance
 
@@ -147,7 +147,7 @@ def grid_cli(build_parser, argv: list[str] | None = None, out=sys.stdout) -> int
         """REPRODUCTION.md from the reports as they stand; a failure to build it is said and the
         grid goes on (hours of training must not stop for a report), the last one sets exit 1."""
         try:
-            atomic_write(Path(args.reproduction_out), reproduction_markdown(opts.results_dir)[0])
+            atomic_write(Path(args.reproduction_out), reproduction_page(opts.results_dir)[0])
             failed.clear()
         except Exception as error:
             failed[:] = [f"{type(error).__name__}: {error}"]

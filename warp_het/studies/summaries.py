@@ -35,6 +35,11 @@ if TYPE_CHECKING:
 
 RESULTS_DIR = "results"
 """Where results/<world>/<study>/ (report, plots, runs/) is written by default."""
+REPLICATION = "replication"
+"""The folder, under the results dir, of the default world's registered replication (seeds 7–13,
+`claims.rules.REPLICATION_SEEDS`; run with `--results-dir results/replication`): its <world>/<study>/
+folders lie beside the original's, so its reports never overwrite theirs and no study of the
+original reuses its runs."""
 
 
 SUMMARY_FORMAT = 1
@@ -274,11 +279,36 @@ def describe_provenance(cpu: str | None, dtype: str | None, source: str) -> str:
     return f"{cpu or 'CPU not recorded'}, {dtype or 'dtype unknown'}" + (" (inferred)" if source == "inferred" else "")
 
 
+def mixed_code(report: dict, cell_names: list[str]) -> str | None:
+    """A short note when the available cells named were trained by different code (`code_hash` of
+    `code_of`), e.g. "arms mix code: c53147ba6ee7719c (af19f18) 10, 14b4cc1717fc1e3d (83233ca, dirty) 4";
+    None when they agree or none recorded it. A cell without a recorded hash is a value of its own
+    ("not recorded") once some cell has one."""
+    found = [report["cells"][name].get("code") or {} for name in cell_names if report["cells"][name].get("available")]
+    hashes = Counter((c.get("code_hash"), c.get("commit"), c.get("dirty")) for c in found)
+    if len({h for h, _, _ in hashes}) <= 1:
+        return None
+
+    def label(code_hash, commit, dirty) -> str:
+        if code_hash is None:
+            return "not recorded"
+        return f"{code_hash} ({(commit or 'commit unknown')[:7]}{', dirty' if dirty else ''})"
+
+    parts = sorted(hashes.items(), key=lambda kv: (-kv[1], str(kv[0])))
+    return "arms mix code: " + ", ".join(f"{label(*key)} {n}" for key, n in parts)
+
+
 def mixed_provenance(report: dict, cell_names: list[str]) -> str | None:
     """A short note when the available cells named (of a study's report.json `cells`) were trained
     on different CPUs or with different matmul dtypes (unknown is a value of its own), e.g. "arms mix
-    dtypes: bfloat16 (inferred) 10, float32 4"; None when they agree. A cell of a report written
+    dtypes: bfloat16 (inferred) 10, float32 4", and when they were trained by different code
+    (`mixed_code`), the two notes joined by "; "; None when they agree. A cell of a report written
     before provenance was recorded counts as unknown."""
+    notes = [n for n in (_mixed_machines(report, cell_names), mixed_code(report, cell_names)) if n]
+    return "; ".join(notes) or None
+
+
+def _mixed_machines(report: dict, cell_names: list[str]) -> str | None:
     unknown = {"cpu": None, "dtype": None, "source": "unknown"}
     found = [report["cells"][name].get("provenance") or unknown for name in cell_names
              if report["cells"][name].get("available")]
