@@ -29,6 +29,7 @@ import importlib.metadata
 import importlib.util
 import json
 import subprocess
+import tarfile
 from pathlib import Path
 
 from warp_het.cpus import cpu_flags
@@ -81,6 +82,34 @@ def _git(root: Path, *args: str) -> str | None:
     except (OSError, subprocess.SubprocessError):
         return None
     return done.stdout.decode(errors="replace") if done.returncode == 0 else None
+
+
+def resolve_commit(repo: Path, rev: str) -> str:
+    """The full commit id of `rev` in the git repository `repo`; ValueError naming it if there is none
+    (or git is missing)."""
+    found = None if not rev or rev.startswith("-") else _git(repo, "rev-parse", "--verify", "--quiet",
+                                                             f"{rev}^{{commit}}")
+    if not found or not found.strip():
+        raise ValueError(f"unknown revision {rev!r} in {repo}")
+    return found.strip()
+
+
+def extract_tree(repo: Path, commit: str, dest: Path, paths: tuple[str, ...]) -> Path:
+    """`paths` of `commit` (`git archive`) unpacked into the new folder `dest`; returns `dest`.
+    RuntimeError with git's message if the archive cannot be made."""
+    dest.mkdir(parents=True)
+    archive = dest.with_name(dest.name + ".tar")
+    try:
+        with open(archive, "wb") as handle:
+            done = subprocess.run(["git", "-C", str(repo), "archive", "--format=tar", commit, *paths], stdout=handle,
+                                  stderr=subprocess.PIPE, timeout=300)
+        if done.returncode != 0:
+            raise RuntimeError(f"git archive {commit[:12]} failed: {done.stderr.decode(errors='replace').strip()}")
+        with tarfile.open(archive) as tar:
+            tar.extractall(dest, filter="data")
+    finally:
+        archive.unlink(missing_ok=True)
+    return dest
 
 
 def _excluded() -> list[str]:

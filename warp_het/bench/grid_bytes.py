@@ -31,12 +31,13 @@ import json
 import os
 import subprocess
 import sys
-import tarfile
 import tempfile
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
+
+from warp_het.code_version import extract_tree, resolve_commit
 
 SCENARIOS = tuple((f"{types}type-{mode}", types, mode) for types in (2, 3) for mode in ("het", "seq", "col"))
 """(name, types, mode) of every scenario: `presets.paper_scale(types, mode=mode)` (the 40 x 40 grid
@@ -109,35 +110,20 @@ def drive(tree: str, out: str, scenarios: list, arenas: int, seed: int, steps: i
     np.savez_compressed(out, **saved)
 
 
-def _git(repo: Path, *args: str, stdout=subprocess.PIPE) -> subprocess.CompletedProcess:
-    try:
-        return subprocess.run(["git", "-C", str(repo), *args], stdout=stdout, stderr=subprocess.PIPE, timeout=300)
-    except FileNotFoundError as error:
-        raise BadInput("git is not installed (needed to extract the revisions)") from error
-
-
 def resolve(repo: Path, rev: str) -> str:
     """The full commit id of `rev` in `repo`, else BadInput naming it."""
-    if not rev or rev.startswith("-"):
-        raise BadInput(f"unknown revision {rev!r}")
-    done = _git(repo, "rev-parse", "--verify", "--quiet", f"{rev}^{{commit}}")
-    if done.returncode != 0:
-        raise BadInput(f"unknown revision {rev!r} in {repo}")
-    return done.stdout.decode().strip()
+    try:
+        return resolve_commit(repo, rev)
+    except ValueError as error:
+        raise BadInput(str(error)) from None
 
 
 def extract(repo: Path, commit: str, dest: Path) -> Path:
-    """`git archive commit TREE_PATHS | tar -x` into `dest` (created); returns `dest`."""
-    dest.mkdir(parents=True)
-    archive = dest.with_name(dest.name + ".tar")
-    with open(archive, "wb") as handle:
-        done = _git(repo, "archive", "--format=tar", commit, *TREE_PATHS, stdout=handle)
-    if done.returncode != 0:
-        raise ChildFailed(f"git archive {commit[:12]} failed: {done.stderr.decode().strip()}")
-    with tarfile.open(archive) as tar:
-        tar.extractall(dest, filter="data")
-    archive.unlink()
-    return dest
+    """`TREE_PATHS` of `commit` unpacked into `dest` (created); ChildFailed if git cannot archive it."""
+    try:
+        return extract_tree(repo, commit, dest, TREE_PATHS)
+    except RuntimeError as error:
+        raise ChildFailed(str(error)) from None
 
 
 def collect(repo: Path, commit: str, workdir: Path, label: str | None = None, scenarios=SCENARIOS,

@@ -164,7 +164,10 @@ def replication_lines(found: dict, power_lines: list[str] | None = None) -> list
              f"written. The replication runs the same cells (the same settings but the seed) on seeds {seeds}, which "
              "no rule has seen, from a pinned install of one commit, and judges them by the registered tests as "
              "they stood at that commit (`warp_het/studies/claims/` and `stats.py`; "
-             "`claims.rules.REPLICATION_SEEDS`): no rule was changed for it. Seeds 0–6 keep their verdicts; where "
+             "`claims.rules.REPLICATION_SEEDS`): no rule was changed for it. The commits that touched that code "
+             "between the registration (f1a80ab) and the replication's start were display or refactoring: each "
+             "one's judges, replayed on the committed reports, give the same outcomes and verdicts "
+             "([docs/judging_replay.md](docs/judging_replay.md)). Seeds 0–6 keep their verdicts; where "
              "the two disagree both stay, with the rows that differ. Its results: "
              f"`results/{REPLICATION}/{WORLD}/` (one report per study).", "",
              "| claim | seeds 0–6 | seeds " + seeds + " (replication) | agree |", "| --- | --- | --- | --- |"]
