@@ -36,7 +36,10 @@ def parse_steps(items: list[str]) -> tuple[tuple[str, int], ...]:
         stage, count = item.split("=", 1)
         if stage not in stage_lib.STAGES:
             raise ValueError(f"--steps: unknown stage {stage!r}; allowed: {', '.join(stage_lib.STAGES)}")
-        out[stage] = parse_count(count)
+        try:
+            out[stage] = parse_count(count)
+        except ValueError as error:
+            raise ValueError(f"--steps {item!r}: {error}") from None
     return tuple(out.items())
 
 
@@ -118,8 +121,12 @@ def main(argv: list[str] | None = None) -> int:
                 return 1
             raise
         stops.finished()
-    print(f"\ndone. MLflow: mlflow ui --backend-store-uri {pipeline.uri}  (experiment {settings.experiment!r}, "
-          f"run {pipeline.parent_id})")
+    page = f"#/experiments/{pipeline.exp_id}/runs/{pipeline.parent_id}"
+    if pipeline.uri.startswith(("http://", "https://")):
+        print(f"\ndone. The pipeline's run in MLflow (experiment {settings.experiment!r}): {pipeline.uri.rstrip('/')}/{page}")
+    else:
+        print(f"\ndone. See it in MLflow (experiment {settings.experiment!r}): run\n  mlflow ui --backend-store-uri "
+              f"{pipeline.uri} --port 5000\nthen open http://127.0.0.1:5000/{page}")
     return 0
 
 

@@ -74,6 +74,14 @@ def check_pipeline(c, stages=("het", "seq", "col")):
         assert "right A" in metrics and "wrong C" in metrics and "cumulative reward" in metrics
         if stage == "col":
             assert "waiting A" in metrics
+    # The pipeline's own run, the row a newcomer sees first, charts every stage: its evaluation results and
+    # its training curves (a history of more than one step), equal to the stage run's.
+    for stage, run in by_stage.items():
+        for key in ("eval_task_completion", "eval_cum_reward"):
+            assert parent.data.metrics[f"{stage}/{key}"] == run.data.metrics[key], (stage, key)
+        curve = c.get_metric_history(parent.info.run_id, f"{stage}/cum_reward_per_1000")
+        assert len(curve) >= 2 and [(m.step, m.value) for m in curve] == \
+            [(m.step, m.value) for m in c.get_metric_history(run.info.run_id, "cum_reward_per_1000")]
     return parent, by_stage
 
 
@@ -81,12 +89,26 @@ def test_smoke_pipeline_end_to_end(tmp_path):
     proc = run_cli(TINY, tmp_path)
     assert "Evaluation: 3-type col" in proc.stdout
     uri = f"sqlite:///{tmp_path}/mlruns/mlflow.db"
-    check_pipeline(client(uri))
+    parent, _ = check_pipeline(client(uri))
+    # pipelines of one setting are told apart by their start time; the last line says where to look
+    assert parent.info.run_name.startswith("curriculum-3type-ste-seed0-") and parent.info.run_name[-11:-7].isdigit()
+    last = proc.stdout.strip().splitlines()[-1]
+    assert last.startswith("then open http://127.0.0.1:5000/#/experiments/") and last.endswith(parent.info.run_id)
+    assert "mlflow ui --backend-store-uri sqlite:///mlruns/mlflow.db --port 5000" in proc.stdout
+
+
+def test_an_unknown_tracking_scheme_is_one_line_naming_the_flag(tmp_path):
+    proc = run_cli(["--tracking-uri", "nonsense://x", "--no-progress"], tmp_path, check=False, timeout=120)
+    assert proc.returncode == 2 and "Traceback" not in proc.stderr
+    assert proc.stderr.strip().splitlines()[-1].startswith("python -m pipelines.curriculum: error: --tracking-uri "
+                                                           "'nonsense://x': unknown scheme 'nonsense'")
+    assert not (tmp_path / "mlruns").exists()
 
 
 def test_bad_cli_input_exits_2(tmp_path):
     for args, needle in ((["--stages", "col,het"], "het,seq,col"), (["--stages", "het,foo"], "het,seq,col"),
-                         (["--encoding", "bad"], "ste"), (["--steps", "het=lots"], "step count"),
+                         (["--encoding", "bad"], "ste"), (["--steps", "het=lots"], "--steps 'het=lots': expected a step count"),
+                         (["--steps", "het=-5"], "--steps 'het=-5'"),
                          (["--steps", "xyz=1M"], "het"), (["--runners", "0"], "--runners"),
                          (["--resume"], "--resume")):
         proc = run_cli(args + ["--no-progress"], tmp_path, check=False, timeout=120)

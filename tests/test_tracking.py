@@ -189,7 +189,9 @@ def test_check_sqlite(tmp_path):
     assert not (tmp_path / "not").exists()  # a check, not a mkdir
     tracking.check_tracking_uri(f"sqlite:///{tmp_path}/db.sqlite")
     tracking.check_tracking_uri("sqlite:///:memory:")
-    tracking.check_tracking_uri(f"file://{tmp_path}/mlruns")  # other schemes pass through
+    for uri, why in ((f"file://{tmp_path}/mlruns", "refuses its file store"), ("nonsense://x", "unknown scheme")):
+        with pytest.raises(tracking.TrackingUnreachable, match=f"^tracking_uri '{uri}': .*{why}"):
+            tracking.check_tracking_uri(uri)  # a scheme MLflow cannot track to fails at once, naming the field
 
 
 def test_check_sqlite_below_a_file_raises(tmp_path):

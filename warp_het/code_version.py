@@ -41,7 +41,7 @@ NUMBER_SOURCES = ("kernels", "warp_het/sim", "warp_het/rl", "warp_het/training",
 """The sources (relative to the folder holding the `kernels` and `warp_het` packages) whose bytes
 set a run's numbers; every `.py` and `.cpp` file under a folder counts."""
 
-OUTPUT_PATHS = ("results", "mlruns", "REPRODUCTION.md", "BENCHMARKS.md")
+OUTPUT_PATHS = ("results", "mlruns", "REPRODUCTION.md", "BENCHMARKS.md", "benchmarks")
 """What the commands write into a checkout: changes there do not make a tree dirty."""
 
 _SUFFIXES = (".py", ".cpp")

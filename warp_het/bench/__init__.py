@@ -1,1 +1,1 @@
-"""Benchmarks: simulator, training and learning throughput, written to BENCHMARKS.md (`python -m warp_het.bench`)."""
+"""Benchmarks: simulator, training and learning throughput, printed and, with --write, logged (`python -m warp_het.bench`)."""

@@ -1,8 +1,9 @@
 """`python -m warp_het.bench BENCHMARK [options]`: one benchmark per subcommand, each with its own `--help`.
 
-Every benchmark prints its table and appends it to BENCHMARKS.md with the command that made it
-(`--no-write` only prints), then rebuilds the table of the latest figures at the file's top;
-`table` rebuilds only that table.
+Every benchmark prints its table and writes no file; with `--write` it also appends its record
+(the headline, the command, the machine, the load and the printed table) to the benchmark log and
+regenerates the page of latest figures from it (`warp_het.bench.summary`); `table` only
+regenerates the page.
 """
 
 import argparse
@@ -23,14 +24,15 @@ BENCHMARKS = {
     "grid-layer": ("grid_layer", "main", "the grid policy's first layer per method, at 1 and 2 torch threads"),
     "floor": ("grid_layer", "floor_main", "the arithmetic floor of a grid-policy PPO update's minibatch"),
     "concurrent": ("concurrent", "main", "N default curricula at once against one alone"),
-    "table": ("summary", "main", "rebuild the table of the latest figures at the top of BENCHMARKS.md (measures nothing)"),
+    "table": ("summary", "main", "regenerate the page of latest figures from the benchmark log (measures nothing)"),
 }
 """subcommand: (module of warp_het.bench, its entry point, what it measures)."""
 
 
 def build_parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m warp_het.bench",
-                                     description="Benchmarks of warp-het, one per subcommand; each appends its table to BENCHMARKS.md.",
+                                     description="Benchmarks of warp-het, one per subcommand; each prints its table, and with --write "
+                                                 "logs it and regenerates the page of latest figures.",
                                      epilog="`python -m warp_het.bench BENCHMARK --help` lists that benchmark's options.")
     commands = parser.add_subparsers(dest="benchmark", metavar="BENCHMARK", required=True)
     for name, (_, _, what) in BENCHMARKS.items():

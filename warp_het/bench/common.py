@@ -1,26 +1,23 @@
-"""What every benchmark shares: the machine's description and load, and appending a section to BENCHMARKS.md
-(with its marker, and the table at the top rebuilt: `warp_het.bench.summary`)."""
+"""What every benchmark shares: the machine's description and load, its parser's output options,
+and `publish`: print the table, and with --write log the measurement (`warp_het.bench.summary`)."""
 
 from __future__ import annotations
 
 import argparse
-import datetime as _dt
-import sys
 import os
 import platform
+import sys
 from pathlib import Path
 
 import numpy as np
 
 from warp_het.bench import summary
-from warp_het.bench.summary import BENCHMARKS_FILE, ROOT
+from warp_het.bench.summary import ROOT
 from warp_het.cpus import cpu_model
-from warp_het.files import atomic_write_text
 from warp_het.options import new_parser
 
-__all__ = ["BENCHMARKS_FILE", "ROOT", "append_benchmarks", "bench_parser", "default_dtype", "load_note", "machine_description",
+__all__ = ["ROOT", "bench_parser", "busy_note", "command_of", "default_dtype", "load_note", "machine_description",
            "machine_load", "publish"]
-
 
 
 def machine_description() -> str:
@@ -74,42 +71,56 @@ def default_dtype() -> str:
     return "bfloat16" if bfloat16_matmul_is_fast() else "float32"
 
 
-def append_benchmarks(title: str, command: str, body: str, path: Path = BENCHMARKS_FILE,
-                      benchmark: str | None = None, headline: dict | None = None) -> None:
-    """Appends one dated section to BENCHMARKS.md and rebuilds the table at its top (atomically).
+def busy_note(start: float) -> str | None:
+    """The record's note where the 1-minute load average was above 1 at the start (figures taken
+    beside other work are low), else None."""
+    return "cores busy at the start" if start > 1.0 else None
 
-    With `benchmark` (a subcommand of `python -m warp_het.bench`) the section carries the marker
-    the table is built from: this machine's CPU and default dtype, the date, and `headline`
-    (setting, figure, runs, ...; by default `summary.headline` reads them from `body`)."""
-    old = path.read_text() if path.exists() else "# Benchmarks\n\nFigures measured by the benchmark scripts; newest last.\n"
-    stamp = _dt.datetime.now().strftime("%Y-%m-%d %H:%M")
-    mark = ""
-    if benchmark is not None:
-        fields = headline if headline is not None else summary.headline(benchmark, title, body, default_dtype())
-        mark = summary.marker({"benchmark": benchmark, "setting": "", "cpu": cpu_model(), "dtype": default_dtype(),
-                               "date": stamp, **fields}) + "\n\n"
-    section = (f"\n## {title} — {stamp}\n\n{mark}Machine: {machine_description()}\n\nCommand: `{command}`\n\n{body}\n")
-    atomic_write_text(path, summary.render(old.rstrip("\n") + "\n" + section))
+
+def command_of(flag: str, argv: list[str]) -> str:
+    """The command that measured, as the record keeps it: without --write, --log and --output,
+    which say where the record goes, not what is measured."""
+    kept, skip = [], False
+    for arg in argv:
+        if skip:
+            skip = False
+        elif arg == "--write":
+            continue
+        elif arg in ("--log", "--output"):
+            skip = True
+        elif not arg.startswith(("--log=", "--output=")):
+            kept.append(arg)
+    return " ".join(["python -m warp_het.bench", flag, *kept]).strip()
 
 
 def bench_parser(flag: str, description: str) -> argparse.ArgumentParser:
     """The parser of `python -m warp_het.bench <flag>`, with the options every benchmark has
-    (--no-write, --output); defaults are shown in --help."""
+    (--write, --log, --output); defaults are shown in --help."""
     parser = new_parser(f"warp_het.bench {flag}".strip(), description)
-    output = parser.add_argument_group("output")
-    output.add_argument("--no-write", action="store_true", help="print only; do not append to BENCHMARKS.md")
-    output.add_argument("--output", type=Path, default=BENCHMARKS_FILE, help="file to append the section to")
+    output = parser.add_argument_group("output (a benchmark prints its table and writes no file unless --write)")
+    output.add_argument("--write", action="store_true",
+                        help="also append this measurement's record to the benchmark log and regenerate the page "
+                             "of latest figures from it")
+    output.add_argument("--log", type=Path, default=summary.LOG_FILE, help="the log --write appends the record to")
+    output.add_argument("--output", type=Path, default=summary.PAGE_FILE,
+                        help="the page --write regenerates from the log")
     return parser
 
 
-def publish(args: argparse.Namespace, flag: str, argv: list[str], title: str, body: str,
-            headline: dict | None = None) -> None:
-    """Prints a benchmark's section and, unless --no-write, appends it to --output with the
-    command that made it and its marker (`headline`, else read from `body`), and rebuilds the
-    table of the latest figures at the top of --output."""
+def publish(args: argparse.Namespace, flag: str, argv: list[str], title: str, body: str, headline: dict,
+            load: str | None) -> dict:
+    """Prints a benchmark's `body` (its markdown table and notes) and returns its record: the
+    `headline` fields (setting, dtype, figure, runs; basis, note), the `load` around it, this
+    machine, the command and the UTC date. With --write, appends the record to --log and
+    regenerates --output from the log (`warp_het.bench.summary.append`)."""
     print(body)
-    if not args.no_write:
-        command = " ".join(["python -m warp_het.bench", flag, *argv]).replace("  ", " ").strip()
-        append_benchmarks(title, command, body, args.output, flag, headline)
-        print(f"\nappended to {args.output}", file=sys.stdout)
-
+    record = {"benchmark": flag, "setting": "", "date": summary.utc_now(), "cpu": cpu_model(), "dtype": None,
+              "runs": None, "basis": None, "note": None, "in_table": True, "load": load,
+              "command": command_of(flag, argv), "machine": machine_description(), "title": title,
+              "heading": None, "output": body, "text": None, **headline}
+    if "figure" not in record:
+        raise ValueError(f"the headline of {flag} has no figure")
+    if args.write:
+        summary.append(record, args.log, args.output)
+        print(f"\nlogged to {args.log}; {args.output} regenerated", file=sys.stdout)
+    return record

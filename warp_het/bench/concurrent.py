@@ -6,7 +6,8 @@ time, each in its own temporary directory and MLflow store, and compares agent-s
 second. Throughput is read from the runs' own checkpoint histories (every training iteration
 records its agent-steps and wall-clock time): alone, the agent-steps trained between the first
 and last iteration over that span; together, the agent-steps all jobs trained inside the window
-where every job was training, over that window. Repeated --repeats times; medians reported.
+where every job was training, over that window. Repeated --repeats times; medians reported. The
+table is printed; `--write` also logs it (`warp_het.bench.summary`).
 """
 
 from __future__ import annotations
@@ -21,8 +22,10 @@ import tempfile
 import time
 from pathlib import Path
 
-from warp_het.bench.common import ROOT, bench_parser, machine_load, publish
+from warp_het.bench.common import ROOT, bench_parser, busy_note, default_dtype, machine_load, publish
 
+DEFAULT_STEPS = "het=4M,seq=2M,col=2M"
+"""The default curriculum's stages and budgets."""
 
 
 def _history(workdir: Path) -> list[dict]:
@@ -80,11 +83,19 @@ def combined_rate(histories: list[list[dict]]) -> float:
     return steps / (end - start)
 
 
+def headline(one: float, many: float, jobs: int, steps: str, repeats: int) -> dict:
+    """The record's headline: all jobs' agent-steps/s together and against one alone."""
+    setting = ", ".join(([f"{jobs} jobs"] if jobs != 2 else []) + ([f"steps {steps}"] if steps != DEFAULT_STEPS else []))
+    return {"setting": setting, "dtype": default_dtype(), "runs": repeats,
+            "figure": f"{many:,.0f} agent-steps/s for {jobs} jobs together, {100 * many / one:.0f}% of one alone "
+                      f"({one:,.0f})"}
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = bench_parser("concurrent", "Throughput of N default curricula running at once on this machine against one alone "
-                    "(appended to BENCHMARKS.md).")
+    parser = bench_parser("concurrent", "Throughput of N default curricula running at once on this machine against one "
+                          "alone.")
     parser.add_argument("--jobs", type=int, default=2, help="curricula run at the same time")
-    parser.add_argument("--steps", default="het=4M,seq=2M,col=2M",
+    parser.add_argument("--steps", default=DEFAULT_STEPS,
                         help="stage budgets passed to each curriculum (the default curriculum's stages and settings)")
     parser.add_argument("--repeats", type=int, default=3, help="alone + together measurements; medians reported")
     return parser
@@ -102,7 +113,7 @@ def main(argv: list[str] | None = None) -> int:
             parser.error(f"--steps expects STAGE=N,..., got {args.steps!r}")
         stage_args += ["--steps", item.strip()]
     stage_args += ["--stages", ",".join(item.split("=")[0].strip() for item in args.steps.split(","))]
-    load_start = machine_load()
+    load_start, busy = machine_load(), os.getloadavg()[0]
     alone, together, walls = [], [], []
     for repeat in range(args.repeats):
         solo = run_jobs(1, stage_args)
@@ -113,6 +124,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  repeat {repeat + 1}: alone {alone[-1]:,.0f}, {args.jobs} together {together[-1]:,.0f} "
               f"agent-steps/s (wall {walls[-1][0]:.0f} s / {walls[-1][1]:.0f} s)", file=sys.stderr, flush=True)
     one, many = statistics.median(alone), statistics.median(together)
+    load = f"Machine load at start / end: {load_start} / {machine_load()}"
     body = ("| jobs at once | agent-steps/s (all jobs) | per job | vs one alone | wall time of the jobs |\n"
             "| ---: | ---: | ---: | ---: | ---: |\n"
             f"| 1 | {one:,.0f} | {one:,.0f} | 100% | {statistics.median(w[0] for w in walls):.0f} s |\n"
@@ -123,6 +135,7 @@ def main(argv: list[str] | None = None) -> int:
             f"training iterations only, alone over the job's span, together inside the window where all jobs "
             f"trained; median of {args.repeats} repeats (each: one alone, then {args.jobs} at once). Per repeat "
             f"(alone / together): {', '.join(f'{a:,.0f} / {t:,.0f}' for a, t in zip(alone, together))}. "
-            f"Machine load at start / end: {load_start} / {machine_load()}.")
-    publish(args, "concurrent", argv, f"{args.jobs} training jobs at once", body)
+            f"{load}.")
+    publish(args, "concurrent", argv, f"{args.jobs} training jobs at once", body,
+            {**headline(one, many, args.jobs, args.steps, args.repeats), "note": busy_note(busy)}, load)
     return 0

@@ -10,8 +10,8 @@ have moved): about 450 of the 1,600 cells non-empty under ML-Agents' wall rule (
 `--outside-walls` paints every empty cell partly outside the arena as wall as well, the retired
 rule's density (about 1,030 cells set), to measure what ML-Agents' rule saves the layer. Methods
 and thread counts run interleaved (A, B, ..., A, B, ...) so a change in a shared machine's load hits them
-alike; the median of the repeats is reported in samples/s. The table is printed and appended to
-BENCHMARKS.md under "Grid input layer".
+alike; the median of the repeats is reported in samples/s. The table is printed; `--write` also
+logs it (`warp_het.bench.summary`).
 """
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ import torch
 import torch.nn.functional as F
 
 from warp_het.bench import grid_layer_numba
-from warp_het.bench.common import bench_parser, load_note, publish
+from warp_het.bench.common import bench_parser, busy_note, load_note, publish
 from warp_het.rl import grid_input
 from warp_het.rl.policy import COMPUTE_DTYPES
 
@@ -208,10 +208,35 @@ def format_table(rates: dict[tuple[str, int], list[float]], dtype: torch.dtype) 
     return "\n".join(lines)
 
 
+def _threads_text(counts) -> str:
+    """"1 / 2 threads" (or "1 thread")."""
+    return " / ".join(map(str, counts)) + (" thread" if list(counts) == [1] else " threads")
+
+
+def headline(rates: dict[tuple[str, int], list[float]], dtype: torch.dtype, outside_walls: bool, repeats: int) -> dict:
+    """The record's headline: samples/s per thread count of the method `auto` picks for `dtype`
+    (else of the first method measured)."""
+    methods = list(dict.fromkeys(method for method, _ in rates))
+    auto = grid_input.auto_grid_layer(dtype)
+    method = auto if auto in methods else methods[0]
+    counts = sorted(count for m, count in rates if m == method)
+    values = " / ".join(f"{statistics.median(rates[method, count]):,.0f}" for count in counts)
+    return {"setting": "outside walls (the retired rule's density)" if outside_walls else "real rows",
+            "dtype": "float32" if method in FLOAT32_ONLY else str(dtype).removeprefix("torch."),
+            "figure": f"{values} samples/s ({_threads_text(counts)}, {method})", "runs": repeats}
+
+
+def floor_headline(parts: dict[int, dict[str, float]], minibatches: int, repeats: int) -> dict:
+    """The floor's headline: seconds per update of `minibatches` minibatches per thread count."""
+    counts = sorted(parts)
+    values = " / ".join(f"{sum(parts[count].values()) * minibatches / 1e3:.2f} s" for count in counts)
+    return {"setting": "", "dtype": "bfloat16", "runs": repeats,
+            "figure": f"{values} per update of {minibatches} minibatches ({_threads_text(counts)})"}
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = bench_parser("grid-layer", "Time the policy's first layer (Linear(8010, 256), forward + backward) on "
-                          "packed grid rows per grid_layer method, at 1 and 2 torch threads, interleaved; appends "
-                          "the medians to BENCHMARKS.md.")
+                          "packed grid rows per grid_layer method, at 1 and 2 torch threads, interleaved.")
     parser.add_argument("--methods", default=",".join(CANDIDATES),
                         help=f"comma-separated, of {list(CANDIDATES)} ({NUMBA}: left out where numba is missing)")
     parser.add_argument("--threads", default="1,2", help="comma-separated torch thread counts")
@@ -229,7 +254,7 @@ def build_parser() -> argparse.ArgumentParser:
 def build_floor_parser() -> argparse.ArgumentParser:
     parser = bench_parser("floor", "The arithmetic floor of a PPO update's minibatch on the 8,010-input grid policy: "
                           "the first layer's two matmuls in their fastest layouts, one one-hot write and the fused "
-                          "Adam step; appends the medians to BENCHMARKS.md.")
+                          "Adam step.")
     parser.add_argument("--threads", default="1,2", help="comma-separated torch thread counts")
     parser.add_argument("--repeats", type=int, default=5, help="timed passes per figure (at least 3 are run)")
     parser.add_argument("--samples", type=int, default=3072, help="rows per minibatch")
@@ -259,12 +284,14 @@ def floor_main(argv: list[str] | None = None) -> int:
     load_start = os.getloadavg()[0]
     parts = {count: floor(count, max(args.repeats, 3), args.samples) for count in threads}
     body = format_floor(parts, args.minibatches, args.samples)
+    load = load_note(load_start, os.getloadavg()[0])
     body += (f"\n\nWhat a PPO update of Linear(8010, 256) costs before anything else runs: the forward and "
              f"weight-gradient matmuls in bfloat16 in the fastest layouts measured here, one write of the "
              f"bfloat16 one-hot per minibatch (methods that keep it for the backward write it once), and the "
              f"fused Adam step; the rest of the network, the loss and the gradient clip come on top. Median "
-             f"of {max(args.repeats, 3)} per figure. {load_note(load_start, os.getloadavg()[0])}")
-    publish(args, "floor", argv, "Floor of a grid-policy update", body)
+             f"of {max(args.repeats, 3)} per figure. {load}")
+    publish(args, "floor", argv, "Floor of a grid-policy update", body,
+            {**floor_headline(parts, args.minibatches, max(args.repeats, 3)), "note": busy_note(load_start)}, load)
     return 0
 
 
@@ -285,13 +312,14 @@ def main(argv: list[str] | None = None) -> int:
     load_start = os.getloadavg()[0]
     rates, active = measure(methods + (() if args.no_reference else (REFERENCE,)), threads, args.repeats,
                             args.samples, dtype, progress=True, outside_walls=args.outside_walls)
-    load_end = os.getloadavg()[0]
+    load = load_note(load_start, os.getloadavg()[0])
     body = format_table(rates, dtype)
     outside = ", every empty cell partly outside the arena tagged wall as the retired rule did" * args.outside_walls
     body += (f"\n\nForward + backward (weight and bias gradients) of Linear(8010, 256) on {args.samples:,} packed "
              f"3-type grid rows from 64 arenas stepped with random actions ({active:.0f} of 1,600 cells "
              f"non-empty per row on average{outside}), samples/s, median of {args.repeats} passes per figure, "
              f"methods and thread counts interleaved. `auto` with matmuls in {str(dtype).removeprefix('torch.')} is "
-             f"{grid_input.auto_grid_layer(dtype)!r}. {load_note(load_start, load_end)}")
-    publish(args, "grid-layer", argv, "Grid input layer", body)
+             f"{grid_input.auto_grid_layer(dtype)!r}. {load}")
+    publish(args, "grid-layer", argv, "Grid input layer", body,
+            {**headline(rates, dtype, args.outside_walls, args.repeats), "note": busy_note(load_start)}, load)
     return 0

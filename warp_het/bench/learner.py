@@ -9,20 +9,21 @@ II's 8,010-input network on packed grid rows (`--grid-layer` picks the first lay
 the observations are real: 512 arenas of the 3-type grid preset stepped with random actions
 (`warp_het.bench.grid_layer.arena_rows`). The implementations run interleaved (A, B, A, B, ...)
 after one untimed update each, so a change in the load of a shared machine hits them alike;
-the median per implementation is reported. The table is printed and appended to BENCHMARKS.md
-under "Learner update by implementation" (" (grid sensor, 8,010 inputs)" with the grid).
+the median per implementation is reported. The table is printed; `--write` also logs it
+(`warp_het.bench.summary`).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 import time
 
 import torch
 
-from warp_het.bench.common import bench_parser, machine_load, publish
+from warp_het.bench.common import bench_parser, busy_note, machine_load, publish
 from warp_het.rl.grid_input import GRID_LAYERS, resolve_grid_layer
 from warp_het.rl.policy import COMPUTE_DTYPES
 from warp_het.rl.policy import PolicyConfig, SharedPolicy
@@ -81,9 +82,18 @@ def format_table(times: dict[str, list[float]]) -> str:
     return "\n".join(lines)
 
 
+def headline(times: dict[str, list[float]], sensor: str, layer: str | None, dtype: str, repeats: int) -> dict:
+    """The record's headline: the median update of each implementation (and the first layer on grid rows)."""
+    figure = ", ".join(f"{name} {statistics.median(runs):.3f} s" for name, runs in times.items()) + " per update"
+    if layer:
+        figure += f" (first layer {layer})"
+    return {"setting": "grid sensor" if sensor == "grid" else "16 rays", "dtype": dtype, "figure": figure,
+            "runs": repeats}
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = bench_parser("learner", "Time a full Learner.update per PPO implementation (autograd specification vs fused "
-                    "hand-written backward) on a realistic batch, interleaved; appends the medians to BENCHMARKS.md.")
+                    "hand-written backward) on a realistic batch, interleaved.")
     parser.add_argument("--implementations", default=",".join(IMPLEMENTATIONS),
                         help=f"comma-separated, of {list(IMPLEMENTATIONS)}")
     parser.add_argument("--repeats", type=int, default=5, help="timed updates per implementation")
@@ -126,21 +136,23 @@ def main(argv: list[str] | None = None) -> int:
         hidden = tuple(int(size) for size in args.hidden.split(","))
     except ValueError:
         parser.error(f"--hidden must be comma-separated ints, got {args.hidden!r}")
-    load_start = machine_load()
+    load_start, busy = machine_load(), os.getloadavg()[0]
     times = measure(implementations, args.repeats, args.samples, args.obs_dim, args.epochs, args.minibatches,
                     hidden, args.compute_dtype, progress=True, sensor=args.sensor, grid_layer=args.grid_layer)
     load_end = machine_load()
     dtype = PolicyConfig(compute_dtype=args.compute_dtype).resolved_dtype()
     body = format_table(times)
-    rows = f"{args.obs_dim} floats"
+    rows, layer = f"{args.obs_dim} floats", None
     if args.sensor == "grid":
-        rows = (f"8,010 inputs (packed grid rows of 410 words from real arenas; first layer "
-                f"{resolve_grid_layer(args.grid_layer, dtype)!r})")
+        layer = resolve_grid_layer(args.grid_layer, dtype)
+        rows = f"8,010 inputs (packed grid rows of 410 words from real arenas; first layer {layer!r})"
     body += (f"\n\nOne full `Learner.update` of {args.samples:,} samples x {rows}, {args.epochs} epochs x "
              f"{args.minibatches} minibatches, hidden {hidden}, matmuls in {str(dtype).removeprefix('torch.')}, "
              f"up to {torch.get_num_threads()} torch thread(s); "
              f"median of {args.repeats} updates per implementation, run interleaved after one warm-up update each. "
              f"Machine load at start: {load_start}; at end: {load_end} (other engineers share these cores).")
     title = "Learner update by implementation" + (" (grid sensor, 8,010 inputs)" if args.sensor == "grid" else "")
-    publish(args, "learner", argv, title, body)
+    fields = headline(times, args.sensor, layer, str(dtype).removeprefix("torch."), args.repeats)
+    publish(args, "learner", argv, title, body, {**fields, "note": busy_note(busy)},
+            f"Machine load at start / end: {load_start} / {load_end}")
     return 0

@@ -7,19 +7,20 @@ of each rollout, against agent-steps and wall time) and evaluates the final poli
 64 fresh arenas). Modes are `sync` or `async` (`env_runners(async_sampling=...)`), a runner
 count and a matmul dtype, written `sync:2:bfloat16`. The figures per agent-step do not depend
 on the machine's load (every mode is deterministic for its seed); the ones per second do. The
-table is printed and appended to BENCHMARKS.md under "Learning by sampling mode".
+table is printed; `--write` also logs it (`warp_het.bench.summary`).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import statistics
 import sys
 import time
 from pathlib import Path
 
-from warp_het.bench.common import bench_parser, machine_load, publish
+from warp_het.bench.common import bench_parser, busy_note, default_dtype, machine_load, publish
 
 DEFAULT_MODES = "sync:2:float32,sync:2:bfloat16,async:1:bfloat16"
 
@@ -86,9 +87,24 @@ def format_table(runs: list[dict], steps: int) -> str:
     return "\n".join(lines)
 
 
+def headline(runs: list[dict], types: int, steps: int) -> dict:
+    """The record's headline: the eval reward and agent-steps/s of sync:2 in the machine's dtype
+    (else of the first mode), means over its seeds."""
+    dtype = default_dtype()
+    modes = list(dict.fromkeys(r["mode"] for r in runs))
+    mode = next((m for m in modes if m in (f"sync:2:{dtype}", "sync:2:auto")), modes[0])
+    group = [r for r in runs if r["mode"] == mode]
+    reward = statistics.fmean(r["eval_reward"] for r in group)
+    rate = statistics.fmean(r["curve"][-1][0] / r["curve"][-1][1] for r in group)
+    chosen = mode.rsplit(":", 1)[-1]
+    return {"setting": f"{types}-type", "dtype": dtype if chosen == "auto" else chosen, "runs": None,
+            "basis": f"mean of {len(group)} seed{'s' if len(group) > 1 else ''}",
+            "figure": f"eval reward {reward:.1f} ({mode}, {steps:,} agent-steps), {rate:,.0f} agent-steps/s"}
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = bench_parser("learning", "Learning per agent-step and per second for sampling modes (sync / async_sampling), "
-                    "runner counts and matmul dtypes; appends the table to BENCHMARKS.md.")
+                    "runner counts and matmul dtypes.")
     parser.add_argument("--types", type=int, default=2, choices=(2, 3), help="Table I preset")
     parser.add_argument("--steps", type=float, default=1.2e6, help="agent-steps per run")
     parser.add_argument("--seeds", type=int, default=3, help="seeds 0..N-1 per mode")
@@ -107,7 +123,7 @@ def main(argv: list[str] | None = None) -> int:
         parser.error(f"--seeds must be >= 1, got {args.seeds}")
     if args.steps < 1:
         parser.error(f"--steps must be >= 1, got {args.steps:g}")
-    load_start = machine_load()
+    load_start, busy = machine_load(), os.getloadavg()[0]
     runs = []
     for seed in range(args.seeds):
         for mode in args.modes:
@@ -118,10 +134,11 @@ def main(argv: list[str] | None = None) -> int:
     if args.json is not None:
         args.json.write_text(json.dumps(runs))
     body = format_table(runs, int(args.steps))
+    load = f"Machine load at start / end: {load_start} / {machine_load()}"
     body += (f"\n\n{args.types}-type het from scratch, STE, default PPO settings, {int(args.steps):,} agent-steps "
              f"per run; train reward: cumulative reward per arena per 1000 steps of the rollout, mean over seeds; "
              f"eval: 1000 steps on 64 fresh arenas. Per agent-step figures are load-independent; agent-steps/s "
-             f"(whole run incl. start-up) and the per-second columns are not. Machine load at start / end: "
-             f"{load_start} / {machine_load()}.")
-    publish(args, "learning", argv, "Learning by sampling mode", body)
+             f"(whole run incl. start-up) and the per-second columns are not. {load}.")
+    publish(args, "learning", argv, "Learning by sampling mode", body,
+            {**headline(runs, args.types, int(args.steps)), "note": busy_note(busy)}, load)
     return 0

@@ -4,8 +4,7 @@ Random actions, 3-type het (Table I), the default sensor (16 sphere-cast rays ov
 degrees). For each arena count it measures agent-steps/s (robots x steps per second) in one
 process and in two processes (the arenas split between them, started together behind a
 barrier; the figure is all agent-steps over the slower process's wall time). Each figure is the
-median of `--repeats` runs. The table is printed and appended to BENCHMARKS.md with a
-description of the machine.
+median of `--repeats` runs. The table is printed; `--write` also logs it (`warp_het.bench.summary`).
 """
 
 from __future__ import annotations
@@ -20,7 +19,7 @@ import time
 import numpy as np
 
 from warp_het import faults
-from warp_het.bench.common import bench_parser, load_note, publish
+from warp_het.bench.common import bench_parser, busy_note, load_note, publish
 from warp_het.sim.config import SENSORS
 
 DEFAULT_ARENAS = (1, 64, 1024, 4096)
@@ -127,6 +126,15 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def headline(rows: list[dict], sensor: str, repeats: int) -> dict:
+    """The record's headline: one and two processes at 1024 arenas (else the largest count measured)."""
+    row = next((r for r in rows if r["arenas"] == 1024), rows[-1])
+    figure = (f"{row['one']:,.0f} / {row['two']:,.0f} agent-steps/s (1 / 2 processes, {row['arenas']} arenas)"
+              if row["two"] is not None else f"{row['one']:,.0f} agent-steps/s (1 process, {row['arenas']} arenas)")
+    return {"setting": "grid sensor" if sensor == "grid" else "16 rays", "dtype": None, "figure": figure,
+            "runs": repeats}
+
+
 def _positive_ints(text: str) -> tuple[int, ...]:
     try:
         values = tuple(int(v) for v in text.split(","))
@@ -139,8 +147,7 @@ def _positive_ints(text: str) -> tuple[int, ...]:
 
 def build_parser() -> argparse.ArgumentParser:
     parser = bench_parser("sim", "Simulator throughput (random actions, 3-type het, 16 rays or --sensor grid): "
-                          "agent-steps/s for several arena counts in one and two processes; appends the table to "
-                          "BENCHMARKS.md.")
+                          "agent-steps/s for several arena counts in one and two processes.")
     parser.add_argument("--arenas", type=_positive_ints, default=DEFAULT_ARENAS,
                         help="comma-separated arena counts")
     parser.add_argument("--repeats", type=int, default=5, help="timed runs per figure; the median is reported")
@@ -180,7 +187,9 @@ def main(argv: list[str] | None = None) -> int:
         total = sum(prof.values())
         split = ", ".join(f"{name} {ms:.2f} ms ({100 * ms / total:.0f}%)" for name, ms in prof.items())
         body += f"\n\nPer-step kernel time at {args.profile} arenas, one process: {total:.1f} ms = {split}."
-    body += f"\n\nMedian of {args.repeats} runs per figure. {load_note(load_start, os.getloadavg()[0])}"
+    load = load_note(load_start, os.getloadavg()[0])
+    body += f"\n\nMedian of {args.repeats} runs per figure. {load}"
     title = "Simulator throughput" + (" (grid sensor, 8,010 inputs)" if args.sensor == "grid" else "")
-    publish(args, "sim", argv, title, body)
+    publish(args, "sim", argv, title, body, {**headline(rows, args.sensor, args.repeats), "note": busy_note(load_start)},
+            load)
     return 0

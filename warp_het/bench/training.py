@@ -8,17 +8,18 @@ asked (`dense:float32`), side by side. A figure is all agent-steps of
 `--iterations` training iterations (sample + update + weight push) over their wall time, after
 one untimed warm-up iteration; each is the median of `--repeats` such windows. The time split
 says where an iteration goes: sampling (of which the runners' policy inference and simulator
-stepping), the learner's update (GAE + PPO epochs) and the weight push. The table is printed
-and appended to BENCHMARKS.md under "Training throughput".
+stepping), the learner's update (GAE + PPO epochs) and the weight push. The table is printed; `--write` also logs it
+(`warp_het.bench.summary`).
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 import statistics
 import sys
 
-from warp_het.bench.common import bench_parser, machine_load, publish
+from warp_het.bench.common import bench_parser, busy_note, default_dtype, machine_load, publish
 from warp_het.rl.grid_input import GRID_LAYERS
 from warp_het.rl.policy import COMPUTE_DTYPES
 from warp_het.sim.presets import WORLDS
@@ -138,10 +139,23 @@ def format_table(rows: list[dict]) -> str:
     return "\n".join(lines)
 
 
+def headline(rows: list[dict], world: str, types: int, repeats: int) -> dict:
+    """The record's headline: the default layout (process x2 sync) if measured, else the first row;
+    its first layer where the run compared them."""
+    row = next((r for r in rows if r["backend"] == "process" and r["runners"] == 2 and r["mode"] == "sync"), rows[0])
+    layer = f", first layer {row['grid_layer']}" if any(r["grid_layer"] for r in rows) else ""
+    setting = "paper_scale world" if world == "paper_scale" else f"{world} world"
+    if types != 3:
+        setting += f", {types}-type"
+    dtype = row["grid_layer"].partition(" (")[2].rstrip(")") or default_dtype()
+    return {"setting": setting, "dtype": dtype, "runs": repeats,
+            "figure": f"{row['agent_steps_per_s']:,.0f} agent-steps/s ({row['backend']} x{row['runners']} "
+                      f"{row['mode']}{layer})"}
+
+
 def build_parser() -> argparse.ArgumentParser:
     parser = bench_parser("train", "End-to-end PPO training throughput (sampling + update, default settings, 3-type het) for "
-                    "the inline backend and 1 and 2 process runners, with the time split; appends the table "
-                    "to BENCHMARKS.md.")
+                    "the inline backend and 1 and 2 process runners, with the time split.")
     parser.add_argument("--iterations", type=int, default=5, help="training iterations per timed window")
     parser.add_argument("--repeats", type=int, default=3, help="timed windows per layout; the median is reported")
     parser.add_argument("--arenas", type=int, default=None, help="arenas in total (default: the algorithm's)")
@@ -177,7 +191,7 @@ def main(argv: list[str] | None = None) -> int:
             make_config(backend, runners, args.arenas, args.types, mode, args.world).validate()
     except ValueError as error:
         parser.error(str(error))
-    load_start = machine_load()
+    load_start, busy = machine_load(), os.getloadavg()[0]
     rows = run(args.layouts, args.iterations, args.repeats, args.arenas, args.types, progress=True, world=args.world,
                grid_layers=layers)
     load_end = machine_load()
@@ -196,5 +210,7 @@ def main(argv: list[str] | None = None) -> int:
              f"update, so the wait is what sampling takes beyond the update. inference and simulator are the "
              f"runners' time per rollout (mean over runners). Machine load at start / end: {load_start} / {load_end} (other "
              f"engineers share these 2 cores; CPU pressure is the % of time some task waited for a core).")
-    publish(args, "train", argv, "Training throughput", body)
+    publish(args, "train", argv, "Training throughput", body,
+            {**headline(rows, args.world, args.types, args.repeats), "note": busy_note(busy)},
+            f"Machine load at start / end: {load_start} / {load_end}")
     return 0

@@ -91,6 +91,10 @@ def finish_stage(pipeline, algo, spec, arena, run_id, store: CheckpointStore, hi
     stamp = int(time.time() * 1000)
     pipeline.client.log_batch(run_id, metrics=[Metric(k, float(v), stamp, 0) for k, v in summary.items()],
                           synchronous=True)
+    if not pipeline.single_run:  # the pipeline's own run shows every stage's results (`PIPELINE_CURVES`)
+        pipeline.client.log_batch(pipeline.parent_id, metrics=[Metric(f"{spec.name}/{k}", float(v), stamp, 0)
+                                                               for k, v in summary.items() if k.startswith("eval_")],
+                                  synchronous=True)
     pipeline._say(stage_lib.table_markdown(table, f"Evaluation: {title} (MLflow run {run_id})"))
     decisions = arena.episode_length // arena.decision_period  # rollouts count decisions
     tail = history[-final_train_window(decisions, algo.config.env_runners.rollout_length):]

@@ -59,6 +59,10 @@ RESULT_TAG = "warp_het.result"
 """A stage run's result (run id, checkpoint, evaluation summary...) as JSON; with `single_run`
 one tag per stage, `warp_het.result.<stage>`."""
 RUNNING_STAGE_TAG = "warp_het.stage"
+PIPELINE_CURVES = ("cum_reward_per_1000", "task_completion_per_1000", "right_wrong_ratio", "agent_steps_per_s")
+"""The training curves a pipeline's own run carries per stage, as `<stage>/<metric>` over the stage's
+agent-steps (beside each stage's `<stage>/eval_*` results), so the pipeline's row in the MLflow UI
+charts them without opening its stage runs; the stage runs keep every metric."""
 """`single_run`: the stage being trained (found unfinished by --resume)."""
 
 
@@ -187,9 +191,10 @@ class CurriculumPipeline:
             tags["mlflow.parentRunId"] = self.outer_parent_id
         if self.argv is not None:
             tags["command"] = "python -m pipelines.curriculum " + shlex.join(self.argv)
+        started = time.strftime("%m%d-%H%M%S", time.gmtime())  # pipelines of one setting told apart in the UI
         run = self.client.create_run(self.exp_id, tags=tags,
                                      run_name=self.run_name or f"curriculum-{s.types}type-{s.encoding}-seed{s.seed}"
-                                     + ("" if s.world == presets.DEFAULT_WORLD else f"-{s.world}"))
+                                     + ("" if s.world == presets.DEFAULT_WORLD else f"-{s.world}") + f"-{started}")
         self.parent_id = run.info.run_id
         tracking.log_params(self.client, self.parent_id, tracking.flatten("", s.to_dict()))
 
@@ -296,7 +301,7 @@ class CurriculumPipeline:
                     self.client.update_run(run_id, status="RUNNING")
                     self.client.set_tag(run_id, "warp_het.pid", str(os.getpid()))
                 resumed, history = self._restore(spec, algo, store)
-                self._relog_missing(run_id, history, logger)
+                self._relog_missing(spec, run_id, history, logger)
             elif self.single_run:
                 run_id = self.parent_id
                 for key, value in {"init_from": source["run_id"] if source else "scratch",
@@ -345,7 +350,12 @@ class CurriculumPipeline:
         finally:
             algo.stop()
 
-    def _relog_missing(self, run_id: str, history: list[dict], logger: tracking.MetricLogger) -> None:
+    @staticmethod
+    def pipeline_curves(stage: str, metrics: dict) -> dict[str, float]:
+        """The `PIPELINE_CURVES` of one iteration's metrics, named `<stage>/<metric>` for the pipeline's run."""
+        return {f"{stage}/{k}": float(metrics[k]) for k in PIPELINE_CURVES if k in metrics}
+
+    def _relog_missing(self, spec, run_id: str, history: list[dict], logger: tracking.MetricLogger) -> None:
         """Sends the restored iterations that never reached MLflow (e.g. logged while the
         tracking server was down, when the run then ended)."""
         logged = self.client.get_metric_history(run_id, "iteration")
@@ -353,6 +363,8 @@ class CurriculumPipeline:
         for entry in history:
             if int(entry.get("agent_steps", -1)) > last:
                 logger.log(run_id, int(entry["agent_steps"]), entry)
+                if not self.single_run:
+                    logger.log(self.parent_id, int(entry["agent_steps"]), self.pipeline_curves(spec.name, entry))
 
     def _restore(self, spec, algo, store: CheckpointStore) -> tuple[bool, list[dict]]:
         """Continues an interrupted stage from its newest intact checkpoint set, if any."""
@@ -392,6 +404,8 @@ class CurriculumPipeline:
                 scalar = {k: float(v) for k, v in metrics.items() if isinstance(v, (int, float, np.floating, np.integer))}
                 history.append({**scalar, "wall_time": time.time()})  # wall_time: for bench_concurrent
                 logger.log(run_id, done, scalar)
+                if not self.single_run:
+                    logger.log(self.parent_id, done, self.pipeline_curves(spec.name, scalar))
                 held = faults.hold_requested(spec.name, algo.iteration)
                 if held or time.monotonic() - last_save >= self.settings.checkpoint_every_s:
                     store.save(algo, history)

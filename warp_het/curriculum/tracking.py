@@ -56,6 +56,10 @@ HTTP_RETRY_DEFAULTS = {
 }
 
 
+TRACKING_SCHEMES = ("sqlite", "http", "https", "postgresql", "mysql", "mssql", "databricks")
+"""URI schemes of the stores MLflow 3 tracks to (its file store is gone)."""
+
+
 class TrackingUnreachable(ValueError):
     """The tracking store a URI names cannot be used: the server does not answer, or the folder of
     a sqlite database cannot be created or written. The message is one line naming URI and cause."""
@@ -180,9 +184,16 @@ def check_tracking_uri(uri: str, timeout_s: float = 5.0) -> None:
 
     `http(s)://`: GET `<uri>/health`, then `<uri>/api/2.0/mlflow/experiments/search?max_results=1`
     (urllib, no retries; an HTTP 401/403 counts as answering). `sqlite:///`: the database's folder
-    must exist or be creatable, and be writable. Other schemes are not checked.
+    must exist or be creatable, and be writable. A scheme MLflow's tracking store does not take
+    (not in `TRACKING_SCHEMES`) is refused at once; the other database schemes are not checked.
     """
     scheme = uri.split("://", 1)[0].lower() if "://" in uri else ""
+    if scheme not in TRACKING_SCHEMES:
+        why = ("MLflow 3 refuses its file store (maintenance mode)" if scheme == "file"
+               else f"unknown scheme {scheme or '(none)'!r}")
+        raise TrackingUnreachable(f"tracking_uri {uri!r}: {why}; allowed: "
+                                  f"{', '.join(s + '://' for s in TRACKING_SCHEMES)} (e.g. {DEFAULT_TRACKING_URI} "
+                                  "or http://127.0.0.1:5000)")
     if scheme == "sqlite" and uri.startswith("sqlite:///"):
         _check_sqlite(uri)
         return
