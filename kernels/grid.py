@@ -32,7 +32,8 @@ its closest thing whatever the painting order (tests/test_grid.py holds the kern
 float64 reference and to any order). Painting the walls last means no cell ever needs the
 band's owner byte. The hot geometry takes max and clamp without wp.max's and wp.clamp's NaN
 checks (`fmax`, `fclamp`: no NaN reaches them; same results). Every step of this was checked to
-give the same bytes as the kernel before it (BENCHMARKS.md, 2026-12-24).
+give the same bytes as the kernel before it (`python -m warp_het.bench.grid_bytes`) and timed by
+the per-kernel split of `python -m warp_het.bench sim --sensor grid --profile 1024`.
 """
 
 import warp as wp
@@ -40,8 +41,9 @@ import warp as wp
 from .structs import ArenaModel, ArenaState
 
 # Without LLVM's vectorizers: they pack this kernel's scalar geometry into shuffled vector registers,
-# and write_grid is 3.7% faster without (same bits; BENCHMARKS.md, 2026-12-24). The one loop that
-# gains from them, over the rows' wall ranges in `paint_empty_band`, asks for them by a pragma.
+# and write_grid is faster without (same bits; `python -m warp_het.bench sim --sensor grid --profile
+# 1024`). The one loop that gains from them, over the rows' wall ranges in `paint_empty_band`,
+# asks for them by a pragma.
 _FLAGS = (wp.config.cpu_compiler_flags or "-march=native") + " -fno-slp-vectorize -fno-vectorize"
 wp.set_module_options({"enable_backward": False, "optimization_level": 3, "cpu_compiler_flags": _FLAGS})
 
@@ -199,7 +201,7 @@ def paint_disc(codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=wp.uin
 
     A disc whose cell box is at most 3 x 3 (every task and robot of the presets) takes the
     branch-free path: all 9 cells of a fixed box, each kept or rewritten unchanged by a select,
-    so no mispredicted branch per cell (2x faster here than the loop below, same cells)."""
+    so no mispredicted branch per cell (faster than the loop below, same cells)."""
     if wp.abs(u) - q > (float(rows) * 0.5 + 1.0) * s or wp.abs(v) - q > (float(cols) * 0.5 + 1.0) * s:
         return 0  # a cell or more off the grid (about 40% of the tasks of a 20 m arena for a robot off its centre)
     ri = disc_cell_range(u, q, s, rows)
@@ -295,7 +297,7 @@ def settle_disc(codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=wp.ui
                                 things)
         return
     bits = clashes
-    while bits != 0:  # one pass per set bit, lowest first (3% faster here than walking the 3 x 3 box)
+    while bits != 0:  # one pass per set bit, lowest first (faster than walking the 3 x 3 box)
         b = wp.bit_count((bits & (-bits)) - 1)
         bits = bits & (bits - 1)
         settle_cell(codes, owner, row, ri[0] + b / 3, rj[0] + b % 3, a, thing, tag, p, q, o, fwd, left, s, rows, cols,
@@ -410,7 +412,8 @@ def paint_empty_band(codes: wp.array2d(dtype=wp.uint8), held_cells: wp.array2d(d
     all (more than GRID_HELD_CAP, or a grid of more than 65,536 cells, whose indices a uint16
     cannot hold). The arguments are write_grid's names for the robot's grid and walls.
     Native code because Warp compiles a loop of its own one iteration at a time: this one computes
-    16 rows' ranges at once (write_grid's walls 2x faster; BENCHMARKS.md, 2026-12-24)."""
+    16 rows' ranges at once (write_grid's walls faster; `python -m warp_het.bench sim --sensor grid
+    --profile 1024`)."""
     ...
 
 

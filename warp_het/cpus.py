@@ -6,17 +6,15 @@ A run's learner uses a fixed number of torch threads, chosen when it is built
 thread count that followed the load made the result depend on it (bfloat16 matmuls round
 differently on 1 and 2 threads). The price of fixed threads is paid where two jobs share the
 cores. libgomp's threads spin at every barrier before they sleep, 300,000 times by default, so
-one job's update threads spun on the cores the other job's threads needed: two 2-thread jobs fell
-to 10% of one job's throughput together (BENCHMARKS.md, "2 training jobs at once"). Sleeping at
-once (`OMP_WAIT_POLICY=PASSIVE`) cured that but cost one job alone 15% (every parallel region then
-wakes its threads through the kernel); `GOMP_SPINCOUNT=1000` keeps both: a thread spins long
-enough to catch the next torch op of the same update, not long enough to starve another job
-(on the 2-core AMD EPYC, family 26, 2026-12-24: het alone 289k agent-steps/s against 298k at
-30,000 spins and 209k passive; two jobs 111% of one alone against 23% at 30,000 spins; "Spin
-of the learner's OpenMP threads" in BENCHMARKS.md). The variable must be in the environment
-before torch loads libgomp, so the commands set it where they start (`process_environment`,
-called by `pipelines/__init__.py` and `warp_het/bench/__main__.py` before anything imports
-torch); runner processes inherit it. A user's own setting wins.
+one job's update threads spin on the cores the other job's threads need, and two 2-thread jobs
+together train far slower than one alone. Sleeping at once (`OMP_WAIT_POLICY=PASSIVE`) cures
+that but slows one job alone (every parallel region then wakes its threads through the kernel);
+`GOMP_SPINCOUNT=1000` keeps both: a thread spins long enough to catch the next torch op of the
+same update, not long enough to starve another job (measured by `GOMP_SPINCOUNT=<n> python -m
+warp_het.bench concurrent`: one job alone and two at once, per spin count). The variable must be
+in the environment before torch loads libgomp, so the commands set it where they start
+(`process_environment`, called by `pipelines/__init__.py` and `warp_het/bench/__main__.py` before
+anything imports torch); runner processes inherit it. A user's own setting wins.
 """
 
 from __future__ import annotations
@@ -59,9 +57,9 @@ def cpu_model() -> str:
     """The CPU's model name (/proc/cpuinfo) with its family and model numbers where the kernel
     gives them, else the platform's processor or machine name.
 
-    The numbers tell CPUs apart that share a marketing name: "AMD EPYC" has been a Zen 3 with
-    AVX2 only (float32 matmuls) and a family-26 part with AVX512-BF16 (bfloat16 matmuls) on this
-    project's machines; their figures and runs must not be filed under one name."""
+    The numbers tell CPUs apart that share a marketing name: one name (e.g. "AMD EPYC") covers
+    parts with AVX2 only (float32 matmuls) and parts with AVX512-BF16 (bfloat16 matmuls), whose
+    figures and runs must not be filed under one name."""
     import platform
 
     fields = _cpuinfo_first_core()

@@ -1,9 +1,10 @@
 """Atomic file writes: a file is either its complete new content or untouched, never half-written.
 
-Everything warp-het writes for a user (checkpoints, summaries, reports, plots, GIFs,
-BENCHMARKS.md, hold markers) goes through `atomic_path`: the content is written to a hidden
-temporary file in the same directory and renamed over the target (`os.replace` is atomic on
-one file system); on any error, Ctrl-C included, the temporary file is removed.
+Everything warp-het writes for a user (checkpoints, summaries, reports, plots, GIFs, the page
+generated from the benchmark log, hold markers) goes through `atomic_path`: the content is
+written to a hidden temporary file in the same directory and renamed over the target
+(`os.replace` is atomic on one file system); on any error, Ctrl-C included, the temporary file
+is removed.
 """
 
 from __future__ import annotations

@@ -59,7 +59,7 @@ def add_world(p: argparse.ArgumentParser) -> None:
                    help="default: 16 rays, dt 0.1 s, a decision every step, 1000-step episodes; paper_scale: our "
                         "reading of the paper's Unity set-up, the 40x40x5 grid sensor (8,010 inputs for 3 types), "
                         "dt 0.02 s, a decision every 5 physics steps, episodes of 5000 physics steps = 1000 "
-                        "decisions (README: the paper_scale world)")
+                        "decisions (docs/paper_scale.md)")
 
 
 def add_runner_args(p: argparse.ArgumentParser, runners_help: str) -> None:

@@ -245,7 +245,7 @@ def client_for(uri: str):
 EXPERIMENT_KIND_TAG, MODEL_TRAINING = "mlflow.experimentKind", "custom_model_development"
 """MLflow 3's experiment type, "Machine learning model training" (no "choose the type" prompt).
 MLflow 3.18 still opens an experiment in the view of the sidebar's GenAI / Model training switch
-(a fresh browser: GenAI); the README's route says to pick Model training (`workflowType=machine_learning`)."""
+(a fresh browser: GenAI); the route of docs/mlflow_ui.md picks Model training (`workflowType=machine_learning`)."""
 
 
 def experiment_id(client, name: str, uri: str) -> str:

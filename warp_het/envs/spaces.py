@@ -13,7 +13,7 @@ RENDER_FPS = 10
 
 
 def observation_bounds(config: ArenaConfig) -> tuple[np.ndarray, np.ndarray]:
-    """(low, high) float32 [obs_dim] of one robot's observation (layout: README, `ArenaConfig.obs_dim`).
+    """(low, high) float32 [obs_dim] of one robot's observation (layout: docs/DESIGN.md §3, `ArenaConfig.obs_dim`).
 
     Type encoding [-1, 1] (one space for every encoding: ste is +-1, ohe 0/1, none 0); forward
     fraction [0, 1] (the collision kernel clamps it); turn, sin and cos of the heading [-1, 1]

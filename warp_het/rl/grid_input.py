@@ -29,32 +29,21 @@ The dense methods run in the compute dtype (bfloat16 where the CPU has AMX: the 
 exact, the weight and the vector features are rounded as in the dense policy); "set_cells" in
 float32 whatever the compute dtype.
 
-Why this rule: forward + backward of the layer on 3,072 rows of a real 3-type arena (64 arenas
-stepped with random actions; about 1,030 of the 1,600 cells set, some 790 of them walls),
-samples/s at one / two torch threads, medians of five interleaved passes of `python -m
-warp_het.bench grid-layer` on the 2-core AMD EPYC (Zen 3, AVX2, no AMX; float32), 2026-12-19,
-while another engineer's jobs kept the machine at load 3-4 (so the two-thread figures, which
-need both cores, are far below an idle machine's): set_cells 21.8k / 15.2k, its numba twin
-(`warp_het.bench.grid_layer_numba`) 15.8k / 13.6k, dense_by_tag 9.3k / 3.6k, dense 5.9k / 2.6k,
-the float32 nn.Linear on rows already dense 8.7k / 7.5k; on an idle machine the day before,
-dense_by_tag 9.8k / 17.1k and the dense nn.Linear 9.8k / 17.7k. With the walls thinned to the
-edge of their region (`--thin-walls`, 345 cells set) set_cells makes 32.2k / 21.1k (numba
-31.8k / 25.2k) and the dense methods stay where they were: set_cells' cost follows the set
-cells, the dense ones' does not. On the 2-core AMX Xeon (earlier sitting, bfloat16) dense_by_tag
-made 52k / 84k, above set_cells' float32 figures here, so it stays "auto" in bfloat16 (set_cells
-was not measured on that machine). The gathers csr (torch.sparse.mm) and embedding_bag lost on
-both machines (0.1x dense_by_tag on the Xeon, 0.47x and 0.68x on the EPYC) and were removed;
-set_cells does their arithmetic without their per-entry overhead. In a whole PPO update (98,304
-rows, float32, same load) set_cells took 17.6 s against dense_by_tag's 41.4 s, and paper_scale
-training ran 2.24x faster (BENCHMARKS.md, "The set_cells first layer").
-
-Under ML-Agents' wall rule (about 453 cells set) on the 2-core AMD EPYC of family 26 (AVX-512
-with AVX512-BF16, no AMX), 2026-12-24: the kernel alone makes 66.5k / 116.6k samples/s at one /
-two threads (16-float registers; 56.3k / 109.5k with 8-float ones), and paper_scale training
-(`bench train --world paper_scale`, 2 process runners) 33,074 decisions/s with set_cells
-against 17,535 with dense_by_tag in bfloat16 (AVX512-BF16 runs bfloat16 on the vector units, at
-most twice float32's rate, so the dense matmul's 87% zeros still cost) and 5,310 with the
-float32 dense layer: so "auto" keeps dense_by_tag only where AMX runs the bfloat16 matmul.
+Why this rule (measured by `python -m warp_het.bench grid-layer`: forward + backward of the layer
+on 3,072 packed rows of real 3-type arenas at one and two torch threads, `--outside-walls` for
+the retired wall rule's denser rows; by `python -m warp_het.bench learner --sensor grid` for a
+whole PPO update; and by `python -m warp_het.bench train --world paper_scale --grid-layers
+set_cells,dense_by_tag` for training): set_cells' cost follows the set cells, the dense
+methods' does not, and most of a row's cells are empty. In float32 set_cells is faster than
+the dense methods in the layer alone, in a whole update and in training; its numba twin
+(`warp_het.bench.grid_layer_numba`) does the same arithmetic and stays a benchmark candidate.
+The gathers csr (torch.sparse.mm) and embedding_bag lost to dense_by_tag and were removed;
+set_cells does their arithmetic without their per-entry overhead.
+AVX512-BF16 without AMX runs bfloat16 on the vector units, at most twice float32's rate, so the
+dense matmul still pays for the row's zeros and set_cells stays faster there. AMX tiles run the
+bfloat16 matmul several times faster, and dense_by_tag in bfloat16 on an AMX CPU trained
+paper_scale faster than any float32 first layer had before set_cells existed; set_cells has not
+been measured on an AMX CPU, so "auto" keeps dense_by_tag there.
 
 Pure torch and a C++ extension (never imports warp); the packed words are only copied and
 reinterpreted as bytes.
@@ -96,10 +85,8 @@ def amx_tiles() -> bool:
 def auto_grid_layer(dtype: torch.dtype, amx: bool | None = None) -> str:
     """What "auto" stands for with matmuls in `dtype` on a CPU with (`amx`; None: this CPU's
     `amx_tiles()`) or without AMX tiles: "dense_by_tag" for bfloat16 with AMX, "set_cells"
-    otherwise. Measured (module doc, BENCHMARKS.md): dense_by_tag in bfloat16 on the AMX Xeon
-    trained paper_scale at 20,224 decisions/s before set_cells existed, so it stays there until
-    set_cells is measured on such a CPU; on the AVX512-BF16 EPYC, whose bfloat16 runs on the
-    vector units, set_cells made 33,074 against dense_by_tag's 17,535."""
+    otherwise (why: the module doc; measured by `python -m warp_het.bench grid-layer` and
+    `python -m warp_het.bench train --world paper_scale --grid-layers set_cells,dense_by_tag`)."""
     if amx is None:
         amx = amx_tiles()
     return "dense_by_tag" if dtype == torch.bfloat16 and amx else "set_cells"

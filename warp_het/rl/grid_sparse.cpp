@@ -26,8 +26,8 @@
 namespace {
 
 // Vector width: 16-float registers with AVX-512, else 8-float (AVX2) ones. The hidden block is 64
-// units either way (4 or 8 registers of accumulators): on the AVX-512 EPYC (family 26) 128 units
-// gained nothing at 2 threads and lost at 1. The block sizes below fix the order of every sum, so
+// units either way (4 or 8 registers of accumulators); a block of 128 units gained nothing at 2
+// threads and lost at 1 (`python -m warp_het.bench grid-layer`). The block sizes below fix the order of every sum, so
 // the bits do not depend on the vector width (nor on the thread count).
 #ifndef GS_VEC
 #if defined(__AVX512F__)
@@ -229,7 +229,7 @@ std::vector<torch::Tensor> weight_grad(const torch::Tensor& rows_in, const torch
   // Tasks: one per chunk of DW_CELLS cells (all hidden blocks), and one per hidden block for the
   // vector columns and the bias. A cell task lists the rows of each of its grid columns (CSC,
   // rows ascending), then sums G's rows over them per hidden block, DW_ROWS rows at a time so
-  // the part of G being read stays in L1 (measured on the EPYC: 128 rows beat 64, 256 and 1,024).
+  // the part of G being read stays in L1 (128 rows beat 64, 256 and 1,024 in `bench grid-layer`).
   const int64_t cell_tasks = (cells + DW_CELLS - 1) / DW_CELLS;
   at::parallel_for(0, cell_tasks + blocks, 1, [&](int64_t lo, int64_t hi) {
     std::vector<int32_t> begin, next, members, set_rows;

@@ -52,9 +52,10 @@ class PolicyConfig:
     """How the first layer reads packed grid rows (unused for dense observations), one of
     "auto", "dense", "dense_by_tag" or "set_cells" (`warp_het.rl.grid_input`; all compute the
     same Linear). "auto" is the fastest measured for the CPU and compute dtype
-    (`grid_input.auto_grid_layer`): "dense_by_tag" in bfloat16 on a CPU with AMX, "set_cells"
-    (a C++ kernel over the set cells, built once per machine, float32; falls back to
-    "dense_by_tag" with a warning where it cannot be built) everywhere else."""
+    (`grid_input.auto_grid_layer`, by `python -m warp_het.bench grid-layer`): "dense_by_tag" in
+    bfloat16 on a CPU with AMX, "set_cells" (a C++ kernel over the set cells, built once per
+    machine, float32; falls back to "dense_by_tag" with a warning where it cannot be built)
+    everywhere else."""
 
     def __post_init__(self) -> None:
         if not isinstance(self.hidden_sizes, tuple):

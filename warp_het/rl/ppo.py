@@ -63,7 +63,7 @@ class PPOSettings:
     implementation: str = "fused"
     """How the loss gradient is computed: "autograd" (`ppo_loss` then `loss.backward()`, the
     specification) or "fused" (`warp_het.rl.fused`: the same gradient by hand-written backward
-    passes, faster on CPU; BENCHMARKS.md "Learner update by implementation")."""
+    passes, faster on CPU; measured by `python -m warp_het.bench learner`)."""
 
     def __post_init__(self) -> None:
         def check(name: str, ok: bool, allowed: str) -> None:

@@ -4,8 +4,8 @@ Two worlds hold these scenarios (`WORLDS`, chosen by `world(name, ...)` and the 
 
 * `default` (`by_types`): 16 sphere-cast rays, one decision per physics step of dt 0.1 s,
   episodes of 1000 steps;
-* `paper_scale` (`paper_scale`): our reading of the paper's Unity set-up (README, "The
-  paper_scale world") — the 40 x 40 x 5 grid sensor (Table II's 8,010 inputs), Unity's default
+* `paper_scale` (`paper_scale`): our reading of the paper's Unity set-up
+  (docs/paper_scale.md) — the 40 x 40 x 5 grid sensor (Table II's 8,010 inputs), Unity's default
   fixed timestep dt 0.02 s, ML-Agents' default decision period of 5 physics steps, episodes of
   5000 physics steps (1000 decisions). Every other field is the default world's: speeds and turn
   rates are per second and every length is in metres, so one decision is 0.1 s and one episode

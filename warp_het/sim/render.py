@@ -1,6 +1,6 @@
 """Pictures of one arena from `ArenaBatch.state()`, and atomic GIF writing.
 
-`render_arena` draws with PIL's ImageDraw (no matplotlib: a 480 px frame takes ~1-3 ms):
+`render_arena` draws with PIL's ImageDraw (no matplotlib: ImageDraw draws a frame in milliseconds):
 
 - the floor inside dark walls, static obstacles as grey discs;
 - tasks as diamonds in a light tint of the colour of their *current* label;

@@ -168,18 +168,20 @@ def make_summary(study: str, cell: Cell, results: dict[str, dict], client, pipel
 
 FLOAT32_PEAK_RATE = {"default": 92_522.0, "paper_scale": 4_670.0}
 """The fastest training measured with float32 matmuls, per world, in agent-steps (decisions) per
-second; all on the 2-core AMD EPYC (AVX2, no AMX or AVX512-BF16): no float32 training throughput
-was measured on the AMX Xeon. BENCHMARKS.md: default, process x2 sync, "Training throughput —
-2026-12-17 07:05" (its fastest row); paper_scale, the 3-type STE het curriculum run's 21.05 s per
-iteration of 98,304 decisions, "This machine against the AMX Xeon — 2026-12-17" (faster than that
-sitting's short benchmark windows, 3,200 2-type and 3,726 3-type). The AMX Xeon, bfloat16, ran
-187,528 and 20,224 there."""
+second, on a CPU without AMX or AVX512-BF16 (no float32 training was measured on an AMX CPU).
+Where the values come from, both records of benchmarks/log.jsonl: default, the fastest row (process
+x2 sync) of `python -m warp_het.bench train`; paper_scale, the seconds per iteration (98,304
+decisions each) of a 3-type STE het curriculum run, faster than the short windows of `python -m
+warp_het.bench train --world paper_scale` on the same CPU. bfloat16 on an AMX CPU trained both
+worlds well above these rates (the same log)."""
 AMX_MARGIN = 1.3
 """How far above `FLOAT32_PEAK_RATE` a run's throughput must be for it to count as bfloat16 on
-bfloat16 matrix hardware: room for load, the type count and a float32 machine faster than ours."""
-NO_BF16_CPUS = {"AMD EPYC": 'BENCHMARKS.md, "This machine against the AMX Xeon — 2026-12-17": AVX2, '
+bfloat16 matrix hardware: room for load, the type count and a float32 machine faster than the
+one measured."""
+NO_BF16_CPUS = {"AMD EPYC": 'benchmarks/log.jsonl, "This machine against the AMX Xeon — 2026-12-17": AVX2, '
                             'no AMX or AVX512-BF16'}
-"""CPU model strings (`cpu_model`) measured without bfloat16 matrix instructions, and where."""
+"""CPU model strings (`cpu_model`) measured without bfloat16 matrix instructions, and the record
+of benchmarks/log.jsonl that says so."""
 
 
 def run_provenance(settings: PipelineSettings) -> dict:
@@ -224,10 +226,9 @@ def provenance(summary: dict) -> dict:
     - "inferred" for summaries without it, where the evidence supports it: the dtype its settings fix
       (`compute_dtype` not "auto"); float32 where a recorded CPU model is in `NO_BF16_CPUS` ("auto"
       picks float32 there); AMX bfloat16 where the slowest stage it trained ran faster than
-      `AMX_MARGIN` (1.3) x the fastest float32 rate measured in its world (`FLOAT32_PEAK_RATE`: 92,522
-      agent-steps/s in `default`, 4,670 decisions/s in `paper_scale`, BENCHMARKS.md), i.e. above
-      120,279 and 6,071: no float32 machine measured trains that fast, and a stage's steps over its
-      wall time (evaluation included) is below its training rate.
+      `AMX_MARGIN` x the fastest float32 rate measured in its world (`FLOAT32_PEAK_RATE`): no
+      float32 machine measured trains that fast, and a stage's steps over its wall time
+      (evaluation included) is below its training rate.
     - "unknown" otherwise: slower runs (a bfloat16 run on shared cores can be as slow as float32),
       resumed runs (their attempts may have run on different CPUs), worlds without a float32
       measurement, a recorded float32-only CPU that ran faster than float32 allows.

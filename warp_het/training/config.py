@@ -67,8 +67,8 @@ class RunnerSettings:
     backends only), so the runners' cores never idle during the update. The price is a policy
     lag of one update: a rollout is sampled with the weights from before the latest update,
     and the learner uses the decoupled PPO objective (`Learner.update(proximal=True)`). More
-    agent-steps/s, a little less learning per sample (BENCHMARKS.md, "Learning by sampling
-    mode")."""
+    agent-steps/s, a little less learning per sample (measured by `python -m warp_het.bench
+    learning`, sync against async modes)."""
 
     def __post_init__(self):
         check_int("num_env_runners", self.num_env_runners, 1)
