@@ -12,8 +12,8 @@ import sys
 from warp_het import options
 from warp_het.cli import StopSignals, exit_code, is_operator_fault, report_fault, run_main
 from warp_het.curriculum import stages as stage_lib
-from warp_het.curriculum.pipeline import PRESETS, CurriculumPipeline, NothingToResume, PipelineSettings
-from warp_het.curriculum.settings import dtype_training, world_compute_dtype
+from warp_het.curriculum.pipeline import CurriculumPipeline
+from warp_het.curriculum.settings import PRESETS, NothingToResume, PipelineSettings, dtype_training, world_compute_dtype
 from warp_het.curriculum.tracking import DEFAULT_TRACKING_URI, TrackingUnreachable
 from warp_het.rl.policy import COMPUTE_DTYPES
 

@@ -16,7 +16,8 @@ from pathlib import Path
 from warp_het import options
 from warp_het.cli import run_main
 from warp_het.studies.replication import reproduction_page
-from warp_het.studies.summaries import RESULTS_DIR, atomic_write
+from warp_het.files import atomic_write_text
+from warp_het.studies.summaries import RESULTS_DIR
 
 
 def build_parser():
@@ -36,7 +37,7 @@ def build_parser():
 def main(argv: list[str] | None = None, out=sys.stdout) -> int:
     args = build_parser().parse_args(argv)
     text, data = reproduction_page(args.results_dir)
-    atomic_write(Path(args.out), text)
+    atomic_write_text(Path(args.out), text)
     for world, verdicts in data["verdicts"].items():
         for claim, verdict in verdicts.items():
             print(f"{world:>14}  {claim}  {verdict}", file=out)

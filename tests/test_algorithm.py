@@ -9,7 +9,9 @@ import pytest
 import torch
 
 from warp_het.sim import presets
-from warp_het.training.algorithm import AlgorithmConfig, PPOConfig, summarize_metrics
+from warp_het.rl.metrics import summarize_metrics
+from warp_het.training.algorithm import PPOConfig
+from warp_het.training.config import AlgorithmConfig
 
 ARENA = presets.two_type(ray_count=8, episode_length=20)
 

@@ -214,7 +214,7 @@ def test_pipeline_against_mlflow_server(tmp_path):
 
 
 def test_final_train_window_covers_one_episode():
-    from warp_het.curriculum.pipeline import final_train_window
+    from warp_het.curriculum.finish import final_train_window
 
     assert final_train_window(1000, 16) == 63  # 63 x 16 = 1008 steps >= one 1000-step episode
     assert final_train_window(1000, 200) == 5 and final_train_window(20, 8) == 5  # at least 5

@@ -43,7 +43,7 @@ def _busy_cpus() -> list[subprocess.Popen]:
 
 def _outcome(workdir: Path) -> tuple[list[dict], dict, dict]:
     """(every iteration without its clock readings, the evaluation table, the final weights)."""
-    from warp_het.curriculum.pipeline import load_policy_weights
+    from warp_het.curriculum.checkpoints import load_policy_weights
 
     final = sorted(workdir.glob("mlruns/checkpoints/*/het/set-*/evaluation.json"))
     assert len(final) == 1, final

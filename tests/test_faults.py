@@ -101,7 +101,7 @@ def assert_quiet(err: str) -> None:
 def final_weights(tmp_path):
     import torch
 
-    from warp_het.curriculum.pipeline import load_policy_weights
+    from warp_het.curriculum.checkpoints import load_policy_weights
 
     sets = sorted(tmp_path.glob("mlruns/checkpoints/*/het/set-*/checkpoint.pt"))
     return load_policy_weights(str(sets[-1])), torch

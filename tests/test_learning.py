@@ -39,7 +39,8 @@ import pytest
 import torch
 
 from warp_het.sim import presets
-from warp_het.training.algorithm import PPOConfig, summarize_metrics
+from warp_het.rl.metrics import summarize_metrics
+from warp_het.training.algorithm import PPOConfig
 
 BUDGET = 1_200_000
 GRID_BUDGET = 2_000_000

@@ -6,12 +6,15 @@ its own process group, killed in fixture teardown or `finally`.
 
 from __future__ import annotations
 
+import json
 import math
 import os
+import shutil
 import signal
 import socket
 import subprocess
 import sys
+import tempfile
 import time
 import urllib.request
 from pathlib import Path
@@ -19,6 +22,7 @@ from pathlib import Path
 import pytest
 
 from warp_het.curriculum import tracking
+from warp_het.curriculum.metric_logger import MetricLogger
 
 SERVER_START_S = 120.0  # generous: starting `mlflow server` takes ~6 s on an idle machine
 
@@ -195,27 +199,86 @@ def test_check_sqlite(tmp_path):
 
 
 def test_check_sqlite_below_a_file_raises(tmp_path):
+    """A folder below a regular file cannot be created by anyone, root included: check and resolve both
+    refuse with one line naming the URI and the file in the way, and make nothing."""
     blocker = tmp_path / "a-file"
     blocker.write_text("not a folder")
-    uri = f"sqlite:///{blocker}/sub/db.sqlite"
-    with pytest.raises(tracking.TrackingUnreachable) as info:
-        tracking.check_tracking_uri(uri)
-    assert str(blocker) in str(info.value) and "\n" not in str(info.value)
-    with pytest.raises(tracking.TrackingUnreachable, match="cannot create folder"):
-        tracking.resolve_tracking_uri(uri)
+    for uri in (f"sqlite:///{blocker}/db.sqlite", f"sqlite:///{blocker}/sub/deeper/db.sqlite"):
+        for call in (tracking.check_tracking_uri, tracking.resolve_tracking_uri):
+            with pytest.raises(tracking.TrackingUnreachable) as info:
+                call(uri)
+            message = str(info.value)
+            assert message.startswith(f"MLflow store {uri}: cannot create folder "), (call.__name__, message)
+            assert str(blocker) in message and "\n" not in message, (call.__name__, message)
+    assert sorted(tmp_path.iterdir()) == [blocker] and blocker.read_text() == "not a folder"  # nothing half-made
 
 
-@pytest.mark.skipif(os.geteuid() == 0, reason="root writes into read-only folders")
-def test_check_sqlite_read_only_folder_raises(tmp_path):
-    folder = tmp_path / "ro"
+NOBODY = 65534
+"""uid and gid of `nobody`, the user a root test process drops to where permission bits must hold."""
+
+
+def unprivileged(fn):
+    """fn() (-> str) run where permission bits hold: here if this process is not root, else in a forked child that
+    drops to uid/gid NOBODY first (root ignores a folder's permission bits). The child never returns into pytest."""
+    if os.geteuid() != 0:
+        return fn()
+    read, write = os.pipe()
+    pid = os.fork()
+    if pid == 0:
+        status = 1
+        try:
+            os.close(read)
+            os.setgroups([])
+            os.setgid(NOBODY)
+            os.setuid(NOBODY)
+            os.write(write, fn().encode())
+            status = 0
+        except BaseException as error:  # noqa: BLE001 - reported to the parent, which fails the test
+            os.write(write, f"the unprivileged child failed: {error!r}".encode())
+        finally:
+            os._exit(status)
+    os.close(write)
+    with os.fdopen(read, "rb") as pipe:
+        out = pipe.read().decode()
+    _, status = os.waitpid(pid, 0)
+    assert os.waitstatus_to_exitcode(status) == 0, out
+    return out
+
+
+def test_check_sqlite_read_only_folder_raises():
+    """A database in a folder its user cannot write, or below it: one line naming the URI and that folder, and
+    nothing half-made (no probe file, no database, no folder). Runs as root too (unprivileged, as `nobody`)."""
+    base = Path(tempfile.mkdtemp(prefix="warp_het_ro_"))  # not tmp_path: its parents are private to pytest's user,
+    base.chmod(0o755)  # and `nobody` must reach the folder
+    folder = base / "ro"
     folder.mkdir()
-    folder.chmod(0o500)
+    folder.chmod(0o555)
+    uris = {"in": f"sqlite:///{folder}/db.sqlite", "below": f"sqlite:///{folder}/new/db.sqlite"}
+
+    def messages() -> str:
+        out = {}
+        for where, uri in uris.items():
+            for call in (tracking.check_tracking_uri, tracking.resolve_tracking_uri):
+                try:
+                    call(uri)
+                    out[f"{where} {call.__name__}"] = None
+                except tracking.TrackingUnreachable as error:
+                    out[f"{where} {call.__name__}"] = str(error)
+        return json.dumps(out)
+
     try:
-        with pytest.raises(tracking.TrackingUnreachable, match="not writable") as info:
-            tracking.check_tracking_uri(f"sqlite:///{folder}/db.sqlite")
-        assert str(folder) in str(info.value)
+        got = json.loads(unprivileged(messages))
+        assert got["in resolve_tracking_uri"] is None  # the folder exists: resolving creates nothing, checks nothing
+        expected = {"in check_tracking_uri": f"MLflow store {uris['in']}: folder {folder} is not writable (",
+                    "below check_tracking_uri": f"MLflow store {uris['below']}: cannot create folder {folder}/new: "
+                                                f"{folder} is not writable (",
+                    "below resolve_tracking_uri": f"MLflow store {uris['below']}: cannot create folder {folder}/new ("}
+        for key, start in expected.items():
+            assert got[key] and got[key].startswith(start) and "\n" not in got[key], (key, got[key])
+        assert list(folder.iterdir()) == []  # nothing half-made
     finally:
         folder.chmod(0o700)
+        shutil.rmtree(base)
 
 
 # HTTP retry settings ---------------------------------------------------------------------------
@@ -255,7 +318,7 @@ def test_metric_logger_batches_and_drops_non_finite(server, retry_env):
     client = tracking.client_for(server.uri)
     exp = tracking.experiment_id(client, "batches", server.uri)
     run_id = client.create_run(exp).info.run_id
-    logger = tracking.MetricLogger(client, flush_seconds=0.2)
+    logger = MetricLogger(client, flush_seconds=0.2)
     logger.log(run_id, 0, {f"m{i}": float(i) for i in range(2500)})  # > 1000: the server would refuse one batch
     for step in range(5):
         logger.log(run_id, step, {"loss": 1.0 / (step + 1), "bad": math.nan, "inf": math.inf, "text": "x"})
@@ -273,7 +336,7 @@ def test_metric_logger_rejected_batch_does_not_block_others(server, retry_env):
     gone = client.create_run(exp).info.run_id
     client.delete_run(gone)
     good = client.create_run(exp).info.run_id
-    logger = tracking.MetricLogger(client, flush_seconds=0.2)
+    logger = MetricLogger(client, flush_seconds=0.2)
     logger.log(gone, 0, {"loss": 1.0})
     logger.log(good, 0, {"loss": 2.0})
     assert logger.close(timeout_s=30)
@@ -283,7 +346,7 @@ def test_metric_logger_rejected_batch_does_not_block_others(server, retry_env):
 
 def test_metric_logger_bounded_backlog_drops_oldest(retry_env):
     client = tracking.client_for(f"http://127.0.0.1:{free_port()}")
-    logger = tracking.MetricLogger(client, flush_seconds=0.1, max_points=50, retry_initial_s=0.2, retry_max_s=0.5)
+    logger = MetricLogger(client, flush_seconds=0.1, max_points=50, retry_initial_s=0.2, retry_max_s=0.5)
     for step in range(80):
         logger.log("no-such-run", step, {"a": 1.0})
     wait_for(lambda: logger.dropped == 30, 30, "the oldest points to be dropped")
@@ -300,7 +363,7 @@ def test_metric_logger_survives_server_restart(tmp_path, retry_env):
         client = tracking.client_for(srv.uri)
         exp = tracking.experiment_id(client, "outage", srv.uri)
         run_id = client.create_run(exp).info.run_id
-        logger = tracking.MetricLogger(client, flush_seconds=0.2, retry_initial_s=0.5, retry_max_s=2.0)
+        logger = MetricLogger(client, flush_seconds=0.2, retry_initial_s=0.5, retry_max_s=2.0)
         for step in range(10):
             logger.log(run_id, step, {"loss": float(step)})
         wait_for(lambda: logger.sent == 10, 30, "the first steps to be sent")
@@ -335,7 +398,7 @@ def test_metric_logger_survives_server_restart(tmp_path, retry_env):
 def test_metric_logger_server_never_returns(retry_env):
     port = free_port()
     client = tracking.client_for(f"http://127.0.0.1:{port}")
-    logger = tracking.MetricLogger(client, flush_seconds=0.2)
+    logger = MetricLogger(client, flush_seconds=0.2)
     for step in range(20):
         logger.log("0123456789abcdef", step, {"loss": float(step)})
     t0 = time.monotonic()

@@ -182,7 +182,8 @@ def test_paper_scale_pipeline_end_to_end_and_resume_across_worlds(tmp_path):
     import torch
     from mlflow.tracking import MlflowClient
 
-    from warp_het.curriculum.pipeline import CurriculumPipeline, NothingToResume
+    from warp_het.curriculum.pipeline import CurriculumPipeline
+    from warp_het.curriculum.settings import NothingToResume
 
     threads = torch.get_num_threads()
     torch.set_num_threads(1)

@@ -64,14 +64,15 @@ def add_world(p: argparse.ArgumentParser) -> None:
 
 def add_runner_args(p: argparse.ArgumentParser, runners_help: str) -> None:
     """--runners and --backend, with the pipeline's defaults."""
-    from warp_het.curriculum.pipeline import BACKENDS, PipelineSettings
+    from warp_het.curriculum.settings import PipelineSettings
+    from warp_het.training.config import BACKENDS
 
     p.add_argument("--runners", type=int, default=PipelineSettings.runners, help=runners_help)
     p.add_argument("--backend", default=PipelineSettings.backend, choices=BACKENDS, help="where EnvRunners run")
 
 
 def add_checkpoint_args(p: argparse.ArgumentParser) -> None:
-    from warp_het.curriculum.pipeline import PipelineSettings
+    from warp_het.curriculum.settings import PipelineSettings
 
     p.add_argument("--checkpoint-dir", default=PipelineSettings.checkpoint_dir, help="where stage checkpoints are kept")
     p.add_argument("--checkpoint-every", type=float, default=PipelineSettings.checkpoint_every_s, metavar="SECONDS",
@@ -80,7 +81,7 @@ def add_checkpoint_args(p: argparse.ArgumentParser) -> None:
 
 def add_fault_args(p: argparse.ArgumentParser) -> None:
     """The fault-handling options every training command line takes."""
-    from warp_het.curriculum.pipeline import PipelineSettings
+    from warp_het.curriculum.settings import PipelineSettings
 
     p.add_argument("--max-runner-restarts", type=int, default=PipelineSettings.max_runner_restarts, metavar="N",
                    help="restarts allowed per env runner that dies or hangs (fresh arenas, latest weights); "

@@ -1,4 +1,4 @@
-"""Learner update time by PPO implementation: `python -m warp_het.bench.learner`.
+"""Learner update time by PPO implementation: `python -m warp_het.bench learner`.
 
 Times one full `Learner.update` (epochs x minibatches of Adam steps, with its batch checks and
 its snapshot for the rollback) on a realistic batch: the 3-type observation width (155 floats),

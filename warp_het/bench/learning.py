@@ -38,7 +38,8 @@ def _mode(text: str) -> tuple[str, int, str]:
 def run_mode(types: int, steps: int, mode: tuple[str, int, str], seed: int) -> dict:
     """One training run; its curve [(agent_steps, seconds, reward)] and final evaluation."""
     from warp_het.sim import presets
-    from warp_het.training.algorithm import PPOConfig, summarize_metrics
+    from warp_het.rl.metrics import summarize_metrics
+    from warp_het.training.algorithm import PPOConfig
 
     sampling, runners, dtype = mode
     config = (PPOConfig().environment(config=presets.by_types(types), seed=seed)

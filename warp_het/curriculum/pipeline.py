@@ -40,19 +40,12 @@ from warp_het.curriculum.checkpoints import (
     load_policy_weights,
     verify_file,
 )
-from warp_het.curriculum.settings import (
-    BACKENDS,
-    PRESETS,
-    NothingToResume,
-    PipelineSettings,
-    build_algorithm,
-    stage_seed_offset,
-)
-from warp_het.curriculum.finish import final_train_window, finish_stage
+from warp_het.curriculum.settings import NothingToResume, PipelineSettings, build_algorithm, stage_seed_offset
+from warp_het.curriculum.finish import StageRuns, finish_stage
+from warp_het.curriculum.metric_logger import MetricLogger
 from warp_het.sim import presets
 
-__all__ = ["BACKENDS", "PRESETS", "CurriculumPipeline", "NothingToResume", "PipelineSettings", "build_algorithm",
-           "final_train_window", "load_policy_weights"]
+__all__ = ["CurriculumPipeline", "PIPELINE_CURVES", "RESULT_TAG"]
 from warp_het.signals import shielded, signal_name
 
 RESULT_TAG = "warp_het.result"
@@ -220,7 +213,7 @@ class CurriculumPipeline:
         """Runs every stage; returns {stage: {"run_id", "table", "checkpoint"}}."""
         self._start_parent()
         records = self._stage_records() if self.resume else {}
-        logger = tracking.MetricLogger(self.client)
+        logger = MetricLogger(self.client)
         try:
             for spec in self.settings.plan():
                 status, record_id, result = records.get(spec.name, (None, None, None))
@@ -277,7 +270,7 @@ class CurriculumPipeline:
         self.results[spec.name] = result
         self._say(f"[{spec.name}] adopted from run {result.get('run_id')} (trained elsewhere with these settings)")
 
-    def _run_stage(self, spec: stage_lib.StageSpec, run_id: str | None, logger: tracking.MetricLogger) -> str:
+    def _run_stage(self, spec: stage_lib.StageSpec, run_id: str | None, logger: MetricLogger) -> str:
         s = self.settings
         starts = bool(s.start_from) and spec.name == s.plan()[0].name
         if starts and self.start is None:
@@ -327,7 +320,8 @@ class CurriculumPipeline:
                 algo.set_weights(load_policy_weights(source["checkpoint"]))
             ready = True
             self._train(algo, spec, run_id, logger, store, history)
-            result = self._finish_stage(algo, spec, arena, run_id, store, history)
+            result = finish_stage(self.settings, StageRuns(self.client, run_id, self.parent_id, self._say), algo, spec,
+                                  arena, store, history)
             self.results[spec.name] = result
             if self.single_run:
                 self.client.set_tag(run_id, f"{RESULT_TAG}.{spec.name}", json.dumps(result))
@@ -355,7 +349,7 @@ class CurriculumPipeline:
         """The `PIPELINE_CURVES` of one iteration's metrics, named `<stage>/<metric>` for the pipeline's run."""
         return {f"{stage}/{k}": float(metrics[k]) for k in PIPELINE_CURVES if k in metrics}
 
-    def _relog_missing(self, spec, run_id: str, history: list[dict], logger: tracking.MetricLogger) -> None:
+    def _relog_missing(self, spec, run_id: str, history: list[dict], logger: MetricLogger) -> None:
         """Sends the restored iterations that never reached MLflow (e.g. logged while the
         tracking server was down, when the run then ended)."""
         logged = self.client.get_metric_history(run_id, "iteration")
@@ -415,6 +409,3 @@ class CurriculumPipeline:
                                                             "run_id": run_id, "parent_run_id": self.parent_id})
         finally:
             bar.close()
-
-    def _finish_stage(self, algo, spec, arena, run_id, store: CheckpointStore, history: list[dict]) -> dict:
-        return finish_stage(self, algo, spec, arena, run_id, store, history)

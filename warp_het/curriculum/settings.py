@@ -14,7 +14,7 @@ from warp_het.sim.config import ENCODINGS, ArenaConfig
 from warp_het.training.config import BACKENDS, RunnerSettings
 from warp_het.validation import check_int
 
-__all__ = ["BACKENDS", "PRESETS", "PROTOCOLS", "WORLD_COMPUTE_DTYPES", "NothingToResume", "PipelineSettings",
+__all__ = ["PRESETS", "PROTOCOLS", "WORLD_COMPUTE_DTYPES", "NothingToResume", "PipelineSettings",
            "algorithm_config", "build_algorithm", "dtype_training", "stage_seed_offset", "world_compute_dtype"]
 
 PRESETS = ("paper", "smoke")

@@ -17,7 +17,7 @@ Other schemes (`file:`, `databricks`, ...) are not checked.
 set them, so a call to a dead server fails in about 3 s (refused) or 30 s (no answer) instead of
 MLflow's default of several minutes (7 retries, 120 s timeout). MLflow reads them at each request.
 
-Metrics go through `MetricLogger` (`warp_het.curriculum.metric_logger`, re-exported here).
+Metrics go through `warp_het.curriculum.metric_logger.MetricLogger`.
 """
 
 from __future__ import annotations
@@ -33,11 +33,11 @@ import urllib.error
 import urllib.request
 from pathlib import Path
 
-from warp_het.curriculum.metric_logger import MetricLogger, describe_error
+from warp_het.curriculum.metric_logger import describe_error
 from warp_het.shm import pid_alive
 from warp_het.sim.config import MODES
 
-__all__ = ["DEFAULT_EXPERIMENT", "DEFAULT_TRACKING_URI", "HTTP_RETRY_DEFAULTS", "MetricLogger", "TrackingUnreachable",
+__all__ = ["DEFAULT_EXPERIMENT", "DEFAULT_TRACKING_URI", "HTTP_RETRY_DEFAULTS", "TrackingUnreachable",
            "artifact_root", "check_tracking_uri", "client_for", "close_stale_runs", "configure_http_retries",
            "experiment_id", "flatten", "log_params", "owner_tags", "resolve_tracking_uri"]
 

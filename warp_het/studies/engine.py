@@ -47,6 +47,7 @@ from warp_het.curriculum.checkpoints import DamagedCheckpoint, verify_file
 from warp_het.curriculum.pipeline import CurriculumPipeline
 from warp_het.curriculum.tracking import TrackingUnreachable
 from warp_het.faults import FAIL_ENV  # test hook: cell-name patterns that raise instead of running
+from warp_het.files import atomic_write_text
 from warp_het.signals import shielded
 from warp_het.studies.cell import Cell, CellSkipped, cell_tags
 from warp_het.studies.context import StudyContext
@@ -55,7 +56,7 @@ from warp_het.studies import ray_cells
 from warp_het.studies.ray_cells import RayUnreachable
 from warp_het.studies.reports.markdown import hms
 from warp_het.studies.reports.sections import runs_section, wall_times
-from warp_het.studies.summaries import SummaryIndex, atomic_write, clean, code_of, make_summary, now, provenance
+from warp_het.studies.summaries import SummaryIndex, clean, code_of, make_summary, now, provenance
 
 
 class Study:
@@ -86,7 +87,7 @@ class Study:
         self.stop_code = 130
         """Exit status after a stop: 128 + the signal (warp_het.signals)."""
 
-    def _say(self, text: str) -> None:
+    def say(self, text: str) -> None:
         print(text, file=self.out, flush=True)
 
     @property
@@ -111,9 +112,9 @@ class Study:
             tags["command"] = f"{self.command} {shlex.join(self.argv)}"
         for k, v in tags.items():
             self.client.set_experiment_tag(self.exp_id, k, v)
-        self._say(f"study {self.name}: MLflow experiment {self.experiment!r} ({self.exp_id}) at {uri}")
+        self.say(f"study {self.name}: MLflow experiment {self.experiment!r} ({self.exp_id}) at {uri}")
 
-    def _unfinished_parent(self, key: str) -> tuple[bool, str | None]:
+    def unfinished_parent(self, key: str) -> tuple[bool, str | None]:
         """(True, its parent run id) if an unfinished pipeline with this key can be resumed."""
         runs = self.client.search_runs(
             [self.exp_id], filter_string=f"tags.`warp_het.pipeline_key` = '{key}' and attributes.status != 'FINISHED'",
@@ -140,26 +141,26 @@ class Study:
         try:
             verify_file(result.get("checkpoint", ""))
         except (FileNotFoundError, DamagedCheckpoint) as error:
-            self._say(f"[{cell.name}] checkpoint of {dep_name} cannot be used ({error}); "
+            self.say(f"[{cell.name}] checkpoint of {dep_name} cannot be used ({error}); "
                       f"training {dep_name} again")
             dep = self._train(by_name[dep_name], {})
             self.summaries[dep_name] = dep
             result = dep["stages"][stage]["result"]
         return result
 
-    def _given(self, cell: Cell, by_name: dict[str, Cell]) -> dict[str, dict]:
+    def given_results(self, cell: Cell, by_name: dict[str, Cell]) -> dict[str, dict]:
         """Results of the stages `cell` adopts."""
         return {stage: self._dependency(cell, stage, dep_name, by_name) for stage, dep_name in cell.given}
 
-    def _start(self, cell: Cell, by_name: dict[str, Cell]) -> dict | None:
+    def start_result(self, cell: Cell, by_name: dict[str, Cell]) -> dict | None:
         """The het result `cell` starts from (`Cell.start`), or None."""
         return self._dependency(cell, "het", cell.start, by_name) if cell.start else None
 
     def _train(self, cell: Cell, given: dict[str, dict], fresh: bool = False, start: dict | None = None) -> dict:
         t0, since = time.monotonic(), time.time()
-        resumable, parent = (False, None) if fresh or not self.opts.reuse else self._unfinished_parent(cell.key)
+        resumable, parent = (False, None) if fresh or not self.opts.reuse else self.unfinished_parent(cell.key)
         if resumable:
-            self._say(f"[{cell.name}] resuming its unfinished pipeline")
+            self.say(f"[{cell.name}] resuming its unfinished pipeline")
             pipeline = self._pipeline(cell, resume=True, parent_run_id=parent, given=given, start=start)
             source = "resumed"
         else:
@@ -172,7 +173,7 @@ class Study:
         self.sources[cell.name] = source
         return summary
 
-    def _reused(self, cell: Cell) -> dict | None:
+    def reused(self, cell: Cell) -> dict | None:
         """Steps 1 and 2 of the module docstring: the cell's finished summary or store run, or None
         (raises for a cell named by the FAIL_ENV test hook)."""
         patterns = [p for p in os.environ.get(FAIL_ENV, "").split(",") if p.strip()]
@@ -194,35 +195,35 @@ class Study:
         return summary
 
     def _process(self, cell: Cell, by_name: dict[str, Cell]) -> dict:
-        found = self._reused(cell)
+        found = self.reused(cell)
         if found is not None:
             return found
-        return self._train(cell, self._given(cell, by_name), fresh=not self.opts.reuse, start=self._start(cell, by_name))
+        return self._train(cell, self.given_results(cell, by_name), fresh=not self.opts.reuse, start=self.start_result(cell, by_name))
 
-    def _failed(self, cell: Cell, error: Exception) -> None:
+    def record_failure(self, cell: Cell, error: Exception) -> None:
         """Records a cell that raised (one failing cell must not stop the others)."""
         self.summaries[cell.name] = None
         kind = "skipped" if isinstance(error, CellSkipped) else "failed"
         fault = is_operator_fault(error)  # a dead runner, MLflow gone...: one line
         line = fault_line(error) if fault else f"{type(error).__name__}: {str(error).splitlines()[0] if str(error) else ''}"
         self.failures[cell.name] = f"{kind}: {line}"
-        self._say(f"[{cell.name}] {kind}: {line}")
+        self.say(f"[{cell.name}] {kind}: {line}")
         if kind == "failed" and not fault:
-            self._say("".join(traceback.format_exception(error))[-3000:])
+            self.say("".join(traceback.format_exception(error))[-3000:])
 
-    def _say_cell(self, cell: Cell) -> None:
-        self._say(f"\n== study {self.name}: cell {self.cells.index(cell) + 1}/{len(self.cells)} {cell.name} ==")
+    def say_cell(self, cell: Cell) -> None:
+        self.say(f"\n== study {self.name}: cell {self.cells.index(cell) + 1}/{len(self.cells)} {cell.name} ==")
 
     def run_cell(self, cell: Cell, by_name: dict[str, Cell]) -> None:
         """One cell: its summary, or its failure recorded (one failing cell must not stop the others)."""
-        self._say_cell(cell)
+        self.say_cell(cell)
         try:
             self.summaries[cell.name] = self._process(cell, by_name)
-            self._say(f"[{cell.name}] {self.sources.get(cell.name)}")
+            self.say(f"[{cell.name}] {self.sources.get(cell.name)}")
         except KeyboardInterrupt:
             raise
         except Exception as error:
-            self._failed(cell, error)
+            self.record_failure(cell, error)
 
     # The study -----------------------------------------------------------------------------
     def run(self, report_only: bool = False) -> int:
@@ -261,14 +262,14 @@ class Study:
             self._finish_tracking(status)
         done = sum(1 for v in self.summaries.values() if v is not None)
         trained = sum(1 for v in self.sources.values() if v in ("trained", "resumed"))
-        self._say(f"\nstudy {self.name}: {done}/{len(self.cells)} cells done ({trained} trained now, "
+        self.say(f"\nstudy {self.name}: {done}/{len(self.cells)} cells done ({trained} trained now, "
                   f"{done - trained} reused), {len(self.failures)} failed or skipped, wall time {hms(wall)}; "
                   f"report: {self.study_dir / 'report.md'}")
         for name, error in self.failures.items():
-            self._say(f"  {name}: {error}")
+            self.say(f"  {name}: {error}")
         if status == "interrupted":
             if rerun_hint:
-                self._say(f"interrupted: rerun the same command to continue ({self.command} "
+                self.say(f"interrupted: rerun the same command to continue ({self.command} "
                           f"{shlex.join(self.argv or [])}); finished cells are reused, the interrupted one resumes")
             return self.stop_code
         return 1 if self.failures else 0
@@ -301,7 +302,7 @@ class Study:
             "reused": [n for n, s in self.sources.items() if s in ("results", "store")],
             "failed": self.failures, "options": {**self.opts.grid_dict(), "seeds": list(self.opts.seeds)},
         }))
-        atomic_write(path, json.dumps(history, indent=1))
+        atomic_write_text(path, json.dumps(history, indent=1))
 
     def _write_report(self, report_only: bool) -> None:
         path = self.study_dir / "invocations.json"
@@ -328,8 +329,8 @@ class Study:
                                    **({"provenance": provenance(s), "code": code_of(s)}
                                       if (s := self.summaries.get(c.name)) else {})}
                           for c in self.cells}, **data}
-        atomic_write(self.study_dir / "report.md", markdown)
-        atomic_write(self.study_dir / "report.json", json.dumps(clean(data), indent=1))
+        atomic_write_text(self.study_dir / "report.md", markdown)
+        atomic_write_text(self.study_dir / "report.json", json.dumps(clean(data), indent=1))
 
     def _finish_tracking(self, status: str) -> None:
         """The study's state as tags of its experiment (the report itself is in results/)."""
@@ -361,7 +362,7 @@ def run_grid(studies: list[Study], groups: list[list[tuple[str, Cell]]], after_g
             for study in studies:
                 study._open_tracking()
             for g, group in enumerate(groups):
-                studies[0]._say(f"\n=== grid: group {g + 1}/{len(groups)}, {len(group)} runs from {group[0][1].name} ===")
+                studies[0].say(f"\n=== grid: group {g + 1}/{len(groups)}, {len(group)} runs from {group[0][1].name} ===")
                 for owner, cell in group:
                     for study in [s for s in studies if cell.key in keyed[s.name]]:
                         t = time.monotonic()
@@ -393,8 +394,8 @@ def _grid_cell(study: Study, cell: Cell, by_name: dict[str, Cell], owner: Study,
     if owner is not study:
         theirs = owner.summaries.get(owner_cell.name)
         if theirs is None:
-            study._say_cell(cell)
-            study._failed(cell, CellSkipped(f"{owner.name} has no result for it"))
+            study.say_cell(cell)
+            study.record_failure(cell, CellSkipped(f"{owner.name} has no result for it"))
             return
         if owner.sources.get(owner_cell.name) in ("trained", "resumed", "store"):
             study.index = SummaryIndex(study.opts.study_root, study=study.name)

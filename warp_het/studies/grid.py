@@ -21,6 +21,7 @@ from pathlib import Path
 from warp_het import options
 from warp_het.cli import StopSignals, exit_code
 from warp_het.cpus import cpu_model
+from warp_het.files import atomic_write_text
 from warp_het.curriculum.tracking import TrackingUnreachable
 from warp_het.sim.config import ENCODINGS
 from warp_het.studies.cell import Cell
@@ -31,7 +32,7 @@ from warp_het.studies.reports.curriculum import curriculum_report
 from warp_het.studies.reports.encoding import encoding_report
 from warp_het.studies.replication import reproduction_page
 from warp_het.studies.reports.scratch import scratch_report
-from warp_het.studies.summaries import atomic_write, run_provenance
+from warp_het.studies.summaries import run_provenance
 
 GRID_ENCODINGS = {"paper_scale": ("none", "ohe", "ste")}
 """compare_encodings' encodings in a world's grid (default: all of `ENCODINGS`): the ablations
@@ -147,7 +148,7 @@ def grid_cli(build_parser, argv: list[str] | None = None, out=sys.stdout) -> int
         """REPRODUCTION.md from the reports as they stand; a failure to build it is said and the
         grid goes on (hours of training must not stop for a report), the last one sets exit 1."""
         try:
-            atomic_write(Path(args.reproduction_out), reproduction_page(opts.results_dir)[0])
+            atomic_write_text(Path(args.reproduction_out), reproduction_page(opts.results_dir)[0])
             failed.clear()
         except Exception as error:
             failed[:] = [f"{type(error).__name__}: {error}"]

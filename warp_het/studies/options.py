@@ -15,8 +15,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from warp_het import options
-from warp_het.curriculum.pipeline import PRESETS, PipelineSettings
-from warp_het.curriculum.settings import PROTOCOLS, world_compute_dtype
+from warp_het.curriculum.settings import PRESETS, PROTOCOLS, PipelineSettings, world_compute_dtype
 from warp_het.curriculum.tracking import DEFAULT_TRACKING_URI
 from warp_het.sim import presets
 from warp_het.sim.config import ENCODINGS

@@ -111,14 +111,14 @@ def run_on_ray(study, by_name: dict) -> None:
                     except KeyboardInterrupt:
                         raise
                     except Exception as error:
-                        study._failed(cell, error)
+                        study.record_failure(cell, error)
                         continue
                     if ref is not None:
                         running[ref] = (cell, study.sources.get(cell.name, "trained"))
             if not running:
                 if pending:  # every pending cell waits for another pending one: a cycle
                     for cell in pending:
-                        study._failed(cell, CellSkipped("waits for cells that never finish"))
+                        study.record_failure(cell, CellSkipped("waits for cells that never finish"))
                 break
             done, _ = ray.wait(list(running), num_returns=1)
             for ref in done:
@@ -128,13 +128,13 @@ def run_on_ray(study, by_name: dict) -> None:
                 except KeyboardInterrupt:
                     raise
                 except Exception as error:
-                    study._failed(cell, getattr(error, "cause", None) or error)
+                    study.record_failure(cell, getattr(error, "cause", None) or error)
                     continue
                 summary = make_summary(study.name, cell, out["results"], study.client, out["pipeline_run_id"],
                                        study.exp_id, source, out["wall_s"], since=out.get("since"))
                 study.index.add(study.study_dir / "runs" / f"{cell.name}-{cell.key}.json", summary)
                 study.summaries[cell.name] = summary
-                study._say(f"[{cell.name}] {source} on Ray in {hms(out['wall_s'])}")
+                study.say(f"[{cell.name}] {source} on Ray in {hms(out['wall_s'])}")
     except KeyboardInterrupt:
         for ref in running:
             ray.cancel(ref, force=True)
@@ -142,17 +142,17 @@ def run_on_ray(study, by_name: dict) -> None:
 
 def _submit(study, task, cell, by_name: dict):
     """The cell's reused summary (returns None), or its pipeline submitted as a Ray task."""
-    found = study._reused(cell)
+    found = study.reused(cell)
     if found is not None:
         study.summaries[cell.name] = found
-        study._say(f"[{cell.name}] {study.sources[cell.name]}")
+        study.say(f"[{cell.name}] {study.sources[cell.name]}")
         return None
-    given, start = study._given(cell, by_name), study._start(cell, by_name)
-    resumable, parent = study._unfinished_parent(cell.key) if study.opts.reuse else (False, None)
+    given, start = study.given_results(cell, by_name), study.start_result(cell, by_name)
+    resumable, parent = study.unfinished_parent(cell.key) if study.opts.reuse else (False, None)
     study.sources[cell.name] = "resumed" if resumable else "trained"
     settings = dataclasses.replace(cell.settings, experiment=study.experiment,
                                    checkpoint_dir=str(Path(cell.settings.checkpoint_dir).resolve()))
     cpus = cell_cpus(settings)
-    study._say(f"[{cell.name}] {'resuming' if resumable else 'submitted'} on Ray ({cpus} CPU{'s' * (cpus > 1)})")
+    study.say(f"[{cell.name}] {'resuming' if resumable else 'submitted'} on Ray ({cpus} CPU{'s' * (cpus > 1)})")
     return task.options(num_cpus=cpus, name=cell.name).remote(
         settings, study.uri, cell.name, cell_tags(study.name, cell), given, start, resumable, parent)

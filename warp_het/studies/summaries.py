@@ -56,11 +56,6 @@ def now() -> str:
     return datetime.now(timezone.utc).isoformat(timespec="seconds")
 
 
-def atomic_write(path: Path, text: str) -> None:
-    """Writes `text` to `path` atomically (`warp_het.files`)."""
-    atomic_write_text(path, text)
-
-
 def clean(value):
     """JSON-safe: non-finite floats -> None, numpy scalars -> Python, tuples -> lists."""
     if isinstance(value, dict):
@@ -377,7 +372,7 @@ class SummaryIndex:
         return found[0] if found else None
 
     def add(self, path: Path, summary: dict) -> None:
-        atomic_write(path, json.dumps(summary, indent=1))
+        atomic_write_text(path, json.dumps(summary, indent=1))
         self._keep(path, summary)
 
 

@@ -36,13 +36,11 @@ from warp_het.rl.metrics import summarize_metrics
 from warp_het.rl.policy import PolicyConfig, SharedPolicy
 from warp_het.rl.ppo import Learner, PPOSettings, compute_gae
 from warp_het.sim.config import ArenaConfig
-from warp_het.training.config import (STRUCTURAL_SETTINGS, AlgorithmConfig, EnvironmentSettings, RunnerSettings,
-                                      TrainingSettings)
+from warp_het.training.config import STRUCTURAL_SETTINGS, AlgorithmConfig, RunnerSettings
 from warp_het.training.runners import RolloutBuffers, make_runners, runner_seed
 from warp_het.validation import check_int
 
-__all__ = ["Algorithm", "AlgorithmConfig", "EnvironmentSettings", "PPOConfig", "RunnerSettings",
-           "TrainingSettings", "summarize_metrics", "CHECKPOINT_FORMAT"]
+__all__ = ["Algorithm", "PPOConfig", "CHECKPOINT_FORMAT"]
 
 CHECKPOINT_FORMAT = 1
 
