@@ -34,6 +34,17 @@ band's owner byte. The hot geometry takes max and clamp without wp.max's and wp.
 checks (`fmax`, `fclamp`: no NaN reaches them; same results). Every step of this was checked to
 give the same bytes as the kernel before it (`python -m warp_het.bench.grid_bytes`) and timed by
 the per-kernel split of `python -m warp_het.bench sim --sensor grid --profile 1024`.
+
+Native code and its fallback: the body of `paint_empty_band` is C++ in grid_band.cpp (package
+data beside this module, read with the builtin `open`, as this package imports only warp), a Warp
+native function written against Warp's own C++ types, which a Warp release may change.
+`write_grid_kernel()` makes the kernel with it, in a Warp module of its own, so a body that does
+not compile fails that kernel alone; `write_grid_kernel(None)` makes the same kernel with the plain
+Warp walk over the rows in its place (the same cells, slower; tests/test_grid.py holds the two
+equal byte for byte). This package does not choose: warp_het/sim/arena.py's `grid_writer` does,
+once per process: the native kernel, compiled there and then, unless the environment sets
+WARP_HET_GRID_NATIVE=0 or it does not compile, then the plain one (after one RuntimeWarning naming
+that switch).
 """
 
 import warp as wp
@@ -45,7 +56,8 @@ from .structs import ArenaModel, ArenaState
 # 1024`). The one loop that gains from them, over the rows' wall ranges in `paint_empty_band`,
 # asks for them by a pragma.
 _FLAGS = (wp.config.cpu_compiler_flags or "-march=native") + " -fno-slp-vectorize -fno-vectorize"
-wp.set_module_options({"enable_backward": False, "optimization_level": 3, "cpu_compiler_flags": _FLAGS})
+_OPTIONS = {"enable_backward": False, "optimization_level": 3, "cpu_compiler_flags": _FLAGS}
+wp.set_module_options(_OPTIONS)
 
 GRID_TAG_WALL = wp.constant(0)
 GRID_TAG_ROBOT = wp.constant(1)
@@ -320,150 +332,91 @@ def paint_band_cell(codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=w
         if closer(band_point_distance_sq(c, o, bounds, w), GRID_TAG_WALL, theirs, int(old) - 1):
             codes[row, cell] = wp.uint8(GRID_TAG_WALL + 1)
 
-_PAINT_EMPTY_BAND = r"""
-#pragma clang fp contract(off)
-// Per grid row, the wall band's column ranges, op for op as write_grid's walk over the rows
-// computes them (axis_overlap_span, row_inside_span; no contraction into FMAs, so the same floats
-// and the same cells), for 64 rows at a time in a loop the vectorizer runs over 16 rows per
-// register; then each range's empty cells are painted wall, and the cells a robot or a task
-// holds are listed in held_cells (up to its width; a grid of more than 65,536 cells lists none).
-const int top = cols + 1;
-const float lo_x = outer.c[0] - ext, hi_x = outer.c[2] + ext, lo_y = outer.c[1] - ext, hi_y = outer.c[3] + ext;
-const float in_lo_x = bounds.c[0] + ext, in_hi_x = bounds.c[2] - ext;
-const float in_lo_y = bounds.c[1] + ext, in_hi_y = bounds.c[3] - ext;
-uint8_t* base = (uint8_t*)codes.data + size_t(row) * codes.strides[0];
-const size_t cs = codes.strides[1];
-uint16_t* listed = (uint16_t*)((uint8_t*)held_cells.data + size_t(row) * held_cells.strides[0]);
-const int cap = rows * cols <= 65536 ? held_cells.shape[1] : 0;
-int held = 0;
-int run1_first[64], run1_end[64], run2_first[64], run2_end[64];
-for (int i0 = 0; i0 < rows; i0 += 64) {
-    const int n = rows - i0 < 64 ? rows - i0 : 64;
-#pragma clang loop vectorize(enable)
-    for (int k = 0; k < n; ++k) {
-        const float u_c = (((float)(i0 + k) + 0.5f) - (float)(rows) * 0.5f) * s;
-        const bool skip = wp::abs(u_c - oc_fwd) >= u_half;
-        const float px = (o.c[0] + fwd.c[0] * u_c) + left.c[0] * v_c0;
-        const float py = (o.c[1] + fwd.c[1] * u_c) + left.c[1] * v_c0;
-        const float sx = step.c[0], sy = step.c[1];
-        // axis_overlap_span(px, sx, lo_x, hi_x, cols) and the same on y
-        const bool out_x = px <= lo_x || px >= hi_x, out_y = py <= lo_y || py >= hi_y;
-        float ax = sx > 0.0f ? (lo_x - px) / sx : sx < 0.0f ? (hi_x - px) / sx : out_x ? (float)(top) : -2.0f;
-        float bx = sx > 0.0f ? (hi_x - px) / sx : sx < 0.0f ? (lo_x - px) / sx : out_x ? -2.0f : (float)(top);
-        float ay = sy > 0.0f ? (lo_y - py) / sy : sy < 0.0f ? (hi_y - py) / sy : out_y ? (float)(top) : -2.0f;
-        float by = sy > 0.0f ? (hi_y - py) / sy : sy < 0.0f ? (lo_y - py) / sy : out_y ? -2.0f : (float)(top);
-        ax = wp::clamp(ax, -2.0f, (float)(top));
-        bx = wp::clamp(bx, -2.0f, (float)(top));
-        ay = wp::clamp(ay, -2.0f, (float)(top));
-        by = wp::clamp(by, -2.0f, (float)(top));
-        const int f = wp::max(wp::max(wp::max((int)(wp::floor(ax)) + 1, 0), wp::max((int)(wp::floor(ay)) + 1, 0)), jv0);
-        const int l = wp::min(wp::min(wp::min((int)(wp::ceil(bx)) - 1, cols - 1),
-                                      wp::min((int)(wp::ceil(by)) - 1, cols - 1)), jv1);
-        // row_inside_span: axis_inside_span(px, sx, in_lo_x, in_hi_x, cols) and the same on y
-        const bool off_x = px < in_lo_x || px > in_hi_x, off_y = py < in_lo_y || py > in_hi_y;
-        float cx = sx > 0.0f ? (in_lo_x - px) / sx : sx < 0.0f ? (in_hi_x - px) / sx : off_x ? (float)(cols) : 0.0f;
-        float dx = sx > 0.0f ? (in_hi_x - px) / sx : sx < 0.0f ? (in_lo_x - px) / sx
-                 : off_x ? -1.0f : (float)(cols - 1);
-        float cy = sy > 0.0f ? (in_lo_y - py) / sy : sy < 0.0f ? (in_hi_y - py) / sy : off_y ? (float)(cols) : 0.0f;
-        float dy = sy > 0.0f ? (in_hi_y - py) / sy : sy < 0.0f ? (in_lo_y - py) / sy
-                 : off_y ? -1.0f : (float)(cols - 1);
-        cx = wp::clamp(cx, -1.0f, (float)(cols));
-        dx = wp::clamp(dx, -1.0f, (float)(cols));
-        cy = wp::clamp(cy, -1.0f, (float)(cols));
-        dy = wp::clamp(dy, -1.0f, (float)(cols));
-        int in0 = wp::max(wp::max((int)(wp::ceil(cx)), 0), wp::max((int)(wp::ceil(cy)), 0));
-        int in1 = wp::min(wp::min((int)(wp::floor(dx)), cols - 1), wp::min((int)(wp::floor(dy)), cols - 1));
-        const bool none = in0 > in1;
-        in0 = none ? l + 1 : in0;
-        in1 = none ? l : in1;
-        run1_first[k] = skip ? 0 : f;
-        run1_end[k] = skip ? 0 : wp::min(in0, l + 1);
-        run2_first[k] = skip ? 0 : wp::max(in1 + 1, f);
-        run2_end[k] = skip ? 0 : l + 1;
-    }
-    for (int k = 0; k < n; ++k) {
-        const int cell0 = (i0 + k) * cols;
-        for (int run = 0; run < 2; ++run) {
-            const int first = run ? run2_first[k] : run1_first[k], end = run ? run2_end[k] : run1_end[k];
-            for (int j = first; j < end; ++j) {
-                uint8_t* c = base + size_t(cell0 + j) * cs;
-                if (*c == 0) {
-                    *c = 1;
-                } else if (*c != 1) {
-                    if (held < cap) listed[held] = (uint16_t)(cell0 + j);
-                    ++held;
-                }
-            }
-        }
-    }
-}
-return held <= cap ? held : -1;
-"""
+
+BAND_SOURCE = __file__[:max(__file__.rfind("/"), __file__.rfind("\\")) + 1] + "grid_band.cpp"
+"""Path of the C++ body of `paint_empty_band` (package data beside this module)."""
 
 
-@wp.func_native(_PAINT_EMPTY_BAND)
-def paint_empty_band(codes: wp.array2d(dtype=wp.uint8), held_cells: wp.array2d(dtype=wp.uint16), row: int,
-                     o: wp.vec2, fwd: wp.vec2, left: wp.vec2, step: wp.vec2, s: float, rows: int, cols: int,
-                     outer: wp.vec4, bounds: wp.vec4, ext: float, u_half: float, oc_fwd: float, v_c0: float,
-                     jv0: int, jv1: int) -> int:
-    """Paints wall into every empty cell of the wall band in codes[row] (the cells write_grid's walk
-    over the rows visits: the same ranges, from the same floats) and lists in held_cells[row] the
-    band's cells that a robot or a task holds; returns how many, or -1 if it could not list them
-    all (more than GRID_HELD_CAP, or a grid of more than 65,536 cells, whose indices a uint16
-    cannot hold). The arguments are write_grid's names for the robot's grid and walls.
-    Native code because Warp compiles a loop of its own one iteration at a time: this one computes
-    16 rows' ranges at once (write_grid's walls faster; `python -m warp_het.bench sim --sensor grid
-    --profile 1024`)."""
-    ...
+def read_band(path: str = BAND_SOURCE) -> str:
+    """The text of a `paint_empty_band` body (default grid_band.cpp)."""
+    with open(path, encoding="utf-8") as source:
+        return source.read()
 
 
-@wp.func
-def paint_walls(codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=wp.uint8),
-                held_cells: wp.array2d(dtype=wp.uint16), row: int, a: int, o: wp.vec2, fwd: wp.vec2, left: wp.vec2,
-                s: float, rows: int, cols: int, bounds: wp.vec4, w: float, things: wp.array2d(dtype=wp.vec4),
-                native: bool):
-    """The wall band into codes[row] (robot of arena a at o, heading fwd), after every disc; with
-    `native` False the plain walk over the rows alone (tests/test_grid.py holds the two equal)."""
-    # Walls, last: per row, the cells overlapping the grown box (separating axes: world x and y
-    # on the cell's axis-aligned extent, (|cos| + |sin|) s / 2 about its centre; the grid's own
-    # axes on the box's projections) less those wholly inside the arena: two column ranges.
-    # paint_empty_band paints their empty cells and lists the held ones, which are settled here;
-    # if it could not list them all (or `native` is False), the walk over the rows below visits
-    # every band cell again (painting the empty ones where paint_empty_band did not).
-    outer = grown(bounds, w)
-    oc = box_centre(outer) - o
-    u_half = box_half_projection(outer, fwd) + 0.5 * s
-    v_half = box_half_projection(outer, left) + 0.5 * s
-    v_c0 = (0.5 - float(cols) * 0.5) * s
-    jv = axis_overlap_span(v_c0, s, wp.dot(oc, left) - v_half, wp.dot(oc, left) + v_half, cols)
-    ext = (wp.abs(fwd[0]) + wp.abs(fwd[1])) * s * 0.5
-    step = left * s
-    n_held = int(-1)
-    if native:
-        n_held = paint_empty_band(codes, held_cells, row, o, fwd, left, step, s, rows, cols, outer, bounds, ext,
-                                  u_half, wp.dot(oc, fwd), v_c0, jv[0], jv[1])
-    if n_held >= 0:
-        for t in range(n_held):
-            cell = int(held_cells[row, t])
-            paint_band_cell(codes, owner, row, cell / cols, cell % cols, a, o, fwd, left, s, rows, cols, bounds, w,
-                            things)
-        return
-    for i in range(rows):
-        u_c = (float(i) + 0.5 - float(rows) * 0.5) * s
-        if wp.abs(u_c - wp.dot(oc, fwd)) >= u_half:
-            continue
-        centre0 = o + fwd * u_c + left * v_c0
-        jx = axis_overlap_span(centre0[0], step[0], outer[0] - ext, outer[2] + ext, cols)
-        jy = axis_overlap_span(centre0[1], step[1], outer[1] - ext, outer[3] + ext, cols)
-        first = wp.max(wp.max(jx[0], jy[0]), jv[0])
-        last = wp.min(wp.min(jx[1], jy[1]), jv[1])
-        inside = row_inside_span(centre0, step, ext, bounds, cols)
-        if inside[0] > inside[1]:
-            inside = wp.vec2i(last + 1, last)
-        for j in range(first, wp.min(inside[0], last + 1)):
-            paint_band_cell(codes, owner, row, i, j, a, o, fwd, left, s, rows, cols, bounds, w, things)
-        for j in range(wp.max(inside[1] + 1, first), last + 1):
-            paint_band_cell(codes, owner, row, i, j, a, o, fwd, left, s, rows, cols, bounds, w, things)
+def native_band(snippet: str):
+    """`paint_empty_band` with the C++ body `snippet` (grid_band.cpp's text): a Warp native
+    function, compiled only into a kernel that calls it (`write_grid_kernel`). Each call makes a new
+    function, so two bodies (a broken one in a test) never replace one another."""
+
+    @wp.func_native(snippet)  # as a decorator: Warp takes a native stub's return type only from this syntax
+    def paint_empty_band(codes: wp.array2d(dtype=wp.uint8), held_cells: wp.array2d(dtype=wp.uint16), row: int,
+                         o: wp.vec2, fwd: wp.vec2, left: wp.vec2, step: wp.vec2, s: float, rows: int, cols: int,
+                         outer: wp.vec4, bounds: wp.vec4, ext: float, u_half: float, oc_fwd: float, v_c0: float,
+                         jv0: int, jv1: int) -> int:
+        """Paints wall into every empty cell of the wall band in codes[row] (the cells write_grid's walk
+        over the rows visits: the same ranges, from the same floats) and lists in held_cells[row] the
+        band's cells that a robot or a task holds; returns how many, or -1 if it could not list them
+        all (more than GRID_HELD_CAP, or a grid of more than 65,536 cells, whose indices a uint16
+        cannot hold). The arguments are write_grid's names for the robot's grid and walls.
+        Native code because Warp compiles a loop of its own one iteration at a time: this one computes
+        16 rows' ranges at once (write_grid's walls faster; `python -m warp_het.bench sim --sensor grid
+        --profile 1024`)."""
+        ...
+
+    return paint_empty_band
+
+
+def paint_walls_function(band=None):
+    """`paint_walls` painting the band's ranges with `band` (a `native_band` function), or, with
+    None, by the plain walk over the rows alone (tests/test_grid.py holds the two equal)."""
+
+    @wp.func
+    def paint_walls(codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=wp.uint8),
+                    held_cells: wp.array2d(dtype=wp.uint16), row: int, a: int, o: wp.vec2, fwd: wp.vec2,
+                    left: wp.vec2, s: float, rows: int, cols: int, bounds: wp.vec4, w: float,
+                    things: wp.array2d(dtype=wp.vec4)):
+        """The wall band into codes[row] (robot of arena a at o, heading fwd), after every disc."""
+        # Walls, last: per row, the cells overlapping the grown box (separating axes: world x and y
+        # on the cell's axis-aligned extent, (|cos| + |sin|) s / 2 about its centre; the grid's own
+        # axes on the box's projections) less those wholly inside the arena: two column ranges.
+        # paint_empty_band (`band`) paints their empty cells and lists the held ones, which are
+        # settled here; if it could not list them all (or there is no `band`), the walk over the
+        # rows below visits every band cell again (painting the empty ones where it did not).
+        outer = grown(bounds, w)
+        oc = box_centre(outer) - o
+        u_half = box_half_projection(outer, fwd) + 0.5 * s
+        v_half = box_half_projection(outer, left) + 0.5 * s
+        v_c0 = (0.5 - float(cols) * 0.5) * s
+        jv = axis_overlap_span(v_c0, s, wp.dot(oc, left) - v_half, wp.dot(oc, left) + v_half, cols)
+        ext = (wp.abs(fwd[0]) + wp.abs(fwd[1])) * s * 0.5
+        step = left * s
+        if wp.static(band is not None):
+            n_held = band(codes, held_cells, row, o, fwd, left, step, s, rows, cols, outer, bounds, ext, u_half,
+                          wp.dot(oc, fwd), v_c0, jv[0], jv[1])
+            if n_held >= 0:
+                for t in range(n_held):
+                    cell = int(held_cells[row, t])
+                    paint_band_cell(codes, owner, row, cell / cols, cell % cols, a, o, fwd, left, s, rows, cols,
+                                    bounds, w, things)
+                return
+        for i in range(rows):
+            u_c = (float(i) + 0.5 - float(rows) * 0.5) * s
+            if wp.abs(u_c - wp.dot(oc, fwd)) >= u_half:
+                continue
+            centre0 = o + fwd * u_c + left * v_c0
+            jx = axis_overlap_span(centre0[0], step[0], outer[0] - ext, outer[2] + ext, cols)
+            jy = axis_overlap_span(centre0[1], step[1], outer[1] - ext, outer[3] + ext, cols)
+            first = wp.max(wp.max(jx[0], jy[0]), jv[0])
+            last = wp.min(wp.min(jx[1], jy[1]), jv[1])
+            inside = row_inside_span(centre0, step, ext, bounds, cols)
+            if inside[0] > inside[1]:
+                inside = wp.vec2i(last + 1, last)
+            for j in range(first, wp.min(inside[0], last + 1)):
+                paint_band_cell(codes, owner, row, i, j, a, o, fwd, left, s, rows, cols, bounds, w, things)
+            for j in range(wp.max(inside[1] + 1, first), last + 1):
+                paint_band_cell(codes, owner, row, i, j, a, o, fwd, left, s, rows, cols, bounds, w, things)
+
+    return paint_walls
 
 
 @wp.kernel
@@ -493,65 +446,82 @@ def pack_things(model: ArenaModel, state: ArenaState, things: wp.array2d(dtype=w
     things[a, k] = wp.vec4(p[0], p[1], q, float(tag))
 
 
-@wp.kernel
-def write_grid(model: ArenaModel, state: ArenaState, things: wp.array2d(dtype=wp.vec4), from_step: int,
-               codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=wp.uint8),
-               held_cells: wp.array2d(dtype=wp.uint16)):
-    """The cell codes of robot (a, r) into codes[a*R + r, :] (uint8 [A*R, rows*cols]: the packed
-    rows' code bytes, warp_het/obs_layout.py), in the arenas whose episode step is >= from_step (see
-    write_self_obs); those rows must be zero on entry (ArenaBatch zeroes them). `things` is
-    pack_things' table of the current state. `owner` (uint8 [A*R, rows*cols + 1], scratch, read
-    only where a disc's code is set) names the disc holding each cell; its last column takes the
-    stores that paint nothing. `held_cells` (uint16 [A*R, GRID_HELD_CAP], scratch) lists the wall
-    band's cells that a disc holds (paint_empty_band)."""
-    a, r = wp.tid()
-    if state.episode_step[a] < from_step:
-        return
-    rows = model.grid_rows
-    cols = model.grid_cols
-    s = model.grid_cell_size
-    row = a * state.robot_pos.shape[1] + r
-    o = state.robot_pos[a, r]
-    cos_h = wp.cos(state.robot_heading[a, r])
-    sin_h = wp.sin(state.robot_heading[a, r])
-    fwd = wp.vec2(cos_h, sin_h)
-    left = wp.vec2(-sin_h, cos_h)
-    # Discs, things 1..O (obstacles), O+1..O+R (robots), then tasks (the owner ids), 30 at a
-    # time: first which of them may touch the grid (paint_disc's own first test, without a branch),
-    # then only those painted, so the third or so off the grid cost no mispredicted branch. Where
-    # a disc meets a cell another holds (a few a row), the nearer of the two by the distance from
-    # the robot to each one's point closest to the cell centre keeps it.
-    n_things = things.shape[1]
-    me = state.obstacle_pos.shape[1] + r  # the robot's own index in `things`
-    lim_u = (float(rows) * 0.5 + 1.0) * s
-    lim_v = (float(cols) * 0.5 + 1.0) * s
-    for w0 in range(0, n_things, 30):
-        bits = int(0)
-        for b in range(wp.min(30, n_things - w0)):
-            th = things[a, w0 + b]
-            if w0 + b == me:
-                th = wp.vec4(0.0, 0.0, 0.0, -1.0)
-            d = wp.vec2(th[0], th[1]) - o
-            u = wp.dot(d, fwd)
-            v = wp.dot(d, left)
-            keep = wp.where(th[3] >= 0.0, 1, 0) & wp.where(wp.abs(u) - th[2] > lim_u, 0, 1)
-            keep = keep & wp.where(wp.abs(v) - th[2] > lim_v, 0, 1)
-            bits = bits | (keep << b)
-        while bits != 0:
-            b = wp.bit_count((bits & (-bits)) - 1)
-            bits = bits & (bits - 1)
-            k = w0 + b
-            th = things[a, k]
-            p = wp.vec2(th[0], th[1])
-            q = th[2]
-            tag = int(th[3])
-            d = p - o
-            u = wp.dot(d, fwd)
-            v = wp.dot(d, left)
-            clashes = paint_disc(codes, owner, row, u, v, q, s, rows, cols, tag, k + 1)
-            if clashes != 0:
-                settle_disc(codes, owner, row, a, k + 1, tag, p, q, u, v, clashes, o, fwd, left, s, rows, cols,
-                            things)
-    # Walls, last.
-    paint_walls(codes, owner, held_cells, row, a, o, fwd, left, s, rows, cols, model.bounds,
-                model.grid_wall_thickness, things, True)
+_WRITERS: dict = {}
+
+
+def write_grid_kernel(band_source: str | None = BAND_SOURCE):
+    """The `write_grid` kernel whose walls take their ranges from the native `paint_empty_band`
+    with the C++ body in the file `band_source` (default grid_band.cpp), or, with None, the
+    plain Warp walk over the rows (the same cells, slower): one per source, made once (each in a
+    Warp module of its own, compiled at its first launch or `wp.load_module(kernel.module)`; a
+    body that does not compile fails only its own kernel). Which one the simulator launches is
+    chosen by warp_het/sim/arena.py (`grid_writer`)."""
+    if band_source in _WRITERS:
+        return _WRITERS[band_source]
+    walls = paint_walls_function(None if band_source is None else native_band(read_band(band_source)))
+
+    @wp.kernel(module="unique", module_options=dict(_OPTIONS))
+    def write_grid(model: ArenaModel, state: ArenaState, things: wp.array2d(dtype=wp.vec4), from_step: int,
+                   codes: wp.array2d(dtype=wp.uint8), owner: wp.array2d(dtype=wp.uint8),
+                   held_cells: wp.array2d(dtype=wp.uint16)):
+        """The cell codes of robot (a, r) into codes[a*R + r, :] (uint8 [A*R, rows*cols]: the packed
+        rows' code bytes, warp_het/obs_layout.py), in the arenas whose episode step is >= from_step (see
+        write_self_obs); those rows must be zero on entry (ArenaBatch zeroes them). `things` is
+        pack_things' table of the current state. `owner` (uint8 [A*R, rows*cols + 1], scratch, read
+        only where a disc's code is set) names the disc holding each cell; its last column takes the
+        stores that paint nothing. `held_cells` (uint16 [A*R, GRID_HELD_CAP], scratch) lists the wall
+        band's cells that a disc holds (paint_empty_band; the plain walk leaves it untouched)."""
+        a, r = wp.tid()
+        if state.episode_step[a] < from_step:
+            return
+        rows = model.grid_rows
+        cols = model.grid_cols
+        s = model.grid_cell_size
+        row = a * state.robot_pos.shape[1] + r
+        o = state.robot_pos[a, r]
+        cos_h = wp.cos(state.robot_heading[a, r])
+        sin_h = wp.sin(state.robot_heading[a, r])
+        fwd = wp.vec2(cos_h, sin_h)
+        left = wp.vec2(-sin_h, cos_h)
+        # Discs, things 1..O (obstacles), O+1..O+R (robots), then tasks (the owner ids), 30 at a
+        # time: first which of them may touch the grid (paint_disc's own first test, without a branch),
+        # then only those painted, so the third or so off the grid cost no mispredicted branch. Where
+        # a disc meets a cell another holds (a few a row), the nearer of the two by the distance from
+        # the robot to each one's point closest to the cell centre keeps it.
+        n_things = things.shape[1]
+        me = state.obstacle_pos.shape[1] + r  # the robot's own index in `things`
+        lim_u = (float(rows) * 0.5 + 1.0) * s
+        lim_v = (float(cols) * 0.5 + 1.0) * s
+        for w0 in range(0, n_things, 30):
+            bits = int(0)
+            for b in range(wp.min(30, n_things - w0)):
+                th = things[a, w0 + b]
+                if w0 + b == me:
+                    th = wp.vec4(0.0, 0.0, 0.0, -1.0)
+                d = wp.vec2(th[0], th[1]) - o
+                u = wp.dot(d, fwd)
+                v = wp.dot(d, left)
+                keep = wp.where(th[3] >= 0.0, 1, 0) & wp.where(wp.abs(u) - th[2] > lim_u, 0, 1)
+                keep = keep & wp.where(wp.abs(v) - th[2] > lim_v, 0, 1)
+                bits = bits | (keep << b)
+            while bits != 0:
+                b = wp.bit_count((bits & (-bits)) - 1)
+                bits = bits & (bits - 1)
+                k = w0 + b
+                th = things[a, k]
+                p = wp.vec2(th[0], th[1])
+                q = th[2]
+                tag = int(th[3])
+                d = p - o
+                u = wp.dot(d, fwd)
+                v = wp.dot(d, left)
+                clashes = paint_disc(codes, owner, row, u, v, q, s, rows, cols, tag, k + 1)
+                if clashes != 0:
+                    settle_disc(codes, owner, row, a, k + 1, tag, p, q, u, v, clashes, o, fwd, left, s, rows, cols,
+                                things)
+        # Walls, last.
+        walls(codes, owner, held_cells, row, a, o, fwd, left, s, rows, cols, model.bounds, model.grid_wall_thickness,
+              things)
+
+    _WRITERS[band_source] = write_grid
+    return write_grid

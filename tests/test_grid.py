@@ -4,15 +4,20 @@ Hand-computed cases fix the frame (rows along the heading, columns to the left),
 square-disc test, the wall band (ML-Agents' BoxOverlapChecker: walls are colliders
 `grid_wall_thickness` thick, nothing beyond them) and the closest-thing rule; random states
 compare the kernel with the float64 reference `grid_cells_ref` on every cell that the reference
-does not call ambiguous.
+does not call ambiguous. Every observation checked (`observe`, `check_against_reference`) is also
+held byte for byte to the plain Warp walk's kernel (`write_grid_kernel(None)`, the fallback where
+the native wall ranges of kernels/grid_band.cpp do not compile), and the fallback itself is tested
+(a snippet that does not compile, the WARP_HET_GRID_NATIVE switch).
 """
 
 from __future__ import annotations
 
 import math
 import os
+import shutil
 import subprocess
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -25,6 +30,7 @@ from test_kernels import TURN, greedy_actions, scatter
 from kernels import grid
 from kernels.grid import GRID_HELD_CAP
 from kernels.structs import ArenaModel, ArenaState
+from warp_het.sim import arena as sim_arena
 from warp_het.sim.arena import ArenaBatch
 from warp_het.sim.config import ENCODINGS, GRID_TAG_ROBOT as ROBOT, GRID_TAG_TASK as TASK, GRID_TAG_WALL as WALL, ArenaConfig
 
@@ -65,12 +71,36 @@ def open_batch(grid_shape=(20, 20), types=(1, 1, 1), tasks=(1, 1, 1), obstacles=
 
 
 def observe(batch: ArenaBatch, pos=(0.0, 0.0), heading=0.0) -> np.ndarray:
-    """Places the observer, observes; the observer's cell tags [grid rows, grid cols]."""
+    """Places the observer, observes; the observer's cell tags [grid rows, grid cols] (every row's
+    bytes checked against the plain walk's kernel)."""
     st_ = batch.state()
     st_["robot_pos"][0, 0] = pos
     st_["robot_heading"][0, 0] = heading
     batch.observe()
+    assert_plain_walk_agrees(batch)
     return obs_cells(batch)[0]
+
+
+def plain_walk_codes(batch: ArenaBatch) -> np.ndarray:
+    """uint8 [rows, cells]: the cell codes that `write_grid_kernel(None)` (walls by the plain Warp
+    walk over the rows: the fallback where the native wall ranges do not compile) writes for the
+    batch's current state, into fresh buffers."""
+    cells, dim2 = batch.config.grid_cell_count, (batch.arena_count, batch.robot_count)
+    things = wp.empty(batch._grid_things.shape, dtype=wp.vec4, device="cpu")
+    codes = wp.zeros((batch.rows, cells), dtype=wp.uint8, device="cpu")
+    wp.launch(grid.pack_things, dim=things.shape, inputs=[batch.model, batch.sim_state, things], device="cpu")
+    wp.launch(grid.write_grid_kernel(None), dim=dim2, device="cpu",
+              inputs=[batch.model, batch.sim_state, things, 0, codes,
+                      wp.zeros((batch.rows, cells + 1), dtype=wp.uint8, device="cpu"),
+                      wp.zeros((batch.rows, GRID_HELD_CAP), dtype=wp.uint16, device="cpu")])
+    return codes.numpy()
+
+
+def assert_plain_walk_agrees(batch: ArenaBatch) -> None:
+    """The batch's observation of its current state (`obs_np`, written by the kernel it launches:
+    the native wall ranges where they compile) has the plain walk's bytes, every cell of every row."""
+    np.testing.assert_array_equal(batch.layout.codes(batch.obs_np), plain_walk_codes(batch),
+                                  err_msg="the plain walk's kernel (the fallback) differs from the batch's")
 
 
 def tagged(cells: np.ndarray, tag: int) -> set:
@@ -84,6 +114,7 @@ def check_against_reference(batch: ArenaBatch, max_ambiguous: float = 0.01, slac
     the wall band tangent to it, or two things equally close."""
     cfg, st_ = batch.config, batch.state()
     got = obs_cells(batch)
+    assert_plain_walk_agrees(batch)
     ambiguous = 0
     for a in range(batch.arena_count):
         for r in range(batch.robot_count):
@@ -401,6 +432,12 @@ def test_wall_band_property(x, y, heading, thickness, cell_size, rows, cols):
     assert set(np.unique(cells).tolist()) <= {-1, WALL}
 
 
+NATIVE_WALLS = grid.paint_walls_function(grid.native_band(grid.read_band()))
+"""paint_walls with paint_empty_band of kernels/grid_band.cpp (the native wall ranges)."""
+PLAIN_WALLS = grid.paint_walls_function(None)
+"""paint_walls by the plain Warp walk over the rows alone (the fallback)."""
+
+
 @wp.kernel
 def walls_both_ways(model: ArenaModel, state: ArenaState, things: wp.array2d(dtype=wp.vec4),
                     owner: wp.array2d(dtype=wp.uint8), held: wp.array2d(dtype=wp.uint16),
@@ -410,14 +447,13 @@ def walls_both_ways(model: ArenaModel, state: ArenaState, things: wp.array2d(dty
     a, r = wp.tid()
     row = a * state.robot_pos.shape[1] + r
     h = state.robot_heading[a, r]
+    o = state.robot_pos[a, r]
     fwd = wp.vec2(wp.cos(h), wp.sin(h))
     left = wp.vec2(-wp.sin(h), wp.cos(h))
-    for fast in range(2):
-        codes = plain
-        if fast == 1:
-            codes = native
-        grid.paint_walls(codes, owner, held, row, a, state.robot_pos[a, r], fwd, left, model.grid_cell_size,
-                         model.grid_rows, model.grid_cols, model.bounds, model.grid_wall_thickness, things, fast == 1)
+    PLAIN_WALLS(plain, owner, held, row, a, o, fwd, left, model.grid_cell_size, model.grid_rows, model.grid_cols,
+                model.bounds, model.grid_wall_thickness, things)
+    NATIVE_WALLS(native, owner, held, row, a, o, fwd, left, model.grid_cell_size, model.grid_rows, model.grid_cols,
+                 model.bounds, model.grid_wall_thickness, things)
 
 
 def walls_two_ways(x, y, heading, thickness, cell_size, rows, cols) -> tuple[np.ndarray, np.ndarray]:
@@ -457,6 +493,77 @@ def test_native_wall_ranges_paint_the_band(x, y, heading, rows, cols):
     assert (native == WALL + 1).sum() >= rows // 8
 
 
+# ---------------------------------------------------------------------------------------------
+# the native wall ranges and their fallback
+# ---------------------------------------------------------------------------------------------
+NATIVE_OFF = os.environ.get(sim_arena.GRID_NATIVE_ENV, "").strip().lower() in ("0", "false", "off", "no")
+
+
+def test_grid_batches_launch_the_native_wall_ranges():
+    """Where Warp compiles kernels (everywhere it runs: it ships its own compiler) the native wall
+    ranges compile, so the grid batches launch them: a Warp release that breaks grid_band.cpp
+    fails here instead of only warning and running every other test on the plain walk. With the
+    switch set to 0 in the environment, the plain walk is launched."""
+    batch = open_batch()
+    chosen = sim_arena.grid_writer()
+    assert batch._write_grid is chosen
+    assert chosen is grid.write_grid_kernel(None if NATIVE_OFF else grid.BAND_SOURCE)
+    assert (chosen is grid.write_grid_kernel(None)) == NATIVE_OFF
+
+
+def test_a_native_band_that_does_not_compile_falls_back_to_the_plain_walk(monkeypatch, tmp_path, request):
+    """grid_band.cpp as a Warp release that renamed a member of its vectors would leave it: the
+    first grid batch warns once, naming the switch, and launches the plain walk; the grid is still
+    the reference's, and later batches neither warn nor try again."""
+    broken = tmp_path / "grid_band.cpp"
+    broken.write_text(grid.read_band().replace("outer.c[0]", "outer.components[0]"))
+    assert "outer.components[0]" in broken.read_text()
+    tried = grid.write_grid_kernel(str(broken))
+    # Warp leaves a failed build's folder in its kernel cache: this test's own is removed after it.
+    request.addfinalizer(lambda: [shutil.rmtree(path, ignore_errors=True) for path in Path(wp.config.kernel_cache_dir)
+                                  .glob(f"wp_{tried.module.name}_*_p{os.getpid()}_*")])
+    monkeypatch.setattr(grid, "BAND_SOURCE", str(broken))
+    monkeypatch.setattr(sim_arena, "_grid_writers", [])
+    monkeypatch.delenv(sim_arena.GRID_NATIVE_ENV, raising=False)
+    with pytest.warns(RuntimeWarning, match=r"the grid sensor's native wall ranges \(kernels/grid_band.cpp\) did "
+                                            r"not compile \(.+\); the grid uses the plain Warp walk instead .*"
+                                            r"WARP_HET_GRID_NATIVE=0") as caught:
+        batch = open_batch(grid_shape=(24, 24))
+    assert len(caught) == 1 and "\n" not in str(caught[0].message)
+    assert tried is grid.write_grid_kernel(str(broken)) and tried is not grid.write_grid_kernel()
+    assert batch._write_grid is grid.write_grid_kernel(None)
+    cells = observe(batch, pos=(8.3, 8.9), heading=math.pi / 4)  # a corner: walls held by nothing
+    np.testing.assert_array_equal(cells, grid_cells_ref(batch.config, batch.state(), 0, 0))
+    assert (cells == WALL).sum() >= 40
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        again = open_batch(grid_shape=(44, 44), tasks=(30, 30, 30))
+        st_ = again.state()
+        st_["task_pos"][0, :90] = [(9.75 * side, y) for side in (1, -1) for y in np.linspace(-9.6, 9.6, 45)]
+        observe(again, heading=0.3)  # tasks holding many band cells: settled as the reference
+        check_against_reference(again)
+    assert again._write_grid is batch._write_grid
+
+
+@pytest.mark.parametrize("word,native", [("0", False), ("off", False), ("1", True), ("", True)])
+def test_the_switch_chooses_the_walls_once(monkeypatch, word, native):
+    """WARP_HET_GRID_NATIVE=0 (or false, off, no) launches the plain walk without trying the native
+    code; unset, empty or 1 tries it. It is read at the first grid batch of a process; a value it
+    does not know is an error naming it."""
+    monkeypatch.setattr(sim_arena, "_grid_writers", [])
+    monkeypatch.setenv(sim_arena.GRID_NATIVE_ENV, word)
+    with warnings.catch_warnings():
+        warnings.simplefilter("error")
+        batch = open_batch()
+    assert batch._write_grid is grid.write_grid_kernel(grid.BAND_SOURCE if native else None)
+    monkeypatch.setenv(sim_arena.GRID_NATIVE_ENV, "1" if word == "0" else "0")  # read once: no change
+    assert open_batch()._write_grid is batch._write_grid
+    monkeypatch.setattr(sim_arena, "_grid_writers", [])
+    monkeypatch.setenv(sim_arena.GRID_NATIVE_ENV, "maybe")
+    with pytest.raises(ValueError, match=r"WARP_HET_GRID_NATIVE must be 1 or 0 .*got 'maybe'"):
+        open_batch()
+
+
 @settings(max_examples=8, deadline=None, suppress_health_check=[HealthCheck.too_slow])
 @given(seed=st.integers(0, 2**31 - 1))
 @example(seed=16653)  # 60 of 4,800 cells ambiguous (equally close things), above a 1% bound
@@ -485,10 +592,12 @@ def test_painting_order_does_not_matter(seed):
 
 
 DEBUG_SCRIPT = """
+import os
 import warp as wp
 wp.config.mode = "debug"  # bounds-checked kernels: an out-of-bounds index aborts the process
 import numpy as np
-from warp_het.sim.arena import ArenaBatch
+from kernels import grid
+from warp_het.sim.arena import ArenaBatch, grid_writer
 from warp_het.sim.config import ArenaConfig
 for shape, size, types in (((40, 40), 0.5, 3), ((7, 3), 1.3, 5), ((1, 1), 0.2, 1)):
     cfg = ArenaConfig(robots_per_type=(2,) * types, tasks_per_label=(3,) * types, arena_size=14.0, mode="col",
@@ -500,13 +609,17 @@ for shape, size, types in (((40, 40), 0.5, 3), ((7, 3), 1.3, 5), ((1, 1), 0.2, 1
         batch.step(rng.integers(0, 3, batch.rows).astype(np.int32))
     assert int(batch.layout.codes(batch.obs_np).max()) <= cfg.grid_tag_count
     assert set(np.unique(batch.layout.to_dense(batch.obs_np)[:, cfg.sensor_offset:]).tolist()) <= {0.0, 1.0}
+assert (grid_writer() is grid.write_grid_kernel(None)) == (os.environ["WARP_HET_GRID_NATIVE"] == "0")  # no fallback
 print("debug ok")
 """
 
 
-def test_warp_debug_mode_grid_has_no_out_of_bounds_access():
+@pytest.mark.parametrize("native", ["1", "0"])
+def test_warp_debug_mode_grid_has_no_out_of_bounds_access(native):
+    """Bounds-checked, with the native wall ranges and with the plain walk (the fallback)."""
     root = Path(__file__).resolve().parents[1]
     env = dict(os.environ, PYTHONPATH=str(root) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env[sim_arena.GRID_NATIVE_ENV] = native
     out = subprocess.run([sys.executable, "-c", DEBUG_SCRIPT], cwd=root, env=env, capture_output=True, text=True,
                          timeout=300)
     assert out.returncode == 0 and "debug ok" in out.stdout, out.stdout[-2000:] + out.stderr[-2000:]

@@ -2,6 +2,10 @@
 C++ kernel of "set_cells") and the policy and PPO update on packed rows: each is the dense
 network on `layout.to_dense(rows)`."""
 
+import os
+import shutil
+import warnings
+
 import numpy as np
 import pytest
 import torch
@@ -439,9 +443,39 @@ def test_auto_is_dense_by_tag_in_bfloat16_with_amx_and_set_cells_elsewhere(monke
 
 def test_the_kernel_is_built_per_cpu(monkeypatch):
     """The extension's name hashes the CPU model and flags (a cache shared with another CPU
-    rebuilds) and the source."""
+    rebuilds), torch's version, the compiler and the source."""
     name = grid_sparse.extension_name()
     assert name.startswith("warp_het_grid_sparse_") and name == grid_sparse.extension_name()
     assert grid_sparse.extension().__name__ == name
-    monkeypatch.setattr(grid_sparse, "cpu_signature", lambda: "model name : Other CPU\nflags : sse2")
-    assert grid_sparse.extension_name() != name
+    assert torch.__version__ in grid_sparse.torch_version()
+    names = {name}
+    for attribute, value in (("cpu_signature", "model name : Other CPU\nflags : sse2"),
+                             ("torch_version", "2.0.0+cpu 0123abc"), ("compiler_signature", "c++: g++ (GCC) 9.1.0")):
+        with monkeypatch.context() as patch:
+            patch.setattr(grid_sparse, attribute, lambda value=value: value)
+            names.add(grid_sparse.extension_name())
+    assert len(names) == 4
+
+
+def test_set_cells_is_built_wherever_a_compiler_is(monkeypatch):
+    """Where the C++ compiler torch builds with (`$CXX`, else `c++`; or a `g++` beside it) is
+    installed, the set_cells kernel must have been built: a failed build only warns and falls
+    back, so without this test every other set_cells test would quietly test the torch method.
+    Where there is none, the build fails with the one fallback warning."""
+    compiler = shutil.which(os.environ.get("CXX", "c++")) or shutil.which("g++")
+    if compiler:
+        if grid_sparse.extension() is None:
+            monkeypatch.setattr(grid_sparse, "_loaded", [])  # once more, to show why
+            with warnings.catch_warnings(record=True) as caught:
+                warnings.simplefilter("always")
+                grid_sparse.extension()
+            pytest.fail(f"{compiler} is installed but the set_cells kernel did not build: "
+                        + "; ".join(str(w.message) for w in caught))
+        assert grid_sparse.extension().__name__ == grid_sparse.extension_name()
+        assert grid_input.resolve_grid_layer("set_cells") == "set_cells"
+    else:
+        monkeypatch.setattr(grid_sparse, "_loaded", [])
+        with pytest.warns(RuntimeWarning, match=r"the set_cells grid layer's C\+\+ kernel did not build .*; the "
+                                                r"first layer uses the torch method dense_by_tag"):
+            assert grid_sparse.extension() is None
+        assert grid_input.resolve_grid_layer("set_cells") == grid_input.FALLBACK_GRID_LAYER

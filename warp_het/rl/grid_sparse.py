@@ -3,8 +3,11 @@
 `extension()` JIT-builds grid_sparse.cpp with torch.utils.cpp_extension (g++, ninja, OpenMP
 through ATen's parallel_for, -O3 -march=native) into torch's extension cache
 (~/.cache/torch_extensions, or $TORCH_EXTENSIONS_DIR) and loads it. The module name carries a
-hash of the source, the CPU model and its flags, so a machine with another CPU (a shared home or
-a copied cache) builds its own binary instead of loading one for instructions it may lack.
+hash of the source, the build flags, the CPU model and its flags, torch's version and the C++
+compiler (`$CXX`, else `c++`, with its `--version` line), so a machine with another CPU (a shared
+home or a copied cache) builds its own binary instead of loading one for instructions it may lack,
+and a torch upgrade (whose C++ headers and ABI the binary is built against) or another compiler
+rebuilds it instead of loading a stale one.
 Concurrent first calls (pytest-xdist workers, runner processes) are safe: torch's build takes
 a file lock in the build directory, one process compiles and the others wait, then load it.
 Where the build fails (no compiler, no ninja, an error) it returns None after one warning, and
@@ -15,8 +18,11 @@ Pure torch (never imports warp).
 
 from __future__ import annotations
 
+import functools
 import hashlib
+import os
 import platform
+import subprocess
 import warnings
 from pathlib import Path
 
@@ -37,11 +43,36 @@ def cpu_signature() -> str:
     return "\n".join(dict.fromkeys(keep))  # the first core's lines (all cores alike)
 
 
+def torch_version() -> str:
+    """torch's version and the commit it was built from (the headers and ABI the kernel builds against)."""
+    import torch
+
+    return f"{torch.__version__} {getattr(torch.version, 'git_version', '')}".strip()
+
+
+@functools.lru_cache(maxsize=None)
+def _compiler_version(compiler: str) -> str:
+    try:
+        done = subprocess.run([compiler, "--version"], capture_output=True, timeout=30)
+    except (OSError, subprocess.SubprocessError):
+        return "none"
+    lines = done.stdout.decode(errors="replace").splitlines()
+    return lines[0].strip() if done.returncode == 0 and lines else "none"
+
+
+def compiler_signature() -> str:
+    """The C++ compiler torch.utils.cpp_extension builds with (`$CXX`, else `c++`) and the first
+    line of its `--version` ("none" where it does not run)."""
+    compiler = os.environ.get("CXX", "c++")
+    return f"{compiler}: {_compiler_version(compiler)}"
+
+
 def extension_name() -> str:
-    """warp_het_grid_sparse_<hash of the source, the flags and the CPU>."""
+    """warp_het_grid_sparse_<hash of the source, the flags, the CPU, torch's version and the compiler>."""
     digest = hashlib.sha256()
-    for part in (SOURCE.read_bytes(), " ".join(FLAGS).encode(), cpu_signature().encode()):
-        digest.update(part)
+    for part in (SOURCE.read_bytes(), " ".join(FLAGS), cpu_signature(), torch_version(), compiler_signature()):
+        digest.update(part if isinstance(part, bytes) else part.encode())
+        digest.update(b"\0")
     return f"warp_het_grid_sparse_{digest.hexdigest()[:16]}"
 
 

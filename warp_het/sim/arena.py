@@ -12,6 +12,9 @@ at step 0 and all end together; with them the arenas' first episodes start at st
 
 from __future__ import annotations
 
+import os
+import warnings
+
 import numpy as np
 import warp as wp
 
@@ -23,6 +26,44 @@ from kernels import collision, grid, motion, rays, spawn, tasks
 
 # Warp views of output / action buffers, kept per data pointer; past this many the cache restarts.
 _WRAPPER_CACHE_SIZE = 4096
+
+GRID_NATIVE_ENV = "WARP_HET_GRID_NATIVE"
+"""Environment switch of the grid sensor's native wall ranges (kernels/grid_band.cpp): `0` (or
+`false`, `off`, `no`) launches the plain Warp walk without trying the native code; unset, empty or
+`1` (`true`, `on`, `yes`) tries it. Read once per process, at the first grid batch."""
+_NATIVE_WORDS = {"1": True, "true": True, "on": True, "yes": True, "": True,
+                 "0": False, "false": False, "off": False, "no": False}
+_grid_writers: list = []
+"""[kernel] once `grid_writer()` has chosen this process's grid kernel."""
+
+
+def grid_writer():
+    """The grid kernel every grid batch of this process launches (chosen once): kernels/grid.py's
+    `write_grid_kernel()` with the native wall ranges of kernels/grid_band.cpp, compiled and loaded
+    here; or, where GRID_NATIVE_ENV is 0 or that code does not compile or load (one RuntimeWarning
+    naming the switch), `write_grid_kernel(None)`, the plain Warp walk (the same cells, slower)."""
+    if not _grid_writers:
+        _grid_writers.append(_choose_grid_writer())
+    return _grid_writers[0]
+
+
+def _choose_grid_writer():
+    word = os.environ.get(GRID_NATIVE_ENV, "").strip().lower()
+    if word not in _NATIVE_WORDS:
+        raise ValueError(f"{GRID_NATIVE_ENV} must be 1 or 0 (true/false, on/off, yes/no), got "
+                         f"{os.environ[GRID_NATIVE_ENV]!r}")
+    if not _NATIVE_WORDS[word]:
+        return grid.write_grid_kernel(None)
+    try:
+        kernel = grid.write_grid_kernel(grid.BAND_SOURCE)
+        wp.load_module(kernel.module, device=sim_model.DEVICE)
+        return kernel
+    except Exception as error:  # a compile error (a Warp release that changed its C++ types), a missing file, ...
+        reason = " ".join(str(error).split())[:200] or type(error).__name__
+        warnings.warn(f"warp_het: the grid sensor's native wall ranges (kernels/grid_band.cpp) did not compile "
+                      f"({reason}); the grid uses the plain Warp walk instead (the same cells, slower); "
+                      f"{GRID_NATIVE_ENV}=0 chooses it without trying", RuntimeWarning, stacklevel=4)
+        return grid.write_grid_kernel(None)
 
 
 class ArenaBatch:
@@ -82,6 +123,8 @@ class ArenaBatch:
         self.sim_metrics = sim_model.build_metrics(config, self.arena_count)
         self._cast_rays = rays.cast_rays_kernel(config.ray_count)
         self._grid = config.sensor == "grid"  # then the rays are not cast (state ray_* stay as they were)
+        self._write_grid = grid_writer() if self._grid else None
+        """The grid kernel (`grid_writer()`: native wall ranges, or the plain walk where they do not compile)."""
         self._grid_owner = wp.empty((self.rows, config.grid_cell_count + 1) if self._grid else (0, 0),
                                     dtype=wp.uint8, device=sim_model.DEVICE)
         """Grid scratch [rows, cells + 1]: which thing holds each set cell (kernels/grid.py); never zeroed."""
@@ -188,7 +231,7 @@ class ArenaBatch:
             else:
                 obs[:, vector:] = 0.0
             self._launch(grid.pack_things, self._grid_things.shape, self.model, self.sim_state, self._grid_things)
-            self._launch(grid.write_grid, dim2, self.model, self.sim_state, self._grid_things, from_step,
+            self._launch(self._write_grid, dim2, self.model, self.sim_state, self._grid_things, from_step,
                          self._wrap(obs, "bytes"), self._grid_owner, self._grid_held)
         else:
             self._launch(self._cast_rays, dim2, self.model, self.sim_state, from_step, obs_wp)
