@@ -1,6 +1,3 @@
-"""The commands (`python -m pipelines.NAME`). Importing the package sets the OpenMP environment of
-the command's processes before anything loads torch (`warp_het.cpus.process_environment`)."""
-
-from warp_het.cpus import process_environment
-
-process_environment()
+"""The commands (`python -m pipelines.NAME`). Importing one changes nothing: each command's
+`run_main` sets its process up (`warp_het.cli.setup_process`) before `main` imports the heavy
+modules (torch, Warp, MLflow)."""

@@ -9,13 +9,16 @@ import argparse
 import re
 import sys
 
+from typing import TYPE_CHECKING
+
 from warp_het import options
 from warp_het.cli import StopSignals, exit_code, is_operator_fault, report_fault, run_main
-from warp_het.curriculum import stages as stage_lib
-from warp_het.curriculum.pipeline import CurriculumPipeline
-from warp_het.curriculum.settings import PRESETS, NothingToResume, PipelineSettings, dtype_training, world_compute_dtype
 from warp_het.curriculum.tracking import DEFAULT_TRACKING_URI, TrackingUnreachable
-from warp_het.rl.policy import COMPUTE_DTYPES
+
+if TYPE_CHECKING:
+    from warp_het.curriculum.settings import PipelineSettings
+
+# torch, Warp and MLflow load inside the functions, after `run_main` has set the process up (warp_het.cli).
 
 _SUFFIX = {"": 1, "k": 1_000, "K": 1_000, "m": 1_000_000, "M": 1_000_000}
 
@@ -29,6 +32,8 @@ def parse_count(text: str) -> int:
 
 
 def parse_steps(items: list[str]) -> tuple[tuple[str, int], ...]:
+    from warp_het.curriculum import stages as stage_lib
+
     out = {}
     for item in items:
         if "=" not in item:
@@ -44,6 +49,10 @@ def parse_steps(items: list[str]) -> tuple[tuple[str, int], ...]:
 
 
 def build_parser() -> argparse.ArgumentParser:
+    from warp_het.curriculum import stages as stage_lib
+    from warp_het.curriculum.settings import PRESETS, PipelineSettings
+    from warp_het.rl.policy import COMPUTE_DTYPES
+
     p = options.new_parser(
         "pipelines.curriculum",
         "Train one shared policy through the paper's curriculum: het from scratch, then seq and col fine-tuned from "
@@ -82,6 +91,9 @@ def build_parser() -> argparse.ArgumentParser:
 
 
 def settings_from_args(args: argparse.Namespace) -> PipelineSettings:
+    from warp_het.curriculum import stages as stage_lib
+    from warp_het.curriculum.settings import PipelineSettings, dtype_training, world_compute_dtype
+
     stages = stage_lib.parse_stages(args.stages)
     kwargs = dict(stages=stages, types=args.types, encoding=args.encoding, world=args.world, seed=args.seed,
                   init_from=args.init_from,
@@ -101,6 +113,9 @@ def settings_from_args(args: argparse.Namespace) -> PipelineSettings:
 
 
 def main(argv: list[str] | None = None) -> int:
+    from warp_het.curriculum.pipeline import CurriculumPipeline
+    from warp_het.curriculum.settings import NothingToResume
+
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = build_parser()
     args = parser.parse_args(argv)

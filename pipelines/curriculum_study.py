@@ -7,16 +7,17 @@ same budget (Section III.B's transfer, then refinement). Writes results/<world>/
 
 from __future__ import annotations
 
-import functools
+import sys
 
 from warp_het.cli import run_main
-from warp_het.studies.cells import curriculum_cells
-from warp_het.studies.engine import study_cli, study_parser
-from warp_het.studies.options import FINE_TUNE, parse_fine_tune
-from warp_het.studies.reports.curriculum import curriculum_report
+
+# torch, Warp and MLflow load inside the functions, after `run_main` has set the process up (warp_het.cli).
 
 
 def build_parser():
+    from warp_het.studies.engine import study_parser
+    from warp_het.studies.options import FINE_TUNE
+
     return study_parser("curriculum_study", """The curriculum study: for each type setup and seed, the STE het run
         (shared with compare_encodings: run both with the same
         --steps-scale/--arenas/--runners/--backend/--preset/--eval-arenas so het is reused) fine-tuned on seq and on
@@ -29,11 +30,18 @@ def build_parser():
 
 def plan(opts, args):
     """Cells and report of the stages --fine-tune names."""
+    from warp_het.studies.cells import curriculum_cells
+    from warp_het.studies.options import parse_fine_tune
+    from warp_het.studies.reports.curriculum import curriculum_report
+
     stages = parse_fine_tune(args.fine_tune)
     return curriculum_cells(opts, stages), curriculum_report(stages)
 
 
-main = functools.partial(study_cli, "curriculum_study", build_parser, plan)
+def main(argv: list[str] | None = None, out=sys.stdout) -> int:
+    from warp_het.studies.engine import study_cli
+
+    return study_cli("curriculum_study", build_parser, plan, argv, out)
 
 if __name__ == "__main__":
     run_main(main)

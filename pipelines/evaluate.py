@@ -14,16 +14,17 @@ import sys
 
 from warp_het import options
 from warp_het.cli import run_main
-from warp_het.curriculum import stages as stage_lib
 from warp_het.curriculum import tracking
-from warp_het.curriculum.checkpoints import load_policy
-from warp_het.curriculum.settings import PipelineSettings
 from warp_het.files import atomic_write_text
 from warp_het.options import MODES
-from warp_het.training.evaluation import EVAL_STEPS, evaluate_policy
+
+# torch, Warp and MLflow load inside the functions, after `run_main` has set the process up (warp_het.cli).
 
 
 def build_parser():
+    from warp_het.curriculum.settings import PipelineSettings
+    from warp_het.training.evaluation import EVAL_STEPS
+
     p = options.new_parser(
         "pipelines.evaluate",
         "Evaluate a trained shared policy for --steps steps on --arenas fresh arenas and print the paper's metrics "
@@ -43,6 +44,10 @@ def build_parser():
 
 
 def main(argv: list[str] | None = None, out=sys.stdout) -> int:
+    from warp_het.curriculum import stages as stage_lib
+    from warp_het.curriculum.checkpoints import load_policy
+    from warp_het.training.evaluation import evaluate_policy
+
     parser = build_parser()
     args = parser.parse_args(argv)
     options.require_minimum(parser, args, arenas=1, steps=1, seed=0)

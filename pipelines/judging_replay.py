@@ -13,11 +13,14 @@ from pathlib import Path
 
 from warp_het import options
 from warp_het.cli import run_main
-from warp_het.studies.judging_replay import JUDGED_PATHS, judging_commits, replay
 from warp_het.studies.summaries import RESULTS_DIR
+
+# torch, Warp and MLflow load inside the functions, after `run_main` has set the process up (warp_het.cli).
 
 
 def build_parser():
+    from warp_het.studies.judging_replay import JUDGED_PATHS
+
     p = options.new_parser("pipelines.judging_replay", __doc__.splitlines()[0].split(": ", 1)[1])
     p.add_argument("revisions", nargs="*", metavar="REV", help="revisions whose judges are replayed")
     p.add_argument("--since", default=None, metavar="REV",
@@ -27,6 +30,8 @@ def build_parser():
 
 
 def main(argv: list[str] | None = None, out=sys.stdout) -> int:
+    from warp_het.studies.judging_replay import judging_commits, replay
+
     parser = build_parser()
     args = parser.parse_args(argv)
     repo = Path(__file__).resolve().parents[1]

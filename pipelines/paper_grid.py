@@ -9,16 +9,19 @@ working on the same summaries.
 
 from __future__ import annotations
 
-import functools
+import sys
 
 from warp_het.cli import run_main
 from warp_het.sim.config import ENCODINGS
-from warp_het.studies.cells import SCRATCH_TYPES
-from warp_het.studies.engine import study_parser
-from warp_het.studies.grid import GRID_ENCODINGS, grid_cli
+
+# torch, Warp and MLflow load inside the functions, after `run_main` has set the process up (warp_het.cli).
 
 
 def build_parser():
+    from warp_het.studies.cells import SCRATCH_TYPES
+    from warp_het.studies.engine import study_parser
+    from warp_het.studies.grid import GRID_ENCODINGS, MATMUL_DTYPES
+
     p = study_parser("paper_grid", """The whole grid of a world: compare_encodings (het per type setup x encoding
         x seed), curriculum_study (seq and col fine-tuned from the STE het runs, the compute-matched control) and
         scratch_vs_curriculum (col from scratch), run depth-first per (setup, seed): the STE het run, then the runs
@@ -30,7 +33,7 @@ def build_parser():
                       + ", all elsewhere"))
     p.add_argument("--scratch-types", default=",".join(map(str, SCRATCH_TYPES)),
                    help="type setups of scratch_vs_curriculum (of --types)")
-    p.add_argument("--require-dtype", default=None, choices=("float32", "bfloat16"),
+    p.add_argument("--require-dtype", default=None, choices=MATMUL_DTYPES,
                    help="train only if this machine resolves every run's matmul dtype to this one (a grid that "
                         "spans sittings on different CPUs must not mix dtypes); default: no check")
     p.add_argument("--reproduction-out", default="REPRODUCTION.md",
@@ -38,7 +41,10 @@ def build_parser():
     return p
 
 
-main = functools.partial(grid_cli, build_parser)
+def main(argv: list[str] | None = None, out=sys.stdout) -> int:
+    from warp_het.studies.grid import grid_cli
+
+    return grid_cli(build_parser, argv, out)
 
 if __name__ == "__main__":
     run_main(main)

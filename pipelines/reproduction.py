@@ -15,9 +15,10 @@ from pathlib import Path
 
 from warp_het import options
 from warp_het.cli import run_main
-from warp_het.studies.replication import reproduction_page
 from warp_het.files import atomic_write_text
 from warp_het.studies.summaries import RESULTS_DIR
+
+# torch, Warp and MLflow load inside the functions, after `run_main` has set the process up (warp_het.cli).
 
 
 def build_parser():
@@ -35,6 +36,8 @@ def build_parser():
 
 
 def main(argv: list[str] | None = None, out=sys.stdout) -> int:
+    from warp_het.studies.replication import reproduction_page
+
     args = build_parser().parse_args(argv)
     text, data = reproduction_page(args.results_dir)
     atomic_write_text(Path(args.out), text)

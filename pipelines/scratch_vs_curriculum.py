@@ -7,15 +7,17 @@ results/<world>/scratch_vs_curriculum/report.md.
 
 from __future__ import annotations
 
-import functools
+import sys
 
 from warp_het.cli import run_main
-from warp_het.studies.cells import SCRATCH_TYPES, scratch_cells
-from warp_het.studies.engine import study_cli, study_parser
-from warp_het.studies.reports.scratch import scratch_report
+
+# torch, Warp and MLflow load inside the functions, after `run_main` has set the process up (warp_het.cli).
 
 
 def build_parser():
+    from warp_het.studies.cells import SCRATCH_TYPES
+    from warp_het.studies.engine import study_parser
+
     return study_parser("scratch_vs_curriculum", """Scratch vs curriculum on collaborative tasks: col trained from
         scratch for the full budget (3-type: 20M + 10M = 30M agent-steps, x --steps-scale) against het 20M then col
         10M fine-tuned from it, over seeds, STE. Report: final cumulative reward of both arms, Student/Welch t-tests,
@@ -23,8 +25,17 @@ def build_parser():
         are reused.""", default_types=",".join(map(str, SCRATCH_TYPES)))
 
 
-main = functools.partial(study_cli, "scratch_vs_curriculum", build_parser,
-                         lambda opts, args: (scratch_cells(opts), scratch_report))
+def plan(opts, args):
+    from warp_het.studies.cells import scratch_cells
+    from warp_het.studies.reports.scratch import scratch_report
+
+    return scratch_cells(opts), scratch_report
+
+
+def main(argv: list[str] | None = None, out=sys.stdout) -> int:
+    from warp_het.studies.engine import study_cli
+
+    return study_cli("scratch_vs_curriculum", build_parser, plan, argv, out)
 
 if __name__ == "__main__":
     run_main(main)

@@ -8,15 +8,16 @@ and the figure.
 
 from __future__ import annotations
 
-import functools
+import sys
 
 from warp_het.cli import run_main
-from warp_het.studies.cells import scaling_cells
-from warp_het.studies.engine import study_cli, study_parser
-from warp_het.studies.reports.scaling import scaling_report
+
+# torch, Warp and MLflow load inside the functions, after `run_main` has set the process up (warp_het.cli).
 
 
 def build_parser():
+    from warp_het.studies.engine import study_parser
+
     p = study_parser("type_scaling", """Beyond the paper (its first item of future work): het trained from scratch for
         N robot types (the presets beyond 3: 4 robots and 20 tasks per type), STE vs one-hot, budget 10M x (N - 1)
         agent-steps (x --steps-scale; the paper's 10M and 20M for 2 and 3 types). Report: final reward and learning
@@ -27,7 +28,17 @@ def build_parser():
     return p
 
 
-main = functools.partial(study_cli, "type_scaling", build_parser, lambda opts, args: (scaling_cells(opts), scaling_report()))
+def plan(opts, args):
+    from warp_het.studies.cells import scaling_cells
+    from warp_het.studies.reports.scaling import scaling_report
+
+    return scaling_cells(opts), scaling_report()
+
+
+def main(argv: list[str] | None = None, out=sys.stdout) -> int:
+    from warp_het.studies.engine import study_cli
+
+    return study_cli("type_scaling", build_parser, plan, argv, out)
 
 if __name__ == "__main__":
     run_main(main)

@@ -85,11 +85,13 @@ def test_same_seed_same_run_alone_and_beside_a_busy_machine(tmp_path):
 
 @pytest.mark.parametrize("preset, expected", [(None, "1000"), ("5", "5")])
 def test_commands_bound_the_openmp_spin_unless_the_user_did(preset, expected):
-    """Every command sets GOMP_SPINCOUNT before torch loads (warp_het.cpus.process_environment);
-    a value already in the environment is the user's and stays."""
+    """Every command sets GOMP_SPINCOUNT before torch loads: `run_main` calls `setup_process`
+    (warp_het.cpus.process_environment) before `main` imports torch, and importing the command module
+    loads no torch; a value already in the environment is the user's and stays."""
     env = {k: v for k, v in os.environ.items() if k != "GOMP_SPINCOUNT"}
     if preset is not None:
         env["GOMP_SPINCOUNT"] = preset
-    code = "import sys, os, pipelines; print(os.environ['GOMP_SPINCOUNT'], 'torch' in sys.modules)"
+    code = ("import sys, os, pipelines.curriculum; from warp_het.cli import setup_process; loaded = 'torch' in sys.modules; "
+            "setup_process(); print(os.environ['GOMP_SPINCOUNT'], loaded)")
     out = subprocess.run([sys.executable, "-c", code], cwd=ROOT, env=env, capture_output=True, text=True, check=True)
     assert out.stdout.split() == [expected, "False"]

@@ -142,7 +142,7 @@ from warp_het.bench.__main__ import BENCHMARKS
 print(json.dumps({"": help_of(["--help"]), **{name: help_of([name, "--help"]) for name in BENCHMARKS}}))
 """
 """Every benchmark's --help (and the dispatcher's, under "") in one child: importing the benchmarks loads torch
-and warp, and the dispatcher sets the process's OpenMP environment (`warp_het.cpus.process_environment`)."""
+and warp, and the dispatcher's `run_main` sets the process up first (`warp_het.cli.setup_process`)."""
 
 
 def pipeline_commands() -> list[str]:

@@ -19,6 +19,7 @@ def test_the_cuda_notice_is_dropped_and_other_lines_are_kept(monkeypatch, capfd)
         os.write(2, f"{model.CUDA_NOTICE}. GPU execution will not be available.\nsomething else Warp says\n".encode())
 
     monkeypatch.setattr(wp, "init", noisy_init)
+    monkeypatch.setattr(model, "_started", [])  # as in a process where Warp has not started
     model.init_warp_on_cpu()
     err = capfd.readouterr().err
     assert model.CUDA_NOTICE not in err and err == "something else Warp says\n"

@@ -13,10 +13,11 @@ import os
 import sys
 import traceback
 
+from warp_het.cpus import process_environment
 from warp_het.rl.memory import keep_freed_memory
 from warp_het.signals import StopSignals, exit_code, ignore_stop_signals, signal_name
 
-__all__ = ["StopSignals", "exit_code", "fault_line", "is_operator_fault", "report_fault", "run_main"]
+__all__ = ["StopSignals", "exit_code", "fault_line", "is_operator_fault", "report_fault", "run_main", "setup_process"]
 
 
 def _fault_types() -> tuple[type, ...]:
@@ -57,12 +58,25 @@ def report_fault(error: BaseException, resume: str | None = None, out=None) -> N
     out.flush()
 
 
-def run_main(main) -> None:
-    """`if __name__ == "__main__": run_main(main)`: runs `main()` with SIGINT, SIGTERM and SIGHUP
-    stopping it as Ctrl-C does (commands with something to save handle the stop inside `main`),
-    exits with its code, and ignores stop signals during interpreter teardown. The process keeps
-    freed memory (`warp_het.rl.memory`): a command's learner updates without page faults."""
+def setup_process() -> None:
+    """A command's process, set up in one call before its heavy imports: the OpenMP environment its
+    processes inherit (`warp_het.cpus.process_environment`, which must come before torch loads),
+    glibc keeping freed memory (`warp_het.rl.memory`: the learner updates without page faults) and
+    Warp started quietly (`warp_het.sim.model.init_warp_on_cpu`). Nothing in the library does any
+    of this on import; only entry points call it."""
+    process_environment()
     keep_freed_memory()
+    from warp_het.sim.model import init_warp_on_cpu
+
+    init_warp_on_cpu()
+
+
+def run_main(main) -> None:
+    """`if __name__ == "__main__": run_main(main)`: sets the process up (`setup_process`), then runs
+    `main()` with SIGINT, SIGTERM and SIGHUP stopping it as Ctrl-C does (commands with something to
+    save handle the stop inside `main`), exits with its code, and ignores stop signals during
+    interpreter teardown. A command module imports its heavy modules inside `main`, after this."""
+    setup_process()
     with StopSignals():
         try:
             code = main()

@@ -13,8 +13,8 @@ that but slows one job alone (every parallel region then wakes its threads throu
 same update, not long enough to starve another job (measured by `GOMP_SPINCOUNT=<n> python -m
 warp_het.bench concurrent`: one job alone and two at once, per spin count). The variable must be
 in the environment before torch loads libgomp, so the commands set it where they start
-(`process_environment`, called by `pipelines/__init__.py` and `warp_het/bench/__main__.py` before
-anything imports torch); runner processes inherit it. A user's own setting wins.
+(`process_environment`, called by `warp_het.cli.setup_process` before a command's `main` imports
+torch); runner processes inherit it. A user's own setting wins.
 """
 
 from __future__ import annotations

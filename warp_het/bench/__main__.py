@@ -10,11 +10,7 @@ import argparse
 import importlib
 import sys
 
-from warp_het.cpus import process_environment
-
-process_environment()  # before anything loads torch
-
-from warp_het.cli import run_main  # noqa: E402
+from warp_het.cli import run_main
 
 BENCHMARKS = {
     "sim": ("simulator", "main", "simulator throughput: agent-steps/s per arena count, one and two processes"),

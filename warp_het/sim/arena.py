@@ -18,7 +18,7 @@ import warnings
 import numpy as np
 import warp as wp
 
-from warp_het.sim import model as sim_model  # first: it quiets Warp's log before the kernels load
+from warp_het.sim import model as sim_model
 from warp_het.sim.config import ArenaConfig
 from warp_het.validation import check_int
 
@@ -97,6 +97,7 @@ class ArenaBatch:
                  episode_offsets: bool = False):
         if not isinstance(config, ArenaConfig):
             raise ValueError(f"config must be an ArenaConfig, got {type(config).__name__}")
+        sim_model.init_warp_on_cpu()  # before this batch's first Warp call: quiet, once per process
         self.config = config
         self.arena_count = check_int("arena_count", arena_count, 1)
         self.seed = check_int("seed", seed, 0, 2**31)

@@ -15,17 +15,30 @@ import tempfile
 import numpy as np
 import warp as wp
 
-wp.config.log_level = wp.LOG_WARNING  # before the kernels import: no init banner or per-module load lines
+from kernels import tasks
+from kernels.structs import ArenaMetrics, ArenaModel, ArenaState
+from warp_het.sim.config import ArenaConfig
+from warp_het.sim.encoding import encoding_table
+
+_started: list = []
+"""[True] once `init_warp_on_cpu` has run in this process."""
 
 CUDA_NOTICE = "Warp CUDA warning: Could not find or load the NVIDIA CUDA driver"
 """The line Warp's native library prints on every start of a machine without a GPU driver."""
 
 
 def init_warp_on_cpu() -> None:
-    """`wp.init()` without the CUDA-driver notice on a CPU-only machine. The native library prints it
+    """Starts Warp for this process, quietly: its log level to warnings (no init banner or per-module
+    load lines), then `wp.init()` without the CUDA-driver notice on a CPU-only machine. Called by each
+    command's process set-up (`warp_het.cli.setup_process`) and by `ArenaBatch` (a library user's first
+    batch), never at import; a no-op once Warp runs. The native library prints the notice
     with fprintf to file descriptor 2 (warp 1.20: `init_cuda_driver`), which no `wp.config` setting
     (`log_level`, `quiet`) reaches; so file descriptor 2 is captured while Warp initialises and every
     other line it printed is passed on to stderr unchanged. A machine with a driver prints no notice."""
+    if _started:
+        return
+    _started.append(True)
+    wp.config.log_level = wp.LOG_WARNING
     sys.stderr.flush()  # wp.init() is a no-op once Warp is initialised
     saved = os.dup(2)
     with tempfile.TemporaryFile() as capture:
@@ -43,13 +56,6 @@ def init_warp_on_cpu() -> None:
         sys.stderr.flush()
 
 
-init_warp_on_cpu()
-
-from kernels import tasks  # noqa: E402
-from kernels.structs import ArenaMetrics, ArenaModel, ArenaState  # noqa: E402
-
-from warp_het.sim.config import ArenaConfig  # noqa: E402
-from warp_het.sim.encoding import encoding_table  # noqa: E402
 
 DEVICE = "cpu"
 """Every array lives on the CPU: numpy views of them share memory, and launches run there."""
