@@ -1,13 +1,25 @@
-"""Screenshot of the MLflow UI's chart view of a study's runs, grouped by a tag (docs/mlflow_chart_view.png).
+"""Screenshots of the MLflow UI's charts: a study's runs grouped by a tag, or one run's own charts.
+
+The PNGs in docs/: mlflow_chart_view.png (a compare_encodings study grouped by encoding) and
+mlflow_main_job.png (the main job's pipeline run, its het / seq / col sections).
 
 Not part of the package (nothing imports it): a helper that drives a headless Chromium through
-the same clicks a user makes in `mlflow ui` (see docs/mlflow_ui.md):
+the same clicks a user makes in `mlflow ui` (see docs/mlflow_ui.md), and saves a PNG of the page.
+Two routes:
 
-    experiment list -> "Model training" -> the study's experiment -> Runs -> chart view
-    -> (optional runs filter `tags.study = '<study>'`) -> Group by -> tag `encoding` -> charts filter
+- a study (the default):
 
-and saves a PNG of the page. Needs Chromium and its driver (Debian: `apt-get install chromium
-chromium-driver`, giving /usr/bin/chromium and /usr/bin/chromedriver) and `pip install selenium`.
+      experiment list -> "Model training" -> the study's experiment -> Runs -> chart view
+      -> (optional runs filter `tags.study = '<study>'`) -> Group by -> tag `encoding` -> charts filter
+
+- one run (`--run-name PREFIX`, e.g. the main job's pipeline run):
+
+      experiment list -> "Model training" -> the experiment -> Runs (table) -> the newest run whose
+      name starts with PREFIX -> its "Model metrics" tab (one section per metric prefix: a
+      pipeline run's `het/...`, `seq/...`, `col/...`) -> charts filter
+
+Needs Chromium and its driver (Debian: `apt-get install chromium chromium-driver`, giving
+/usr/bin/chromium and /usr/bin/chromedriver) and `pip install selenium`.
 
 Run it against a running UI, e.g. after a small study in a scratch folder:
 
@@ -16,9 +28,16 @@ Run it against a running UI, e.g. after a small study in a scratch folder:
         --experiment "compare_encodings (default world)" --study "" \\
         --group-by encoding --out docs/mlflow_chart_view.png
 
-It prints the page's URL at the end. `--save-view NAME` also saves the grouped view in the
-experiment (Views -> Save as new view: an experiment tag `mlflow.sharedViewState.<key>`) and
-prints its link, which reopens the same grouped chart view in any browser.
+or after a smoke curriculum (`python -m pipelines.curriculum --preset smoke`) in another one:
+
+    mlflow ui --backend-store-uri sqlite:////tmp/shot-main/mlruns/mlflow.db --host 127.0.0.1 --port 5056 &
+    python docs/mlflow_ui_screenshot.py --url http://127.0.0.1:5056 \\
+        --experiment warp-het-curriculum --run-name curriculum-3type-ste-seed0- \\
+        --height 1500 --out docs/mlflow_main_job.png
+
+It prints the page's URL at the end. `--save-view NAME` (study route) also saves the grouped view
+in the experiment (Views -> Save as new view: an experiment tag `mlflow.sharedViewState.<key>`)
+and prints its link, which reopens the same grouped chart view in any browser.
 """
 
 from __future__ import annotations
@@ -41,6 +60,8 @@ from selenium.webdriver.support import expected_conditions as EC
 from selenium.webdriver.support.ui import WebDriverWait
 
 DEFAULT_CHARTS = r"^(cum_reward_per_1000|task_completion_per_1000|full_completions_per_1000|entropy)$"
+# A pipeline run's metrics are `<stage>/<name>`: per stage two training curves and its evaluated reward.
+DEFAULT_RUN_CHARTS = r"/(cum_reward_per_1000|task_completion_per_1000|eval_cum_reward)$"
 
 
 def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
@@ -50,11 +71,17 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--study", default="",
                    help="runs filter tags.study = STUDY ('' for none: every run of a study's experiment is a cell)")
     p.add_argument("--group-by", default="encoding", help="tag to group the runs by (default: %(default)s)")
-    p.add_argument("--charts", default=DEFAULT_CHARTS,
-                   help="'Search metric charts' filter (a regular expression; default: %(default)s)")
-    p.add_argument("--card-width", type=int, default=2,
+    p.add_argument("--run-name", metavar="PREFIX",
+                   help="the run route instead: open the newest top-level run of the experiment whose name starts "
+                        "with PREFIX (e.g. curriculum-3type-ste-seed0-) on its 'Model metrics' tab; --study, "
+                        "--group-by and --save-view do not apply")
+    p.add_argument("--charts", default=None,
+                   help="'Search metric charts' filter (a regular expression matched against the metric keys; "
+                        f"'' for none; default: {DEFAULT_CHARTS} for a study, {DEFAULT_RUN_CHARTS} with --run-name)")
+    p.add_argument("--card-width", type=int, default=None,
                    help="drag the first card's resize handle to this many columns of the 3-column grid (1: leave "
-                        "it); MLflow then lays every card out that wide, 2 a row, so the legends fit (default: 2)")
+                        "it); MLflow then lays every card out that wide, 2 a row, so the legends fit (default: 2 for "
+                        "a study, 1 with --run-name)")
     p.add_argument("--out", default="docs/mlflow_chart_view.png")
     p.add_argument("--width", type=int, default=1600)
     p.add_argument("--height", type=int, default=1000)
@@ -62,7 +89,14 @@ def parse_args(argv: list[str] | None = None) -> argparse.Namespace:
     p.add_argument("--chromium", default="/usr/bin/chromium")
     p.add_argument("--chromedriver", default="/usr/bin/chromedriver")
     p.add_argument("--timeout", type=float, default=60.0, help="seconds to wait for each step")
-    return p.parse_args(argv)
+    args = p.parse_args(argv)
+    if args.charts is None:
+        args.charts = DEFAULT_RUN_CHARTS if args.run_name else DEFAULT_CHARTS
+    if args.card_width is None:
+        args.card_width = 1 if args.run_name else 2
+    if args.run_name and args.save_view:
+        p.error("--save-view saves a study's grouped chart view; it does not apply with --run-name")
+    return args
 
 
 class Page:
@@ -121,54 +155,14 @@ def run(args: argparse.Namespace) -> str:
     page = Page(args)
     d = page.d
     try:
-        base = args.url.rstrip("/")
-        page.step(f"open {base}/#/experiments")
-        d.get(f"{base}/#/experiments")
-        page.by_text(args.experiment, "a")
-        page.close_assistant()
-        page.step("sidebar: Model training (else MLflow 3 opens every experiment on the GenAI overview)")
-        page.by_text("Model training").click()
-        time.sleep(1)
-        page.step(f"experiment {args.experiment!r}")
-        page.by_text(args.experiment, "a").click()
-        page.wait.until(lambda d: "/runs" in d.current_url, "the experiment's Runs page")
-        page.wait.until(EC.presence_of_element_located((By.CSS_SELECTOR, "input[name='runs-view-mode'][value='CHART']")),
-                        "the table / chart / artifacts switch")
-        page.close_assistant()
-        page.step("chart view (the second button of the table / chart / artifacts switch)")
-        d.find_element(By.XPATH, "//input[@name='runs-view-mode'][@value='CHART']/ancestor::label").click()
-        page.wait.until(lambda d: "compareRunsMode=CHART" in d.current_url, "the chart view")
-        before = page.matching_runs()  # the first search has answered (a later answer would undo the filter)
-        if args.study:
-            page.step(f"runs filter: tags.study = '{args.study}' ({before} matching runs before)")
-            box = page.css("input[placeholder^='metrics.rmse']")
-            box.clear()
-            box.send_keys(f"tags.study = '{args.study}'", Keys.ENTER)
-            page.wait.until(lambda d: "searchFilter=tags.study" in d.current_url, "the runs filter")
-            try:
-                WebDriverWait(d, 15).until(lambda d: page.matching_runs() != before)
-            except TimeoutException:
-                pass  # the filter kept every run
-            page.step(f"{page.matching_runs()} matching runs")
-        page.step(f"Group by -> tag {args.group_by}")
-        page.button("Group by").click()
-        items = page.wait.until(lambda d: [m for m in d.find_elements(By.CSS_SELECTOR, "[role=menuitemcheckbox]")
-                                           if m.text.strip() == args.group_by], f"group-by item {args.group_by!r}")
-        items[0].click()  # the first item of that name is under "Tags" (params follow)
-        time.sleep(1)
-        page.escape()
-        page.button(f"Group by: {args.group_by}")
-        if args.charts:
-            page.step(f"Search metric charts: {args.charts}")
-            search = page.css("input[placeholder='Search metric charts']")
-            search.send_keys(args.charts)
-            time.sleep(2)
+        open_experiment(page, args)
+        if args.run_name:
+            run_charts(page, args)
+        else:
+            study_charts(page, args)
         if args.card_width > 1:
             widen_cards(page, args.card_width)
-        page.step("wait for the charts")
-        page.wait.until(lambda d: d.find_elements(By.CSS_SELECTOR, "[data-testid='experiment-view-compare-runs-card'] .js-plotly-plot"),
-                        "a rendered chart")
-        time.sleep(4)
+        wait_for_charts(page)
         park_mouse(page)
         d.execute_script("document.activeElement && document.activeElement.blur()")
         time.sleep(1)
@@ -185,6 +179,97 @@ def run(args: argparse.Namespace) -> str:
         raise
     finally:
         d.quit()
+
+
+def open_experiment(page: Page, args: argparse.Namespace) -> None:
+    """Experiments -> Model training -> the experiment: its Runs page (the table view)."""
+    d = page.d
+    base = args.url.rstrip("/")
+    page.step(f"open {base}/#/experiments")
+    d.get(f"{base}/#/experiments")
+    page.by_text(args.experiment, "a")
+    page.close_assistant()
+    page.step("sidebar: Model training (else MLflow 3 opens every experiment on the GenAI overview)")
+    page.by_text("Model training").click()
+    time.sleep(1)
+    page.step(f"experiment {args.experiment!r}")
+    page.by_text(args.experiment, "a").click()
+    page.wait.until(lambda d: "/runs" in d.current_url, "the experiment's Runs page")
+    page.wait.until(EC.presence_of_element_located((By.CSS_SELECTOR, "input[name='runs-view-mode'][value='CHART']")),
+                    "the table / chart / artifacts switch")
+    page.close_assistant()
+
+
+def study_charts(page: Page, args: argparse.Namespace) -> None:
+    """The experiment's chart view, the runs (optionally filtered) grouped by a tag, the charts filtered."""
+    d = page.d
+    page.step("chart view (the second button of the table / chart / artifacts switch)")
+    d.find_element(By.XPATH, "//input[@name='runs-view-mode'][@value='CHART']/ancestor::label").click()
+    page.wait.until(lambda d: "compareRunsMode=CHART" in d.current_url, "the chart view")
+    before = page.matching_runs()  # the first search has answered (a later answer would undo the filter)
+    if args.study:
+        page.step(f"runs filter: tags.study = '{args.study}' ({before} matching runs before)")
+        box = page.css("input[placeholder^='metrics.rmse']")
+        box.clear()
+        box.send_keys(f"tags.study = '{args.study}'", Keys.ENTER)
+        page.wait.until(lambda d: "searchFilter=tags.study" in d.current_url, "the runs filter")
+        try:
+            WebDriverWait(d, 15).until(lambda d: page.matching_runs() != before)
+        except TimeoutException:
+            pass  # the filter kept every run
+        page.step(f"{page.matching_runs()} matching runs")
+    page.step(f"Group by -> tag {args.group_by}")
+    page.button("Group by").click()
+    items = page.wait.until(lambda d: [m for m in d.find_elements(By.CSS_SELECTOR, "[role=menuitemcheckbox]")
+                                       if m.text.strip() == args.group_by], f"group-by item {args.group_by!r}")
+    items[0].click()  # the first item of that name is under "Tags" (params follow)
+    time.sleep(1)
+    page.escape()
+    page.button(f"Group by: {args.group_by}")
+    search_charts(page, args.charts)
+
+
+def run_charts(page: Page, args: argparse.Namespace) -> None:
+    """From the runs table: the newest top-level run named PREFIX..., its "Model metrics" tab, the charts filtered."""
+    page.matching_runs()  # the runs table has answered
+    page.step(f"run whose name starts with {args.run_name!r}")
+    # The table lists the newest run first; nested runs stay folded under their parent's row.
+    links = page.wait.until(lambda d: [a for a in d.find_elements(By.CSS_SELECTOR, "a[href*='/runs/']")
+                                       if a.is_displayed() and a.text.strip().startswith(args.run_name)],
+                            f"a run named {args.run_name}...")
+    page.step(f"open {links[0].text.strip()!r}")
+    links[0].click()
+    page.wait.until(lambda d: "/runs/" in d.current_url, "the run's page")
+    page.close_assistant()
+    page.step("tab Model metrics")
+    page.wait.until(lambda d: next((t for t in d.find_elements(By.CSS_SELECTOR, "[role=tab], a, button")
+                                    if t.is_displayed() and t.text.strip() == "Model metrics"), False),
+                    "the 'Model metrics' tab").click()
+    page.wait.until(lambda d: "/model-metrics" in d.current_url, "the run's Model metrics tab")
+    page.close_assistant()
+    search_charts(page, args.charts)
+
+
+def search_charts(page: Page, charts: str) -> None:
+    if charts:
+        page.step(f"Search metric charts: {charts}")
+        search = page.css("input[placeholder='Search metric charts']")
+        search.send_keys(charts)
+        time.sleep(2)
+
+
+def wait_for_charts(page: Page) -> None:
+    """Until every chart card in view has drawn its plot (a card still loading shows a spinner)."""
+    page.step("wait for the charts")
+    cards = "[data-testid='experiment-view-compare-runs-card']"
+    page.wait.until(lambda d: d.find_elements(By.CSS_SELECTOR, f"{cards} .js-plotly-plot"), "a rendered chart")
+    page.wait.until(lambda d: d.execute_script(
+        "const h = window.innerHeight;"
+        "const cs = [...document.querySelectorAll(arguments[0])].filter(c => {"
+        "  const r = c.getBoundingClientRect(); return r.height > 0 && r.top < h && r.bottom > 0; });"
+        "return cs.length > 0 && cs.every(c => c.querySelector('.js-plotly-plot'))", cards),
+        "every chart in view drawn")
+    time.sleep(4)
 
 
 def widen_cards(page: Page, columns: int) -> None:
@@ -206,9 +291,9 @@ def widen_cards(page: Page, columns: int) -> None:
 
 
 def park_mouse(page: Page) -> None:
-    """Moves the pointer onto the page title, away from the charts (a hovered chart shows a tooltip
-    and fades the other groups' lines and bands)."""
-    title = page.d.find_element(By.XPATH, "//h2[normalize-space()='Runs'] | //*[normalize-space(text())='Runs'][not(self::a)]")
+    """Moves the pointer onto the page title ("Runs", or the run's name), away from the charts (a
+    hovered chart shows a tooltip and fades the other groups' lines and bands)."""
+    title = page.d.find_element(By.XPATH, "//h2 | //*[normalize-space(text())='Runs'][not(self::a)]")
     ActionChains(page.d).move_to_element(title).perform()
 
 
