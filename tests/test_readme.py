@@ -31,7 +31,15 @@ def test_the_blocks_the_readme_runs_and_exempts():
     assert overridden == [("python", "algo.train_steps(50_000)\n", 1)]
 
 
-@pytest.mark.parametrize("language, code, line", readme_blocks.runnable(), ids=lambda v: str(v) if isinstance(v, int) else None)
+def _blocks():
+    """The runnable blocks as test parameters: the shell ones (the quick start trains a smoke curriculum)
+    in the slow tier, which .ci/run runs beside the same blocks in a fresh venv (tests/readme_blocks.py)."""
+    return [pytest.param(language, code, line, id=f"{language}-line{line}",
+                         marks=[pytest.mark.slow] if language == "bash" else [])
+            for language, code, line in readme_blocks.runnable()]
+
+
+@pytest.mark.parametrize("language, code, line", _blocks())
 def test_a_readme_block_runs_as_written(language, code, line, tmp_path):
     done = readme_blocks.run_block(language, code, tmp_path)
     assert done.returncode == 0, f"README.md:{line}\n{(done.stdout + done.stderr)[-3000:]}"
