@@ -206,3 +206,29 @@ def test_encoding_bad_input():
         encode("ste", 3, 3)
     with pytest.raises(ValueError, match=r"type_index must be in \[0, 3\), got -1"):
         type_component("ohe", -1, 3)
+
+
+def test_the_ray_tags_are_one_table():
+    """The ray kernel's tags (kernels/rays.py, which imports only warp) are `sim.config`'s, which the
+    observation layout and the renderer read."""
+    from kernels import rays
+    from warp_het.sim import config, render
+
+    for name in ("TAG_WALL", "TAG_OBSTACLE", "TAG_ROBOT", "TAG_ROBOT_ENGAGED", "TAG_TASK"):
+        assert getattr(rays, name) == getattr(config, name) == getattr(render, name), name
+    assert config.TAG_NAMES == ("wall", "obstacle", "robot", "robot_engaged")
+    assert len(config.TAG_NAMES) == config.TAG_TASK
+
+
+def test_one_probe_of_the_cpu():
+    """The matmul dtype's and the grid layer's probes are `cpus.torch_cpu_supports`; the C++ layer's
+    cache key reads `cpus.cpu_signature`."""
+    from warp_het import cpus
+    from warp_het.rl import grid_input, grid_sparse, policy
+
+    assert policy.bfloat16_matmul_is_fast() == cpus.torch_cpu_supports("amx_tile", "avx512_bf16")
+    assert grid_input.amx_tiles() == cpus.torch_cpu_supports("amx_tile")
+    assert cpus.torch_cpu_supports("no_such_feature") is False
+    assert grid_sparse.cpu_signature is cpus.cpu_signature and cpus.cpu_signature()
+    if "model name" in cpus._cpuinfo_first_core():
+        assert cpus.cpu_signature().startswith("model name: ")

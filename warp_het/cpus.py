@@ -53,6 +53,34 @@ def cpu_flags() -> frozenset[str]:
     return frozenset((fields.get("flags") or fields.get("Features") or "").split())
 
 
+def cpu_signature() -> str:
+    """The CPU's model and instruction-set lines of /proc/cpuinfo ("model name", "flags"; "Features",
+    "CPU part" on ARM), else the platform's machine and processor names: what a binary built with
+    -march=native depends on."""
+    import platform
+
+    fields = _cpuinfo_first_core()
+    keep = [f"{key}: {fields[key]}" for key in ("model name", "flags", "Features", "CPU part") if key in fields]
+    return "\n".join(keep) or f"{platform.machine()} {platform.processor()}"
+
+
+def torch_cpu_supports(*features: str) -> bool:
+    """Whether torch sees any of these CPU features here (`torch.cpu._is_<feature>_supported`, e.g.
+    "amx_tile", "avx512_bf16": it also checks that the OS enables them); False where torch cannot
+    tell. The one probe of the matmul hardware (torch is imported here, when called)."""
+    import torch
+
+    cpu = getattr(torch, "cpu", None)
+    for feature in features:
+        check = getattr(cpu, f"_is_{feature}_supported", None)
+        try:
+            if check is not None and check():
+                return True
+        except RuntimeError:
+            pass
+    return False
+
+
 def cpu_model() -> str:
     """The CPU's model name (/proc/cpuinfo) with its family and model numbers where the kernel
     gives them, else the platform's processor or machine name.

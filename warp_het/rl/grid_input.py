@@ -53,6 +53,7 @@ from __future__ import annotations
 
 import torch
 
+from warp_het.cpus import torch_cpu_supports
 from warp_het.rl import grid_sparse
 from warp_het.obs_layout import ObsLayout
 
@@ -75,11 +76,7 @@ def check_grid_layer(name: str) -> str:
 def amx_tiles() -> bool:
     """Whether this CPU has Intel AMX tiles (bfloat16 matrix multiplies at several times the
     vector units' rate)."""
-    check = getattr(getattr(torch, "cpu", None), "_is_amx_tile_supported", None)
-    try:
-        return bool(check and check())
-    except RuntimeError:
-        return False
+    return torch_cpu_supports("amx_tile")
 
 
 def auto_grid_layer(dtype: torch.dtype, amx: bool | None = None) -> str:

@@ -21,26 +21,16 @@ from __future__ import annotations
 import functools
 import hashlib
 import os
-import platform
 import subprocess
 import warnings
 from pathlib import Path
+
+from warp_het.cpus import cpu_signature
 
 SOURCE = Path(__file__).with_name("grid_sparse.cpp")
 FLAGS = ("-O3", "-march=native", "-fopenmp")
 _loaded: list = []
 """[module or None] once `extension()` has been called in this process."""
-
-
-def cpu_signature() -> str:
-    """The CPU model and its instruction-set flags (Linux /proc/cpuinfo; else platform's)."""
-    try:
-        text = Path("/proc/cpuinfo").read_text()
-    except OSError:
-        return f"{platform.machine()} {platform.processor()}"
-    keep = [line for line in text.splitlines()
-            if line.split(":")[0].strip() in ("model name", "flags", "Features", "CPU part")]
-    return "\n".join(dict.fromkeys(keep))  # the first core's lines (all cores alike)
 
 
 def torch_version() -> str:

@@ -24,6 +24,7 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from warp_het.cpus import torch_cpu_supports
 from warp_het.rl import fused, grid_input
 from warp_het.obs_layout import ObsLayout
 
@@ -91,15 +92,7 @@ COMPUTE_DTYPES = {"auto": None, "float32": torch.float32, "bfloat16": torch.bflo
 
 def bfloat16_matmul_is_fast() -> bool:
     """True where the CPU has bfloat16 matrix instructions (Intel AMX tiles or AVX512-BF16)."""
-    cpu = getattr(torch, "cpu", None)
-    for probe in ("_is_amx_tile_supported", "_is_avx512_bf16_supported"):
-        check = getattr(cpu, probe, None)
-        try:
-            if check is not None and check():
-                return True
-        except RuntimeError:
-            pass
-    return False
+    return torch_cpu_supports("amx_tile", "avx512_bf16")
 
 
 def sample_actions(logits: torch.Tensor, uniforms: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:

@@ -26,6 +26,7 @@ import numpy as np
 from PIL import Image, ImageDraw, ImageFont
 
 from warp_het.files import atomic_path
+from warp_het.sim.config import TAG_OBSTACLE, TAG_ROBOT, TAG_ROBOT_ENGAGED, TAG_TASK, TAG_WALL
 
 # Fixed colours (RGB).
 FLOOR = (246, 245, 240)
@@ -55,9 +56,6 @@ TASK_TINT = 0.45
 """Tasks are drawn as `TASK_TINT` of the type colour blended towards white."""
 RAY_TINT = 0.55
 """Rays are drawn as their hit colour blended this much towards the floor colour."""
-
-_TAG_WALL, _TAG_OBSTACLE, _TAG_ROBOT, _TAG_ROBOT_ENGAGED, _TAG_TASK = 0, 1, 2, 3, 4
-
 
 @functools.lru_cache(maxsize=64)
 def _type_colors(n: int) -> tuple[tuple[int, int, int], ...]:
@@ -269,13 +267,13 @@ def render_arena(
 
 
 def _tag_color(tag: int, colors) -> tuple[int, int, int]:
-    if tag == _TAG_WALL:
+    if tag == TAG_WALL:
         return WALL
-    if tag == _TAG_OBSTACLE:
+    if tag == TAG_OBSTACLE:
         return OBSTACLE_EDGE
-    if tag in (_TAG_ROBOT, _TAG_ROBOT_ENGAGED):
-        return ROBOT_EDGE if tag == _TAG_ROBOT else ENGAGED_RING
-    label = tag - _TAG_TASK
+    if tag in (TAG_ROBOT, TAG_ROBOT_ENGAGED):
+        return ROBOT_EDGE if tag == TAG_ROBOT else ENGAGED_RING
+    label = tag - TAG_TASK
     return colors[label] if 0 <= label < len(colors) else ROBOT_EDGE
 
 
