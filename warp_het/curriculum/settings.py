@@ -56,7 +56,7 @@ class PipelineSettings:
 
     stages: tuple[str, ...] = stage_lib.STAGES
     types: int = 3
-    encoding: str = "ste"
+    encoding: str = ArenaConfig.encoding
     seed: int = 0
     steps: tuple[tuple[str, int], ...] = ()
     """Per-stage budgets in agent-steps; stages not named get the paper's."""

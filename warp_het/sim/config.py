@@ -14,6 +14,9 @@ from warp_het.obs_layout import ObsLayout
 
 MODES = ("het", "seq", "col")
 ENCODINGS = ("none", "ohe", "ste", "ohe_centered", "ohe_scaled")
+REFERENCE_ENCODING = "ste"
+"""The paper's Signed Type Encoding: the default of every setting's encoding and the arm the studies
+compare the others with."""
 """Type encodings (warp_het.sim.encoding): the paper's three, then the two ablations of STE =
 2 * one-hot - 1 (sign: one-hot - 1/N; scale: 2 * one-hot)."""
 SENSORS = ("rays", "grid")
@@ -52,7 +55,7 @@ class ArenaConfig:
     """Tasks of each label in `het`; in `seq`/`col` the same total, all starting at label 0."""
     mode: str = "het"
     """Task logic: `het` individual, `seq` sequential chain, `col` collaborative (Sec. III.B)."""
-    encoding: str = "ste"
+    encoding: str = REFERENCE_ENCODING
     """Type encoding in the observation: `none`, `ohe` (one-hot) or `ste` (signed, Eq. 2-4)."""
     arena_size: float = 20.0
     """Side of the square arena [m]; bounds are [-size/2, size/2] on both axes."""

@@ -23,17 +23,17 @@ PAPER_SCALE = {"sensor": "grid", "dt": 0.02, "decision_period": 5, "episode_leng
 defaults, 40 x 40 cells of 0.5 m)."""
 
 
-def one_type(mode: str = "het", encoding: str = "ste", **overrides) -> ArenaConfig:
+def one_type(mode: str = ArenaConfig.mode, encoding: str = ArenaConfig.encoding, **overrides) -> ArenaConfig:
     """12 robots of type A and 50 tasks of label A."""
     return ArenaConfig(robots_per_type=(12,), tasks_per_label=(50,), mode=mode, encoding=encoding, **overrides)
 
 
-def two_type(mode: str = "het", encoding: str = "ste", **overrides) -> ArenaConfig:
+def two_type(mode: str = ArenaConfig.mode, encoding: str = ArenaConfig.encoding, **overrides) -> ArenaConfig:
     """6 A + 6 B robots, 25 A + 25 B tasks (Table I)."""
     return ArenaConfig(robots_per_type=(6, 6), tasks_per_label=(25, 25), mode=mode, encoding=encoding, **overrides)
 
 
-def three_type(mode: str = "het", encoding: str = "ste", **overrides) -> ArenaConfig:
+def three_type(mode: str = ArenaConfig.mode, encoding: str = ArenaConfig.encoding, **overrides) -> ArenaConfig:
     """4 A + 4 B + 4 C robots, 20 + 20 + 20 tasks (Table I)."""
     return ArenaConfig(robots_per_type=(4, 4, 4), tasks_per_label=(20, 20, 20), mode=mode, encoding=encoding, **overrides)
 
@@ -41,7 +41,7 @@ def three_type(mode: str = "het", encoding: str = "ste", **overrides) -> ArenaCo
 PRESETS = {1: one_type, 2: two_type, 3: three_type}
 
 
-def by_types(types: int, mode: str = "het", encoding: str = "ste", **overrides) -> ArenaConfig:
+def by_types(types: int, mode: str = ArenaConfig.mode, encoding: str = ArenaConfig.encoding, **overrides) -> ArenaConfig:
     """The Table I preset for 1-3 types; N > 3 types get 4 robots and 20 tasks each."""
     if isinstance(types, bool) or not isinstance(types, int) or types < 1:
         raise ValueError(f"types must be a positive int, got {types!r}")
@@ -52,7 +52,7 @@ def by_types(types: int, mode: str = "het", encoding: str = "ste", **overrides) 
                        encoding=encoding, **overrides)
 
 
-def paper_scale(types: int, mode: str = "het", encoding: str = "ste", **overrides) -> ArenaConfig:
+def paper_scale(types: int, mode: str = ArenaConfig.mode, encoding: str = ArenaConfig.encoding, **overrides) -> ArenaConfig:
     """The Table I preset of `types` types in the paper_scale world (`PAPER_SCALE`; see the module
     docstring); `overrides` win over both (e.g. `grid_shape=(8, 8)` for a quick test)."""
     return by_types(types, mode=mode, encoding=encoding, **{**PAPER_SCALE, **overrides})
@@ -69,6 +69,6 @@ def check_world(name: str, field: str = "world") -> str:
     return name
 
 
-def world(name: str, types: int, mode: str = "het", encoding: str = "ste", **overrides) -> ArenaConfig:
+def world(name: str, types: int, mode: str = ArenaConfig.mode, encoding: str = ArenaConfig.encoding, **overrides) -> ArenaConfig:
     """The Table I preset of `types` types in world `name` (a key of `WORLDS`)."""
     return WORLDS[check_world(name)](types, mode=mode, encoding=encoding, **overrides)

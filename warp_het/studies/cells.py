@@ -17,6 +17,7 @@ from __future__ import annotations
 
 from warp_het.curriculum.settings import PipelineSettings, dtype_training
 from warp_het.curriculum.stages import paper_steps
+from warp_het.sim.config import REFERENCE_ENCODING
 from warp_het.studies.cell import Cell
 from warp_het.studies.options import StudyOptions
 
@@ -57,7 +58,7 @@ def het_cell(opts: StudyOptions, types: int, encoding: str, seed: int, steps: in
              transfer: bool = True) -> Cell:
     """het from scratch (`steps`: the budget, default the paper's x steps_scale); an STE run with
     `transfer` also evaluates its policy in TRANSFER_MODES and the random policy."""
-    also = TRANSFER_MODES if encoding == "ste" and transfer else ()
+    also = TRANSFER_MODES if encoding == REFERENCE_ENCODING and transfer else ()
     return Cell(f"het-{types}type-{encoding}-seed{seed}",
                 cell_settings(opts, types, encoding, seed, ("het",), also_evaluate_in=also,
                               steps=None if steps is None else {"het": steps}),
@@ -73,7 +74,7 @@ def scaling_steps(types: int) -> int:
     return SCALING_STEPS_PER_OTHER_TYPE * (types - 1)
 
 
-def scaling_cells(opts: StudyOptions, encodings: tuple[str, ...] = ("ohe", "ste")) -> list[Cell]:
+def scaling_cells(opts: StudyOptions, encodings: tuple[str, ...] = ("ohe", REFERENCE_ENCODING)) -> list[Cell]:
     """het from scratch for N = opts.types (2..6) x encodings x seeds, budget `scaling_steps(N)` x
     steps_scale; the 2- and 3-type cells are the encoding study's (same keys: reused)."""
     cells = []
@@ -92,27 +93,27 @@ def scaling_cells(opts: StudyOptions, encodings: tuple[str, ...] = ("ohe", "ste"
 def control_cell(opts: StudyOptions, types: int, seed: int) -> Cell:
     """The STE het policy of `seed` trained on in het for the fine-tuning budget (seq's and col's
     are the same, the paper's 10M x steps_scale): the compute-matched control of seq and col."""
-    source = het_cell(opts, types, "ste", seed)
+    source = het_cell(opts, types, REFERENCE_ENCODING, seed)
     budget = scaled(paper_steps(types, TRANSFER_MODES[0]), opts.steps_scale)
     return Cell(f"hetcontrol-{types}type-ste-seed{seed}",
-                cell_settings(opts, types, "ste", seed, ("het",), steps={"het": budget}, also_evaluate_in=TRANSFER_MODES,
+                cell_settings(opts, types, REFERENCE_ENCODING, seed, ("het",), steps={"het": budget}, also_evaluate_in=TRANSFER_MODES,
                               start_from=source.key),
-                {"types": types, "encoding": "ste", "seed": seed, "stage": "het", "arm": "control"},
+                {"types": types, "encoding": REFERENCE_ENCODING, "seed": seed, "stage": "het", "arm": "control"},
                 start=source.name)
 
 
 def fine_tune_cell(opts: StudyOptions, types: int, stage: str, seed: int) -> Cell:
     """`stage` fine-tuned from the STE het run of the same seed (adopted, not retrained)."""
-    return Cell(f"{stage}-{types}type-ste-seed{seed}", cell_settings(opts, types, "ste", seed, ("het", stage)),
-                {"types": types, "encoding": "ste", "seed": seed, "stage": stage},
-                given=(("het", het_cell(opts, types, "ste", seed).name),))
+    return Cell(f"{stage}-{types}type-{REFERENCE_ENCODING}-seed{seed}", cell_settings(opts, types, REFERENCE_ENCODING, seed, ("het", stage)),
+                {"types": types, "encoding": REFERENCE_ENCODING, "seed": seed, "stage": stage},
+                given=(("het", het_cell(opts, types, REFERENCE_ENCODING, seed).name),))
 
 
 def scratch_cell(opts: StudyOptions, types: int, seed: int) -> Cell:
     steps = scaled(paper_steps(types, "het"), opts.steps_scale) + scaled(paper_steps(types, "col"), opts.steps_scale)
     return Cell(f"colscratch-{types}type-ste-seed{seed}",
-                cell_settings(opts, types, "ste", seed, ("col",), steps={"col": steps}),
-                {"types": types, "encoding": "ste", "seed": seed, "stage": "col", "arm": "scratch"})
+                cell_settings(opts, types, REFERENCE_ENCODING, seed, ("col",), steps={"col": steps}),
+                {"types": types, "encoding": REFERENCE_ENCODING, "seed": seed, "stage": "col", "arm": "scratch"})
 
 
 # Seed-major order: a study stopped half-way has every configuration at the first seeds.
@@ -125,7 +126,7 @@ def curriculum_cells(opts: StudyOptions, fine_tune: tuple[str, ...] = ("seq", "c
     cells = []
     for s in opts.seeds:
         for t in [t for t in opts.types if s in opts.seeds_of(t)]:
-            cells.append(het_cell(opts, t, "ste", s))
+            cells.append(het_cell(opts, t, REFERENCE_ENCODING, s))
             cells += [fine_tune_cell(opts, t, stage, s) for stage in fine_tune]
             if control:
                 cells.append(control_cell(opts, t, s))
@@ -141,6 +142,6 @@ def scratch_cells(opts: StudyOptions) -> list[Cell]:
     cells = []
     for s in opts.seeds:
         for t in [t for t in opts.types if s in opts.seeds_of(t)]:
-            cells += [scratch_cell(opts, t, s), het_cell(opts, t, "ste", s), fine_tune_cell(opts, t, "col", s)]
+            cells += [scratch_cell(opts, t, s), het_cell(opts, t, REFERENCE_ENCODING, s), fine_tune_cell(opts, t, "col", s)]
     return cells
 
