@@ -455,7 +455,8 @@ def test_reproduction_markdown(env, scratch_done, paper_scale_done, scaling_done
     empty = tmp_path / "empty"
     empty.mkdir()
     code, _ = run(reproduction, ["--results-dir", str(empty), "--out", str(out_file)])
-    assert code == 0 and out_file.read_text().count("**not yet run**") == 2 * 11
+    # every claim not yet run: in the two worlds' columns, and in the replication's table (seeds 0-6, seeds 7-13)
+    assert code == 0 and out_file.read_text().count("**not yet run**") == 2 * 11 + 2 * 11
 
 
 def test_evaluate_checkpoint_and_run_id(env, curriculum_done, tmp_path):
