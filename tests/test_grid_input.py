@@ -450,7 +450,7 @@ def test_the_kernel_is_built_per_cpu(monkeypatch):
     assert torch.__version__ in grid_sparse.torch_version()
     names = {name}
     for attribute, value in (("cpu_signature", "model name : Other CPU\nflags : sse2"),
-                             ("torch_version", "2.0.0+cpu 0123abc"), ("compiler_signature", "c++: g++ (GCC) 9.1.0")):
+                             ("torch_version", "2.0.0+cpu 0123abc"), ("compiler", "c++: g++ (GCC) 9.1.0")):
         with monkeypatch.context() as patch:
             patch.setattr(grid_sparse, attribute, lambda value=value: value)
             names.add(grid_sparse.extension_name())

@@ -28,6 +28,7 @@ import hashlib
 import importlib.metadata
 import importlib.util
 import json
+import os
 import subprocess
 import tarfile
 from pathlib import Path
@@ -180,15 +181,17 @@ def _version(name: str) -> str | None:
         return None
 
 
-@functools.lru_cache(maxsize=1)
-def compiler() -> str | None:
-    """The first line of `c++ --version` (the compiler of the set_cells kernel), None without one."""
+def compiler() -> str:
+    """The C++ compiler torch.utils.cpp_extension builds the set_cells kernel with (`$CXX`, else
+    `c++`) and the first line of its `--version` ("none" where it does not run), e.g.
+    "c++: c++ (Debian 12.2.0-14) 12.2.0": recorded with every run and in the kernel's cache key."""
+    name = os.environ.get("CXX", "c++")
     try:
-        done = subprocess.run(["c++", "--version"], capture_output=True, timeout=30)
+        done = subprocess.run([name, "--version"], capture_output=True, timeout=30)
     except (OSError, subprocess.SubprocessError):
-        return None
+        return f"{name}: none"
     lines = done.stdout.decode(errors="replace").splitlines()
-    return lines[0].strip() if done.returncode == 0 and lines else None
+    return f"{name}: {lines[0].strip() if done.returncode == 0 and lines else 'none'}"
 
 
 def record() -> dict:

@@ -18,13 +18,11 @@ Pure torch (never imports warp).
 
 from __future__ import annotations
 
-import functools
 import hashlib
-import os
-import subprocess
 import warnings
 from pathlib import Path
 
+from warp_het.code_version import compiler
 from warp_het.cpus import cpu_signature
 
 SOURCE = Path(__file__).with_name("grid_sparse.cpp")
@@ -40,27 +38,10 @@ def torch_version() -> str:
     return f"{torch.__version__} {getattr(torch.version, 'git_version', '')}".strip()
 
 
-@functools.lru_cache(maxsize=None)
-def _compiler_version(compiler: str) -> str:
-    try:
-        done = subprocess.run([compiler, "--version"], capture_output=True, timeout=30)
-    except (OSError, subprocess.SubprocessError):
-        return "none"
-    lines = done.stdout.decode(errors="replace").splitlines()
-    return lines[0].strip() if done.returncode == 0 and lines else "none"
-
-
-def compiler_signature() -> str:
-    """The C++ compiler torch.utils.cpp_extension builds with (`$CXX`, else `c++`) and the first
-    line of its `--version` ("none" where it does not run)."""
-    compiler = os.environ.get("CXX", "c++")
-    return f"{compiler}: {_compiler_version(compiler)}"
-
-
 def extension_name() -> str:
     """warp_het_grid_sparse_<hash of the source, the flags, the CPU, torch's version and the compiler>."""
     digest = hashlib.sha256()
-    for part in (SOURCE.read_bytes(), " ".join(FLAGS), cpu_signature(), torch_version(), compiler_signature()):
+    for part in (SOURCE.read_bytes(), " ".join(FLAGS), cpu_signature(), torch_version(), compiler()):
         digest.update(part if isinstance(part, bytes) else part.encode())
         digest.update(b"\0")
     return f"warp_het_grid_sparse_{digest.hexdigest()[:16]}"
